@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Install everything mkrobot needs on a fresh Debian machine: the Cortex-M4F toolchain,
+# QEMU and valgrind (apt, when run as root), a virtual environment .venv, and the package.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+apt_packages=(gcc gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind make cmake)
+missing=()
+for pkg in "${apt_packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+done
+if [ "${#missing[@]}" -gt 0 ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "setup: installing ${missing[*]}" >&2
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+  else
+    echo "setup: not root, skipping apt packages: ${missing[*]} (their tests will skip)" >&2
+  fi
+fi
+[ -x .venv/bin/python ] || python3 -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
+.venv/bin/python -m pip install -q -e '.[test]'
+echo "setup: done (.venv)" >&2
