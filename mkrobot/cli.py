@@ -66,10 +66,30 @@ def cmd_compare(args) -> int:
     return 0 if all(r.passed for r in results) else 1
 
 
+def cmd_generate(args) -> int:
+    from codegen.build import BuildError
+    from mkrobot.generate import generate
+    from mkrobot.model import MKModel
+
+    model = MKModel(_params(args))
+    _progress(f"generating C for {'paper parameters' if not args.params else args.params} "
+              f"into {args.out}/")
+    try:
+        paths = generate(model, args.out)
+    except (BuildError, OSError) as exc:
+        print(f"mkrobot: generate failed, {args.out}/ left as it was: {exc}", file=sys.stderr)
+        return 1
+    for path in paths:
+        print(path)
+    return 0
+
+
 def cmd_all(args) -> int:
-    """The main job: check the derivation (later stages are added as they land)."""
+    """The main job: check the derivation, regenerate generated/ (later stages follow)."""
     args.json = None
-    return cmd_check(args)
+    if cmd_check(args) != 0:
+        return 1
+    return cmd_generate(argparse.Namespace(params=args.params, out="generated"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -88,6 +108,11 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--params", metavar="F.toml", help="robot parameters (default: paper)")
     compare.add_argument("--samples", type=int, default=1000, help="random states (default 1000)")
     compare.set_defaults(run=cmd_compare)
+    gen = sub.add_parser("generate", help="write the C API into a folder")
+    gen.add_argument("--params", metavar="F.toml", help="robot parameters (default: paper)")
+    gen.add_argument("--out", metavar="DIR", default="generated", help="folder (default generated/)")
+    gen.set_defaults(run=cmd_generate)
+
     everything = sub.add_parser("all", help="the main job: check, generate, build, simulate, "
                                 "figures")
     everything.add_argument("--out", metavar="DIR", default="figures", help="figures folder")

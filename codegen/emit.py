@@ -1,0 +1,233 @@
+"""CasADi SX Functions to straight-line C, deterministic and float-clean.
+
+Each Function becomes one C function ``void NAME(const T *in0, ..., T *out0, ...)`` over
+dense inputs and outputs, one statement per SX instruction, work values in local scalars
+(no work arrays, no malloc, no global state). With precision f32 every literal is a float
+literal and every math call the float variant (``sinf``, ``sqrtf``): no double arithmetic.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from codegen.options import EmitOptions, Precision
+
+_BINARY = {ca.OP_ADD: "{a} + {b}", ca.OP_SUB: "{a} - {b}", ca.OP_MUL: "{a} * {b}",
+           ca.OP_DIV: "{a} / {b}"}
+_UNARY = {ca.OP_ASSIGN: "{a}", ca.OP_NEG: "-{a}", ca.OP_SQ: "{a} * {a}",
+          ca.OP_TWICE: "{a} + {a}", ca.OP_INV: "{one} / {a}"}
+_MATH1 = {ca.OP_SQRT: "sqrt", ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_TAN: "tan",
+          ca.OP_EXP: "exp", ca.OP_LOG: "log", ca.OP_ASIN: "asin", ca.OP_ACOS: "acos",
+          ca.OP_ATAN: "atan", ca.OP_SINH: "sinh", ca.OP_COSH: "cosh", ca.OP_TANH: "tanh",
+          ca.OP_FABS: "fabs", ca.OP_FLOOR: "floor", ca.OP_CEIL: "ceil", ca.OP_ERF: "erf"}
+_MATH2 = {ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow", ca.OP_ATAN2: "atan2", ca.OP_FMIN: "fmin",
+          ca.OP_FMAX: "fmax", ca.OP_FMOD: "fmod", ca.OP_COPYSIGN: "copysign",
+          ca.OP_HYPOT: "hypot"}
+_COMPARE = {ca.OP_LT: "<", ca.OP_LE: "<=", ca.OP_EQ: "==", ca.OP_NE: "!=", ca.OP_AND: "&&",
+            ca.OP_OR: "||"}
+
+#: Operation kinds reported by :func:`count_operations`.
+_KIND = {ca.OP_ADD: "add", ca.OP_SUB: "add", ca.OP_NEG: "add", ca.OP_TWICE: "add",
+         ca.OP_MUL: "mul", ca.OP_SQ: "mul", ca.OP_DIV: "div", ca.OP_INV: "div",
+         ca.OP_SQRT: "sqrt", ca.OP_SIN: "sin/cos", ca.OP_COS: "sin/cos"}
+_FREE = {ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_ASSIGN, ca.OP_PARAMETER}
+
+
+class EmitError(ValueError):
+    """A Function that this emitter cannot write as C."""
+
+
+def format_literal(value: float, real: Precision) -> str:
+    """A C literal of ``real``'s type that rounds to the same value as ``value`` does.
+
+    f32 literals are the shortest decimal of the float32 value with an ``f`` suffix.
+    """
+    if not np.isfinite(value):
+        raise EmitError(f"non-finite constant {value!r} in the expression graph")
+    if real.literal_suffix == "f":
+        if not abs(value) <= float(np.finfo(np.float32).max):
+            raise EmitError(f"constant {value!r} overflows float")
+        text = str(np.float32(value))
+    else:
+        text = repr(float(value))
+    if not any(ch in text for ch in ".en"):
+        text += ".0"
+    text += real.literal_suffix
+    return f"({text})" if text.startswith("-") else text
+
+
+def _check_dense(fn: ca.Function) -> None:
+    for i in range(fn.n_in()):
+        if not fn.sparsity_in(i).is_dense():
+            raise EmitError(f"{fn.name()}: input {fn.name_in(i)} is not dense")
+    for i in range(fn.n_out()):
+        if not fn.sparsity_out(i).is_dense():
+            raise EmitError(f"{fn.name()}: output {fn.name_out(i)} is not dense (densify it)")
+    if not fn.is_a("SXFunction"):
+        raise EmitError(f"{fn.name()}: only SX Functions can be emitted")
+
+
+@dataclass(frozen=True)
+class _Instruction:
+    op: int
+    ins: tuple[int, ...]
+    outs: tuple[int, ...]
+    constant: float = 0.0   #: the value of OP_CONST; the reciprocal divisor for folded DIV
+
+
+def _program(fn: ca.Function) -> list[_Instruction]:
+    """The SX algorithm of ``fn``, rewritten for emission (exact up to rounding):
+
+    1. a division by a constant becomes a multiplication by its reciprocal
+       (``OP_MUL`` with ``ins = (a,)`` and the reciprocal in ``constant``);
+    2. divisions by the same value share one reciprocal, held in a fresh slot;
+    3. instructions whose result is never read are dropped.
+    """
+    raw = []
+    for k in range(fn.n_instructions()):
+        op = fn.instruction_id(k)
+        value = fn.instruction_constant(k) if op == ca.OP_CONST else 0.0
+        raw.append(_Instruction(op, tuple(fn.instruction_input(k)),
+                                tuple(fn.instruction_output(k)), value))
+    return _drop_dead(_share_reciprocals(_fold_constant_divisions(raw), fn.sz_w()))
+
+
+def _fold_constant_divisions(program: list[_Instruction]) -> list[_Instruction]:
+    constants: dict[int, float] = {}
+    result = []
+    for ins in program:
+        if ins.op == ca.OP_DIV and constants.get(ins.ins[1], 0.0) != 0.0:
+            result.append(_Instruction(ca.OP_MUL, ins.ins[:1], ins.outs,
+                                       1.0 / constants[ins.ins[1]]))
+        else:
+            result.append(ins)
+        if ins.op != ca.OP_OUTPUT:
+            constants.pop(ins.outs[0], None)
+            if ins.op == ca.OP_CONST:
+                constants[ins.outs[0]] = ins.constant
+    return result
+
+
+def _share_reciprocals(program: list[_Instruction], first_free_slot: int) -> list[_Instruction]:
+    version: dict[int, int] = {}
+    keys = []  # the (slot, version) of each division's denominator
+    for ins in program:
+        keys.append((ins.ins[1], version.get(ins.ins[1], 0)) if ins.op == ca.OP_DIV else None)
+        if ins.op != ca.OP_OUTPUT:
+            version[ins.outs[0]] = version.get(ins.outs[0], 0) + 1
+    uses = Counter(k for k in keys if k is not None)
+    reciprocal: dict[tuple[int, int], int] = {}
+    result = []
+    for ins, key in zip(program, keys):
+        if key is None or uses[key] < 2:
+            result.append(ins)
+            continue
+        if key not in reciprocal:
+            reciprocal[key] = first_free_slot + len(reciprocal)
+            result.append(_Instruction(ca.OP_INV, (key[0],), (reciprocal[key],)))
+        result.append(_Instruction(ca.OP_MUL, (ins.ins[0], reciprocal[key]), ins.outs))
+    return result
+
+
+def _drop_dead(program: list[_Instruction]) -> list[_Instruction]:
+    live: set[int] = set()
+    kept = []
+    for ins in reversed(program):
+        if ins.op == ca.OP_OUTPUT:
+            live.add(ins.ins[0])
+        elif ins.outs[0] in live:
+            live.discard(ins.outs[0])
+            if ins.op not in (ca.OP_INPUT, ca.OP_CONST):
+                live.update(ins.ins)
+        else:
+            continue
+        kept.append(ins)
+    return kept[::-1]
+
+
+def _statement(fn: ca.Function, ins: _Instruction, real: Precision) -> str:
+    op, outs = ins.op, ins.outs
+    if op == ca.OP_INPUT:
+        return f"w{outs[0]} = in{ins.ins[0]}[{ins.ins[1]}];"
+    if op == ca.OP_OUTPUT:
+        return f"out{outs[0]}[{outs[1]}] = w{ins.ins[0]};"
+    if op == ca.OP_CONST:
+        return f"w{outs[0]} = {format_literal(ins.constant, real)};"
+    a = f"w{ins.ins[0]}" if ins.ins else ""
+    b = f"w{ins.ins[1]}" if len(ins.ins) > 1 else format_literal(ins.constant, real)
+    one, zero = format_literal(1.0, real), format_literal(0.0, real)
+    if op in _BINARY:
+        rhs = _BINARY[op].format(a=a, b=b)
+    elif op in _UNARY:
+        rhs = _UNARY[op].format(a=a, one=one)
+    elif op in _MATH1:
+        rhs = f"{_MATH1[op]}{real.math_suffix}({a})"
+    elif op in _MATH2:
+        rhs = f"{_MATH2[op]}{real.math_suffix}({a}, {b})"
+    elif op in _COMPARE:
+        rhs = f"({a} {_COMPARE[op]} {b}) ? {one} : {zero}"
+    elif op == ca.OP_NOT:
+        rhs = f"({a} == {zero}) ? {one} : {zero}"
+    elif op == ca.OP_IF_ELSE_ZERO:
+        rhs = f"({a} != {zero}) ? {b} : {zero}"
+    elif op == ca.OP_SIGN:
+        rhs = f"({a} > {zero}) ? {one} : (({a} < {zero}) ? -{one} : {zero})"
+    else:
+        raise EmitError(f"{fn.name()}: SX operation {op} has no C form here")
+    return f"w{outs[0]} = {rhs};"
+
+
+def emit_function(fn: ca.Function, name: str, options: EmitOptions) -> str:
+    """C definition of ``fn`` named ``options.prefix + name``.
+
+    The signature lists the inputs (``const T *in0 ...``) then the outputs (``T *out0 ...``),
+    each dense, column-major; a comment maps them to the Function's names and sizes.
+    """
+    _check_dense(fn)
+    real = options.real
+    T = real.c_type
+    params = [f"const {T} *in{i}" for i in range(fn.n_in())]
+    params += [f"{T} *out{i}" for i in range(fn.n_out())]
+    doc = ", ".join(f"in{i} = {fn.name_in(i)}[{fn.nnz_in(i)}]" for i in range(fn.n_in()))
+    doc += "; " + ", ".join(f"out{i} = {fn.name_out(i)}[{fn.nnz_out(i)}]"
+                            for i in range(fn.n_out()))
+    body = []
+    used = set()
+    for ins in _program(fn):
+        if ins.op != ca.OP_OUTPUT:
+            used.add(ins.outs[0])
+        body.append("  " + _statement(fn, ins, real))
+    decl = []
+    names = [f"w{i}" for i in sorted(used)]
+    for start in range(0, len(names), 12):
+        decl.append(f"  {T} {', '.join(names[start:start + 12])};")
+    storage = "static " if options.static else ""
+    return (f"/* {fn.name()}: {doc} */\n"
+            f"{storage}void {options.prefix}{name}({', '.join(params)})\n{{\n"
+            + "\n".join(decl + body) + "\n}\n")
+
+
+def count_operations(fn: ca.Function) -> dict[str, int]:
+    """Operations of ``fn`` as emitted, by kind: add (incl. sub, neg), mul (incl. square), div (incl.
+    reciprocal), sqrt, sin/cos, other; inputs, outputs, constants and copies are free."""
+    counts = Counter({"add": 0, "mul": 0, "div": 0, "sqrt": 0, "sin/cos": 0, "other": 0})
+    for ins in _program(fn):
+        if ins.op not in _FREE:
+            counts[_KIND.get(ins.op, "other")] += 1
+    return dict(counts)
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """A Function to emit under ``name``."""
+
+    name: str
+    function: ca.Function
+
+
+def emit_kernels(kernels: list[Kernel], options: EmitOptions) -> str:
+    """The C definitions of ``kernels`` in order, separated by blank lines."""
+    return "\n".join(emit_function(k.function, k.name, options) for k in kernels)

@@ -1,0 +1,80 @@
+"""The one list of functions that go to C, and their reference counterparts.
+
+``exported_kernels(model)`` are the structured expressions that are emitted;
+``reference_functions(model)`` are the same mappings built from the plain derivation
+(``decoupling`` + ``control``). Both have the same signatures:
+
+* ``decoupling(s[8], q) -> (g[2], D[4] row-major)``
+* ``control_original(s[8], q, ref[8], gains[6]) -> (u[2], qdot)``
+* ``control_robust(s[8], q, ref[8], gains[6], eps[2]) -> (u[2], qdot)``
+* ``dynamics(s[8], u[2]) -> sdot[8]``
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+from codegen.emit import Kernel
+from mkrobot import control, structured
+from mkrobot.decoupling import derive_expressions
+from mkrobot.model import STATE_SIZE, MKModel
+
+KERNEL_NAMES = ("decoupling", "control_original", "control_robust", "dynamics")
+
+
+def _symbols():
+    return (ca.SX.sym("s", STATE_SIZE), ca.SX.sym("q"), ca.SX.sym("ref", control.REF_SIZE),
+            ca.SX.sym("gains", control.GAINS_SIZE), ca.SX.sym("eps", 2), ca.SX.sym("u", 2))
+
+
+def _row_major(D):
+    return ca.vertcat(D[0, 0], D[0, 1], D[1, 0], D[1, 1])
+
+
+def _functions(s, q, ref, gains, eps, u, y_terms, laws, sdot, simplify) -> dict[str, ca.Function]:
+    ydot, yddot, g, D, torque = y_terms
+    w = control.regulator(s[0:2], ydot, yddot, ref, gains)
+    outputs = {
+        "decoupling": ([s, q], ["s", "q"], [g, _row_major(D)], ["g", "D"]),
+        "control_original": ([s, q, ref, gains], ["s", "q", "ref", "gains"],
+                             _law_outputs(laws[0](D, g, w), torque), ["u", "qdot"]),
+        "control_robust": ([s, q, ref, gains, eps], ["s", "q", "ref", "gains", "eps"],
+                           _law_outputs(laws[1](D, g, w, eps), torque), ["u", "qdot"]),
+        "dynamics": ([s, u], ["s", "u"], [sdot], ["sdot"]),
+    }
+    result = {}
+    for name, (args, names_in, outs, names_out) in outputs.items():
+        outs = [ca.densify(o) for o in outs]
+        if simplify:
+            outs = list(ca.cse(outs))
+        result[name] = ca.Function(name, args, outs, names_in, names_out)
+    return result
+
+
+def _law_outputs(v, torque):
+    return [torque(v[1]), v[0]]
+
+
+def exported_kernels(model: MKModel) -> list[Kernel]:
+    """The kernels emitted to ``generated/``, in :data:`KERNEL_NAMES` order."""
+    s, q, ref, gains, eps, u = _symbols()
+    t = structured.structured_terms(model, s, q)
+    fns = _functions(
+        s, q, ref, gains, eps, u,
+        (t.output_velocity, t.output_acceleration, t.drift, t.decoupling_matrix,
+         lambda v2: t.torque(q, v2)),
+        (lambda D, g, w: control.original_law(D, g, w, det=t.eta123), control.robust_law),
+        structured.dynamics(model, s, u), simplify=True)
+    return [Kernel(name, fns[name]) for name in KERNEL_NAMES]
+
+
+def reference_functions(model: MKModel) -> dict[str, ca.Function]:
+    """The same mappings from the plain derivation: the reference for the compiled C."""
+    expr = derive_expressions(model)
+    s, q = expr.s, expr.q
+    _, _, ref, gains, eps, u = _symbols()
+    input_map = expr.input_map
+    return _functions(
+        s, q, ref, gains, eps, u,
+        (expr.output_velocity, expr.output_acceleration, expr.drift, expr.decoupling_matrix,
+         lambda v2: ca.mtimes(input_map, ca.vertcat(q, v2))),
+        (control.original_law, control.robust_law), model.dynamics(s, u), simplify=False)

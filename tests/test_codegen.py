@@ -1,0 +1,133 @@
+"""Emission layer (codegen/): literals, operations, float-cleanliness, build and load.
+
+Knows nothing of robots: every Function here is a toy.
+"""
+import ctypes
+import re
+
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from codegen.build import BuildError, BuildOptions, build_shared_library
+from codegen.emit import EmitError, Kernel, count_operations, emit_function, emit_kernels, format_literal
+from codegen.load import Arg, CFunction, load_library
+from codegen.options import F32, F64, EmitOptions
+
+x = ca.SX.sym("x", 3)
+TOY = ca.Function("toy", [x], [ca.vertcat(
+    ca.sin(x[0]) * ca.cos(x[1]) + ca.sqrt(x[2] ** 2 + 1) / 3.0,
+    x[0] / (x[1] ** 2 + 2) + x[2] / (x[1] ** 2 + 2) - 0.1 * x[0],
+    ca.fmax(x[0], x[1]) + ca.if_else(x[2] > 0, x[0], -x[1]) + ca.atan2(x[0], 1 + x[1] ** 2),
+    ca.exp(-x[0] ** 2) * ca.fabs(x[1]) + x[2] ** 3)], ["x"], ["y"])
+
+
+@settings(max_examples=300)
+@given(st.floats(allow_nan=False, allow_infinity=False, width=64))
+def test_literals_round_trip(value):
+    f64 = format_literal(value, F64)
+    assert float(f64.strip("()")) == value
+    if abs(value) > float(np.finfo(np.float32).max):
+        with pytest.raises(EmitError, match="overflows float"):
+            format_literal(value, F32)
+        return
+    f32 = format_literal(value, F32)
+    assert f32.rstrip(")").endswith("f")
+    assert np.float32(float(f32.strip("()").rstrip("f"))) == np.float32(value)
+
+
+def test_non_finite_constant_is_an_error():
+    with pytest.raises(EmitError, match="non-finite"):
+        format_literal(float("inf"), F64)
+
+
+def test_f32_source_is_float_clean():
+    src = emit_function(TOY, "toy", EmitOptions("f32", "t_"))
+    assert "double" not in src
+    for fn in ("sin", "cos", "sqrt", "exp", "fabs", "fmax", "atan2"):
+        assert re.search(rf"\b{fn}\(", src) is None, fn
+        assert re.search(rf"\b{fn}f\(", src), fn
+    for literal in re.findall(r"(?<![\w.])(\d+\.\d*(?:e[-+]?\d+)?f?)", src):
+        assert literal.endswith("f"), literal
+
+
+def test_emission_is_deterministic():
+    a = emit_kernels([Kernel("toy", TOY)], EmitOptions("f32", "t_"))
+    b = emit_kernels([Kernel("toy", TOY)], EmitOptions("f32", "t_"))
+    assert a == b
+
+
+def test_divisions_share_a_reciprocal_and_constants_fold():
+    y = ca.SX.sym("y", 2)
+    den = y[1] + 1
+    fn = ca.Function("f", [y], [ca.vertcat(y[0] / den, 3 / den, y[0] / 7.0)])
+    assert count_operations(fn)["div"] == 1
+    src = emit_function(fn, "f", EmitOptions())
+    assert src.count(" / ") == 1 and "0.14285714285714285" in src
+    plain = ca.Function("g", [y], [y[0] / (y[1] + 1)])
+    assert count_operations(plain)["div"] == 1
+
+
+@pytest.mark.parametrize("bad,match", [
+    (ca.Function("s", [ca.SX.sym("a", ca.Sparsity.lower(2))], [1]), "not dense"),
+    (ca.Function("m", [ca.MX.sym("a")], [ca.MX.sym("a") * 0 + 1]), "only SX"),
+])
+def test_unsupported_functions(bad, match):
+    with pytest.raises(EmitError, match=match):
+        emit_function(bad, "k", EmitOptions())
+
+
+def test_options_are_validated():
+    with pytest.raises(ValueError, match="precision"):
+        EmitOptions(precision="f16")
+    with pytest.raises(ValueError, match="prefix"):
+        EmitOptions(prefix="9bad")
+
+
+@pytest.fixture(scope="module")
+def toy_library(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("toy")
+    parts = ["#include <math.h>\n"]
+    for precision in ("f32", "f64"):
+        parts.append(emit_function(TOY, f"toy_{precision}", EmitOptions(precision, "t_", static=False)))
+    src = folder / "toy.c"
+    src.write_text("\n".join(parts).replace("void t_toy", "void t_toy", 2))
+    flags = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wno-missing-prototypes",
+             "-O2")
+    return load_library(build_shared_library([src], folder / "toy.so", BuildOptions(flags=flags)))
+
+
+@pytest.mark.parametrize("precision,rtol", [("f64", 1e-13), ("f32", 2e-5)])
+def test_compiled_matches_casadi(toy_library, precision, rtol):
+    dt = "float64" if precision == "f64" else "float32"
+    fn = CFunction(toy_library, f"t_toy_{precision}", [Arg("x", "in", (3,), dt),
+                                                       Arg("y", "out", (4,), dt)],
+                   restype=None)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        xv = rng.uniform(-3, 3, 3)
+        _, out = fn(xv)
+        expected = np.array(TOY(xv)).ravel()
+        np.testing.assert_allclose(out["y"], expected, rtol=rtol, atol=rtol * np.abs(expected).max())
+
+
+def test_wrapper_checks_shapes_and_dtypes(toy_library):
+    fn = CFunction(toy_library, "t_toy_f64", [Arg("x", "in", (3,)), Arg("y", "out", (4,))],
+                   restype=None)
+    with pytest.raises(ValueError, match="x must have shape"):
+        fn(np.zeros(4))
+    with pytest.raises(ValueError, match="x must be real"):
+        fn(np.array(["a", "b", "c"]))
+    with pytest.raises(ValueError, match="expected 1 inputs"):
+        fn(np.zeros(3), np.zeros(3))
+
+
+def test_build_error_carries_compiler_message(tmp_path):
+    src = tmp_path / "bad.c"
+    src.write_text("int f(void) { return undeclared; }\n")
+    with pytest.raises(BuildError, match="undeclared"):
+        build_shared_library([src], tmp_path / "bad.so")
+    assert not (tmp_path / "bad.so").exists()
+    assert list(tmp_path.glob("*.so")) == []
