@@ -84,12 +84,69 @@ def cmd_generate(args) -> int:
     return 0
 
 
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if value != value or value in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def cmd_simulate(args) -> int:
+    from mkrobot.files import write_atomic, write_json
+    from mkrobot.params import Damping
+    from mkrobot.simulate import SimulationOptions, simulate
+
+    if args.law == "original" and args.eps is not None:
+        raise UsageError("--eps applies to the robust law only (the original law is eps = 0)")
+    try:
+        eps = Damping(*args.eps) if args.eps is not None else Damping()
+        options = SimulationOptions(
+            trajectory=args.trajectory, law=args.law, eps=eps,
+            initial_state=tuple(args.initial_state) if args.initial_state else None,
+            t_end=args.t_end, step=args.step, sample_time=args.sample_time,
+            backend=args.backend, precision=args.precision)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    _progress(f"simulating {args.trajectory} / {args.law} for {args.t_end:g} s "
+              f"(backend {args.backend}, {args.precision})")
+    result = simulate(options)
+    summary = result.summary()
+    print(" ".join(f"{k}={v}" for k, v in summary.items()
+                   if k in ("completed", "t_end", "final_error", "max_error", "sim_wall_s")))
+    if result.failure:
+        print(f"failure: {result.failure}")
+    if args.json:
+        write_json(args.json, summary)
+    if args.csv:
+        write_atomic(args.csv, result.csv())
+    if args.plot:
+        from mkrobot.plots import save_figure, scenario_figure
+        from mkrobot.report import scenario_label
+
+        save_figure(scenario_figure(result, scenario_label(result)), args.plot)
+    return 0 if result.completed else 1
+
+
+def cmd_figures(args) -> int:
+    from mkrobot.figures import write_figures
+
+    _progress(f"writing figures and tables into {args.out}/")
+    for path in write_figures(args.out, _progress):
+        print(path)
+    return 0
+
+
 def cmd_all(args) -> int:
-    """The main job: check the derivation, regenerate generated/ (later stages follow)."""
+    """The main job: check the derivation, regenerate generated/, simulate, write figures."""
     args.json = None
     if cmd_check(args) != 0:
         return 1
-    return cmd_generate(argparse.Namespace(params=args.params, out="generated"))
+    if cmd_generate(argparse.Namespace(params=args.params, out="generated")) != 0:
+        return 1
+    return cmd_figures(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -112,6 +169,30 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--params", metavar="F.toml", help="robot parameters (default: paper)")
     gen.add_argument("--out", metavar="DIR", default="generated", help="folder (default generated/)")
     gen.set_defaults(run=cmd_generate)
+
+    sim = sub.add_parser("simulate", help="one closed-loop run; exit 1 when it fails")
+    sim.add_argument("--trajectory", required=True,
+                     choices=["wide_ellipse", "narrow_ellipse", "line"])
+    sim.add_argument("--law", required=True, choices=["original", "robust"])
+    sim.add_argument("--eps", nargs=2, type=_finite, metavar=("E1", "E2"),
+                     help="robust-law damping (default 0.01 0.01)")
+    sim.add_argument("--initial-state", nargs=8, type=_finite, metavar="S",
+                     help="x y phi1 phi2 alpha eta1 eta2 eta3 (default: the paper's)")
+    sim.add_argument("--backend", choices=["c", "casadi"], default="c")
+    sim.add_argument("--precision", choices=["f64", "f32"], default="f64")
+    sim.add_argument("--sample-time", type=_finite, metavar="TS",
+                     help="controller period [s]: zero-order hold on u (default: in every "
+                          "RK4 stage)")
+    sim.add_argument("--step", type=_finite, default=1e-3, help="RK4 step [s] (default 0.001)")
+    sim.add_argument("--t-end", type=_finite, default=25.0, help="duration [s] (default 25)")
+    sim.add_argument("--json", metavar="F", help="write the summary as JSON")
+    sim.add_argument("--csv", metavar="F", help="write every row as CSV")
+    sim.add_argument("--plot", metavar="F.png", help="write a figure")
+    sim.set_defaults(run=cmd_simulate)
+
+    figs = sub.add_parser("figures", help="the paper's Figs. 3-7, their numbers, the study")
+    figs.add_argument("--out", metavar="DIR", default="figures", help="folder (default figures/)")
+    figs.set_defaults(run=cmd_figures)
 
     everything = sub.add_parser("all", help="the main job: check, generate, build, simulate, "
                                 "figures")

@@ -66,6 +66,7 @@ class CompiledController:
 
     precision: str
     path: Path
+    library: object
     functions: dict
 
     def decoupling(self, s, q):
@@ -91,4 +92,4 @@ def load_controller(precision: str = "f64", generated: Path = DEFAULT_GENERATED,
         raise ValueError(f"precision: must be f64 or f32, got {precision!r}")
     path = library_path(Path(generated), tuple(extra_flags))
     library = _loaded(path)
-    return CompiledController(precision, path, _api(library, precision))
+    return CompiledController(precision, path, library, _api(library, precision))

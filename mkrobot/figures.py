@@ -1,0 +1,128 @@
+"""The paper's Figs. 3-7 reproduced, their numbers, and the study of when the original law fails."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from mkrobot.adaptive import integrate_cvodes
+from mkrobot.files import write_atomic
+from mkrobot.params import Damping
+from mkrobot.plots import save_figure, scenario_figure
+from mkrobot.report import RunMetrics, metrics_table, scenario_label
+from mkrobot.simulate import SimulationOptions, simulate
+from mkrobot.trajectories import COMMON_INITIAL_STATE, OMEGA, Trajectory
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A figure of the paper: file stem and run."""
+
+    stem: str
+    paper: str
+    options: SimulationOptions
+
+
+PAPER_SCENARIOS = (
+    Scenario("fig3_wide_ellipse_original", "Fig. 3", SimulationOptions("wide_ellipse", "original")),
+    Scenario("fig4_narrow_ellipse_original", "Fig. 4",
+             SimulationOptions("narrow_ellipse", "original")),
+    Scenario("fig5_wide_ellipse_robust", "Fig. 5", SimulationOptions("wide_ellipse", "robust")),
+    Scenario("fig6_narrow_ellipse_robust", "Fig. 6", SimulationOptions("narrow_ellipse", "robust")),
+    Scenario("fig7_line_robust", "Fig. 7", SimulationOptions("line", "robust")),
+    Scenario("extra_line_original", "(not in the paper)", SimulationOptions("line", "original")),
+)
+
+
+def paper_figures(out: Path, progress: Callable[[str], None] = lambda _: None) -> list[RunMetrics]:
+    """Run every scenario, write ``<stem>.png`` into ``out``; return their metrics."""
+    rows = []
+    for scenario in PAPER_SCENARIOS:
+        result = simulate(scenario.options)
+        label = f"{scenario.paper}: {scenario_label(result)}"
+        save_figure(scenario_figure(result, label), out / f"{scenario.stem}.png")
+        rows.append(RunMetrics.of(label, result))
+        progress(f"{scenario.stem}.png: {'completed' if result.completed else result.failure}, "
+                 f"final error {result.error[-1]:.3g} m")
+    return rows
+
+
+def narrower_ellipse(divisor: float) -> Trajectory:
+    """``(cos(w t) / divisor, sin(w t))``: the paper's ellipses have divisors 20 and 60."""
+    return Trajectory.from_expression(f"ellipse_1_{divisor:g}",
+                                      lambda t: (ca.cos(OMEGA * t) / divisor, ca.sin(OMEGA * t)))
+
+
+def _cvodes_row(label: str, options: SimulationOptions, reltol: float) -> str:
+    r = integrate_cvodes(options, reltol=reltol, abstol=1e-6 if reltol >= 1e-6 else 1e-12)
+    status = "yes" if r.completed else f"no: CVODES failed ({r.message})"
+    return (f"| {label} | {status} | {r.t[-1]:.3f} | {r.error[-1]:.3g} | {r.error.max():.3g} | - | "
+            f"{np.abs(r.states[:, 5:8].sum(axis=1)).min():.3g} |")
+
+
+def _sim_row(label: str, options: SimulationOptions) -> str:
+    r = simulate(options)
+    status = "yes" if r.completed else f"no: {r.failure}"
+    return (f"| {label} | {status} | {r.t[-1]:.3f} | {r.error[-1]:.3g} | {r.error.max():.3g} | "
+            f"{np.abs(r.u).max():.3g} | {np.abs(r.states[:, 5:8].sum(axis=1)).min():.3g} |")
+
+
+def conditions_study(progress: Callable[[str], None] = lambda _: None) -> str:
+    """Markdown: the original law on the narrow ellipse under each precision, integrator,
+    sample time; narrower ellipses; and the robust law's eps."""
+    header = ("| run | completed | t_end [s] | final error [m] | max error [m] | max abs u [N m] "
+              "| min abs eta123 [m/s] |\n|---|---|---|---|---|---|---|")
+    narrow = SimulationOptions("narrow_ellipse", "original")
+    lines = ["### Original law, narrow ellipse (Fig. 4), by precision, integrator and sample time",
+             "", header]
+    for precision in ("f64", "f32"):
+        for step in (1e-3, 1e-2, 5e-2):
+            lines.append(_sim_row(f"RK4 h = {step * 1e3:g} ms, controller {precision}",
+                                  _replace(narrow, precision=precision, step=step)))
+        for ts in (1e-3, 1e-2, 2e-2):
+            lines.append(_sim_row(f"ZOH Ts = {ts * 1e3:g} ms (RK4 1 ms plant), controller "
+                                  f"{precision}", _replace(narrow, precision=precision,
+                                                           sample_time=ts)))
+    progress("conditions: fixed-step runs done")
+    for reltol in (1e-10, 1e-3, 1e-2, 3e-2):
+        lines.append(_cvodes_row(f"CVODES reltol {reltol:g}", narrow, reltol))
+    progress("conditions: CVODES runs done")
+    lines += ["", "### Narrower ellipses (x = cos(w t) / N), both laws, RK4 1 ms, f64", "", header]
+    for divisor in (60, 90, 120, 240, 1000):
+        for law in ("original", "robust"):
+            options = SimulationOptions(narrower_ellipse(divisor), law,
+                                        initial_state=COMMON_INITIAL_STATE)
+            lines.append(_sim_row(f"N = {divisor:g}, {law}", options))
+    lines += ["", "### Robust law on the narrow ellipse, by eps (eps1 = eps2), RK4 1 ms, f64", "",
+              header]
+    for eps in (1e-4, 1e-3, 1e-2, 1e-1):
+        lines.append(_sim_row(f"eps = {eps:g}", SimulationOptions(
+            "narrow_ellipse", "robust", eps=Damping(eps, eps))))
+    progress("conditions: study done")
+    return "\n".join(lines) + "\n"
+
+
+def _replace(options: SimulationOptions, **changes) -> SimulationOptions:
+    import dataclasses
+
+    return dataclasses.replace(options, **changes)
+
+
+def write_figures(out: str | Path, progress: Callable[[str], None] = lambda _: None) -> list[Path]:
+    """Figures, ``results.md`` (scenario table) and ``conditions.md`` (study) into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = paper_figures(out, progress)
+    written = [out / f"{s.stem}.png" for s in PAPER_SCENARIOS]
+    table = ("# Paper scenarios (mkrobot figures)\n\nBackend c, RK4 1 ms, 25 s, paper parameters "
+             "and gains; eps = 0.01 for the robust law.\n\n" + metrics_table(rows))
+    write_atomic(out / "results.md", table)
+    write_atomic(out / "conditions.md", "# When does the original law fail? (mkrobot figures)\n\n"
+                 + conditions_study(progress))
+    return written + [out / "results.md", out / "conditions.md"]
+
+
+__all__ = ["PAPER_SCENARIOS", "write_figures", "conditions_study", "narrower_ellipse"]
