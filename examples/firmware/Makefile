@@ -1,0 +1,85 @@
+# Firmware example for a Cortex-M4F (QEMU mps2-an386), and the same main.c on the host.
+#   make qemu     build, run under QEMU (with a timeout), print the result and the
+#                 instructions per mk_control_f32 call
+#   make host     build and run main.c natively
+#   make report   footprint (.text/.data/.bss at -O2 and -Os), stack per API function,
+#                 instructions per control call
+GENERATED ?= ../../generated
+include $(GENERATED)/mk_controller.mk
+
+BUILD   ?= build
+CC      := arm-none-eabi-gcc
+SIZE    := arm-none-eabi-size
+NM      := arm-none-eabi-nm
+QEMU    := qemu-system-arm
+TIMEOUT ?= 120
+CPU     := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
+WARN    := -Wall -Wextra -Werror -Wfloat-conversion -Wdouble-promotion
+EXTRA_CFLAGS ?=
+CFLAGS  := $(CPU) -O2 $(WARN) $(MK_CONTROLLER_CFLAGS) $(EXTRA_CFLAGS)
+LDFLAGS := $(CPU) -T mps2_an386.ld --specs=nano.specs --specs=rdimon.specs -Wl,--gc-sections
+QEMU_RUN := $(QEMU) -M mps2-an386 -nographic -monitor none -serial none \
+            -semihosting-config enable=on,target=native
+
+.PHONY: all qemu host report clean
+.DELETE_ON_ERROR:
+all: $(BUILD)/firmware.elf $(BUILD)/count.elf
+
+$(BUILD):
+	mkdir -p $(BUILD)
+
+$(BUILD)/controller.o: $(MK_CONTROLLER_SRCS_F32) $(GENERATED)/mk_controller.h | $(BUILD)
+	$(CC) $(CFLAGS) -fstack-usage -c $< -o $@
+
+$(BUILD)/firmware.o: main.c $(GENERATED)/mk_controller.h | $(BUILD)
+	$(CC) $(CFLAGS) -c $< -o $@
+
+$(BUILD)/count.o: main.c $(GENERATED)/mk_controller.h | $(BUILD)
+	$(CC) $(CFLAGS) -DMK_COUNT_STEPS=20 -c $< -o $@
+
+$(BUILD)/startup.o: startup.c | $(BUILD)
+	$(CC) $(CPU) -O2 -Wall -Wextra -Werror -c $< -o $@
+
+$(BUILD)/%.elf: $(BUILD)/%.o $(BUILD)/controller.o $(BUILD)/startup.o mps2_an386.ld
+	$(CC) $(LDFLAGS) $(BUILD)/$*.o $(BUILD)/controller.o $(BUILD)/startup.o -o $@ -lm
+
+# Instructions per mk_control_f32 call: QEMU logs every executed instruction (-singlestep);
+# count those between entering mk_marker_begin and entering mk_marker_end, per call.
+$(BUILD)/instructions.txt: $(BUILD)/count.elf
+	timeout $(TIMEOUT) $(QEMU_RUN) -singlestep -d exec,nochain -D $(BUILD)/exec.log \
+	  -kernel $< > /dev/null
+	begin=$$($(NM) $< | awk '$$3 == "mk_marker_begin" {print $$1}'); \
+	end=$$($(NM) $< | awk '$$3 == "mk_marker_end" {print $$1}'); \
+	awk -v b="$$begin" -v e="$$end" ' \
+	  /^Trace/ { split($$0, f, "/"); pc = f[2]; \
+	    if (pc ~ b "$$") { on = 1; n = 0; next } \
+	    if (pc ~ e "$$" && on) { on = 0; calls++; total += n; if (n > worst) worst = n; next } \
+	    if (on) n++ } \
+	  END { if (!calls) exit 1; \
+	    printf "instructions_per_control_step=%d (mean %.1f over %d calls, markers excluded)\n", \
+	      worst, total / calls, calls }' $(BUILD)/exec.log > $@
+	rm -f $(BUILD)/exec.log
+
+qemu: $(BUILD)/firmware.elf $(BUILD)/instructions.txt
+	timeout $(TIMEOUT) $(QEMU_RUN) -kernel $(BUILD)/firmware.elf
+	cat $(BUILD)/instructions.txt
+
+$(BUILD)/host_main: main.c $(MK_CONTROLLER_SRCS_F32) $(GENERATED)/mk_controller.h | $(BUILD)
+	gcc -std=c99 -O2 -Wall -Wextra -Werror $(MK_CONTROLLER_CFLAGS) main.c \
+	  $(MK_CONTROLLER_SRCS_F32) -o $@ -lm
+
+host: $(BUILD)/host_main
+	$(BUILD)/host_main
+
+report: $(BUILD)/controller.o $(BUILD)/instructions.txt
+	@for opt in -O2 -Os; do \
+	  $(CC) $(CPU) $$opt $(WARN) $(MK_CONTROLLER_CFLAGS) -c $(MK_CONTROLLER_SRCS_F32) \
+	    -o $(BUILD)/controller$$opt.o; \
+	  echo "controller objects at $$opt (bytes):"; $(SIZE) $(BUILD)/controller$$opt.o; \
+	done
+	@echo "worst stack per function at -O2 (bytes), from -fstack-usage:"
+	@cat $(BUILD)/controller.su
+	@cat $(BUILD)/instructions.txt
+
+clean:
+	rm -rf $(BUILD)

@@ -1,0 +1,155 @@
+/* Processor-in-the-loop demo: the robust law on the paper's narrow ellipse, 25 s at 1 kHz,
+ * through the f32 API only, against the plant integrated in float with mk_dynamics_f32.
+ *
+ * Per sample k (t = k Ts): reference from the trajectory's formulas, u = control(s, q),
+ * the plant advanced by one RK4 step of Ts with u held, q advanced by Euler with qdot.
+ * Prints one line: final_error=<m> max_error=<m> steps=<n>. Exit status 0, or 2 when a
+ * control step or the plant reports an error. Builds for the Cortex-M4F and for the host.
+ *
+ * With -DMK_COUNT_STEPS=N it runs N steps only, each control call between the markers
+ * mk_marker_begin and mk_marker_end, for counting instructions under QEMU.
+ */
+#include <stdio.h>
+
+#include "mk_controller.h"
+
+#ifndef MK_COUNT_STEPS
+#define STEPS 25000
+#else
+#define STEPS MK_COUNT_STEPS
+#endif
+#define SAMPLE_TIME 0.001f
+#define OMEGA 0.2617993877991494f /* pi / 12 [rad/s] */
+
+void mk_marker_begin(void);
+void mk_marker_end(void);
+__attribute__((noinline)) void mk_marker_begin(void) { __asm__ volatile("" ::: "memory"); }
+__attribute__((noinline)) void mk_marker_end(void) { __asm__ volatile("" ::: "memory"); }
+
+float sinf(float);
+float cosf(float);
+float sqrtf(float);
+
+/* Narrow ellipse (cos(w t) / 60, sin(w t)) and its first three derivatives. */
+static void reference(float t, float ref[8])
+{
+  const float w = OMEGA, w2 = OMEGA * OMEGA, w3 = OMEGA * OMEGA * OMEGA;
+  const float c = cosf(w * t), s = sinf(w * t);
+  ref[0] = c / 60.0f;
+  ref[1] = s;
+  ref[2] = -w * s / 60.0f;
+  ref[3] = w * c;
+  ref[4] = -w2 * c / 60.0f;
+  ref[5] = -w2 * s;
+  ref[6] = w3 * s / 60.0f;
+  ref[7] = -w3 * c;
+}
+
+static int plant_step(float s[8], const float u[2], float h)
+{
+  float k[4][8], tmp[8];
+  static const float stage[3] = {0.5f, 0.5f, 1.0f};
+  int i, j;
+  if (mk_dynamics_f32(s, u, k[0]) != MK_OK) {
+    return 1;
+  }
+  for (j = 0; j < 3; ++j) {
+    for (i = 0; i < 8; ++i) {
+      tmp[i] = s[i] + stage[j] * h * k[j][i];
+    }
+    if (mk_dynamics_f32(tmp, u, k[j + 1]) != MK_OK) {
+      return 1;
+    }
+  }
+  for (i = 0; i < 8; ++i) {
+    s[i] += h / 6.0f * (k[0][i] + 2.0f * k[1][i] + 2.0f * k[2][i] + k[3][i]);
+  }
+  return 0;
+}
+
+static float tracking_error(const float s[8], const float ref[8])
+{
+  const float dx = s[0] - ref[0], dy = s[1] - ref[1];
+  return sqrtf(dx * dx + dy * dy);
+}
+
+/* "1.234567e-03" from a float, in float arithmetic only (printf would promote to double). */
+static void format_sci(float x, char *out)
+{
+  int exponent = 0, i;
+  long digits;
+  if (x < 0.0f) {
+    *out++ = '-';
+    x = -x;
+  }
+  if (x > 0.0f) {
+    while (x >= 10.0f) {
+      x /= 10.0f;
+      exponent++;
+    }
+    while (x < 1.0f) {
+      x *= 10.0f;
+      exponent--;
+    }
+  }
+  digits = (long)(x * 1000000.0f + 0.5f);
+  if (digits >= 10000000L) {
+    digits /= 10;
+    exponent++;
+  }
+  out[0] = (char)('0' + digits / 1000000L);
+  out[1] = '.';
+  for (i = 5; i >= 0; --i) {
+    out[2 + i] = (char)('0' + digits % 10);
+    digits /= 10;
+  }
+  out[8] = 'e';
+  out[9] = exponent < 0 ? '-' : '+';
+  if (exponent < 0) {
+    exponent = -exponent;
+  }
+  out[10] = (char)('0' + exponent / 10);
+  out[11] = (char)('0' + exponent % 10);
+  out[12] = '\0';
+}
+
+int main(void)
+{
+  float s[8] = {0.0f, 0.0f, -1.0f, 1.0f, 0.0f, 0.05f, 0.05f, 0.0f};
+  const float gains[6] = {7.0f, 20.0f, 20.0f, 7.0f, 20.0f, 20.0f};
+  const float eps[2] = {0.01f, 0.01f};
+  float q = 0.0f, ref[8], u[2], qdot, error, max_error = 0.0f;
+  char final_text[16], max_text[16];
+  int k, code;
+#ifdef MK_FORCE_FAULT
+  __builtin_trap(); /* undefined instruction: exercises the fault handler */
+#endif
+  for (k = 0; k < STEPS; ++k) {
+    reference((float)k * SAMPLE_TIME, ref);
+    error = tracking_error(s, ref);
+    if (error > max_error) {
+      max_error = error;
+    }
+    mk_marker_begin();
+    code = mk_control_f32(s, q, ref, gains, eps, u, &qdot);
+    mk_marker_end();
+    if (code != MK_OK) {
+      printf("control step %d failed with code %d\n", k, code);
+      return 2;
+    }
+    if (plant_step(s, u, SAMPLE_TIME) != 0) {
+      printf("plant step %d failed\n", k);
+      return 2;
+    }
+    q += SAMPLE_TIME * qdot;
+  }
+  reference((float)STEPS * SAMPLE_TIME, ref);
+  error = tracking_error(s, ref);
+  if (error > max_error) {
+    max_error = error;
+  }
+  format_sci(error, final_text);
+  format_sci(max_error, max_text);
+  printf("final_error=%s max_error=%s steps=%d\n", final_text, max_text, STEPS);
+  return 0;
+}
