@@ -74,3 +74,12 @@ def compile_object(source: Path, output: Path, flags: list[str], compiler: str =
     """Compile one source to an object file."""
     run_compiler([compiler, *flags, "-c", str(source), "-o", str(output)])
     return Path(output)
+
+
+def build_executable(sources: list[Path], output: Path, options: BuildOptions = BuildOptions()) -> Path:
+    """Compile and link ``sources`` into the executable ``output``."""
+    output = Path(output)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    run_compiler([options.compiler, *options.flags, *[f"-I{d}" for d in options.include_dirs],
+                  *[str(s) for s in sources], "-o", str(output), *options.libraries])
+    return output

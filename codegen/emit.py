@@ -210,13 +210,19 @@ def emit_function(fn: ca.Function, name: str, options: EmitOptions) -> str:
             + "\n".join(decl + body) + "\n}\n")
 
 
-def count_operations(fn: ca.Function) -> dict[str, int]:
-    """Operations of ``fn`` as emitted, by kind: add (incl. sub, neg), mul (incl. square), div (incl.
-    reciprocal), sqrt, sin/cos, other; inputs, outputs, constants and copies are free."""
+def count_operations(fn: ca.Function, as_emitted: bool = True) -> dict[str, int]:
+    """Operations of ``fn`` by kind: add (incl. sub, neg), mul (incl. square), div (incl.
+    reciprocal), sqrt, sin/cos, other; inputs, outputs, constants and copies are free.
+
+    ``as_emitted`` counts the program this module writes (constant divisions folded,
+    reciprocals shared, dead code dropped); otherwise CasADi's own algorithm.
+    """
     counts = Counter({"add": 0, "mul": 0, "div": 0, "sqrt": 0, "sin/cos": 0, "other": 0})
-    for ins in _program(fn):
-        if ins.op not in _FREE:
-            counts[_KIND.get(ins.op, "other")] += 1
+    ops = ([ins.op for ins in _program(fn)] if as_emitted
+           else [fn.instruction_id(k) for k in range(fn.n_instructions())])
+    for op in ops:
+        if op not in _FREE:
+            counts[_KIND.get(op, "other")] += 1
     return dict(counts)
 
 
@@ -231,3 +237,35 @@ class Kernel:
 def emit_kernels(kernels: list[Kernel], options: EmitOptions) -> str:
     """The C definitions of ``kernels`` in order, separated by blank lines."""
     return "\n".join(emit_function(k.function, k.name, options) for k in kernels)
+
+
+#: Operations after which a NaN or +-inf operand always gives a NaN or +-inf result, for
+#: every value of the other operand (position 0 only for DIV: x / inf = 0).
+_PRESERVING = {ca.OP_ADD: (0, 1), ca.OP_SUB: (0, 1), ca.OP_MUL: (0, 1), ca.OP_DIV: (0,),
+               ca.OP_NEG: (0,), ca.OP_SQ: (0,), ca.OP_TWICE: (0,), ca.OP_ASSIGN: (0,),
+               ca.OP_SQRT: (0,), ca.OP_SIN: (0,), ca.OP_COS: (0,), ca.OP_TAN: (0,)}
+
+
+def non_finite_propagation(fn: ca.Function) -> list[list[bool]]:
+    """For each input nonzero of ``fn``: does a NaN or +-inf there always make some output
+    non-finite, whatever the other inputs are?
+
+    Proven along paths of operations in ``_PRESERVING`` in the emitted program; False means
+    "not proven" (the caller should check that input explicitly).
+    """
+    offsets = np.cumsum([0] + [fn.nnz_in(i) for i in range(fn.n_in())])
+    taint: dict[int, int] = {}
+    reached = 0
+    for ins in _program(fn):
+        if ins.op == ca.OP_INPUT:
+            taint[ins.outs[0]] = 1 << int(offsets[ins.ins[0]] + ins.ins[1])
+        elif ins.op == ca.OP_OUTPUT:
+            reached |= taint.get(ins.ins[0], 0)
+        else:
+            mask = 0
+            for position in _PRESERVING.get(ins.op, ()):
+                if position < len(ins.ins):
+                    mask |= taint.get(ins.ins[position], 0)
+            taint[ins.outs[0]] = mask
+    return [[bool(reached >> int(offsets[i] + k) & 1) for k in range(fn.nnz_in(i))]
+            for i in range(fn.n_in())]

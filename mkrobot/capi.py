@@ -5,7 +5,7 @@ the documentation around them, for each precision.
 """
 from __future__ import annotations
 
-from codegen.emit import emit_kernels, format_literal
+from codegen.emit import emit_kernels, format_literal, non_finite_propagation
 from codegen.options import EmitOptions
 from mkrobot.exports import exported_kernels
 from mkrobot.model import MKModel
@@ -93,15 +93,15 @@ int mk_dynamics_f32(const float s[8], const float u[2], float sdot[8]);
 
 
 _WRAPPERS = """
-static int mk_finite_{S}(const {T} *x, int n)
+/* 0 for finite x[0..n-1], NaN otherwise (x - x is NaN exactly for NaN and +-inf). */
+static {T} mk_nonfinite_{S}(const {T} *x, int n)
 {{
+  {T} acc = {ZERO};
   int i;
   for (i = 0; i < n; ++i) {{
-    if (!(x[i] - x[i] == {ZERO})) {{
-      return 0;
-    }}
+    acc += x[i] - x[i];
   }}
-  return 1;
+  return acc;
 }}
 
 static void mk_zero_{S}({T} *x, int n)
@@ -114,6 +114,13 @@ static void mk_zero_{S}({T} *x, int n)
   }}
 }}
 
+/* Inputs are checked up front only where a NaN or inf need not reach an output (codegen's
+ * non_finite_propagation proves the rest do); a non-finite output is then classified here. */
+static int mk_classify_{S}({T} inputs_nonfinite)
+{{
+  return inputs_nonfinite == {ZERO} ? MK_ERR_NONFINITE_OUTPUT : MK_ERR_NONFINITE_INPUT;
+}}
+
 int mk_decoupling_{S}(const {T} s[8], {T} q, {T} g[2], {T} D[4])
 {{
   {T} gv[2], dv[4];
@@ -123,12 +130,9 @@ int mk_decoupling_{S}(const {T} s[8], {T} q, {T} g[2], {T} D[4])
   if (!s || !g || !D) {{
     return MK_ERR_NULL;
   }}
-  if (!mk_finite_{S}(s, 8) || !mk_finite_{S}(&q, 1)) {{
-    return MK_ERR_NONFINITE_INPUT;
-  }}
-  mk_kernel_decoupling_{S}(s, &q, gv, dv);
-  if (!mk_finite_{S}(gv, 2) || !mk_finite_{S}(dv, 4)) {{
-    return MK_ERR_NONFINITE_OUTPUT;
+{PRE_DECOUPLING}  mk_kernel_decoupling_{S}(s, &q, gv, dv);
+  if (!(mk_nonfinite_{S}(gv, 2) + mk_nonfinite_{S}(dv, 4) == {ZERO})) {{
+    return mk_classify_{S}(mk_nonfinite_{S}(s, 8) + (q - q));
   }}
   for (i = 0; i < 2; ++i) {{
     g[i] = gv[i];
@@ -143,34 +147,38 @@ int mk_control_{S}(const {T} s[8], {T} q, const {T} ref[8], const {T} gains[6],
                    const {T} eps[2], {T} u[2], {T} *qdot)
 {{
   {T} uv[2], qd, eta123;
-  mk_zero_{S}(u, 2);
-  mk_zero_{S}(qdot, 1);
+  int code;
   if (!s || !ref || !gains || !eps || !u || !qdot) {{
-    return MK_ERR_NULL;
+    code = MK_ERR_NULL;
+    goto fail;
   }}
-  if (!mk_finite_{S}(s, 8) || !mk_finite_{S}(&q, 1) || !mk_finite_{S}(ref, 8)
-      || !mk_finite_{S}(gains, 6) || !mk_finite_{S}(eps, 2)) {{
-    return MK_ERR_NONFINITE_INPUT;
-  }}
-  if (eps[0] < {ZERO} || eps[1] < {ZERO} || ((eps[0] == {ZERO}) != (eps[1] == {ZERO}))) {{
-    return MK_ERR_INVALID_EPS;
+{PRE_CONTROL_GOTO}  if (eps[0] < {ZERO} || eps[1] < {ZERO} || ((eps[0] == {ZERO}) != (eps[1] == {ZERO}))) {{
+    code = mk_nonfinite_{S}(eps, 2) == {ZERO} ? MK_ERR_INVALID_EPS : MK_ERR_NONFINITE_INPUT;
+    goto fail;
   }}
   if (eps[0] == {ZERO}) {{
     eta123 = s[5] + s[6] + s[7];
     if (eta123 <= MK_SINGULAR_TOL_{U} && eta123 >= -MK_SINGULAR_TOL_{U}) {{
-      return MK_ERR_SINGULAR;
+      code = mk_nonfinite_{S}(s, 8) == {ZERO} ? MK_ERR_SINGULAR : MK_ERR_NONFINITE_INPUT;
+      goto fail;
     }}
     mk_kernel_control_original_{S}(s, &q, ref, gains, uv, &qd);
   }} else {{
     mk_kernel_control_robust_{S}(s, &q, ref, gains, eps, uv, &qd);
   }}
-  if (!mk_finite_{S}(uv, 2) || !mk_finite_{S}(&qd, 1)) {{
-    return MK_ERR_NONFINITE_OUTPUT;
+  if (!(uv[0] - uv[0] + (uv[1] - uv[1]) + (qd - qd) == {ZERO})) {{
+    code = mk_classify_{S}(mk_nonfinite_{S}(s, 8) + (q - q) + mk_nonfinite_{S}(ref, 8)
+                           + mk_nonfinite_{S}(gains, 6) + mk_nonfinite_{S}(eps, 2));
+    goto fail;
   }}
   u[0] = uv[0];
   u[1] = uv[1];
   *qdot = qd;
   return MK_OK;
+fail:
+  mk_zero_{S}(u, 2);
+  mk_zero_{S}(qdot, 1);
+  return code;
 }}
 
 int mk_dynamics_{S}(const {T} s[8], const {T} u[2], {T} sdot[8])
@@ -181,12 +189,9 @@ int mk_dynamics_{S}(const {T} s[8], const {T} u[2], {T} sdot[8])
   if (!s || !u || !sdot) {{
     return MK_ERR_NULL;
   }}
-  if (!mk_finite_{S}(s, 8) || !mk_finite_{S}(u, 2)) {{
-    return MK_ERR_NONFINITE_INPUT;
-  }}
-  mk_kernel_dynamics_{S}(s, u, rate);
-  if (!mk_finite_{S}(rate, 8)) {{
-    return MK_ERR_NONFINITE_OUTPUT;
+{PRE_DYNAMICS}  mk_kernel_dynamics_{S}(s, u, rate);
+  if (!(mk_nonfinite_{S}(rate, 8) == {ZERO})) {{
+    return mk_classify_{S}(mk_nonfinite_{S}(s, 8) + mk_nonfinite_{S}(u, 2));
   }}
   for (i = 0; i < 8; ++i) {{
     sdot[i] = rate[i];
@@ -195,6 +200,32 @@ int mk_dynamics_{S}(const {T} s[8], const {T} u[2], {T} sdot[8])
 }}
 """
 
+#: C names of each kernel's inputs in its wrapper; scalars by value.
+_WRAPPER_ARGS = {
+    "decoupling": ("s", "q"),
+    "control_original": ("s", "q", "ref", "gains"),
+    "control_robust": ("s", "q", "ref", "gains", "eps"),
+    "dynamics": ("s", "u"),
+}
+_SCALARS = {"q"}
+
+
+def _precheck(kernels: list, real, on_fail: str = "return MK_ERR_NONFINITE_INPUT;") -> str:
+    """An up-front finite check of the inputs that the kernels do not provably propagate."""
+    terms = []
+    for kernel in kernels:
+        for arg, flags in zip(_WRAPPER_ARGS[kernel.name], non_finite_propagation(kernel.function)):
+            for index, propagates in enumerate(flags):
+                ref = arg if arg in _SCALARS else f"{arg}[{index}]"
+                if not propagates and f"({ref} - {ref})" not in terms:
+                    terms.append(f"({ref} - {ref})")
+    if not terms:
+        return ""
+    zero = format_literal(0.0, real)
+    lines = [f"  if (!({' + '.join(terms)} == {zero})) {{",
+             f"    {on_fail}", "  }"]
+    return "\n".join(lines) + "\n"
+
 
 def source(model: MKModel, precision: str, kernels=None) -> str:
     """The text of ``mk_controller_<precision>.c``: static kernels and the API wrappers."""
@@ -202,12 +233,19 @@ def source(model: MKModel, precision: str, kernels=None) -> str:
     kernels = exported_kernels(model) if kernels is None else kernels
     suffixed = [type(k)(f"{k.name}_{precision}", k.function) for k in kernels]
     real = options.real
+    by_name = {k.name: k for k in kernels}
+    pre = {
+        "PRE_DECOUPLING": _precheck([by_name["decoupling"]], real),
+        "PRE_CONTROL_GOTO": _precheck([by_name["control_original"], by_name["control_robust"]],
+                                      real, on_fail="code = MK_ERR_NONFINITE_INPUT;\n    goto fail;"),
+        "PRE_DYNAMICS": _precheck([by_name["dynamics"]], real),
+    }
     what = "float (single-precision FPU; no double arithmetic)" if precision == "f32" else "double"
     return (_banner(model) + f"/* Precision: {what}. */\n\n"
             f'#include <math.h>\n\n#include "{HEADER}"\n\n'
             + emit_kernels(suffixed, options)
             + _WRAPPERS.format(S=precision, U=precision.upper(), T=real.c_type,
-                               ZERO=format_literal(0.0, real)))
+                               ZERO=format_literal(0.0, real), **pre))
 
 
 MAKE_FRAGMENT = """# Generated by mkrobot: DO NOT EDIT. Use from a Makefile with one line:

@@ -139,6 +139,17 @@ def cmd_figures(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    from mkrobot.bench import format_table, run_bench
+    from mkrobot.files import write_json
+
+    result = run_bench(_progress)
+    print(format_table(result))
+    if args.json:
+        write_json(args.json, result)
+    return 0
+
+
 def cmd_all(args) -> int:
     """The main job: check the derivation, regenerate generated/, simulate, write figures."""
     args.json = None
@@ -193,6 +204,10 @@ def build_parser() -> argparse.ArgumentParser:
     figs = sub.add_parser("figures", help="the paper's Figs. 3-7, their numbers, the study")
     figs.add_argument("--out", metavar="DIR", default="figures", help="folder (default figures/)")
     figs.set_defaults(run=cmd_figures)
+
+    bench = sub.add_parser("bench", help="time and count the generated C against CasADi's own")
+    bench.add_argument("--json", metavar="F", help="write every measurement as JSON")
+    bench.set_defaults(run=cmd_bench)
 
     everything = sub.add_parser("all", help="the main job: check, generate, build, simulate, "
                                 "figures")

@@ -6,8 +6,9 @@
 * ``P M^-1 B input_map = [1, 0]`` and ``Q M^-1 B input_map = [0, 1]`` fix the columns
   ``M^-1 B input_map = [omega_q, omega_v2]``: ``omega_q = (e, e, -2c) / (2 (e - c))`` and
   ``omega_v2 = d/2 (-1, 1, 0)``.
-* ``y''``, ``g`` and ``D`` still come by differentiation (``jtimes``) of the model's own
-  kinematics along these fields; ``det D = eta123`` is used in the original law.
+* ``y'' = a (cos, sin) + eta123 theta' (-sin, cos)`` (DESIGN.md section 3) is differentiated
+  once more by hand through its kinematic structure; only ``pi = P M^-1 N`` is differentiated
+  through N and M (``jtimes``). ``det D = eta123`` is used in the original law.
 
 Three reciprocals share one division. ``tests/test_emission.py`` compares the result with the
 plain derivation of ``decoupling``.
@@ -37,10 +38,14 @@ class _Blocks:
 
     def solve(self, n):
         """``M^-1 n`` for a 3-vector ``n``."""
-        xa = 0.5 * (n[0] - n[1]) * self.inv_anti
-        mean = 0.5 * (n[0] + n[1])
-        xs = (self.e * mean - self.c * n[2]) * self.inv_sym_det
-        x3 = ((self.a + self.b) * n[2] - 2 * self.c * mean) * self.inv_sym_det
+        return self.solve_split(n[0] + n[1], n[0] - n[1], n[2])
+
+    def solve_split(self, total, difference, third):
+        """``M^-1 n`` from ``n1 + n2``, ``n1 - n2`` and ``n3``."""
+        xa = 0.5 * difference * self.inv_anti
+        mean = 0.5 * total
+        xs = (self.e * mean - self.c * third) * self.inv_sym_det
+        x3 = ((self.a + self.b) * third - 2 * self.c * mean) * self.inv_sym_det
         return ca.vertcat(xs + xa, xs - xa, x3)
 
 
@@ -74,11 +79,49 @@ def _blocks(model: MKModel, alpha) -> _Blocks:
     return _Blocks(a, b, c, e, sym_det, sym_det * e_minus_c * r, anti * e_minus_c * r, anti * sym_det * r)
 
 
+def _paper_coriolis_split(model: MKModel, alpha, eta):
+    """``(N1 + N2, N1 - N2, N3)`` of the paper's N, collected by hand (DESIGN.md section 2)."""
+    p = model.params
+    e1, e2, e3 = eta[0], eta[1], eta[2]
+    w = e2 - e1
+    sa, cs = ca.sin(alpha), ca.cos(alpha)
+    a0, b0 = p.mc * p.l, 2 * p.mc * p.l**2 / p.R
+    c0, g0 = p.mc * p.d**2 * p.l / p.R**2, p.mc * p.gravity * p.l * p.d**2 / p.R
+    k1, k2 = 4 * p.d**2 * p.k1 / p.R**2, 4 * p.d**2 * p.k2 / p.R**2
+    e3_sq = e3 * e3
+    total = -2 * sa * (a0 * w * w + c0 * e3_sq) + k1 * e1 + k2 * e2
+    difference = -2 * sa * w * (a0 * (e1 + e2 + e3) + b0 * cs * e3) + k1 * e1 - k2 * e2
+    third = sa * (g0 - c0 * e3_sq - a0 * w * w * (1 + p.l / p.R * cs))
+    return total, difference, third
+
+
+def coriolis_split(model: MKModel, alpha, eta):
+    """``(N1 + N2, N1 - N2, N3)``: the collected paper form when it equals ``model.coriolis``
+    at sample points (to 1e-12 relative), else the model's own N combined."""
+    a, e = ca.SX.sym("a"), ca.SX.sym("e", 3)
+    n = model.coriolis(a, e)
+    split = ca.Function("split", [a, e], [ca.vertcat(*_paper_coriolis_split(model, a, e)),
+                                          ca.vertcat(n[0] + n[1], n[0] - n[1], n[2])])
+    rng = np.random.default_rng(0)
+    same = True
+    for _ in range(20):
+        mine, theirs = (np.array(x).ravel() for x in split(rng.uniform(-4, 4),
+                                                            rng.uniform(-3, 3, 3)))
+        same &= bool(np.all(np.abs(mine - theirs) <= 1e-12 * (1 + np.abs(theirs))))
+    if same:
+        return _paper_coriolis_split(model, alpha, eta)
+    n = model.coriolis(alpha, eta)
+    return n[0] + n[1], n[0] - n[1], n[2]
+
+
 def dynamics(model: MKModel, s, u):
     """``sdot = f(s, u)``, as ``MKModel.dynamics`` with the structured solve."""
+    beta = require_structure(model)
     blocks = _blocks(model, s[4])
-    rhs = ca.mtimes(model.input_matrix(), u) - model.coriolis(s[4], s[5:8])
-    return ca.vertcat(model.kinematics(s), blocks.solve(rhs))
+    total, difference, third = coriolis_split(model, s[4], s[5:8])
+    rate = blocks.solve_split(beta * (u[0] + u[1]) - total, beta * (u[0] - u[1]) - difference,
+                              -third)
+    return ca.vertcat(model.kinematics(s), rate)
 
 
 @dataclass(frozen=True)
@@ -101,25 +144,51 @@ class StructuredTerms:
 
 
 def structured_terms(model: MKModel, s, q) -> StructuredTerms:
-    """The decoupling terms of ``model`` at symbols ``s`` (8) and ``q``."""
+    """The decoupling terms of ``model`` at symbols ``s`` (8) and ``q``.
+
+    With ``pi = P M^-1 N``, ``a = q - pi`` (= eta123' at v = 0) and ``theta'``, ``theta''`` from
+    the model's kinematics: ``y'' = a (c, s) + eta123 theta' (-s, c)`` and, differentiating once
+    more, ``g = (-pi' - eta123 theta'^2) (c, s) + (2 a theta' + eta123 theta'') (-s, c)``,
+    ``D = [(c, s), eta123 (-s, c) - h (c, s)]``, with ``pi' = P M^-1 (N' - M' M^-1 N)`` and
+    ``h = P M^-1 dN/deta omega_v2``: CasADi differentiates only N and M.
+    """
     beta = require_structure(model)
     d = model.params.d
     alpha, eta = s[4], s[5:8]
     blocks = _blocks(model, alpha)
+    split = ca.vertcat(*coriolis_split(model, alpha, eta))     # (N1 + N2, N1 - N2, N3)
+    inertia_inv_n = blocks.solve_split(split[0], split[1], split[2])
+    # P M^-1 n = t (n1 + n2) + r n3, with M (t, t, r)^T = (1, 1, 1)^T by symmetry
+    p_split = ca.vertcat(blocks.e - blocks.c, 0,
+                         blocks.a + blocks.b - 2 * blocks.c) * blocks.inv_sym_det
+    pi = ca.dot(p_split, split)
     omega_q = ca.vertcat(0.5 * blocks.e, 0.5 * blocks.e, -blocks.c) * blocks.inv_e_minus_c
+    eta_rate = q * omega_q - inertia_inv_n                      # at v = 0
+    state_rate = ca.vertcat(model.kinematics(s), eta_rate)
     omega_v2 = ca.DM([-0.5 * d, 0.5 * d, 0.0])
-    eta_rate = q * omega_q - blocks.solve(model.coriolis(alpha, eta))
-    state_rate = ca.vertcat(model.kinematics(s), eta_rate)          # at v = 0
-    velocity_field = ca.vertcat(ca.DM.zeros(5), omega_v2)          # d sdot / d v2
+    # d/dt (P M^-1 N) = P M^-1 (N' - M' M^-1 N): only N and M are differentiated
+    inertia = model.inertia(alpha)
+    inertia_rate = ca.jacobian(ca.vec(inertia), alpha).reshape((3, 3)) * state_rate[4]
+    m_rate_x = ca.mtimes(inertia_rate, inertia_inv_n)
+    m_rate_split = ca.vertcat(m_rate_x[0] + m_rate_x[1], 0, m_rate_x[2])
+    pi_rate = ca.dot(p_split, ca.jtimes(split, s, state_rate) - m_rate_split)
+    h = ca.dot(p_split, ca.jtimes(split, eta, omega_v2))
 
+    theta = model.heading(s)
+    cos_t, sin_t = ca.cos(theta), ca.sin(theta)
+    eta123 = ca.sum1(eta)
+    theta_rate = ca.jtimes(theta, s, state_rate)
+    theta_accel = ca.jtimes(theta_rate, s, state_rate)
+    along = q - pi                                              # eta123' at v = 0
+
+    along_axis, across_axis = ca.vertcat(cos_t, sin_t), ca.vertcat(-sin_t, cos_t)
     output_velocity = model.kinematics(s)[0:2]
-    output_acceleration = ca.jtimes(output_velocity, s, state_rate)
-    drift = ca.jtimes(output_acceleration, s, state_rate)
-    column_q = ca.jacobian(output_acceleration, q)
-    column_v2 = ca.jtimes(output_acceleration, s, velocity_field)
+    output_acceleration = along * along_axis + eta123 * theta_rate * across_axis
+    drift = ((-pi_rate - eta123 * theta_rate**2) * along_axis
+             + (2 * along * theta_rate + eta123 * theta_accel) * across_axis)
+    decoupling_matrix = ca.horzcat(along_axis, eta123 * across_axis - h * along_axis)
     # q = beta (u1 + u2)/2 * P M^-1 (e1 + e2) and v2 = beta (u1 - u2)/2 * Q M^-1 (e1 - e2)
     torque_gain_q = (0.5 / beta) * blocks.sym_det * blocks.inv_e_minus_c
     torque_gain_v2 = 0.5 * d * (blocks.a - blocks.b) / beta
-    return StructuredTerms(output_velocity, output_acceleration, drift,
-                           ca.horzcat(column_q, column_v2), ca.sum1(eta),
-                           torque_gain_q, torque_gain_v2)
+    return StructuredTerms(output_velocity, output_acceleration, drift, decoupling_matrix,
+                           eta123, torque_gain_q, torque_gain_v2)

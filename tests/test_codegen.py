@@ -131,3 +131,24 @@ def test_build_error_carries_compiler_message(tmp_path):
         build_shared_library([src], tmp_path / "bad.so")
     assert not (tmp_path / "bad.so").exists()
     assert list(tmp_path.glob("*.so")) == []
+
+
+def test_non_finite_propagation_follows_preserving_paths():
+    from codegen.emit import non_finite_propagation
+    a = ca.SX.sym("a", 4)
+    fn = ca.Function("p", [a], [ca.vertcat(a[0] * a[1] / a[2], ca.exp(a[3]) + 1)])
+    flags = non_finite_propagation(fn)[0]
+    assert flags == [True, True, False, False]  # x / inf = 0 and exp(-inf) = 0 lose it
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2), st.sampled_from([np.nan, np.inf, -np.inf]),
+       st.lists(st.floats(-5, 5), min_size=3, max_size=3))
+def test_propagation_claim_holds_numerically(index, bad, values):
+    """Where the analysis says an input propagates, a NaN/inf there makes an output non-finite."""
+    from codegen.emit import non_finite_propagation
+    flags = non_finite_propagation(TOY)[0]
+    x_val = np.array(values)
+    x_val[index] = bad
+    if flags[index]:
+        assert not np.all(np.isfinite(np.array(TOY(x_val)).ravel()))

@@ -216,11 +216,22 @@ def test_non_finite_input_gives_code_1_and_zeros(precision, bad):
         assert code == 1 and not np.any(out["g"]) and not np.any(out["D"])
         code, out = c.dynamics(t, [0.1, 0.2])
         assert code == 1 and not np.any(out["sdot"])
-    for arg in ("q", "ref", "gains", "eps"):
-        args = dict(s=s, q=0.1, ref=np.zeros(8), gains=GAINS.copy(), eps=np.array([0.01, 0.01]))
-        args[arg] = bad if arg == "q" else np.r_[bad, args[arg][1:]]
-        code, out = c.control(**args)
-        assert code == 1 and not np.any(out["u"]) and out["qdot"] == 0, arg
+    for arg, size in (("q", 1), ("ref", 8), ("gains", 6), ("eps", 2)):
+        for i in range(size):
+            for eps in ([0.01, 0.01], [0.0, 0.0]):
+                args = dict(s=s, q=0.1, ref=np.zeros(8), gains=GAINS.copy(), eps=np.array(eps))
+                if arg == "q":
+                    args["q"] = bad
+                else:
+                    args[arg] = args[arg].astype(float)
+                    args[arg][i] = bad
+                code, out = c.control(**args)
+                assert code == 1 and not np.any(out["u"]) and out["qdot"] == 0, (arg, i, eps)
+    for i in range(2):
+        u = np.array([0.1, 0.2])
+        u[i] = bad
+        code, out = c.dynamics(s, u)
+        assert code == 1 and not np.any(out["sdot"])
 
 
 @pytest.mark.parametrize("precision", ["f64", "f32"])
@@ -247,3 +258,33 @@ def test_overflow_gives_code_4_and_zeros():
     s[5:8] = [1e30, -1e30, 1e30]
     code, out = c.dynamics(s, [0.1, 0.2])
     assert code == 4 and not np.any(out["sdot"])
+
+
+def test_structured_emission_follows_a_changed_model():
+    """A model whose N differs from the paper's: the collected form is not used, and the
+    emitted kernels still match that model's plain derivation."""
+    import casadi as ca
+
+    from mkrobot.exports import exported_kernels
+    from mkrobot.structured import coriolis_split
+
+    class ExtraDrag(MKModel):
+        def coriolis(self, alpha, eta):
+            return super().coriolis(alpha, eta) + ca.vertcat(0.3 * eta[2], 0, 0.1 * eta[0])
+
+    model = ExtraDrag()
+    a, e = ca.SX.sym("a"), ca.SX.sym("e", 3)
+    split = ca.Function("f", [a, e], [ca.vertcat(*coriolis_split(model, a, e))])
+    n = model.coriolis(a, e)
+    own = ca.Function("g", [a, e], [ca.vertcat(n[0] + n[1], n[0] - n[1], n[2])])
+    np.testing.assert_allclose(np.array(split(0.4, [0.1, 0.2, 0.3])),
+                               np.array(own(0.4, [0.1, 0.2, 0.3])), rtol=1e-14)
+    kernels = {k.name: k.function for k in exported_kernels(model)}
+    ref = reference_functions(model)
+    for s, q, r, gains, eps in sample(30, seed=8):
+        for got, want in zip(kernels["control_robust"](s, q, r, gains, eps),
+                             ref["control_robust"](s, q, r, gains, eps)):
+            np.testing.assert_allclose(np.array(got), np.array(want), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(np.array(kernels["dynamics"](s, [0.1, 0.2])),
+                                   np.array(ref["dynamics"](s, [0.1, 0.2])), rtol=1e-12,
+                                   atol=1e-12)
