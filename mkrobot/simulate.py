@@ -183,9 +183,9 @@ def _run_c(options: SimulationOptions, table: np.ndarray, generated) -> tuple:
     return rows, out["s"], out["q"], out["u"], int(out["fail"]), wall
 
 
-def closed_loop_function(model: MKModel, law: str) -> ca.Function:
+def closed_loop_function(model: MKModel, law: str, fns: dict | None = None) -> ca.Function:
     """``(s, q, ref, gains, eps) -> (sdot, qdot, u)`` from the plain derivation (reference)."""
-    fns = reference_functions(model)
+    fns = reference_functions(model) if fns is None else fns
     s, q = ca.SX.sym("s", 8), ca.SX.sym("q")
     ref, gains, eps = ca.SX.sym("ref", 8), ca.SX.sym("gains", 6), ca.SX.sym("eps", 2)
     if law == "original":
@@ -195,57 +195,69 @@ def closed_loop_function(model: MKModel, law: str) -> ca.Function:
     return ca.Function("closed_loop", [s, q, ref, gains, eps], [fns["dynamics"](s, u), qdot, u])
 
 
+class _CasadiLoop:
+    """The loop of ``csrc/mk_sim.c``, in Python with CasADi Functions (the reference backend)."""
+
+    def __init__(self, options: SimulationOptions, model: MKModel):
+        fns = reference_functions(model)
+        self.options = options
+        self.closed_loop = closed_loop_function(model, options.law, fns)
+        self.plant = fns["dynamics"]
+        self.gains = np.array(options.gains.as_tuple())
+        self.eps = np.array(options.damping)
+        self.tol = capi.SINGULAR_TOL["f64"]
+
+    def control(self, z, ref):
+        """``(dz with the controller, u, qdot, code)``; code as the C API's."""
+        if self.options.law == "original" and abs(z[5:8].sum()) <= self.tol:
+            return None, np.zeros(2), 0.0, 2
+        sdot, qdot, u = self.closed_loop(z[:8], z[8], ref, self.gains, self.eps)
+        dz = np.r_[np.array(sdot).ravel(), float(qdot)]
+        if not np.all(np.isfinite(dz)):
+            return None, np.zeros(2), 0.0, 4
+        return dz, np.array(u).ravel(), float(qdot), 0
+
+    def held(self, z, u):
+        """``dz`` with ``u`` held and q frozen."""
+        return np.r_[np.array(self.plant(z[:8], u)).ravel(), 0.0]
+
+    def rk4(self, z, refs, h, u_held=None):
+        """One RK4 step; ``(z_next, u at the start, code)``."""
+        stages, u0 = [], np.zeros(2)
+        offsets = (0.0, 0.5, 0.5, 1.0)
+        for i, (offset, ref) in enumerate(zip(offsets, refs)):
+            zi = z if i == 0 else z + offset * h * stages[-1]
+            if u_held is None:
+                dz, u, _, code = self.control(zi, ref)
+                if code:
+                    return None, u0, code
+                u0 = u if i == 0 else u0
+            else:
+                dz = self.held(zi, u_held)
+            stages.append(dz)
+        k1, k2, k3, k4 = stages
+        return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), u0, 0
+
+
 def _run_casadi(options: SimulationOptions, table: np.ndarray, model: MKModel) -> tuple:
-    loop = closed_loop_function(model, options.law)
-    gains, eps = np.array(options.gains.as_tuple()), np.array(options.damping)
-    tol = capi.SINGULAR_TOL["f64"]
+    loop = _CasadiLoop(options, model)
     n, h, substeps = options.grid()
     z = np.r_[options.start, options.q0]
     S, Q, U = np.zeros((n + 1, 8)), np.zeros(n + 1), np.zeros((n + 1, 2))
-
-    def rate(zv, ref, u_held=None):
-        if u_held is not None:
-            sdot = np.array(model_dynamics(zv[:8], u_held)).ravel()
-            return np.r_[sdot, 0.0], u_held, 0
-        if options.law == "original" and abs(zv[5:8].sum()) <= tol:
-            return None, np.zeros(2), 2
-        sdot, qdot, u = loop(zv[:8], zv[8], ref, gains, eps)
-        dz = np.r_[np.array(sdot).ravel(), float(qdot)]
-        if not np.all(np.isfinite(dz)):
-            return None, np.zeros(2), 4
-        return dz, np.array(u).ravel(), 0
-
-    def rk4(zv, r0, rm, r1, u_held=None):
-        k1, u0, c = rate(zv, r0, u_held)
-        if c:
-            return None, u0, c
-        k2, _, c = rate(zv + 0.5 * h * k1, rm, u_held)
-        if c:
-            return None, u0, c
-        k3, _, c = rate(zv + 0.5 * h * k2, rm, u_held)
-        if c:
-            return None, u0, c
-        k4, _, c = rate(zv + h * k3, r1, u_held)
-        if c:
-            return None, u0, c
-        return zv + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), u0, 0
-
-    model_dynamics = reference_functions(model)["dynamics"]
     start = time.perf_counter()
     code, rows = 0, n + 1
     for k in range(n):
         S[k], Q[k] = z[:8], z[8]
         if options.sample_time is None:
-            z_next, U[k], code = rk4(z, table[2 * k], table[2 * k + 1], table[2 * k + 2])
+            refs = (table[2 * k], table[2 * k + 1], table[2 * k + 1], table[2 * k + 2])
+            z_next, U[k], code = loop.rk4(z, refs, h)
         else:
-            ref = table[k]
-            _, U[k], code = rate(z, ref)
-            qdot = 0.0 if code else float(loop(z[:8], z[8], ref, gains, eps)[1])
-            z_next = z.copy()
+            _, U[k], qdot, code = loop.control(z, table[k])
+            z_next = z
             for _ in range(substeps if not code else 0):
-                z_next, _, code = rk4(z_next, ref, ref, ref, U[k])
-            if z_next is not None:
-                z_next[8] += h * substeps * qdot
+                z_next, _, code = loop.rk4(z_next, (table[k],) * 4, h, U[k])
+            if not code:
+                z_next = z_next + np.r_[np.zeros(8), h * substeps * qdot]
         if code:
             rows = k + 1
             break
@@ -255,7 +267,7 @@ def _run_casadi(options: SimulationOptions, table: np.ndarray, model: MKModel) -
             break
     else:
         S[n], Q[n] = z[:8], z[8]
-        _, U[n], code = rate(z, table[2 * n] if options.sample_time is None else table[n])
+        _, U[n], _, code = loop.control(z, table[2 * n] if options.sample_time is None else table[n])
     wall = time.perf_counter() - start
     return rows, S, Q, U, code, wall
 
