@@ -109,6 +109,17 @@ def firmware_report(build: Path) -> str | None:
     return proc.stdout if proc.returncode == 0 else f"make report failed: {proc.stderr.strip()}"
 
 
+def process_seconds(args: list[str]) -> float:
+    """Wall time [s] of a whole ``python -m mkrobot ARGS`` process (imports included)."""
+    import sys
+    import time
+
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "mkrobot", *args], capture_output=True, check=True,
+                   timeout=600)
+    return time.perf_counter() - start
+
+
 def run_bench(progress: Callable[[str], None] = lambda _: None) -> dict:
     """Every measurement, as a JSON-ready dictionary."""
     model = MKModel()
@@ -138,6 +149,12 @@ def run_bench(progress: Callable[[str], None] = lambda _: None) -> dict:
         r = simulate(SimulationOptions("wide_ellipse", "robust", backend=backend))
         runs[backend] = {"sim_wall_s": r.sim_wall_s, "final_error": float(r.error[-1])}
     result["closed_loop"] = runs
+    progress("bench: whole processes (mkrobot simulate, mkrobot check)")
+    result["process_s"] = {
+        "mkrobot simulate --trajectory wide_ellipse --law robust": process_seconds(
+            ["simulate", "--trajectory", "wide_ellipse", "--law", "robust"]),
+        "mkrobot check": process_seconds(["check"]),
+    }
     result["ratios"] = _ratios(result)
     return result
 
@@ -172,7 +189,9 @@ def format_table(result: dict) -> str:
                                              ("add", "mul", "div", "sqrt", "sin/cos")))
     loop = result["closed_loop"]
     lines += ["", f"closed loop 25 s: backend c {loop['c']['sim_wall_s'] * 1e3:.1f} ms, "
-                  f"backend casadi {loop['casadi']['sim_wall_s']:.2f} s", "", "ratios:"]
+                  f"backend casadi {loop['casadi']['sim_wall_s']:.2f} s"]
+    lines += [f"whole process, {k}: {v:.2f} s" for k, v in result["process_s"].items()]
+    lines += ["", "ratios:"]
     lines += [f"  {k}: {v:.3f}" for k, v in result["ratios"].items()]
     if result.get("firmware_report"):
         lines += ["", "firmware (Cortex-M4F):", result["firmware_report"].rstrip()]
