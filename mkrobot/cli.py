@@ -112,7 +112,7 @@ def cmd_simulate(args) -> int:
         raise UsageError(str(exc)) from None
     _progress(f"simulating {args.trajectory} / {args.law} for {args.t_end:g} s "
               f"(backend {args.backend}, {args.precision})")
-    result = simulate(options)
+    result = simulate(options, _params(args))
     summary = result.summary()
     print(" ".join(f"{k}={v}" for k, v in summary.items()
                    if k in ("completed", "t_end", "final_error", "max_error", "sim_wall_s")))
@@ -196,6 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "RK4 stage)")
     sim.add_argument("--step", type=_finite, default=1e-3, help="RK4 step [s] (default 0.001)")
     sim.add_argument("--t-end", type=_finite, default=25.0, help="duration [s] (default 25)")
+    sim.add_argument("--params", metavar="F.toml", help="robot parameters (default: paper; "
+                     "other values generate and build their own C in the cache)")
     sim.add_argument("--json", metavar="F", help="write the summary as JSON")
     sim.add_argument("--csv", metavar="F", help="write every row as CSV")
     sim.add_argument("--plot", metavar="F.png", help="write a figure")

@@ -39,6 +39,27 @@ def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ..
     return cached_shared_library(sources, cache_dir(), "mkrobot", options)
 
 
+def generated_for(params) -> Path:
+    """A ``generated/`` folder for ``params`` in the cache, written once per parameter set.
+
+    The paper's parameters use the checked-in ``generated/``.
+    """
+    import hashlib
+    import json
+
+    from mkrobot.generate import generate
+    from mkrobot.model import MKModel
+    from mkrobot.params import RobotParams
+
+    if params == RobotParams():
+        return DEFAULT_GENERATED
+    key = hashlib.sha256(json.dumps(params.as_dict(), sort_keys=True).encode()).hexdigest()[:16]
+    folder = cache_dir() / f"generated-{key}"
+    if not folder.is_dir():
+        generate(MKModel(params), folder)
+    return folder
+
+
 def _api(library, precision: str) -> dict[str, CFunction]:
     dt = "float32" if precision == "f32" else "float64"
     vec = lambda name, kind, n: Arg(name, kind, (n,), dt)  # noqa: E731

@@ -18,7 +18,7 @@ from mkrobot import capi
 from mkrobot.exports import reference_functions
 from mkrobot.model import STATE_NAMES, MKModel
 from mkrobot.params import ORIGINAL, Damping, Gains, ParamsError, RobotParams
-from mkrobot.runtime import DEFAULT_GENERATED, load_controller
+from mkrobot.runtime import generated_for, load_controller
 from mkrobot.trajectories import Trajectory, get_trajectory, initial_state
 
 LAWS = ("original", "robust")
@@ -272,14 +272,15 @@ def _run_casadi(options: SimulationOptions, table: np.ndarray, model: MKModel) -
     return rows, S, Q, U, code, wall
 
 
-def simulate(options: SimulationOptions, params: RobotParams | None = None,
-             generated=DEFAULT_GENERATED) -> SimulationResult:
-    """Run one closed loop; never returns NaN rows (a failing run stops at the last good row)."""
+def simulate(options: SimulationOptions, params: RobotParams | None = None) -> SimulationResult:
+    """Run one closed loop for ``params`` (default: the paper's); never returns NaN rows (a
+    failing run stops at the last good row). Backend c uses the C generated for ``params``."""
+    params = params or RobotParams()
     table = _reference_table(options)
     if options.backend == "c":
-        rows, S, Q, U, code, wall = _run_c(options, table, generated)
+        rows, S, Q, U, code, wall = _run_c(options, table, generated_for(params))
     else:
-        rows, S, Q, U, code, wall = _run_casadi(options, table, MKModel(params or RobotParams()))
+        rows, S, Q, U, code, wall = _run_casadi(options, table, MKModel(params))
     n, h, substeps = options.grid()
     t = np.arange(n + 1) * h * substeps
     ref = table[::2] if options.sample_time is None else table

@@ -167,3 +167,13 @@ def test_simulate_cli_bad_input(args, fragment):
 def test_simulate_cli_failed_run_exit_1():
     proc = run_cli("simulate", "--trajectory", "line", "--law", "original")
     assert proc.returncode == 1 and "MK_ERR_SINGULAR" in proc.stdout
+
+
+def test_other_params_simulate_through_their_own_c():
+    params = RobotParams(mc=9.0, l=0.15)
+    options = SimulationOptions("wide_ellipse", "robust", t_end=3.0)
+    c = simulate(options, params)
+    py = simulate(dataclasses.replace(options, backend="casadi"), params)
+    paper = simulate(options)
+    np.testing.assert_allclose(c.states, py.states, atol=1e-9)
+    assert np.abs(c.u - paper.u).max() > 1e-3
