@@ -56,7 +56,19 @@ def generated_for(params) -> Path:
     key = hashlib.sha256(json.dumps(params.as_dict(), sort_keys=True).encode()).hexdigest()[:16]
     folder = cache_dir() / f"generated-{key}"
     if not folder.is_dir():
-        generate(MKModel(params), folder)
+        import shutil
+        import tempfile
+
+        cache_dir().mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(dir=cache_dir(), prefix=".generated-"))
+        try:
+            generate(MKModel(params), staging / "g")
+            try:
+                (staging / "g").rename(folder)
+            except OSError:  # another process put the same folder there first
+                pass
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
     return folder
 
 
