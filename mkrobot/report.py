@@ -15,6 +15,14 @@ def heading(states: np.ndarray, params: RobotParams = RobotParams()) -> np.ndarr
     return params.R / (2 * params.d) * (states[:, 3] - states[:, 2])
 
 
+def wheel_rates(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Wheel rotation against the ground, ``R (phi_i' + alpha') = 2 eta_i + eta3`` [m/s].
+
+    phi is measured against the swinging body, so its own sign changes include the swing.
+    """
+    return 2 * states[:, 5] + states[:, 7], 2 * states[:, 6] + states[:, 7]
+
+
 def sign_changes(values: np.ndarray, floor: float = 1e-6) -> int:
     """How often ``values`` changes sign, ignoring magnitudes below ``floor``."""
     signs = np.sign(values[np.abs(values) > floor])
@@ -33,6 +41,7 @@ class RunMetrics:
     max_abs_u: float
     max_abs_alpha: float
     min_abs_eta123: float
+    wheel_reversals: tuple[int, int]
     direction_reversals: int
     theta_change: float
     theta_travel: float
@@ -45,12 +54,14 @@ class RunMetrics:
                    float(result.error.max()), float(np.abs(result.u).max()),
                    float(np.abs(result.states[:, 4]).max()),
                    float(np.abs(result.states[:, 5:8].sum(axis=1)).min()),
+                   tuple(sign_changes(wheel_rate) for wheel_rate in wheel_rates(result.states)),
                    sign_changes(result.states[:, 5:8].sum(axis=1)),
                    float(th[-1] - th[0]), float(np.abs(np.diff(th)).sum()), result.failure)
 
 
 COLUMNS = ("scenario", "completed", "t_end [s]", "final error [m]", "max error [m]",
            "max abs u [N m]", "max abs alpha [rad]", "min abs eta123 [m/s]",
+           "wheel reversals (ground rotation, wheel 1, 2)",
            "direction reversals (sign changes of eta123)", "theta change [rad]", "theta travel [rad]")
 
 
@@ -61,7 +72,8 @@ def metrics_table(rows: list[RunMetrics]) -> str:
         cells = [m.label, "yes" if m.completed else f"no: {m.failure}", f"{m.t_end:.3f}",
                  f"{m.final_error:.3g}", f"{m.max_error:.3g}", f"{m.max_abs_u:.3g}",
                  f"{m.max_abs_alpha:.3g}", f"{m.min_abs_eta123:.3g}",
-                 f"{m.direction_reversals}", f"{m.theta_change:.3f}",
+                 f"{m.wheel_reversals[0]}, {m.wheel_reversals[1]}", f"{m.direction_reversals}",
+                 f"{m.theta_change:.3f}",
                  f"{m.theta_travel:.3f}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -127,6 +127,8 @@ def test_paper_figures_and_metrics(tmp_path):
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in tmp_path.glob("*.png"))
     by = {r.label.split(":")[0]: r for r in rows}
     assert by["Fig. 7"].completed and by["Fig. 7"].direction_reversals >= 1
+    assert by["Fig. 3"].direction_reversals == 0 and min(by["Fig. 5"].wheel_reversals) >= 1
+    assert min(by["Fig. 3"].wheel_reversals) == 0  # the original law turns: one wheel only
     assert by["Fig. 5"].max_abs_u < by["Fig. 3"].max_abs_u  # robust torques smaller
     assert isinstance(by["Fig. 3"], RunMetrics)
 
