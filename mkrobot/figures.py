@@ -1,6 +1,7 @@
 """The paper's Figs. 3-7 reproduced, their numbers, and the study of when the original law fails."""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -81,10 +82,10 @@ def conditions_study(progress: Callable[[str], None] = lambda _: None) -> str:
     for precision in ("f64", "f32"):
         for step in (1e-3, 1e-2, 5e-2):
             lines.append(_sim_row(f"RK4 h = {step * 1e3:g} ms, controller {precision}",
-                                  _replace(narrow, precision=precision, step=step)))
+                                  dataclasses.replace(narrow, precision=precision, step=step)))
         for ts in (1e-3, 1e-2, 2e-2):
             lines.append(_sim_row(f"ZOH Ts = {ts * 1e3:g} ms (RK4 1 ms plant), controller "
-                                  f"{precision}", _replace(narrow, precision=precision,
+                                  f"{precision}", dataclasses.replace(narrow, precision=precision,
                                                            sample_time=ts)))
     progress("conditions: fixed-step runs done")
     for reltol in (1e-10, 1e-3, 1e-2, 3e-2):
@@ -103,12 +104,6 @@ def conditions_study(progress: Callable[[str], None] = lambda _: None) -> str:
             "narrow_ellipse", "robust", eps=Damping(eps, eps))))
     progress("conditions: study done")
     return "\n".join(lines) + "\n"
-
-
-def _replace(options: SimulationOptions, **changes) -> SimulationOptions:
-    import dataclasses
-
-    return dataclasses.replace(options, **changes)
 
 
 def write_figures(out: str | Path, progress: Callable[[str], None] = lambda _: None) -> list[Path]:

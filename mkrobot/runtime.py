@@ -5,7 +5,11 @@ folder (``$XDG_CACHE_HOME/mkrobot``, else ``~/.cache/mkrobot``).
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -13,6 +17,9 @@ from pathlib import Path
 from codegen.build import WARNINGS, BuildOptions, cached_shared_library
 from codegen.load import Arg, CFunction, load_library
 from mkrobot.capi import SOURCES
+from mkrobot.generate import generate
+from mkrobot.model import MKModel
+from mkrobot.params import RobotParams
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 DEFAULT_GENERATED = PACKAGE_DIR.parent / "generated"
@@ -44,21 +51,11 @@ def generated_for(params) -> Path:
 
     The paper's parameters use the checked-in ``generated/``.
     """
-    import hashlib
-    import json
-
-    from mkrobot.generate import generate
-    from mkrobot.model import MKModel
-    from mkrobot.params import RobotParams
-
     if params == RobotParams():
         return DEFAULT_GENERATED
     key = hashlib.sha256(json.dumps(params.as_dict(), sort_keys=True).encode()).hexdigest()[:16]
     folder = cache_dir() / f"generated-{key}"
     if not folder.is_dir():
-        import shutil
-        import tempfile
-
         cache_dir().mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(dir=cache_dir(), prefix=".generated-"))
         try:

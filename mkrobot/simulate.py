@@ -17,7 +17,7 @@ from codegen.load import Arg, CFunction
 from mkrobot import capi
 from mkrobot.exports import reference_functions
 from mkrobot.model import STATE_NAMES, MKModel
-from mkrobot.params import ORIGINAL, Damping, Gains, ParamsError, RobotParams
+from mkrobot.params import ORIGINAL, Damping, Gains, RobotParams
 from mkrobot.runtime import generated_for, load_controller
 from mkrobot.trajectories import Trajectory, get_trajectory, initial_state
 
@@ -27,7 +27,7 @@ PRECISIONS = ("f64", "f32")
 DIVERGED = 100
 _CODES = {value: name for name, value, _ in capi.ERRORS}
 _CODES[DIVERGED] = "MK_SIM_DIVERGED"
-_WHY = {doc_name: doc for doc_name, _, doc in capi.ERRORS}
+_WHY = {name: doc for name, _, doc in capi.ERRORS}
 _WHY["MK_SIM_DIVERGED"] = "the state diverged (non-finite, or |s_i| or |q| above the limit)"
 
 
@@ -287,5 +287,4 @@ def simulate(options: SimulationOptions, params: RobotParams | None = None) -> S
     return SimulationResult(options, t[:rows], S[:rows], Q[:rows], U[:rows], ref[:rows], code, wall)
 
 
-__all__ = ["SimulationOptions", "SimulationResult", "simulate", "closed_loop_function",
-           "ParamsError"]
+__all__ = ["SimulationOptions", "SimulationResult", "simulate", "closed_loop_function"]

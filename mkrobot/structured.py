@@ -16,6 +16,7 @@ plain derivation of ``decoupling``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -36,10 +37,6 @@ class _Blocks:
     inv_sym_det: ca.SX   #: 1 / ((a + b) e - 2 c^2)
     inv_e_minus_c: ca.SX  #: 1 / (e - c)
 
-    def solve(self, n):
-        """``M^-1 n`` for a 3-vector ``n``."""
-        return self.solve_split(n[0] + n[1], n[0] - n[1], n[2])
-
     def solve_split(self, total, difference, third):
         """``M^-1 n`` from ``n1 + n2``, ``n1 - n2`` and ``n3``."""
         xa = 0.5 * difference * self.inv_anti
@@ -49,6 +46,7 @@ class _Blocks:
         return ca.vertcat(xs + xa, xs - xa, x3)
 
 
+@lru_cache(maxsize=None)
 def require_structure(model: MKModel) -> float:
     """Check that ``model`` has the structure used here; return ``beta`` of ``B = beta [e1 e2]``.
 
@@ -95,9 +93,9 @@ def _paper_coriolis_split(model: MKModel, alpha, eta):
     return total, difference, third
 
 
-def coriolis_split(model: MKModel, alpha, eta):
-    """``(N1 + N2, N1 - N2, N3)``: the collected paper form when it equals ``model.coriolis``
-    at sample points (to 1e-12 relative), else the model's own N combined."""
+@lru_cache(maxsize=None)
+def _paper_form_matches(model: MKModel) -> bool:
+    """Whether the collected paper form equals ``model.coriolis`` at sample points (1e-12 rel.)."""
     a, e = ca.SX.sym("a"), ca.SX.sym("e", 3)
     n = model.coriolis(a, e)
     split = ca.Function("split", [a, e], [ca.vertcat(*_paper_coriolis_split(model, a, e)),
@@ -108,7 +106,13 @@ def coriolis_split(model: MKModel, alpha, eta):
         mine, theirs = (np.array(x).ravel() for x in split(rng.uniform(-4, 4),
                                                             rng.uniform(-3, 3, 3)))
         same &= bool(np.all(np.abs(mine - theirs) <= 1e-12 * (1 + np.abs(theirs))))
-    if same:
+    return same
+
+
+def coriolis_split(model: MKModel, alpha, eta):
+    """``(N1 + N2, N1 - N2, N3)``: the collected paper form when it equals ``model.coriolis``
+    at sample points, else the model's own N combined."""
+    if _paper_form_matches(model):
         return _paper_coriolis_split(model, alpha, eta)
     n = model.coriolis(alpha, eta)
     return n[0] + n[1], n[0] - n[1], n[2]

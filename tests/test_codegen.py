@@ -93,7 +93,7 @@ def toy_library(tmp_path_factory):
     for precision in ("f32", "f64"):
         parts.append(emit_function(TOY, f"toy_{precision}", EmitOptions(precision, "t_", static=False)))
     src = folder / "toy.c"
-    src.write_text("\n".join(parts).replace("void t_toy", "void t_toy", 2))
+    src.write_text("\n".join(parts))
     flags = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wno-missing-prototypes",
              "-O2")
     return load_library(build_shared_library([src], folder / "toy.so", BuildOptions(flags=flags)))
