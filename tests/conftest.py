@@ -6,7 +6,7 @@ from hypothesis import settings
 settings.register_profile("mkrobot", derandomize=True, deadline=None)
 settings.load_profile("mkrobot")
 
-from mkrobot.decoupling import derive
+from mkrobot.derivation.decoupling import derive
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
 

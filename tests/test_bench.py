@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from codegen.emit import count_operations
-from mkrobot import bench
-from mkrobot.exports import exported_kernels, reference_functions
+from mkrobot.reports import bench
+from mkrobot.emission.exports import exported_kernels, reference_functions
 from mkrobot.model import MKModel
 
 

@@ -55,7 +55,7 @@ def test_compare_user_file_mismatch_reports_worst_state(tmp_path, capsys):
     hand = tmp_path / "hand.py"
     hand.write_text(
         "import numpy as np\n"
-        "from mkrobot import hand_derived as H\n"
+        "from mkrobot.derivation import hand_derived as H\n"
         "def inertia(s, p):\n    return H.inertia(s, p)\n"
         "def h(s, p):\n    return H.h(s, p) * 1.01\n")
     assert main(["compare", "--hand", str(hand), "--samples", "100"]) == 1

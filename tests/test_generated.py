@@ -8,12 +8,12 @@ import pytest
 
 from codegen.build import run_compiler
 from codegen.interpret import evaluate as interpret
-from mkrobot.capi import SOURCES, generated_files
-from mkrobot.exports import reference_functions
-from mkrobot.generate import generate
+from mkrobot.emission.capi import SOURCES, generated_files
+from mkrobot.emission.exports import reference_functions
+from mkrobot.emission.generate import generate
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
-from mkrobot.runtime import DEFAULT_GENERATED, load_controller
+from mkrobot.runtime.compiled import DEFAULT_GENERATED, load_controller
 
 GAINS = np.array([7.0, 20, 20, 7, 20, 20])
 HERE = __import__("pathlib").Path(__file__).parent
@@ -124,7 +124,7 @@ def test_other_params_give_other_consistent_code(tmp_path):
 
 def test_failed_generation_leaves_folder_as_it_was(tmp_path, monkeypatch):
     from codegen.build import BuildError
-    import mkrobot.generate as gen
+    import mkrobot.emission.generate as gen
     out = tmp_path / "g"
     generate(MKModel(), out)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
@@ -265,8 +265,8 @@ def test_structured_emission_follows_a_changed_model():
     emitted kernels still match that model's plain derivation."""
     import casadi as ca
 
-    from mkrobot.exports import exported_kernels
-    from mkrobot.structured import coriolis_split
+    from mkrobot.emission.exports import exported_kernels
+    from mkrobot.emission.structured import coriolis_split
 
     class ExtraDrag(MKModel):
         def coriolis(self, alpha, eta):

@@ -10,12 +10,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from mkrobot.adaptive import integrate_cvodes
-from mkrobot.figures import PAPER_SCENARIOS, narrower_ellipse, paper_figures
+from mkrobot.simulation.adaptive import integrate_cvodes
+from mkrobot.reports.figures import PAPER_SCENARIOS, narrower_ellipse, paper_figures
 from mkrobot.params import Damping, RobotParams
-from mkrobot.report import RunMetrics
-from mkrobot.simulate import SimulationOptions, simulate
-from mkrobot.trajectories import COMMON_INITIAL_STATE, OMEGA, TRAJECTORIES, Trajectory
+from mkrobot.reports.metrics import RunMetrics
+from mkrobot.simulation.simulate import SimulationOptions, simulate
+from mkrobot.control.trajectories import COMMON_INITIAL_STATE, OMEGA, TRAJECTORIES, Trajectory
 
 
 def test_reference_derivatives_by_differentiation():

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mkrobot import checks
-from mkrobot.checks import CheckOptions, run_checks
-from mkrobot.decoupling import DecouplingTerms, derive
+from mkrobot.derivation import checks
+from mkrobot.derivation.checks import CheckOptions, run_checks
+from mkrobot.derivation.decoupling import DecouplingTerms, derive
 from mkrobot.model import MKModel
 
 FAST = CheckOptions(samples=300, energy_runs=2)

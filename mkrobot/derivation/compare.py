@@ -9,8 +9,8 @@ from types import ModuleType
 import casadi as ca
 import numpy as np
 
-from mkrobot.checks import random_points
-from mkrobot.decoupling import derive_expressions
+from mkrobot.derivation.checks import random_points
+from mkrobot.derivation.decoupling import derive_expressions
 from mkrobot.model import MKModel
 
 #: Term name -> whether it takes q; the hand functions are ``name(s, [q,] p)``.

@@ -1,4 +1,4 @@
-"""Control laws of dynamic linearization (DESIGN.md section 4), generic in D and g.
+"""Control laws of dynamic linearization (docs/design.md, control laws), generic in D and g.
 
 Works on CasADi SX (for emission) and on numbers alike.
 """

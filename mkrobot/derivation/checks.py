@@ -1,4 +1,4 @@
-"""Checks that the derived decoupling terms are right (DESIGN.md section 3 and 2).
+"""Checks that the derived decoupling terms are right (docs/design.md, derivation and model).
 
 Each check returns a :class:`CheckResult`; its ``max_error`` is the largest error measure
 seen (dimensionless, relative as stated per check) and ``passed`` compares it with the
@@ -14,8 +14,8 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from mkrobot import hand_derived
-from mkrobot.decoupling import DecouplingTerms, derive
+from mkrobot.derivation import hand_derived
+from mkrobot.derivation.decoupling import DecouplingTerms, derive
 from mkrobot.model import STATE_SIZE, MKModel
 
 

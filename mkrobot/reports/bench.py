@@ -20,13 +20,13 @@ import numpy as np
 
 from codegen.build import BuildOptions, build_executable
 from codegen.emit import count_operations
-from mkrobot.capi import SOURCES
-from mkrobot.exports import exported_kernels, reference_functions
+from mkrobot.emission.capi import SOURCES
+from mkrobot.emission.exports import exported_kernels, reference_functions
 from mkrobot.model import MKModel
-from mkrobot.runtime import DEFAULT_GENERATED, PACKAGE_DIR
-from mkrobot.simulate import SimulationOptions, simulate
+from mkrobot.runtime.compiled import CSRC_DIR, DEFAULT_GENERATED, PACKAGE_DIR
+from mkrobot.simulation.simulate import SimulationOptions, simulate
 
-HARNESS = PACKAGE_DIR / "csrc" / "bench_harness.c"
+HARNESS = CSRC_DIR / "bench_harness.c"
 TIMED = ("mk_control_f64", "mk_control_f64_original", "mk_control_f32", "mk_decoupling_f64",
          "mk_dynamics_f64", "peer_control_robust_f64", "peer_control_original_f64",
          "peer_control_robust_f32")

@@ -6,7 +6,7 @@ import tempfile
 from pathlib import Path
 
 from codegen.build import BuildError, run_compiler
-from mkrobot.capi import SOURCES, generated_files
+from mkrobot.emission.capi import SOURCES, generated_files
 from mkrobot.model import MKModel
 
 

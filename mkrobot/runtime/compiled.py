@@ -16,14 +16,15 @@ from pathlib import Path
 
 from codegen.build import WARNINGS, BuildOptions, cached_shared_library
 from codegen.load import Arg, CFunction, load_library
-from mkrobot.capi import SOURCES
-from mkrobot.generate import generate
+from mkrobot.emission.capi import SOURCES
+from mkrobot.emission.generate import generate
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
 
-PACKAGE_DIR = Path(__file__).resolve().parent
+PACKAGE_DIR = Path(__file__).resolve().parent.parent
+CSRC_DIR = Path(__file__).resolve().parent / "csrc"
 DEFAULT_GENERATED = PACKAGE_DIR.parent / "generated"
-SIMULATION_SOURCE = PACKAGE_DIR / "csrc" / "mk_sim.c"
+SIMULATION_SOURCE = CSRC_DIR / "mk_sim.c"
 
 
 def cache_dir() -> Path:

@@ -1,4 +1,4 @@
-"""Numbers that describe a run (DESIGN.md section 4's claims), and Markdown tables of them."""
+"""Numbers that describe a run (the paper's claims), and Markdown tables of them."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -6,8 +6,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from mkrobot.params import RobotParams
-from mkrobot.simulate import SimulationResult
-from mkrobot.trajectories import get_trajectory
+from mkrobot.simulation.simulate import SimulationResult
+from mkrobot.control.trajectories import get_trajectory
 
 
 def heading(states: np.ndarray, params: RobotParams = RobotParams()) -> np.ndarray:

@@ -9,13 +9,13 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from mkrobot.adaptive import integrate_cvodes
+from mkrobot.simulation.adaptive import integrate_cvodes
 from mkrobot.files import write_atomic
 from mkrobot.params import Damping
-from mkrobot.plots import save_figure, scenario_figure
-from mkrobot.report import RunMetrics, metrics_table, scenario_label
-from mkrobot.simulate import SimulationOptions, simulate
-from mkrobot.trajectories import COMMON_INITIAL_STATE, OMEGA, Trajectory
+from mkrobot.reports.plots import save_figure, scenario_figure
+from mkrobot.reports.metrics import RunMetrics, metrics_table, scenario_label
+from mkrobot.simulation.simulate import SimulationOptions, simulate
+from mkrobot.control.trajectories import COMMON_INITIAL_STATE, OMEGA, Trajectory
 
 
 @dataclass(frozen=True)

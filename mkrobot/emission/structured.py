@@ -6,7 +6,7 @@
 * ``P M^-1 B input_map = [1, 0]`` and ``Q M^-1 B input_map = [0, 1]`` fix the columns
   ``M^-1 B input_map = [omega_q, omega_v2]``: ``omega_q = (e, e, -2c) / (2 (e - c))`` and
   ``omega_v2 = d/2 (-1, 1, 0)``.
-* ``y'' = a (cos, sin) + eta123 theta' (-sin, cos)`` (DESIGN.md section 3) is differentiated
+* ``y'' = a (cos, sin) + eta123 theta' (-sin, cos)`` is differentiated
   once more by hand through its kinematic structure; only ``pi = P M^-1 N`` is differentiated
   through N and M (``jtimes``). ``det D = eta123`` is used in the original law.
 
@@ -78,7 +78,7 @@ def _blocks(model: MKModel, alpha) -> _Blocks:
 
 
 def _paper_coriolis_split(model: MKModel, alpha, eta):
-    """``(N1 + N2, N1 - N2, N3)`` of the paper's N, collected by hand (DESIGN.md section 2)."""
+    """``(N1 + N2, N1 - N2, N3)`` of the paper's N, collected by hand."""
     p = model.params
     e1, e2, e3 = eta[0], eta[1], eta[2]
     w = e2 - e1

@@ -1,4 +1,4 @@
-"""The firmware C API of DESIGN.md section 5: header, checked wrappers, build files.
+"""The firmware C API (docs/design.md, C API): header, checked wrappers, build files.
 
 The kernels come from ``exports``; this module adds the argument checks, error codes and
 the documentation around them, for each precision.
@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from codegen.emit import emit_kernels, format_literal, non_finite_propagation
 from codegen.options import EmitOptions
-from mkrobot.exports import exported_kernels
+from mkrobot.emission.exports import exported_kernels
 from mkrobot.model import MKModel
 
 REGENERATE = "mkrobot generate [--params F.toml] --out generated"

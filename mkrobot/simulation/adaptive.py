@@ -10,8 +10,8 @@ import numpy as np
 
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
-from mkrobot.simulate import SimulationOptions, closed_loop_function
-from mkrobot.trajectories import get_trajectory
+from mkrobot.simulation.simulate import SimulationOptions, closed_loop_function
+from mkrobot.control.trajectories import get_trajectory
 
 
 @dataclass(frozen=True)

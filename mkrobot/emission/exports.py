@@ -14,8 +14,9 @@ from __future__ import annotations
 import casadi as ca
 
 from codegen.emit import Kernel
-from mkrobot import control, structured
-from mkrobot.decoupling import derive_expressions
+from mkrobot.control import laws as control
+from mkrobot.emission import structured
+from mkrobot.derivation.decoupling import derive_expressions
 from mkrobot.model import STATE_SIZE, MKModel
 
 KERNEL_NAMES = ("decoupling", "control_original", "control_robust", "dynamics")

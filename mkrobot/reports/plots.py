@@ -9,8 +9,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from mkrobot.files import write_atomic  # noqa: E402
-from mkrobot.report import heading  # noqa: E402
-from mkrobot.simulate import SimulationResult  # noqa: E402
+from mkrobot.reports.metrics import heading  # noqa: E402
+from mkrobot.simulation.simulate import SimulationResult  # noqa: E402
 
 
 def scenario_figure(result: SimulationResult, title: str):

@@ -14,12 +14,12 @@ import casadi as ca
 import numpy as np
 
 from codegen.load import Arg, CFunction
-from mkrobot import capi
-from mkrobot.exports import reference_functions
+from mkrobot.emission import capi
+from mkrobot.emission.exports import reference_functions
 from mkrobot.model import STATE_NAMES, MKModel
 from mkrobot.params import ORIGINAL, Damping, Gains, RobotParams
-from mkrobot.runtime import generated_for, load_controller
-from mkrobot.trajectories import Trajectory, get_trajectory, initial_state
+from mkrobot.runtime.compiled import generated_for, load_controller
+from mkrobot.control.trajectories import Trajectory, get_trajectory, initial_state
 
 LAWS = ("original", "robust")
 BACKENDS = ("c", "casadi")
@@ -135,7 +135,7 @@ class SimulationResult:
         return f"{name}: {_WHY.get(name, 'error')} at t = {self.t[-1]:.4f} s"
 
     def summary(self) -> dict:
-        """The JSON summary of DESIGN.md section 5 (plus the run's settings)."""
+        """The JSON summary: outcome, errors and the run's settings."""
         o = self.options
         return {
             "trajectory": get_trajectory(o.trajectory).name, "law": o.law, "eps": list(o.damping),
@@ -147,7 +147,7 @@ class SimulationResult:
         }
 
     def csv(self) -> str:
-        """Rows as CSV with the columns of DESIGN.md section 5."""
+        """Rows as CSV: ``t, x, y, phi1, phi2, alpha, eta1, eta2, eta3, q, u1, u2, x_d, y_d``."""
         header = "t," + ",".join(STATE_NAMES) + ",q,u1,u2,x_d,y_d"
         table = np.column_stack([self.t, self.states, self.q, self.u, self.ref[:, :2]])
         lines = [header] + [",".join(f"{v:.10g}" for v in row) for row in table]

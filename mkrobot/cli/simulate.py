@@ -1,0 +1,63 @@
+"""``mkrobot simulate``: one closed-loop run."""
+from __future__ import annotations
+
+from mkrobot.cli.common import UsageError, add_params_option, finite, params_of, progress
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("simulate", help="one closed-loop run; exit 1 when it fails")
+    p.add_argument("--trajectory", required=True,
+                   choices=["wide_ellipse", "narrow_ellipse", "line"])
+    p.add_argument("--law", required=True, choices=["original", "robust"])
+    p.add_argument("--eps", nargs=2, type=finite, metavar=("E1", "E2"),
+                   help="robust-law damping (default 0.01 0.01)")
+    p.add_argument("--initial-state", nargs=8, type=finite, metavar="S",
+                   help="x y phi1 phi2 alpha eta1 eta2 eta3 (default: the paper's)")
+    p.add_argument("--backend", choices=["c", "casadi"], default="c")
+    p.add_argument("--precision", choices=["f64", "f32"], default="f64")
+    p.add_argument("--sample-time", type=finite, metavar="TS",
+                   help="controller period [s]: zero-order hold on u (default: in every "
+                        "RK4 stage)")
+    p.add_argument("--step", type=finite, default=1e-3, help="RK4 step [s] (default 0.001)")
+    p.add_argument("--t-end", type=finite, default=25.0, help="duration [s] (default 25)")
+    add_params_option(p, "; other values generate and build their own C in the cache")
+    p.add_argument("--json", metavar="F", help="write the summary as JSON")
+    p.add_argument("--csv", metavar="F", help="write every row as CSV")
+    p.add_argument("--plot", metavar="F.png", help="write a figure")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from mkrobot.files import write_atomic, write_json
+    from mkrobot.params import Damping
+    from mkrobot.simulation.simulate import SimulationOptions, simulate
+
+    if args.law == "original" and args.eps is not None:
+        raise UsageError("--eps applies to the robust law only (the original law is eps = 0)")
+    try:
+        eps = Damping(*args.eps) if args.eps is not None else Damping()
+        options = SimulationOptions(
+            trajectory=args.trajectory, law=args.law, eps=eps,
+            initial_state=tuple(args.initial_state) if args.initial_state else None,
+            t_end=args.t_end, step=args.step, sample_time=args.sample_time,
+            backend=args.backend, precision=args.precision)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    progress(f"simulating {args.trajectory} / {args.law} for {args.t_end:g} s "
+             f"(backend {args.backend}, {args.precision})")
+    result = simulate(options, params_of(args))
+    summary = result.summary()
+    print(" ".join(f"{k}={v}" for k, v in summary.items()
+                   if k in ("completed", "t_end", "final_error", "max_error", "sim_wall_s")))
+    if result.failure:
+        print(f"failure: {result.failure}")
+    if args.json:
+        write_json(args.json, summary)
+    if args.csv:
+        write_atomic(args.csv, result.csv())
+    if args.plot:
+        from mkrobot.reports.metrics import scenario_label
+        from mkrobot.reports.plots import save_figure, scenario_figure
+
+        save_figure(scenario_figure(result, scenario_label(result)), args.plot)
+    return 0 if result.completed else 1

@@ -1,0 +1,1 @@
+"""Control laws (regulator, original and singularity-robust) and reference trajectories."""

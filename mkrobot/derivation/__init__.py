@@ -1,0 +1,1 @@
+"""Derivation of the decoupling terms from a model, and the checks that prove them."""

@@ -1,0 +1,1 @@
+"""From a model to the firmware C API: the exported kernels, the header and wrappers, the files."""

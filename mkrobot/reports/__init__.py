@@ -1,0 +1,1 @@
+"""Figures, tables, run metrics and the benchmark."""
