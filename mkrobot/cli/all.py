@@ -16,6 +16,10 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     """Check the derivation, regenerate generated/, simulate, write figures."""
+    from mkrobot.files import output_dir
+
+    output_dir(args.out, "--out")
+    output_dir("generated", "generated")
     if check.run(argparse.Namespace(params=args.params, json=None)) != 0:
         return 1
     if generate.run(argparse.Namespace(params=args.params, out="generated")) != 0:

@@ -1,21 +1,24 @@
 """``mkrobot bench``: the generated C measured against its peers."""
 from __future__ import annotations
 
+import sys
+
 from mkrobot.cli.common import progress
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("bench", help="time and count the generated C against CasADi's own")
-    p.add_argument("--json", metavar="F", help="write every measurement as JSON")
+    p.add_argument("--json", metavar="F", help="write every measurement as JSON (- for standard output)")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    from mkrobot.files import write_json
+    from mkrobot.files import json_text, output_file
     from mkrobot.reports.bench import format_table, run_bench
 
+    target = output_file(args.json, "--json", allow_stdout=True) if args.json else None
     result = run_bench(progress)
-    print(format_table(result))
-    if args.json:
-        write_json(args.json, result)
+    print(format_table(result), file=sys.stderr if target and target.is_stdout else sys.stdout)
+    if target:
+        target.write(json_text(result))
     return 0

@@ -8,16 +8,18 @@ from mkrobot.cli.common import add_params_option, params_of, progress
 
 def add_parser(sub) -> None:
     p = sub.add_parser("check", help="prove the decoupling terms (4 checks)")
-    p.add_argument("--json", metavar="F", help="write the results as JSON")
+    p.add_argument("--json", metavar="F", help="write the results as JSON (- for standard output)")
     add_params_option(p)
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
     from mkrobot.derivation.checks import run_checks
-    from mkrobot.files import write_json
+    from mkrobot.files import json_text, output_file
     from mkrobot.model import MKModel
 
+    target = output_file(args.json, "--json", allow_stdout=True) if args.json else None
+    model = MKModel(params_of(args))
     start = time.perf_counter()
 
     def report(result):
@@ -26,9 +28,9 @@ def run(args) -> int:
                  f"(tolerance {result.tolerance:g}; {result.detail}) "
                  f"{time.perf_counter() - start:.1f} s")
 
-    results = run_checks(MKModel(params_of(args)), progress=report)
-    if args.json:
-        write_json(args.json, {"checks": [
+    results = run_checks(model, progress=report)
+    if target:
+        target.write(json_text({"checks": [
             {"name": r.name, "passed": r.passed, "max_error": r.max_error,
-             "tolerance": r.tolerance, "detail": r.detail} for r in results]})
+             "tolerance": r.tolerance, "detail": r.detail} for r in results]}))
     return 0 if all(r.passed for r in results) else 1

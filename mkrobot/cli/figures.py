@@ -11,8 +11,10 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from mkrobot.files import output_dir
     from mkrobot.reports.figures import write_figures
 
+    output_dir(args.out, "--out")
     progress(f"writing figures and tables into {args.out}/")
     for path in write_figures(args.out, progress):
         print(path)

@@ -1,7 +1,12 @@
 """``mkrobot simulate``: one closed-loop run."""
 from __future__ import annotations
 
+import sys
+
 from mkrobot.cli.common import UsageError, add_params_option, finite, params_of, progress
+
+#: Formats of --plot, by extension.
+PLOT_FORMATS = ("png", "svg", "pdf")
 
 
 def add_parser(sub) -> None:
@@ -21,14 +26,14 @@ def add_parser(sub) -> None:
     p.add_argument("--step", type=finite, default=1e-3, help="RK4 step [s] (default 0.001)")
     p.add_argument("--t-end", type=finite, default=25.0, help="duration [s] (default 25)")
     add_params_option(p, "; other values generate and build their own C in the cache")
-    p.add_argument("--json", metavar="F", help="write the summary as JSON")
-    p.add_argument("--csv", metavar="F", help="write every row as CSV")
-    p.add_argument("--plot", metavar="F.png", help="write a figure")
+    p.add_argument("--json", metavar="F", help="write the summary as JSON (- for standard output)")
+    p.add_argument("--csv", metavar="F", help="write every row as CSV (- for standard output)")
+    p.add_argument("--plot", metavar="F.png", help="write a figure (.png, .svg or .pdf)")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    from mkrobot.files import write_atomic, write_json
+    from mkrobot.files import json_text, output_file
     from mkrobot.params import Damping
     from mkrobot.simulation.simulate import SimulationOptions, simulate
 
@@ -43,21 +48,30 @@ def run(args) -> int:
             backend=args.backend, precision=args.precision)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    json_out = output_file(args.json, "--json", allow_stdout=True) if args.json else None
+    csv_out = output_file(args.csv, "--csv", allow_stdout=True) if args.csv else None
+    if json_out and csv_out and json_out.is_stdout and csv_out.is_stdout:
+        raise UsageError("--json - and --csv -: only one output can go to standard output")
+    plot_out = (output_file(args.plot, "--plot", suffixes=PLOT_FORMATS) if args.plot else None)
+    params = params_of(args)
     progress(f"simulating {args.trajectory} / {args.law} for {args.t_end:g} s "
              f"(backend {args.backend}, {args.precision})")
-    result = simulate(options, params_of(args))
+    result = simulate(options, params)
     summary = result.summary()
+    stdout_taken = (json_out and json_out.is_stdout) or (csv_out and csv_out.is_stdout)
     print(" ".join(f"{k}={v}" for k, v in summary.items()
-                   if k in ("completed", "t_end", "final_error", "max_error", "sim_wall_s")))
+                   if k in ("completed", "t_end", "final_error", "max_error", "sim_wall_s")),
+          file=sys.stderr if stdout_taken else sys.stdout)
     if result.failure:
-        print(f"failure: {result.failure}")
-    if args.json:
-        write_json(args.json, summary)
-    if args.csv:
-        write_atomic(args.csv, result.csv())
-    if args.plot:
+        print(f"failure: {result.failure}", file=sys.stderr if stdout_taken else sys.stdout)
+    if json_out:
+        json_out.write(json_text(summary))
+    if csv_out:
+        csv_out.write(result.csv())
+    if plot_out:
         from mkrobot.reports.metrics import scenario_label
-        from mkrobot.reports.plots import save_figure, scenario_figure
+        from mkrobot.reports.plots import figure_bytes, scenario_figure
 
-        save_figure(scenario_figure(result, scenario_label(result)), args.plot)
+        plot_out.write(figure_bytes(scenario_figure(result, scenario_label(result)),
+                                    plot_out.suffix))
     return 0 if result.completed else 1

@@ -1,6 +1,7 @@
 """Figures of closed-loop runs, laid out like the paper's Figs. 3-7."""
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import matplotlib
@@ -48,12 +49,18 @@ def scenario_figure(result: SimulationResult, title: str):
     return fig
 
 
-def save_figure(fig, path: str | Path) -> Path:
-    """Write ``fig`` as PNG atomically and close it."""
-    import io
-
+def figure_bytes(fig, fmt: str = "png") -> bytes:
+    """``fig`` rendered as ``fmt`` (png, svg or pdf); the figure is closed."""
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100)
-    plt.close(fig)
-    write_atomic(path, buffer.getvalue())
-    return Path(path)
+    try:
+        fig.savefig(buffer, format=fmt, dpi=100)
+    finally:
+        plt.close(fig)
+    return buffer.getvalue()
+
+
+def save_figure(fig, path: str | Path) -> Path:
+    """Write ``fig`` atomically in the format its extension names (png, svg, pdf); close it."""
+    path = Path(path)
+    write_atomic(path, figure_bytes(fig, path.suffix.lower().lstrip(".") or "png"))
+    return path
