@@ -11,6 +11,15 @@ PLOT_FORMATS = ("png", "svg", "pdf")
 
 def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="one closed-loop run; exit 1 when it fails")
+    add_run_options(p)
+    p.add_argument("--json", metavar="F", help="write the summary as JSON (- for standard output)")
+    p.add_argument("--csv", metavar="F", help="write every row as CSV (- for standard output)")
+    p.add_argument("--plot", metavar="F.png", help="write a figure (.png, .svg or .pdf)")
+    p.set_defaults(run=run)
+
+
+def add_run_options(p) -> None:
+    """The options that define one closed-loop run (shared by simulate and animate)."""
     p.add_argument("--trajectory", required=True,
                    choices=["wide_ellipse", "narrow_ellipse", "line"])
     p.add_argument("--law", required=True, choices=["original", "robust"])
@@ -26,28 +35,31 @@ def add_parser(sub) -> None:
     p.add_argument("--step", type=finite, default=1e-3, help="RK4 step [s] (default 0.001)")
     p.add_argument("--t-end", type=finite, default=25.0, help="duration [s] (default 25)")
     add_params_option(p, "; other values generate and build their own C in the cache")
-    p.add_argument("--json", metavar="F", help="write the summary as JSON (- for standard output)")
-    p.add_argument("--csv", metavar="F", help="write every row as CSV (- for standard output)")
-    p.add_argument("--plot", metavar="F.png", help="write a figure (.png, .svg or .pdf)")
-    p.set_defaults(run=run)
 
 
-def run(args) -> int:
-    from mkrobot.files import json_text, output_file
+def options_from_args(args):
+    """The :class:`SimulationOptions` of the run options; UsageError when they break a rule."""
     from mkrobot.params import Damping
-    from mkrobot.simulation.simulate import SimulationOptions, simulate
+    from mkrobot.simulation.simulate import SimulationOptions
 
     if args.law == "original" and args.eps is not None:
         raise UsageError("--eps applies to the robust law only (the original law is eps = 0)")
     try:
         eps = Damping(*args.eps) if args.eps is not None else Damping()
-        options = SimulationOptions(
+        return SimulationOptions(
             trajectory=args.trajectory, law=args.law, eps=eps,
             initial_state=tuple(args.initial_state) if args.initial_state else None,
             t_end=args.t_end, step=args.step, sample_time=args.sample_time,
             backend=args.backend, precision=args.precision)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+
+
+def run(args) -> int:
+    from mkrobot.files import json_text, output_file
+    from mkrobot.simulation.simulate import simulate
+
+    options = options_from_args(args)
     json_out = output_file(args.json, "--json", allow_stdout=True) if args.json else None
     csv_out = output_file(args.csv, "--csv", allow_stdout=True) if args.csv else None
     if json_out and csv_out and json_out.is_stdout and csv_out.is_stdout:
