@@ -1,46 +1,145 @@
-"""Benchmark layer: the peer is the same law, the harness builds and counts. No timing asserts."""
+"""Benchmark layer: the bridge replays the derivation exactly, every contender agrees with the
+reference before it is timed, the harness builds and counts. No timing asserts."""
 import shutil
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from codegen.emit import count_operations
-from mkrobot.reports import bench
 from mkrobot.emission.exports import exported_kernels, reference_functions
 from mkrobot.model import MKModel
+from mkrobot.reports import bench
+from mkrobot.reports.peers import casadi as casadi_peer, closed_loop, harness, symforce, wrenfold
+from mkrobot.reports.peers.bridge import BridgeError, SymbolicOps, translate
+from mkrobot.runtime.compiled import DEFAULT_GENERATED
+from mkrobot.simulation.simulate import SimulationOptions
+
+CASADI_OPS = SymbolicOps(constant=ca.SX, sin=ca.sin, cos=ca.cos, sqrt=ca.sqrt)
 
 
-def test_peer_is_the_same_law(model):
-    peers = bench.peer_functions(model)
-    ref = reference_functions(model)
-    rng = np.random.default_rng(9)
-    for _ in range(20):
-        s, q, r = rng.uniform(-1, 1, 8), rng.uniform(-2, 2), rng.uniform(-1, 1, 8)
-        gains, eps = np.array([7.0, 20, 20, 7, 20, 20]), np.array([0.01, 0.02])
-        for got, want in zip(peers["robust"](s, q, r, gains, eps), ref["control_robust"](s, q, r, gains, eps)):
+@pytest.fixture(scope="module")
+def reference():
+    return reference_functions(MKModel())
+
+
+def _replayed(fn, ops):
+    args = [ca.SX.sym(fn.name_in(i), fn.nnz_in(i)) for i in range(fn.n_in())]
+    outs = translate(fn, [[a[j] for j in range(a.numel())] for a in args], ops)
+    return ca.Function("replayed", args, [ca.vertcat(*o) for o in outs])
+
+
+@pytest.mark.parametrize("name", ["decoupling", "control_robust", "dynamics"])
+def test_bridge_replays_the_derivation_exactly(reference, name):
+    fn = reference[name]
+    replayed = _replayed(fn, CASADI_OPS)
+    broken = _replayed(fn, SymbolicOps(constant=ca.SX, sin=ca.cos, cos=ca.sin, sqrt=ca.sqrt))
+    rows = harness.input_rows(20, seed=3)
+    worst_broken = 0.0
+    for row in rows:
+        args = harness.arguments(row, name)
+        want = np.concatenate([np.ravel(np.array(o)) for o in fn.call(args)])
+        got = np.concatenate([np.ravel(np.array(o)) for o in replayed.call(args)])
+        np.testing.assert_array_equal(got, want)
+        bad = np.concatenate([np.ravel(np.array(o)) for o in broken.call(args)])
+        worst_broken = max(worst_broken, float(np.abs(bad - want).max()))
+    assert worst_broken > 1e-3  # the comparison sees a wrong translation
+
+
+def test_bridge_rejects_what_it_cannot_translate():
+    x = ca.SX.sym("x")
+    with pytest.raises(BridgeError, match="operation"):
+        translate(ca.Function("f", [x], [ca.exp(x)]), [[x]], CASADI_OPS)
+    with pytest.raises(BridgeError, match="needs 1"):
+        translate(ca.Function("f", [x], [x]), [[x, x]], CASADI_OPS)
+
+
+def test_casadi_peer_is_the_same_law(reference):
+    peer = casadi_peer.peer_function(reference["control_robust"])
+    for row in harness.input_rows(20, seed=9):
+        args = harness.arguments(row, "control_robust")
+        for got, want in zip(peer.call(args), reference["control_robust"].call(args)):
             np.testing.assert_allclose(np.array(got), np.array(want), rtol=1e-12, atol=1e-12)
 
 
-def test_control_step_divisions(model):
-    kernels = {k.name: k.function for k in exported_kernels(model)}
+def test_control_step_divisions():
+    kernels = {k.name: k.function for k in exported_kernels(MKModel())}
     for name in ("control_original", "control_robust"):
         assert count_operations(kernels[name])["div"] <= 4
 
 
+def test_missing_peer_is_reported_as_skipped(tmp_path, monkeypatch):
+    monkeypatch.setattr(wrenfold, "available", lambda: "wrenfold not installed")
+    monkeypatch.setattr(symforce, "available", lambda: "symforce not installed")
+    sources, skipped = bench.contender_sources(MKModel(), tmp_path)
+    assert skipped == {"wrenfold": "wrenfold not installed", "symforce": "symforce not installed"}
+    assert {e.contender for s in sources for e in s.entries} == {
+        "mkrobot_api", "mkrobot_kernel", "casadi"}
+
+
 @pytest.fixture(scope="module")
-def harness(tmp_path_factory):
-    return bench.build_harness(tmp_path_factory.mktemp("bench"), MKModel())
+def built(tmp_path_factory, reference):
+    folder = tmp_path_factory.mktemp("bench")
+    sources, skipped = bench.contender_sources(MKModel(), folder)
+    exe, entries = harness.build(folder, sources, DEFAULT_GENERATED)
+    rows = harness.input_rows()
+    rows_file = harness.write_rows(rows, folder / "rows.txt")
+    return exe, entries, rows_file, harness.reference_outputs(reference, rows), skipped
 
 
-def test_harness_times_every_entry(harness):
-    times = bench.time_per_call(harness, calls=500)
-    assert set(times) == set(bench.TIMED)
-    assert all(t > 0 for t in times.values())
+def test_every_contender_agrees_with_the_reference(built):
+    exe, entries, rows_file, expected, skipped = built
+    contenders = {e.contender for e in entries}
+    assert {"mkrobot_api", "mkrobot_kernel", "casadi"} <= contenders
+    assert contenders | set(skipped) >= {"wrenfold", "symforce"}
+    for a in harness.check(exe, rows_file, entries, expected):
+        assert a.agrees, (a.entry.symbol, a.relative_error)
+
+
+def test_a_disagreeing_entry_is_caught(built):
+    exe, entries, rows_file, expected, _ = built
+    wrong = {k: v * (1 + 1e-6) + 1e-6 for k, v in expected.items()}
+    f64 = [e for e in entries if e.precision == "f64"]
+    assert not any(a.agrees for a in harness.check(exe, rows_file, f64, wrong))
+
+
+def test_harness_times_every_entry(built):
+    exe, entries, rows_file, _, _ = built
+    names = [e.symbol for e in entries]
+    times = harness.time_per_call(exe, rows_file, names, calls=200)
+    assert set(times) == set(names) and all(t > 0 for t in times.values())
 
 
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed (apt)")
-def test_callgrind_counts_are_deterministic(harness):
-    a = bench.callgrind_instructions(harness, "mk_control_f64", calls=200)
-    b = bench.callgrind_instructions(harness, "mk_control_f64", calls=200)
-    peer = bench.callgrind_instructions(harness, "peer_control_original_f64", calls=200)
-    assert a == b and a > 100 and peer > 100
+def test_callgrind_counts_are_deterministic(built):
+    exe, entries, rows_file, _, _ = built
+    names = ["bench_mkrobot_api_control_robust_f64", "bench_casadi_control_original_f64"]
+    a = harness.callgrind_instructions(exe, rows_file, names, calls=200)
+    b = harness.callgrind_instructions(exe, rows_file, names, calls=200)
+    assert a == b and all(v > 100 for v in a.values())
+
+
+def test_ratios_pick_the_best_peer():
+    row = {"casadi": {"instructions": 1200.0, "ns": 100.0},
+           "wrenfold": {"instructions": 1000.0, "ns": 90.0},
+           "mkrobot_api": {"instructions": 800.0, "ns": 60.0},
+           "mkrobot_kernel": {"instructions": 700.0, "ns": 50.0}}
+    bench._add_ratios(row)
+    assert row["best_peer"] == "wrenfold"
+    assert row["mkrobot_api/best instructions"] == pytest.approx(0.8)
+    assert row["mkrobot_kernel/best time"] == pytest.approx(50 / 90)
+
+
+def test_closed_loop_peer_runs_the_same_loop(tmp_path):
+    options = SimulationOptions("wide_ellipse", "robust", t_end=2.0)
+    c = closed_loop.compare(tmp_path, options, repeats=1)
+    assert c.steps == 2000
+    assert c.max_state_difference <= 1e-9
+    assert c.peer_s > 0 and c.mkrobot_s > 0
+
+
+def test_closed_loop_peer_refs_are_the_stage_samples():
+    options = SimulationOptions("wide_ellipse", "robust", t_end=0.01)
+    refs = closed_loop.stage_references(options)
+    assert refs.shape == (24, 10)
+    np.testing.assert_array_equal(refs[16:, 0], refs[:8, 1])  # ref at t + h starts step 2

@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Install everything mkrobot needs on a fresh Debian machine: the Cortex-M4F toolchain,
-# QEMU and valgrind (apt, when run as root), a virtual environment .venv, and the package.
+# QEMU, valgrind, cppcheck and Eigen (apt, when run as root), a virtual environment .venv, and
+# the package with its test and bench extras (the bench peers: wrenfold, SymForce).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-apt_packages=(gcc gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind make cmake)
+apt_packages=(gcc g++ gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind make cmake
+              cppcheck libeigen3-dev)
 missing=()
 for pkg in "${apt_packages[@]}"; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
@@ -19,5 +21,5 @@ if [ "${#missing[@]}" -gt 0 ]; then
 fi
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
-.venv/bin/python -m pip install -q -e '.[test]'
+.venv/bin/python -m pip install -q -e '.[test,bench]'
 echo "setup: done (.venv)" >&2

@@ -7,7 +7,7 @@ from mkrobot.cli.common import progress
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("bench", help="time and count the generated C against CasADi's own")
+    p = sub.add_parser("bench", help="time and count the generated C against its peers (CasADi, wrenfold, SymForce)")
     p.add_argument("--json", metavar="F", help="write every measurement as JSON (- for standard output)")
     p.set_defaults(run=run)
 

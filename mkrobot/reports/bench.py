@@ -1,198 +1,245 @@
-"""``mkrobot bench``: the generated controller against CasADi's own code generation (the peer),
-measured in one run on one machine; ratios are the figures to quote.
+"""``mkrobot bench``: the generated C against its peers, measured in one run on one machine;
+ratios are the figures to quote.
 
-The peer is the plain derivation (``exports.reference_functions``: ``decoupling`` +
-``control``) as one CasADi Function with ``cse`` on, written by CasADi's ``CodeGenerator``
-with default options (``casadi_real`` float for the f32 peer).
+Sections (each adds keys to one JSON-ready dictionary; extend :data:`SECTIONS`):
+
+* ``peers`` — decoupling, robust control step and dynamics (and the original law for
+  mkrobot and CasADi), f64 and f32, from the same plain derivation
+  (``exports.reference_functions``) through CasADi's ``CodeGenerator`` (``cse``), wrenfold and
+  SymForce (C++, default settings), against mkrobot's API (checks included) and its kernels;
+  every entry checked at 100 states before it is timed; instructions by callgrind (x86-64,
+  gcc/g++ -O2, sin/cos included) and ns per call.
+* ``operations`` — operation counts of the emitted kernels and of the CasADi peer.
+* ``closed_loop`` — the 25 s wide-ellipse run: mkrobot's C loop against CasADi's
+  ``mapaccum`` peer, same result to 1e-9, median of 5 runs each.
+* ``python``, ``process_s`` — a CasADi Function called from Python; whole CLI processes.
+* ``firmware``, ``sincos`` — Cortex-M4F footprint and instruction counts under QEMU.
+* ``misra`` — cppcheck's MISRA C:2012 addon and ``--enable=all`` on ``generated/``.
 """
 from __future__ import annotations
 
-import re
-import shutil
 import subprocess
+import sys
 import tempfile
+import time
 import timeit
 from pathlib import Path
 from typing import Callable
 
-import casadi as ca
 import numpy as np
 
-from codegen.build import BuildOptions, build_executable
 from codegen.emit import count_operations
-from mkrobot.emission.capi import SOURCES
 from mkrobot.emission.exports import exported_kernels, reference_functions
 from mkrobot.model import MKModel
-from mkrobot.runtime.compiled import CSRC_DIR, DEFAULT_GENERATED, PACKAGE_DIR
-from mkrobot.simulation.simulate import SimulationOptions, simulate
+from mkrobot.reports import misra
+from mkrobot.reports.peers import PRECISIONS, casadi as casadi_peer, closed_loop
+from mkrobot.reports.peers import generated as ours, harness, symforce, wrenfold
+from mkrobot.reports.m4f import firmware_report, sincos_report
+from mkrobot.runtime.compiled import DEFAULT_GENERATED
 
-HARNESS = CSRC_DIR / "bench_harness.c"
-TIMED = ("mk_control_f64", "mk_control_f64_original", "mk_control_f32", "mk_decoupling_f64",
-         "mk_dynamics_f64", "peer_control_robust_f64", "peer_control_original_f64",
-         "peer_control_robust_f32")
-FIRMWARE = PACKAGE_DIR.parent / "examples" / "firmware"
+PEERS = ("casadi", "wrenfold", "symforce")
+#: Optional peers: name -> (availability check, source writer).
+OPTIONAL = {"wrenfold": wrenfold, "symforce": symforce}
 
-
-def peer_functions(model: MKModel) -> dict[str, ca.Function]:
-    """The peer's Functions: the plain derivation with CasADi's cse, by law."""
-    fns = reference_functions(model)
-    peers = {}
-    for law in ("robust", "original"):
-        fn = fns[f"control_{law}"]
-        args = [ca.SX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
-        peers[law] = ca.Function(f"peer_control_{law}", args, fn(*args),
-                                 fn.name_in(), fn.name_out(), {"cse": True})
-    return peers
+Progress = Callable[[str], None]
 
 
-def write_peer_sources(model: MKModel, folder: Path) -> list[Path]:
-    """CasADi-generated C of the peer, f64 (both laws) and f32 (robust)."""
-    peers = peer_functions(model)
-    paths = []
-    for precision, laws, options in (("f64", ("robust", "original"), {}),
-                                     ("f32", ("robust",), {"casadi_real": "float"})):
-        gen = ca.CodeGenerator(f"peer_{precision}.c", options)
-        for law in laws:
-            fn = peers[law]
-            args = [ca.SX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
-            gen.add(ca.Function(f"peer_control_{law}_{precision}", args, fn(*args),
-                                {"cse": True}))
-        gen.generate(str(folder) + "/")
-        paths.append(folder / f"peer_{precision}.c")
-    return paths
+def contender_sources(model: MKModel, folder: Path, generated: Path = DEFAULT_GENERATED):
+    """Sources of every contender whose package is installed, and why the others are skipped."""
+    reference = reference_functions(model)
+    sources = [ours.write_sources(model, folder, generated),
+               casadi_peer.write_sources(reference, folder)]
+    skipped = {}
+    for name, module in OPTIONAL.items():
+        reason = module.available()
+        if reason:
+            skipped[name] = reason
+        else:
+            sources.append(module.write_sources(reference, folder))
+    return sources, skipped
 
 
-def build_harness(folder: Path, model: MKModel, generated: Path = DEFAULT_GENERATED) -> Path:
-    """The timing/counting harness linked with generated/ and the peer, at -O2."""
-    sources = [HARNESS, *[generated / s for s in SOURCES], *write_peer_sources(model, folder)]
-    return build_executable(sources, folder / "bench_harness",
-                            BuildOptions(flags=("-std=c99", "-O2", "-g"),
-                                         include_dirs=(generated,)))
-
-
-def time_per_call(harness: Path, calls: int = 20000) -> dict[str, float]:
-    """Median ns per call of each harness entry."""
-    out = subprocess.run([str(harness), "time", str(calls)], capture_output=True, text=True,
-                         check=True, timeout=600).stdout
-    return {name: float(value) for name, value in (line.split() for line in out.splitlines())}
-
-
-def callgrind_instructions(harness: Path, name: str, calls: int = 2000) -> float | None:
-    """Instructions executed per call inside ``name`` (inclusive), by callgrind; None without valgrind."""
-    if shutil.which("valgrind") is None:
-        return None
-    function = "mk_control_f64" if name == "mk_control_f64_original" else name
+def peers_section(model: MKModel, result: dict, progress: Progress, calls: int = 20000) -> None:
+    """Build, check, time and count every contender (``result["peers"]``)."""
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "callgrind.out"
-        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
-                        f"--toggle-collect={function}", str(harness), "count", name, str(calls)],
-                       capture_output=True, text=True, check=True, timeout=600)
-        match = re.search(r"^(?:summary|totals):\s+(\d+)", out.read_text(), re.MULTILINE)
-    return int(match.group(1)) / calls if match else None
+        folder = Path(tmp)
+        progress("bench: writing the peers (CasADi, wrenfold, SymForce) and building the harness")
+        sources, skipped = contender_sources(model, folder)
+        exe, entries = harness.build(folder, sources, DEFAULT_GENERATED)
+        rows = harness.input_rows()
+        rows_file = harness.write_rows(rows, folder / "rows.txt")
+        progress("bench: checking every entry against the plain derivation at 100 states")
+        agreements = harness.check(exe, rows_file, entries,
+                                   harness.reference_outputs(reference_functions(model), rows))
+        good = [a.entry.symbol for a in agreements if a.agrees]
+        progress("bench: timing calls")
+        ns = harness.time_per_call(exe, rows_file, good, calls)
+        progress("bench: counting instructions with callgrind")
+        ins = harness.callgrind_instructions(exe, rows_file, good)
+    table = []
+    for precision in PRECISIONS:
+        for function in ("decoupling", "control_original", "control_robust", "dynamics"):
+            row = {"function": function, "precision": precision}
+            for e in entries:
+                if e.function == function and e.precision == precision:
+                    row[e.contender] = {"instructions": ins.get(e.symbol), "ns": ns.get(e.symbol)}
+            table.append(row)
+    for row in table:
+        _add_ratios(row)
+    result["peers"] = {
+        "skipped": skipped,
+        "disagreeing": {a.entry.symbol: a.relative_error for a in agreements if not a.agrees},
+        "relative_error": {a.entry.symbol: a.relative_error for a in agreements},
+        "table": table,
+    }
 
 
-def python_call_time(model: MKModel, repeats: int = 2000) -> float:
-    """Median ns per call of the peer's CasADi Function from Python with numpy arguments."""
-    fn = peer_functions(model)["robust"]
+def _add_ratios(row: dict) -> None:
+    """Best peer by instructions and mkrobot's ratios to it (API and kernel)."""
+    counted = {p: row[p]["instructions"] for p in PEERS if row.get(p, {}).get("instructions")}
+    if not counted:
+        return
+    best = min(counted, key=counted.get)
+    row["best_peer"] = best
+    for ours_name in (ours.API, ours.KERNEL):
+        mine = row.get(ours_name, {})
+        if mine.get("instructions"):
+            row[f"{ours_name}/best instructions"] = mine["instructions"] / counted[best]
+        if mine.get("ns") and row[best].get("ns"):
+            row[f"{ours_name}/best time"] = mine["ns"] / row[best]["ns"]
+
+
+def operations_section(model: MKModel, result: dict, progress: Progress) -> None:
+    """Operation counts of the emitted kernels and of CasADi's cse'd plain derivation."""
+    kernels = {k.name: k.function for k in exported_kernels(model)}
+    reference = reference_functions(model)
+    result["operations"] = {
+        **{f"mkrobot {name}": count_operations(fn) for name, fn in kernels.items()},
+        **{f"casadi {name}": count_operations(casadi_peer.peer_function(reference[name]),
+                                              as_emitted=False) for name in kernels},
+    }
+
+
+def closed_loop_section(model: MKModel, result: dict, progress: Progress) -> None:
+    """The 25 s wide-ellipse run: mkrobot's C loop against the CasADi ``mapaccum`` peer."""
+    progress("bench: closed loop, mkrobot's C loop against CasADi mapaccum (generated, -O2)")
+    with tempfile.TemporaryDirectory() as tmp:
+        c = closed_loop.compare(Path(tmp), repeats=5, model=model)
+    result["closed_loop"] = {
+        "steps": c.steps, "repeats": c.repeats, "max_state_difference": c.max_state_difference,
+        "mkrobot_c_s": c.mkrobot_s, "casadi_mapaccum_s": c.peer_s, "mapaccum/mkrobot": c.ratio,
+    }
+
+
+def python_section(model: MKModel, result: dict, progress: Progress, repeats: int = 2000) -> None:
+    """Median ns per call of the CasADi control Function from Python with numpy arguments."""
+    progress("bench: CasADi Function called from Python")
+    fn = casadi_peer.peer_function(reference_functions(model)["control_robust"])
     args = (np.array([0.1, 0.2, -1, 1, 0.3, 0.2, 0.07, 0.02]), 0.3, np.zeros(8),
             np.array([7.0, 20, 20, 7, 20, 20]), np.array([0.01, 0.01]))
     times = timeit.repeat(lambda: fn(*args), number=repeats // 10, repeat=10)
-    return float(np.median(times) / (repeats // 10) * 1e9)
-
-
-def firmware_report(build: Path) -> str | None:
-    """``make -C examples/firmware report`` output, when the ARM toolchain and QEMU exist."""
-    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
-        return None
-    proc = subprocess.run(["make", "-s", "-C", str(FIRMWARE), f"BUILD={build}", "report"],
-                          capture_output=True, text=True, timeout=600)
-    return proc.stdout if proc.returncode == 0 else f"make report failed: {proc.stderr.strip()}"
+    result["python"] = {"casadi_function_ns": float(np.median(times) / (repeats // 10) * 1e9)}
 
 
 def process_seconds(args: list[str]) -> float:
     """Wall time [s] of a whole ``python -m mkrobot ARGS`` process (imports included)."""
-    import sys
-    import time
-
     start = time.perf_counter()
     subprocess.run([sys.executable, "-m", "mkrobot", *args], capture_output=True, check=True,
                    timeout=600)
     return time.perf_counter() - start
 
 
-def run_bench(progress: Callable[[str], None] = lambda _: None) -> dict:
-    """Every measurement, as a JSON-ready dictionary."""
-    model = MKModel()
-    result: dict = {}
-    kernels = {k.name: k.function for k in exported_kernels(model)}
-    peers = peer_functions(model)
-    result["operations"] = {
-        **{f"mk_{name}": count_operations(fn) for name, fn in kernels.items()},
-        **{f"peer_control_{law}": count_operations(fn, as_emitted=False)
-           for law, fn in peers.items()},
-    }
-    with tempfile.TemporaryDirectory() as tmp:
-        progress("bench: building the harness (generated/ and the CasADi peer)")
-        harness = build_harness(Path(tmp), model)
-        progress("bench: timing calls")
-        result["ns_per_call"] = time_per_call(harness)
-        progress("bench: counting instructions with callgrind")
-        result["instructions_per_call"] = {name: callgrind_instructions(harness, name)
-                                           for name in TIMED}
-        progress("bench: firmware footprint (make -C examples/firmware report)")
-        result["firmware_report"] = firmware_report(Path(tmp) / "firmware")
-    progress("bench: CasADi Function called from Python")
-    result["ns_per_call"]["casadi_function_from_python"] = python_call_time(model)
-    progress("bench: closed loop, 25 s, backend c and backend casadi")
-    runs = {}
-    for backend in ("c", "casadi"):
-        r = simulate(SimulationOptions("wide_ellipse", "robust", backend=backend))
-        runs[backend] = {"sim_wall_s": r.sim_wall_s, "final_error": float(r.error[-1])}
-    result["closed_loop"] = runs
+def process_section(model: MKModel, result: dict, progress: Progress) -> None:
     progress("bench: whole processes (mkrobot simulate, mkrobot check)")
     result["process_s"] = {
         "mkrobot simulate --trajectory wide_ellipse --law robust": process_seconds(
             ["simulate", "--trajectory", "wide_ellipse", "--law", "robust"]),
         "mkrobot check": process_seconds(["check"]),
     }
-    result["ratios"] = _ratios(result)
+
+
+def firmware_section(model: MKModel, result: dict, progress: Progress) -> None:
+    progress("bench: firmware footprint, and sincos against newlib on the Cortex-M4F (QEMU)")
+    with tempfile.TemporaryDirectory() as tmp:
+        result["firmware_report"] = firmware_report(Path(tmp) / "firmware")
+        result["sincos_m4f"] = sincos_report(Path(tmp) / "sincos")
+
+
+def misra_section(model: MKModel, result: dict, progress: Progress) -> None:
+    progress("bench: cppcheck (MISRA C:2012 addon, --enable=all) on generated/")
+    result["misra"] = misra.report(DEFAULT_GENERATED)
+
+
+SECTIONS: tuple[Callable[[MKModel, dict, Progress], None], ...] = (
+    operations_section, peers_section, python_section, closed_loop_section, process_section,
+    firmware_section, misra_section)
+
+
+def run_bench(progress: Progress = lambda _: None, sections=SECTIONS) -> dict:
+    """Every measurement, as a JSON-ready dictionary."""
+    model = MKModel()
+    result: dict = {}
+    for section in sections:
+        section(model, result, progress)
     return result
 
 
-def _ratios(result: dict) -> dict:
-    ins, ns = result["instructions_per_call"], result["ns_per_call"]
-    ratios = {}
-    for ours, peer in (("mk_control_f64", "peer_control_robust_f64"),
-                       ("mk_control_f64_original", "peer_control_original_f64"),
-                       ("mk_control_f32", "peer_control_robust_f32")):
-        if ins.get(ours) and ins.get(peer):
-            ratios[f"instructions {ours} / {peer}"] = ins[ours] / ins[peer]
-        ratios[f"time {ours} / {peer}"] = ns[ours] / ns[peer]
-    ratios["time casadi_function_from_python / mk_control_f64"] = (
-        ns["casadi_function_from_python"] / ns["mk_control_f64"])
-    loop = result["closed_loop"]
-    ratios["closed loop sim_wall_s casadi / c"] = loop["casadi"]["sim_wall_s"] / loop["c"]["sim_wall_s"]
-    return ratios
+def _fmt(value, spec: str) -> str:
+    return format(value, spec) if value is not None else "-"
+
+
+def format_peers(peers: dict) -> list[str]:
+    contenders = (ours.API, ours.KERNEL, *PEERS)
+    lines = ["instructions per call (callgrind, x86-64, -O2, sin/cos included); "
+             "ratio = mkrobot / best peer",
+             f"{'function':<18}{'prec':<6}" + "".join(f"{c:>16}" for c in contenders)
+             + f"{'best peer':>11}{'api/best':>10}{'kernel/best':>12}"]
+    for row in peers["table"]:
+        cells = "".join(f"{_fmt(row.get(c, {}).get('instructions'), '.0f'):>16}" for c in contenders)
+        lines.append(f"{row['function']:<18}{row['precision']:<6}{cells}"
+                     f"{row.get('best_peer', '-'):>11}"
+                     f"{_fmt(row.get(f'{ours.API}/best instructions'), '.3f'):>10}"
+                     f"{_fmt(row.get(f'{ours.KERNEL}/best instructions'), '.3f'):>12}")
+    lines += ["", "ns per call (median of 15 runs); ratio = mkrobot / best peer by instructions",
+              f"{'function':<18}{'prec':<6}" + "".join(f"{c:>16}" for c in contenders)
+              + f"{'api/best':>10}{'kernel/best':>12}"]
+    for row in peers["table"]:
+        cells = "".join(f"{_fmt(row.get(c, {}).get('ns'), '.1f'):>16}" for c in contenders)
+        lines.append(f"{row['function']:<18}{row['precision']:<6}{cells}"
+                     f"{_fmt(row.get(f'{ours.API}/best time'), '.3f'):>10}"
+                     f"{_fmt(row.get(f'{ours.KERNEL}/best time'), '.3f'):>12}")
+    lines += [f"skipped: {name}: {why}" for name, why in peers["skipped"].items()]
+    lines += [f"DISAGREES with the reference (not timed): {name}: relative error {err:.3g}"
+              for name, err in peers["disagreeing"].items()]
+    return lines
 
 
 def format_table(result: dict) -> str:
     """The printed report."""
-    lines = [f"{'function':<30}{'ns/call':>10}{'instructions':>14}"]
-    for name in (*TIMED, "casadi_function_from_python"):
-        ins = result["instructions_per_call"].get(name)
-        lines.append(f"{name:<30}{result['ns_per_call'][name]:>10.1f}"
-                     f"{(f'{ins:.0f}' if ins else '-'):>14}")
-    lines += ["", f"{'operations':<30}" + "".join(f"{k:>9}" for k in
-                                                  ("add", "mul", "div", "sqrt", "sin/cos"))]
-    for name, counts in result["operations"].items():
-        lines.append(f"{name:<30}" + "".join(f"{counts[k]:>9}" for k in
-                                             ("add", "mul", "div", "sqrt", "sin/cos")))
-    loop = result["closed_loop"]
-    lines += ["", f"closed loop 25 s: backend c {loop['c']['sim_wall_s'] * 1e3:.1f} ms, "
-                  f"backend casadi {loop['casadi']['sim_wall_s']:.2f} s"]
-    lines += [f"whole process, {k}: {v:.2f} s" for k, v in result["process_s"].items()]
-    lines += ["", "ratios:"]
-    lines += [f"  {k}: {v:.3f}" for k, v in result["ratios"].items()]
+    lines: list[str] = []
+    if "peers" in result:
+        lines += format_peers(result["peers"]) + [""]
+    if "operations" in result:
+        kinds = ("add", "mul", "div", "sqrt", "sin/cos")
+        lines += [f"{'operations':<34}" + "".join(f"{k:>9}" for k in kinds)]
+        lines += [f"{name:<34}" + "".join(f"{counts[k]:>9}" for k in kinds)
+                  for name, counts in result["operations"].items()] + [""]
+    if "closed_loop" in result:
+        c = result["closed_loop"]
+        lines += [f"closed loop 25 s wide ellipse, robust ({c['steps']} RK4 steps, median of "
+                  f"{c['repeats']}): mkrobot C loop {c['mkrobot_c_s'] * 1e3:.1f} ms, CasADi "
+                  f"mapaccum {c['casadi_mapaccum_s'] * 1e3:.1f} ms, ratio "
+                  f"{c['mapaccum/mkrobot']:.2f}; max state difference "
+                  f"{c['max_state_difference']:.2e}", ""]
+    if "python" in result:
+        lines += [f"CasADi Function from Python: {result['python']['casadi_function_ns']:.0f} ns "
+                  "per call"]
+    lines += [f"whole process, {k}: {v:.2f} s" for k, v in result.get("process_s", {}).items()]
+    if "misra" in result:
+        lines += ["", *misra.format_report(result["misra"])]
+    if result.get("sincos_m4f"):
+        lines += ["", "sincos on the Cortex-M4F (QEMU, instructions per call, worst of the "
+                      "arguments):", result["sincos_m4f"].rstrip()]
     if result.get("firmware_report"):
         lines += ["", "firmware (Cortex-M4F):", result["firmware_report"].rstrip()]
     return "\n".join(lines)

@@ -1,128 +1,111 @@
-/* Benchmark harness: per-call time (median of repeated runs) and a counting mode for
- * callgrind, for the generated API and for CasADi's own code generation (the peer). */
+/* Benchmark harness for mkrobot bench: evaluates, times and runs (for callgrind) the entries
+ * of bench_entries.c on the input rows of a file.
+ *
+ *   bench_harness eval  ROWS             every entry at every row: "name row v0 v1 ..."
+ *   bench_harness time  ROWS CALLS NAME.. median ns per call (of 15 runs of CALLS calls)
+ *   bench_harness count ROWS CALLS NAME.. CALLS calls of each entry (under callgrind)
+ *
+ * ROWS: a count n, then n rows of 27 numbers: s[8] q ref[8] gains[6] eps[2] u[2]. Every
+ * argument lives in its own 32-byte aligned array (8 slots a row), so an entry may read it as
+ * a fixed-size Eigen vector.
+ */
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
-#include "mk_controller.h"
+#include "bench_harness.h"
 
-#define N_INPUTS 64
+#define MAX_ROWS 256
+#define N_ARGS 6
 #define REPEATS 15
+#define ALIGNED __attribute__((aligned(32)))
 
-typedef long long int casadi_int;
-int peer_control_robust_f64(const double **arg, double **res, casadi_int *iw, double *w, int mem);
-int peer_control_original_f64(const double **arg, double **res, casadi_int *iw, double *w, int mem);
-int peer_control_robust_f32(const float **arg, float **res, casadi_int *iw, float *w, int mem);
+enum { ARG_S, ARG_Q, ARG_REF, ARG_GAINS, ARG_EPS, ARG_U };
+static const int ARG_SIZE[N_ARGS] = {8, 1, 8, 6, 2, 2};
+/* Inputs of each kind (-1 ends), and its output sizes (0 ends). */
+static const int KIND_IN[4][6] = {{ARG_S, ARG_Q, -1},
+                                  {ARG_S, ARG_Q, ARG_REF, ARG_GAINS, -1},
+                                  {ARG_S, ARG_Q, ARG_REF, ARG_GAINS, ARG_EPS, -1},
+                                  {ARG_S, ARG_U, -1}};
+static const int KIND_OUT[4][3] = {{2, 4, 0}, {2, 1, 0}, {2, 1, 0}, {8, 0, 0}};
 
-static double S[N_INPUTS][8], Q[N_INPUTS], REF[N_INPUTS][8];
-static float SF[N_INPUTS][8], QF[N_INPUTS], REFF[N_INPUTS][8];
-static const double GAINS[6] = {7, 20, 20, 7, 20, 20}, EPS[2] = {0.01, 0.01}, ZERO[2] = {0, 0};
-static const float GAINSF[6] = {7, 20, 20, 7, 20, 20}, EPSF[2] = {0.01f, 0.01f};
+static double IN64[N_ARGS][MAX_ROWS][8] ALIGNED;
+static float IN32[N_ARGS][MAX_ROWS][8] ALIGNED;
+static double OUT64[2][8] ALIGNED;
+static float OUT32[2][8] ALIGNED;
+static int n_rows;
 static volatile double sink;
-static double work[4096];
-static float workf[4096];
-static casadi_int iwork[64];
 
-static void fill(void)
+static int read_rows(const char *path)
 {
-  unsigned long long x = 42u;
-  int i, j;
-  for (i = 0; i < N_INPUTS; ++i) {
-    for (j = 0; j < 8; ++j) {
-      x = x * 6364136223846793005ull + 1442695040888963407ull;
-      S[i][j] = ((double)(x >> 11) / 9007199254740992.0 - 0.5) * 2.0;
-      REF[i][j] = S[i][j] * 0.5;
-      SF[i][j] = (float)S[i][j];
-      REFF[i][j] = (float)REF[i][j];
+  FILE *f = fopen(path, "r");
+  int r, a, k;
+  if (!f || fscanf(f, "%d", &n_rows) != 1 || n_rows < 1 || n_rows > MAX_ROWS) {
+    fprintf(stderr, "cannot read rows from %s\n", path);
+    return 0;
+  }
+  for (r = 0; r < n_rows; ++r) {
+    for (a = 0; a < N_ARGS; ++a) {
+      for (k = 0; k < ARG_SIZE[a]; ++k) {
+        if (fscanf(f, "%lf", &IN64[a][r][k]) != 1) {
+          fprintf(stderr, "%s: row %d is short\n", path, r);
+          fclose(f);
+          return 0;
+        }
+        IN32[a][r][k] = (float)IN64[a][r][k];
+      }
     }
-    S[i][5] = 0.2 + 0.1 * S[i][5];
-    SF[i][5] = (float)S[i][5];
-    Q[i] = S[i][0];
-    QF[i] = (float)Q[i];
+  }
+  fclose(f);
+  return 1;
+}
+
+static void run(const struct bench_entry *e, int row)
+{
+  const void *in[N_ARGS];
+  void *out[2];
+  int i;
+  for (i = 0; KIND_IN[e->kind][i] >= 0; ++i) {
+    in[i] = e->is_f32 ? (const void *)IN32[KIND_IN[e->kind][i]][row]
+                      : (const void *)IN64[KIND_IN[e->kind][i]][row];
+  }
+  out[0] = e->is_f32 ? (void *)OUT32[0] : (void *)OUT64[0];
+  out[1] = e->is_f32 ? (void *)OUT32[1] : (void *)OUT64[1];
+  e->run(in, out);
+  sink += e->is_f32 ? (double)OUT32[0][0] : OUT64[0][0];
+}
+
+static const struct bench_entry *find(const char *name)
+{
+  int e;
+  for (e = 0; e < BENCH_N_ENTRIES; ++e) {
+    if (strcmp(BENCH_ENTRIES[e].name, name) == 0) {
+      return &BENCH_ENTRIES[e];
+    }
+  }
+  fprintf(stderr, "unknown entry %s\n", name);
+  return NULL;
+}
+
+static void eval_all(void)
+{
+  int e, r, o, k;
+  for (e = 0; e < BENCH_N_ENTRIES; ++e) {
+    const struct bench_entry *entry = &BENCH_ENTRIES[e];
+    for (r = 0; r < n_rows; ++r) {
+      run(entry, r);
+      printf("%s %d", entry->name, r);
+      for (o = 0; KIND_OUT[entry->kind][o] > 0; ++o) {
+        for (k = 0; k < KIND_OUT[entry->kind][o]; ++k) {
+          printf(" %.17g", entry->is_f32 ? (double)OUT32[o][k] : OUT64[o][k]);
+        }
+      }
+      printf("\n");
+    }
   }
 }
-
-static void run_control_f64(int i)
-{
-  double u[2], qdot;
-  mk_control_f64(S[i], Q[i], REF[i], GAINS, EPS, u, &qdot);
-  sink += u[0] + qdot;
-}
-
-static void run_control_original_f64(int i)
-{
-  double u[2], qdot;
-  mk_control_f64(S[i], Q[i], REF[i], GAINS, ZERO, u, &qdot);
-  sink += u[0] + qdot;
-}
-
-static void run_control_f32(int i)
-{
-  float u[2], qdot;
-  mk_control_f32(SF[i], QF[i], REFF[i], GAINSF, EPSF, u, &qdot);
-  sink += (double)(u[0] + qdot);
-}
-
-static void run_decoupling_f64(int i)
-{
-  double g[2], D[4];
-  mk_decoupling_f64(S[i], Q[i], g, D);
-  sink += g[0] + D[3];
-}
-
-static void run_dynamics_f64(int i)
-{
-  double sdot[8];
-  const double u[2] = {0.1, -0.2};
-  mk_dynamics_f64(S[i], u, sdot);
-  sink += sdot[7];
-}
-
-static void run_peer_robust_f64(int i)
-{
-  double u[2], qdot;
-  const double *arg[5] = {S[i], &Q[i], REF[i], GAINS, EPS};
-  double *res[2] = {u, &qdot};
-  peer_control_robust_f64(arg, res, iwork, work, 0);
-  sink += u[0] + qdot;
-}
-
-static void run_peer_original_f64(int i)
-{
-  double u[2], qdot;
-  const double *arg[4] = {S[i], &Q[i], REF[i], GAINS};
-  double *res[2] = {u, &qdot};
-  peer_control_original_f64(arg, res, iwork, work, 0);
-  sink += u[0] + qdot;
-}
-
-static void run_peer_robust_f32(int i)
-{
-  float u[2], qdot;
-  const float *arg[5] = {SF[i], &QF[i], REFF[i], GAINSF, EPSF};
-  float *res[2] = {u, &qdot};
-  peer_control_robust_f32(arg, res, iwork, workf, 0);
-  sink += (double)(u[0] + qdot);
-}
-
-struct entry {
-  const char *name;
-  void (*run)(int);
-};
-
-static const struct entry ENTRIES[] = {
-  {"mk_control_f64", run_control_f64},
-  {"mk_control_f64_original", run_control_original_f64},
-  {"mk_control_f32", run_control_f32},
-  {"mk_decoupling_f64", run_decoupling_f64},
-  {"mk_dynamics_f64", run_dynamics_f64},
-  {"peer_control_robust_f64", run_peer_robust_f64},
-  {"peer_control_original_f64", run_peer_original_f64},
-  {"peer_control_robust_f32", run_peer_robust_f32},
-};
-#define N_ENTRIES ((int)(sizeof ENTRIES / sizeof ENTRIES[0]))
 
 static double now(void)
 {
@@ -137,38 +120,60 @@ static int compare(const void *a, const void *b)
   return (x > y) - (x < y);
 }
 
+static double median_ns(const struct bench_entry *e, int calls)
+{
+  double t[REPEATS];
+  int r, k;
+  for (r = 0; r < REPEATS; ++r) {
+    double start = now();
+    for (k = 0; k < calls; ++k) {
+      run(e, k % n_rows);
+    }
+    t[r] = (now() - start) / calls * 1e9;
+  }
+  qsort(t, REPEATS, sizeof t[0], compare);
+  return t[REPEATS / 2];
+}
+
 int main(int argc, char **argv)
 {
-  int e, r, k, calls;
-  fill();
-  if (argc == 4 && strcmp(argv[1], "count") == 0) {
-    calls = atoi(argv[3]);
-    for (e = 0; e < N_ENTRIES; ++e) {
-      if (strcmp(ENTRIES[e].name, argv[2]) == 0) {
-        for (k = 0; k < calls; ++k) {
-          ENTRIES[e].run(k % N_INPUTS);
-        }
-        return 0;
-      }
-    }
-    fprintf(stderr, "unknown function %s\n", argv[2]);
+  int i, k, calls;
+  if (argc < 3 || !read_rows(argv[2])) {
+    fprintf(stderr, "usage: %s eval|time|count ROWS [CALLS NAME...]\n", argv[0]);
     return 2;
   }
-  calls = argc == 3 && strcmp(argv[1], "time") == 0 ? atoi(argv[2]) : 20000;
-  for (k = 0; k < 20 * calls; ++k) { /* warm up caches and the clock before the first entry */
-    ENTRIES[k % N_ENTRIES].run(k % N_INPUTS);
+  if (strcmp(argv[1], "eval") == 0) {
+    eval_all();
+    return 0;
   }
-  for (e = 0; e < N_ENTRIES; ++e) {
-    double t[REPEATS];
-    for (r = 0; r < REPEATS; ++r) {
-      double start = now();
-      for (k = 0; k < calls; ++k) {
-        ENTRIES[e].run(k % N_INPUTS);
-      }
-      t[r] = (now() - start) / calls * 1e9;
+  calls = argc > 3 ? atoi(argv[3]) : 0;
+  if (calls < 1) {
+    fprintf(stderr, "CALLS must be a positive number\n");
+    return 2;
+  }
+  for (i = 4; i < argc; ++i) {
+    if (!find(argv[i])) {
+      return 2;
     }
-    qsort(t, REPEATS, sizeof t[0], compare);
-    printf("%s %.2f\n", ENTRIES[e].name, t[REPEATS / 2]);
+  }
+  if (strcmp(argv[1], "count") == 0) {
+    for (i = 4; i < argc; ++i) {
+      const struct bench_entry *e = find(argv[i]);
+      for (k = 0; k < calls; ++k) {
+        run(e, k % n_rows);
+      }
+    }
+    return 0;
+  }
+  if (strcmp(argv[1], "time") != 0) {
+    fprintf(stderr, "unknown mode %s\n", argv[1]);
+    return 2;
+  }
+  for (k = 0; argc > 4 && k < 20 * calls; ++k) { /* warm up caches and the clock first */
+    run(find(argv[4 + k % (argc - 4)]), k % n_rows);
+  }
+  for (i = 4; i < argc; ++i) {
+    printf("%s %.2f\n", argv[i], median_ns(find(argv[i]), calls));
   }
   return 0;
 }

@@ -1,0 +1,52 @@
+"""The contender under test: the checked-in ``generated/`` C API (checks included) and its
+kernels alone (the same emission, without the API's argument checks and error paths)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from codegen.emit import emit_kernels
+from codegen.options import EmitOptions
+from mkrobot.emission.exports import exported_kernels
+from mkrobot.model import MKModel
+from mkrobot.reports.peers import ALL_FUNCTIONS, PRECISIONS, Sources, entries, wrapper_head
+
+API, KERNEL = "mkrobot_api", "mkrobot_kernel"
+
+#: How each function is called through the C API (x: inputs, y: outputs).
+_API_CALLS = {
+    "decoupling": "mk_decoupling_{p}(x[0], x[1][0], y[0], y[1])",
+    "control_original": "mk_control_{p}(x[0], x[1][0], x[2], x[3], ZERO, y[0], y[1])",
+    "control_robust": "mk_control_{p}(x[0], x[1][0], x[2], x[3], x[4], y[0], y[1])",
+    "dynamics": "mk_dynamics_{p}(x[0], x[1], y[0])",
+}
+
+
+def _source(model: MKModel, precision: str) -> str:
+    kernels = exported_kernels(model)
+    prefix = f"bench_kernel_{precision}_"
+    T = "double" if precision == "f64" else "float"
+    parts = ["/* mkrobot's kernels (non-static copies of generated/) and API wrappers. */",
+             "#include <math.h>", '#include "mk_controller.h"', "",
+             f"static const {T} ZERO[2] = {{0, 0}};", "",
+             emit_kernels(kernels, EmitOptions(precision, prefix=prefix, static=False))]
+    for k in kernels:
+        fn = k.function
+        args = [f"x[{i}]" for i in range(fn.n_in())] + [f"y[{i}]" for i in range(fn.n_out())]
+        parts += [f"void bench_{API}_{k.name}_{precision}(const void *const *in, void *const *out);",
+                  f"void bench_{KERNEL}_{k.name}_{precision}(const void *const *in, void *const *out);",
+                  wrapper_head(f"bench_{API}_{k.name}_{precision}", precision)
+                  + f"  (void){_API_CALLS[k.name].format(p=precision)};\n}}\n",
+                  wrapper_head(f"bench_{KERNEL}_{k.name}_{precision}", precision)
+                  + f"  {prefix}{k.name}({', '.join(args)});\n}}\n"]
+    return "\n".join(parts) + "\n"
+
+
+def write_sources(model: MKModel, folder: Path, generated: Path) -> Sources:
+    """Kernel copies and wrappers of both precisions, against the API in ``generated``."""
+    files = []
+    for precision in PRECISIONS:
+        path = Path(folder) / f"mkrobot_{precision}.c"
+        path.write_text(_source(model, precision))
+        files.append(path)
+    return Sources(c=tuple(files), include_dirs=(Path(generated),),
+                   entries=entries(API, ALL_FUNCTIONS) + entries(KERNEL, ALL_FUNCTIONS))

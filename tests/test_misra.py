@@ -1,0 +1,59 @@
+"""MISRA C:2012 tooling: cppcheck's findings parsed and classified by the standard's category."""
+import shutil
+
+import pytest
+
+from mkrobot.reports import misra
+
+pytestmark = pytest.mark.skipif(shutil.which("cppcheck") is None,
+                                reason="cppcheck not installed (apt-get install cppcheck)")
+
+PLANTED = """#include <stddef.h>
+int positive(const int *p);
+int positive(const int *p)
+{
+  int result = 0;
+  if (p) {
+    result = (*p > 0) ? 1 : 0;
+  }
+  return result;
+}
+"""
+
+
+def test_categories_follow_the_standard():
+    assert misra.category("9.1") == "mandatory"
+    assert misra.category("10.6") == "required"
+    assert misra.category("14.4") == "required"
+    assert misra.category("15.5") == "advisory"
+    assert misra.category("Dir 4.1") == "required"
+    assert misra.category("99.9") == "unclassified"
+    assert set(misra.CATEGORIES.values()) == {"mandatory", "required", "advisory"}
+
+
+def test_planted_violation_is_found_and_classified(tmp_path):
+    bad = tmp_path / "bad.c"
+    bad.write_text(PLANTED)
+    found = {(f.rule, f.category) for f in misra.misra_findings([bad])}
+    assert ("14.4", "required") in found  # `if (p)`: a pointer is not essentially Boolean
+    good = tmp_path / "good.c"
+    good.write_text(PLANTED.replace("if (p)", "if (p != NULL)"))
+    assert "14.4" not in {f.rule for f in misra.misra_findings([good])}
+
+
+def test_enable_all_finds_a_planted_bug(tmp_path):
+    bad = tmp_path / "bug.c"
+    bad.write_text("int f(void);\nint f(void)\n{\n  int x;\n  return x;\n}\n")
+    findings = misra.cppcheck_findings([bad])
+    assert any(f.rule in ("uninitvar", "legacyUninitvar") for f in findings), findings
+    summary = misra.summary(findings)
+    assert "bug.c" in summary
+
+
+def test_report_of_generated_lists_each_file(tmp_path):
+    from mkrobot.runtime.compiled import DEFAULT_GENERATED
+
+    result = misra.report(DEFAULT_GENERATED)
+    lines = misra.format_report(result)
+    assert lines[0].startswith("MISRA C:2012")
+    assert all(f["category"] in misra.ORDER or f["tool"] == "cppcheck" for f in result["findings"])
