@@ -7,8 +7,11 @@ from mkrobot.cli.common import progress
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("bench", help="time and count the generated C against its peers (CasADi, wrenfold, SymForce)")
+    p = sub.add_parser("bench", help="time and count the generated C against its peers "
+                                     "(CasADi, wrenfold, SymForce)")
     p.add_argument("--json", metavar="F", help="write every measurement as JSON (- for standard output)")
+    p.add_argument("--symforce-sympy", action="store_true",
+                   help="also SymForce on its sympy backend (about 35 s more)")
     p.set_defaults(run=run)
 
 
@@ -17,7 +20,7 @@ def run(args) -> int:
     from mkrobot.reports.bench import format_table, run_bench
 
     target = output_file(args.json, "--json", allow_stdout=True) if args.json else None
-    result = run_bench(progress)
+    result = run_bench(progress, symforce_sympy=args.symforce_sympy)
     print(format_table(result), file=sys.stderr if target and target.is_stdout else sys.stdout)
     if target:
         target.write(json_text(result))

@@ -18,6 +18,7 @@ Sections (each adds keys to one JSON-ready dictionary; extend :data:`SECTIONS`):
 """
 from __future__ import annotations
 
+import functools
 import subprocess
 import sys
 import tempfile
@@ -37,15 +38,17 @@ from mkrobot.reports.peers import generated as ours, harness, symforce, wrenfold
 from mkrobot.reports.m4f import firmware_report, sincos_report
 from mkrobot.runtime.compiled import DEFAULT_GENERATED
 
-PEERS = ("casadi", "wrenfold", "symforce")
+PEERS = ("casadi", "wrenfold", "symforce", "symforce_sympy")
 #: Optional peers: name -> (availability check, source writer).
 OPTIONAL = {"wrenfold": wrenfold, "symforce": symforce}
 
 Progress = Callable[[str], None]
 
 
-def contender_sources(model: MKModel, folder: Path, generated: Path = DEFAULT_GENERATED):
-    """Sources of every contender whose package is installed, and why the others are skipped."""
+def contender_sources(model: MKModel, folder: Path, generated: Path = DEFAULT_GENERATED,
+                      symforce_sympy: bool = False):
+    """Sources of every contender whose package is installed, and why the others are skipped;
+    ``symforce_sympy`` adds SymForce on its sympy backend (slow to generate)."""
     reference = reference_functions(model)
     sources = [ours.write_sources(model, folder, generated),
                casadi_peer.write_sources(reference, folder)]
@@ -56,15 +59,18 @@ def contender_sources(model: MKModel, folder: Path, generated: Path = DEFAULT_GE
             skipped[name] = reason
         else:
             sources.append(module.write_sources(reference, folder))
+    if symforce_sympy and "symforce" not in skipped:
+        sources.append(symforce.write_sources(reference, folder, name=symforce.SYMPY_NAME))
     return sources, skipped
 
 
-def peers_section(model: MKModel, result: dict, progress: Progress, calls: int = 20000) -> None:
+def peers_section(model: MKModel, result: dict, progress: Progress, calls: int = 20000,
+                  symforce_sympy: bool = False) -> None:
     """Build, check, time and count every contender (``result["peers"]``)."""
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         progress("bench: writing the peers (CasADi, wrenfold, SymForce) and building the harness")
-        sources, skipped = contender_sources(model, folder)
+        sources, skipped = contender_sources(model, folder, symforce_sympy=symforce_sympy)
         exe, entries = harness.build(folder, sources, DEFAULT_GENERATED)
         rows = harness.input_rows()
         rows_file = harness.write_rows(rows, folder / "rows.txt")
@@ -88,6 +94,7 @@ def peers_section(model: MKModel, result: dict, progress: Progress, calls: int =
         _add_ratios(row)
     result["peers"] = {
         "skipped": skipped,
+        "symforce_api": symforce.symbolic_api() if "symforce" not in skipped else None,
         "disagreeing": {a.entry.symbol: a.relative_error for a in agreements if not a.agrees},
         "relative_error": {a.entry.symbol: a.relative_error for a in agreements},
         "table": table,
@@ -175,8 +182,13 @@ SECTIONS: tuple[Callable[[MKModel, dict, Progress], None], ...] = (
     firmware_section, misra_section)
 
 
-def run_bench(progress: Progress = lambda _: None, sections=SECTIONS) -> dict:
-    """Every measurement, as a JSON-ready dictionary."""
+def run_bench(progress: Progress = lambda _: None, sections=SECTIONS,
+              symforce_sympy: bool = False) -> dict:
+    """Every measurement, as a JSON-ready dictionary; ``symforce_sympy`` adds SymForce on its
+    sympy backend to the peers (about 35 s more)."""
+    if symforce_sympy:
+        sections = tuple(functools.partial(peers_section, symforce_sympy=True)
+                         if s is peers_section else s for s in sections)
     model = MKModel()
     result: dict = {}
     for section in sections:
@@ -189,15 +201,16 @@ def _fmt(value, spec: str) -> str:
 
 
 def format_peers(peers: dict) -> list[str]:
-    contenders = (ours.API, ours.KERNEL, *PEERS)
+    present = {c for row in peers["table"] for c in row if isinstance(row[c], dict)}
+    contenders = [c for c in (ours.API, ours.KERNEL, *PEERS) if c in present]
     lines = ["instructions per call (callgrind, x86-64, -O2, sin/cos included); "
              "ratio = mkrobot / best peer",
              f"{'function':<18}{'prec':<6}" + "".join(f"{c:>16}" for c in contenders)
-             + f"{'best peer':>11}{'api/best':>10}{'kernel/best':>12}"]
+             + f"{'best peer':>16}{'api/best':>10}{'kernel/best':>12}"]
     for row in peers["table"]:
         cells = "".join(f"{_fmt(row.get(c, {}).get('instructions'), '.0f'):>16}" for c in contenders)
         lines.append(f"{row['function']:<18}{row['precision']:<6}{cells}"
-                     f"{row.get('best_peer', '-'):>11}"
+                     f"{row.get('best_peer', '-'):>16}"
                      f"{_fmt(row.get(f'{ours.API}/best instructions'), '.3f'):>10}"
                      f"{_fmt(row.get(f'{ours.KERNEL}/best instructions'), '.3f'):>12}")
     lines += ["", "ns per call (median of 15 runs); ratio = mkrobot / best peer by instructions",

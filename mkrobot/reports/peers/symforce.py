@@ -1,5 +1,7 @@
 """SymForce's C++ generation of the plain derivation, with its default settings
-(``CppConfig()``, the symengine backend that the PyPI wheel ships and selects).
+(``CppConfig()``, the symengine backend that the PyPI wheel ships and selects); optionally
+also on SymForce's sympy backend (contender ``symforce_sympy``, generated in a subprocess with
+``SYMFORCE_SYMBOLIC_API=sympy``: about 35 s), whose printer emits ``std::pow(det, -2)``.
 
 Inputs and outputs are ``Eigen::Matrix<Scalar, n, 1>`` column vectors, as SymForce writes
 them; the harness hands over its 32-byte aligned argument arrays as such matrices (their
@@ -10,6 +12,9 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import casadi as ca
@@ -18,6 +23,7 @@ from mkrobot.reports.peers import C_TYPES, FUNCTIONS, PRECISIONS, Sources, entri
 from mkrobot.reports.peers.bridge import SymbolicOps, translate
 
 NAME = "symforce"
+SYMPY_NAME = "symforce_sympy"
 
 
 def available() -> str | None:
@@ -66,15 +72,23 @@ def generate(fn: ca.Function, name: str, folder: Path) -> Path:
     return Path(folder) / f"{name}.h"
 
 
-def _wrapper(fn: ca.Function, function: str, precision: str) -> str:
+def symbolic_api() -> str:
+    """The backend SymForce uses in this process (``symengine`` or ``sympy``)."""
+    import symforce
+
+    _import()
+    return symforce.get_symbolic_api()
+
+
+def _wrapper(fn: ca.Function, function: str, precision: str, name: str = NAME) -> str:
     T = C_TYPES[precision]
     args = [f"*static_cast<const Eigen::Matrix<{T}, {fn.nnz_in(i)}, 1> *>(in[{i}])"
             for i in range(fn.n_in())]
     args += [f"static_cast<Eigen::Matrix<{T}, {fn.nnz_out(i)}, 1> *>(out[{i}])"
              for i in range(fn.n_out())]
-    return (f'extern "C" void {symbol(NAME, function, precision)}'
+    return (f'extern "C" void {symbol(name, function, precision)}'
             f"(const void *const *in, void *const *out)\n{{\n"
-            f"  sym::{camel(f'{NAME}_{function}')}<{T}>({', '.join(args)});\n}}\n")
+            f"  sym::{camel(f'{name}_{function}')}<{T}>({', '.join(args)});\n}}\n")
 
 
 def eigen_include_dir() -> Path:
@@ -89,14 +103,30 @@ def eigen_include_dir() -> Path:
 
 
 def write_sources(reference: dict[str, ca.Function], folder: Path,
-                  functions=FUNCTIONS) -> Sources:
-    """SymForce headers of ``functions`` and one C++ file of wrappers for both precisions."""
+                  functions=FUNCTIONS, name: str = NAME) -> Sources:
+    """SymForce headers of ``functions`` and one C++ file of wrappers for both precisions;
+    ``name`` :data:`SYMPY_NAME` generates the headers on the sympy backend (subprocess)."""
     folder = Path(folder)
-    headers = [generate(reference[f], f"{NAME}_{f}", folder) for f in functions]
+    if name == SYMPY_NAME:
+        subprocess.run([sys.executable, "-m", __name__, str(folder), *functions], check=True,
+                       capture_output=True, timeout=1800,
+                       env={**os.environ, "SYMFORCE_SYMBOLIC_API": "sympy"})
+        headers = [folder / f"{name}_{f}.h" for f in functions]
+    else:
+        headers = [generate(reference[f], f"{name}_{f}", folder) for f in functions]
     parts = ["// Harness wrappers of SymForce's generated functions.", "#include <Eigen/Core>"]
     parts += [f'#include "{h.name}"' for h in headers]
-    parts += [_wrapper(reference[f], f, p) for p in PRECISIONS for f in functions]
-    path = folder / "symforce_peer.cpp"
+    parts += [_wrapper(reference[f], f, p, name) for p in PRECISIONS for f in functions]
+    path = folder / f"{name}_peer.cpp"
     path.write_text("\n".join(parts) + "\n")
     return Sources(cxx=(path,), include_dirs=(folder, eigen_include_dir()),
-                   entries=entries(NAME, functions))
+                   entries=entries(name, functions))
+
+
+if __name__ == "__main__":  # python -m mkrobot.reports.peers.symforce FOLDER FUNCTION...
+    from mkrobot.emission.exports import reference_functions
+    from mkrobot.model import MKModel
+
+    _reference = reference_functions(MKModel())
+    for _function in sys.argv[2:]:
+        generate(_reference[_function], f"{SYMPY_NAME}_{_function}", Path(sys.argv[1]))
