@@ -2,8 +2,8 @@
 integers only (no libm, no double, no table in RAM), with a proven error bound.
 
 ``sincos_source()`` returns the C text of ``static void mk_sincosf(float x, float *s, float *c)``
-(the name and linkage are options); it needs ``<stdint.h>`` and ``<string.h>`` (``memcpy`` of
-the float's bits, which compilers turn into a register move).
+(the name and linkage are options); it needs ``<stdint.h>``. The float's bits are read through
+a union (MISRA C:2012 advisory rule 19.2; no required or mandatory rule is touched).
 
 Algorithm
 ---------
@@ -21,7 +21,8 @@ which keeps the sign of a zero).
 * Large |x| (Payne and Hanek): x = m 2^E with a 24-bit integer m; the 96 bits of 2/pi
   that matter (those of weight 2^(1-E) .. 2^(-94-E)) are read from a constant table of 2/pi's
   bits, multiplied by m modulo 2^96 in 32x32->64-bit integer steps; the top two bits give
-  k mod 4, the next 62 the fraction, converted to float through two 32-bit halves.
+  k mod 4, the next 64 the fraction (rounded to the nearest quadrant), converted to float
+  through two 32-bit halves.
   Correct for every finite float (x up to 3.4e38); inf and NaN give NaN.
 
 Error bound (proof)
@@ -30,11 +31,13 @@ With u = 2^-24 (float's unit roundoff) and "|e|" the absolute error against the 
 or cos x of the float argument, every rounding satisfies fl(a o b) = (a o b)(1 + d),
 |d| <= u (fused multiply-adds round once, which only tightens each step).
 
-1. Reduction. Fast path: |x 2/pi - k| <= 1/2 + 2.6 u |x| (the product's rounding and 2/pi's
-   float error), so |r| <= R = pi/4 + 2.6 u 8192 pi/2 < 0.7862. The computed r differs from
-   x - k pi/2 by at most u |k P3| (rounding k P3) + u (|r| + 2 |k P3|) (the last
-   subtraction) + |k| |pi/2 - P1 - P2 - P3| (the constants' truncation); large path: by
-   the table's truncation (< 2^-62 quadrants) and four float roundings of |r|.
+1. Reduction. Fast path: with rho = u + |fl(2/pi) - 2/pi| / (2/pi) (the product's rounding and
+   2/pi's float error), |x 2/pi - k| <= 1/2 + rho |x| 2/pi, so |r| <= R = pi/4 + rho 8192
+   < 0.7863 and |k| <= 5215 (an fma rounds once and only tightens this). The computed r
+   differs from x - k pi/2 by at most u |k P3| (rounding k P3) + u (R + 2 |k P3|) (the last
+   subtraction) + |k| |pi/2 - P1 - P2 - P3| (the constants' truncation); large path: by the
+   table's truncation and the dropped low bits (< 2^-62 quadrant), the low half's conversion
+   (< 2^-55) and at most four float roundings of |r| (bounded by 4.5 u R).
 2. Polynomials. The Taylor remainders are at most R^11/11! (sine) and R^12/12! (cosine)
    (Lagrange, |derivatives| <= 1); coefficient roundings and the roundings of the Horner
    steps are bounded by a running error analysis over |r| <= R: each step's value bound
@@ -45,7 +48,8 @@ or cos x of the float argument, every rounding satisfies fl(a o b) = (a o b)(1 +
 
 :func:`error_bound` carries out 1-3 with the emitted constants, so the bound follows the
 code; tests check every float of whole binades and the floats nearest to k pi/2 against a
-long-double reference. Underflow in r^2 (|r| < 2^-63) costs at most 2^-126 absolutely.
+long-double reference. Assumed: IEEE single precision, round to nearest, no -ffast-math;
+underflow in r^2 (|r| < 2^-63), or flushing subnormals to zero, costs at most 2^-126.
 """
 from __future__ import annotations
 
@@ -190,32 +194,53 @@ def sincos_source(name: str = "mk_sincosf", static: bool = True) -> str:
     storage = "static " if static else ""
     return f"""/* {name}: *s = sin(x), *c = cos(x) in float arithmetic (and 32/64-bit integers) only.
  * Absolute error at most {error_bound().worst:.3g} for every finite x (codegen/sincos.py proves it);
- * NaN for NaN and +-inf. No data-dependent loops. */
+ * NaN for NaN and +-inf. No loops. */
 {storage}void {name}(float x, float *s, float *c)
 {{
   static const uint32_t two_over_pi[{TABLE_WORDS}] = {{{words}}};
   float ax = (x < 0.0f) ? -x : x;
-  float r, r2, sr, cr, ps, pc;
+  float r;
+  float r2;
+  float sr;
+  float cr;
+  float ps;
+  float pc;
   uint32_t quadrant;
   if (ax <= {_literal(FAST_LIMIT)}) {{
-    float kf = (x * {_literal(1 / half_pi)} + {_literal(_MAGIC)}) - {_literal(_MAGIC)};
+    float kf = ((x * {_literal(1 / half_pi)}) + {_literal(_MAGIC)}) - {_literal(_MAGIC)};
     int32_t k = (int32_t)kf;
-    r = ((x - kf * {_literal(p1)}) - kf * {_literal(p2)}) - kf * {_literal(p3)};
+    r = ((x - (kf * {_literal(p1)})) - (kf * {_literal(p2)})) - (kf * {_literal(p3)});
     quadrant = (uint32_t)k & 3u;
   }} else if (!(ax <= 3.40282347e38f)) {{
-    *s = x - x;
-    *c = x - x;
-    return;
+    r = x - x; /* NaN for NaN and +-inf */
+    quadrant = 0u;
   }} else {{
-    uint32_t bits, w0, w1, w2, l0, l1, l2, shift, hi, lo;
-    uint64_t p, carry, h, mag;
-    int32_t position;
-    (void)memcpy(&bits, &ax, sizeof bits);
-    /* ax = m 2^E, E = exponent - 150; the window of 2/pi starts at bit E - 1 (1-based),
-     * bit E + 30 of the table (one zero word first). */
-    position = (int32_t)((bits >> 23) & 0xffu) - 150 + 30;
-    shift = (uint32_t)position & 31u;
-    w0 = (uint32_t)position >> 5;
+    union {{
+      float f;
+      uint32_t u;
+    }} pun;
+    uint32_t bits;
+    uint32_t position;
+    uint32_t shift;
+    uint32_t w0;
+    uint32_t w1;
+    uint32_t w2;
+    uint32_t l0;
+    uint32_t l1;
+    uint32_t l2;
+    uint32_t hi;
+    uint32_t lo;
+    uint64_t p;
+    uint64_t carry;
+    uint64_t h;
+    uint64_t mag;
+    pun.f = ax;
+    bits = pun.u;
+    /* ax = m 2^E with E = exponent - 150; the window of 2/pi starts at its bit E - 1
+     * (1-based), which is bit E + 30 = exponent - 120 of the table (one zero word first). */
+    position = ((bits >> 23) & 0xffu) - 120u;
+    shift = position & 31u;
+    w0 = position >> 5;
     w2 = (two_over_pi[w0] << shift) | ((two_over_pi[w0 + 1u] >> 1) >> (31u - shift));
     w1 = (two_over_pi[w0 + 1u] << shift) | ((two_over_pi[w0 + 2u] >> 1) >> (31u - shift));
     w0 = (two_over_pi[w0 + 2u] << shift) | ((two_over_pi[w0 + 3u] >> 1) >> (31u - shift));
@@ -223,17 +248,24 @@ def sincos_source(name: str = "mk_sincosf", static: bool = True) -> str:
     p = (uint64_t)bits * w0;
     l0 = (uint32_t)p;
     carry = p >> 32;
-    p = (uint64_t)bits * w1 + carry;
+    p = ((uint64_t)bits * w1) + carry;
     l1 = (uint32_t)p;
     carry = p >> 32;
-    l2 = (uint32_t)((uint64_t)bits * w2 + carry) + 0x20000000u; /* + 1/2: round to nearest */
+    l2 = (uint32_t)(((uint64_t)bits * w2) + carry) + 0x20000000u; /* + 1/2: to nearest */
     quadrant = l2 >> 30;
-    h = ((uint64_t)(l2 & 0x3fffffffu) << 34) | ((uint64_t)l1 << 2) | (uint64_t)(l0 >> 30);
-    mag = (h >= 0x8000000000000000u) ? h - 0x8000000000000000u : 0x8000000000000000u - h;
+    l2 = l2 & 0x3fffffffu;
+    h = ((uint64_t)l2 << 34) | ((uint64_t)l1 << 2) | ((uint64_t)l0 >> 30);
+    if (h >= 0x8000000000000000u) {{ /* the fraction h 2^-64 - 1/2, as sign and magnitude */
+      mag = h - 0x8000000000000000u;
+    }} else {{
+      mag = 0x8000000000000000u - h;
+    }}
     hi = (uint32_t)(mag >> 32);
     lo = (uint32_t)mag;
-    r = ((float)hi * 4294967296.0f + (float)lo) * {scale};
-    r = (h >= 0x8000000000000000u) ? r : -r;
+    r = (((float)hi * 4294967296.0f) + (float)lo) * {scale};
+    if (h < 0x8000000000000000u) {{
+      r = -r;
+    }}
     if (x < 0.0f) {{
       r = -r;
       quadrant = (4u - quadrant) & 3u;
@@ -241,16 +273,16 @@ def sincos_source(name: str = "mk_sincosf", static: bool = True) -> str:
   }}
   r2 = r * r;
   ps = {S[3]};
-  ps = {S[2]} + r2 * ps;
-  ps = {S[1]} + r2 * ps;
-  ps = {S[0]} + r2 * ps;
-  sr = r * (1.0f + r2 * ps); /* r times an even factor: sin(-0) = -0 */
+  ps = {S[2]} + (r2 * ps);
+  ps = {S[1]} + (r2 * ps);
+  ps = {S[0]} + (r2 * ps);
+  sr = r * (1.0f + (r2 * ps)); /* r times an even factor: sin(-0) = -0 */
   pc = {C[4]};
-  pc = {C[3]} + r2 * pc;
-  pc = {C[2]} + r2 * pc;
-  pc = {C[1]} + r2 * pc;
-  pc = {C[0]} + r2 * pc;
-  cr = 1.0f + r2 * pc;
+  pc = {C[3]} + (r2 * pc);
+  pc = {C[2]} + (r2 * pc);
+  pc = {C[1]} + (r2 * pc);
+  pc = {C[0]} + (r2 * pc);
+  cr = 1.0f + (r2 * pc);
   if (quadrant == 0u) {{
     *s = sr;
     *c = cr;

@@ -57,3 +57,14 @@ def test_report_of_generated_lists_each_file(tmp_path):
     lines = misra.format_report(result)
     assert lines[0].startswith("MISRA C:2012")
     assert all(f["category"] in misra.ORDER or f["tool"] == "cppcheck" for f in result["findings"])
+
+
+def test_emitted_sincos_has_no_mandatory_or_required_finding(tmp_path):
+    from codegen.sincos import sincos_source
+
+    source = tmp_path / "sincos.c"
+    source.write_text("#include <stdint.h>\nvoid mk_sincosf(float x, float *s, float *c);\n"
+                      + sincos_source(static=False))
+    findings = misra.misra_findings([source])
+    assert findings, "expected the advisory union (19.2) at least"
+    assert {f.category for f in findings} <= {"advisory"}, misra.summary(findings)

@@ -17,7 +17,7 @@ STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wdou
 
 
 def build_check(folder, source):
-    (folder / "sincos_emitted.h").write_text("#include <stdint.h>\n#include <string.h>\n" + source)
+    (folder / "sincos_emitted.h").write_text("#include <stdint.h>\n" + source)
     exe = folder / "check"
     run_compiler(["gcc", *STRICT[:2], f"-I{folder}", str(CHECK), "-o", str(exe), "-lm"])
     return exe
@@ -73,7 +73,7 @@ def test_the_check_sees_a_broken_reduction(tmp_path):
 
 def test_nan_and_infinity_give_nan(tmp_path):
     (tmp_path / "sincos_emitted.h").write_text(
-        "#include <stdint.h>\n#include <string.h>\n" + sincos.sincos_source())
+        "#include <stdint.h>\n" + sincos.sincos_source())
     (tmp_path / "main.c").write_text(
         '#include <math.h>\n#include <stdio.h>\n#include "sincos_emitted.h"\n'
         "int main(void) { float s, c; int bad = 0; float xs[3] = {INFINITY, -INFINITY, NAN};\n"
@@ -88,7 +88,7 @@ def test_nan_and_infinity_give_nan(tmp_path):
 @pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc not installed")
 def test_float_clean_on_cortex_m4f(tmp_path):
     source = tmp_path / "sincos.c"
-    source.write_text("#include <stdint.h>\n#include <string.h>\n"
+    source.write_text("#include <stdint.h>\n"
                       + sincos.sincos_source(static=False).replace(
                           "void mk_sincosf", "void mk_sincosf(float x, float *s, float *c);\nvoid mk_sincosf", 1))
     obj = tmp_path / "sincos.o"

@@ -2,7 +2,8 @@
  * of bench_entries.c on the input rows of a file.
  *
  *   bench_harness eval  ROWS             every entry at every row: "name row v0 v1 ..."
- *   bench_harness time  ROWS CALLS NAME.. median ns per call (of 15 runs of CALLS calls)
+ *   bench_harness time  ROWS CALLS NAME.. median ns per call (of 15 runs of CALLS calls,
+ *                                          interleaved over the entries)
  *   bench_harness count ROWS CALLS NAME.. CALLS calls of each entry (under callgrind)
  *
  * ROWS: a count n, then n rows of 27 numbers: s[8] q ref[8] gains[6] eps[2] u[2]. Every
@@ -120,20 +121,17 @@ static int compare(const void *a, const void *b)
   return (x > y) - (x < y);
 }
 
-static double median_ns(const struct bench_entry *e, int calls)
+static double elapsed_ns(const struct bench_entry *e, int calls)
 {
-  double t[REPEATS];
-  int r, k;
-  for (r = 0; r < REPEATS; ++r) {
-    double start = now();
-    for (k = 0; k < calls; ++k) {
-      run(e, k % n_rows);
-    }
-    t[r] = (now() - start) / calls * 1e9;
+  double start = now();
+  int k;
+  for (k = 0; k < calls; ++k) {
+    run(e, k % n_rows);
   }
-  qsort(t, REPEATS, sizeof t[0], compare);
-  return t[REPEATS / 2];
+  return (now() - start) / calls * 1e9;
 }
+
+#define MAX_TIMED 128
 
 int main(int argc, char **argv)
 {
@@ -169,11 +167,25 @@ int main(int argc, char **argv)
     fprintf(stderr, "unknown mode %s\n", argv[1]);
     return 2;
   }
+  if (argc - 4 > MAX_TIMED) {
+    fprintf(stderr, "at most %d entries per run\n", MAX_TIMED);
+    return 2;
+  }
   for (k = 0; argc > 4 && k < 20 * calls; ++k) { /* warm up caches and the clock first */
     run(find(argv[4 + k % (argc - 4)]), k % n_rows);
   }
-  for (i = 4; i < argc; ++i) {
-    printf("%s %.2f\n", argv[i], median_ns(find(argv[i]), calls));
+  { /* repeats interleaved over the entries, so a change of machine load hits all alike */
+    static double t[MAX_TIMED][REPEATS];
+    int r;
+    for (r = 0; r < REPEATS; ++r) {
+      for (i = 4; i < argc; ++i) {
+        t[i - 4][r] = elapsed_ns(find(argv[i]), calls);
+      }
+    }
+    for (i = 4; i < argc; ++i) {
+      qsort(t[i - 4], REPEATS, sizeof t[0][0], compare);
+      printf("%s %.2f\n", argv[i], t[i - 4][REPEATS / 2]);
+    }
   }
   return 0;
 }

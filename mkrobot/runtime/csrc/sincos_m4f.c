@@ -3,7 +3,6 @@
  * mk_marker_begin/mk_marker_end around mk_sincosf, mk_marker_begin2/mk_marker_end2 around
  * sinf and cosf. Arguments: 10 body angles (|x| <= 1) and 10 headings (|x| <= 100). */
 #include <stdint.h>
-#include <string.h>
 
 #include "sincos_emitted.h"
 
