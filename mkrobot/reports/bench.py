@@ -13,7 +13,8 @@ Sections (each adds keys to one JSON-ready dictionary; extend :data:`SECTIONS`):
 * ``closed_loop`` — the 25 s wide-ellipse run: mkrobot's C loop against CasADi's
   ``mapaccum`` peer, same result to 1e-9, median of 5 runs each.
 * ``python``, ``process_s`` — a CasADi Function called from Python; whole CLI processes.
-* ``firmware``, ``sincos`` — Cortex-M4F footprint and instruction counts under QEMU.
+* ``firmware_report``, ``sincos_m4f`` — Cortex-M4F footprint, and instruction counts of
+  ``codegen/sincos.py`` against newlib's sinf + cosf, under QEMU.
 * ``misra`` — cppcheck's MISRA C:2012 addon and ``--enable=all`` on ``generated/``.
 """
 from __future__ import annotations
@@ -39,7 +40,7 @@ from mkrobot.reports.m4f import firmware_report, sincos_report
 from mkrobot.runtime.compiled import DEFAULT_GENERATED
 
 PEERS = ("casadi", "wrenfold", "symforce", "symforce_sympy")
-#: Optional peers: name -> (availability check, source writer).
+#: Optional peers: name -> module with ``available()`` (None or why not) and ``write_sources``.
 OPTIONAL = {"wrenfold": wrenfold, "symforce": symforce}
 
 Progress = Callable[[str], None]
@@ -84,7 +85,7 @@ def peers_section(model: MKModel, result: dict, progress: Progress, calls: int =
         ins = harness.callgrind_instructions(exe, rows_file, good)
     table = []
     for precision in PRECISIONS:
-        for function in ("decoupling", "control_original", "control_robust", "dynamics"):
+        for function in harness.KINDS:
             row = {"function": function, "precision": precision}
             for e in entries:
                 if e.function == function and e.precision == precision:
