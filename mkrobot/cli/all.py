@@ -6,22 +6,37 @@ import argparse
 from mkrobot.cli import check, figures, generate
 from mkrobot.cli.common import add_params_option
 
+DESCRIPTION = """\
+The main job, in three steps:
+  1. check     the four checks of the derivation (stops here, exit 1, if one fails);
+  2. generate  the C API for the robot into the --generated folder (default ./generated/,
+               written as by mkrobot generate; run from the top of a clone, that is the
+               checked-in generated/);
+  3. figures   the paper's Figs. 3-7 as PNGs, results.md and conditions.md into the --out
+               folder (default ./figures/).
+Relative paths start from the current folder; both folders are checked before any work starts."""
+
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("all", help="the main job: check, generate, build, simulate, figures")
-    p.add_argument("--out", metavar="DIR", default="figures", help="figures folder")
+    p = sub.add_parser("all", help="the main job: check, generate, figures",
+                       description=DESCRIPTION,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", metavar="DIR", default="figures",
+                   help="folder of the figures and tables (default figures/)")
+    p.add_argument("--generated", metavar="DIR", default="generated",
+                   help="folder of the generated C (default generated/)")
     add_params_option(p)
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    """Check the derivation, regenerate generated/, simulate, write figures."""
+    """Check the derivation, write the generated C, simulate the paper's runs, write figures."""
     from mkrobot.files import output_dir
 
     output_dir(args.out, "--out")
-    output_dir("generated", "generated")
+    output_dir(args.generated, "--generated")
     if check.run(argparse.Namespace(params=args.params, json=None)) != 0:
         return 1
-    if generate.run(argparse.Namespace(params=args.params, out="generated")) != 0:
+    if generate.run(argparse.Namespace(params=args.params, out=args.generated)) != 0:
         return 1
     return figures.run(argparse.Namespace(out=args.out))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import sys
 
-from mkrobot.cli.common import progress
+from mkrobot.cli.common import UsageError, progress
 
 
 def add_parser(sub) -> None:
@@ -14,6 +14,12 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from mkrobot.files import json_text, output_file
+    from mkrobot.runtime.compiled import repository_root
+
+    if repository_root() is None:
+        raise UsageError("bench: needs a clone of the mkrobot repository (it builds "
+                         "examples/firmware); this mkrobot is an installed package, run "
+                         "bench from a clone")
     from mkrobot.reports.bench import format_table, run_bench
 
     target = output_file(args.json, "--json", allow_stdout=True) if args.json else None

@@ -2,6 +2,11 @@
 
 The library is built once per content of its sources and flags, in the user's cache
 folder (``$XDG_CACHE_HOME/mkrobot``, else ``~/.cache/mkrobot``).
+
+Where the paper's C comes from: in a clone of the repository, its checked-in
+``generated/``; in an installed package (a wheel, ``pip install .``), the copy of that
+folder that the build put into the package as ``mkrobot/runtime/generated/``. The loop's C
+(``csrc/``) is package data in both.
 """
 from __future__ import annotations
 
@@ -16,15 +21,36 @@ from pathlib import Path
 
 from codegen.build import WARNINGS, BuildOptions, cached_shared_library
 from codegen.load import Arg, CFunction, load_library
-from mkrobot.emission.capi import SOURCES
+from mkrobot.emission.capi import HEADER, SOURCES
 from mkrobot.emission.generate import generate
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
-CSRC_DIR = Path(__file__).resolve().parent / "csrc"
-DEFAULT_GENERATED = PACKAGE_DIR.parent / "generated"
+RUNTIME_DIR = Path(__file__).resolve().parent
+CSRC_DIR = RUNTIME_DIR / "csrc"
 SIMULATION_SOURCE = CSRC_DIR / "mk_sim.c"
+#: The copy of the repository's ``generated/`` inside an installed package.
+SHIPPED_GENERATED = RUNTIME_DIR / "generated"
+
+
+def repository_root() -> Path | None:
+    """The clone this package runs from (``pyproject.toml``, ``generated/`` and ``mkrobot/``
+    side by side), or None for an installed package."""
+    root = PACKAGE_DIR.parent
+    if (root / "pyproject.toml").is_file() and (root / "generated" / HEADER).is_file():
+        return root
+    return None
+
+
+def paper_generated() -> Path:
+    """The folder of the paper's generated C: the clone's ``generated/``, else the copy
+    shipped in the package (which may be absent: :func:`library_path` then says so)."""
+    root = repository_root()
+    return root / "generated" if root is not None else SHIPPED_GENERATED
+
+
+DEFAULT_GENERATED = paper_generated()
 
 
 def cache_dir() -> Path:
