@@ -1,4 +1,5 @@
 """Firmware layer: examples/firmware under QEMU and on the host; generated/ build integration."""
+import json
 import re
 import shutil
 import subprocess
@@ -89,30 +90,139 @@ def test_report_lists_footprint_and_stack(qemu_run):
         assert re.search(rf"{fn}\s+\d+\s+static", out), out
 
 
-def test_make_fragment_builds_the_library(tmp_path):
-    (tmp_path / "app.c").write_text('#include "mk_controller.h"\nint main(void) {\n'
-                                     '  double s[8] = {0}, g[2], D[4];\n'
-                                     '  return mk_decoupling_f64(s, 0.0, g, D);\n}\n')
-    (tmp_path / "Makefile").write_text(f"include {GENERATED}/mk_controller.mk\n"
-                                       "app: app.c\n\tgcc $(MK_CONTROLLER_CFLAGS) app.c "
-                                       "$(MK_CONTROLLER_SRCS) -o app $(MK_CONTROLLER_LDLIBS)\n")
-    subprocess.run(["make", "-s", "-C", str(tmp_path), "app"], check=True, timeout=300)
-    assert subprocess.run([str(tmp_path / "app")]).returncode == 0
+needs_cmake = pytest.mark.skipif(shutil.which("cmake") is None,
+                                reason="cmake not installed (apt: cmake)")
+needs_arm_gcc = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None,
+                                   reason="needs gcc-arm-none-eabi and libnewlib-arm-none-eabi")
+APP = ROOT / "tests" / "c" / "integration_app.c"
+POSIX_MAIN = ROOT / "tests" / "c" / "posix_main.c"
+M4F_TOOLCHAIN = """set(CMAKE_SYSTEM_NAME Generic)
+set(CMAKE_SYSTEM_PROCESSOR arm)
+set(CMAKE_C_COMPILER arm-none-eabi-gcc)
+set(CMAKE_C_FLAGS_INIT "-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard")
+set(CMAKE_TRY_COMPILE_TARGET_TYPE STATIC_LIBRARY)
+"""
 
 
-@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed (apt: cmake)")
-def test_cmake_subdirectory_builds_the_library(tmp_path):
-    src = tmp_path / "src"
-    src.mkdir()
-    (src / "app.c").write_text('#include "mk_controller.h"\nint main(void) {\n'
-                               '  float s[8] = {0}, g[2], D[4];\n'
-                               '  return mk_decoupling_f32(s, 0.0f, g, D);\n}\n')
+def _cmake_project(src, target_lines=""):
+    """An application in ``src``, outside the repository, that adds generated/ in one line."""
+    src.mkdir(parents=True)
+    shutil.copy(APP, src / "app.c")
     (src / "CMakeLists.txt").write_text(
         "cmake_minimum_required(VERSION 3.13)\nproject(app C)\n"
-        f"add_subdirectory({GENERATED} mk_controller)\n"
-        "add_executable(app app.c)\ntarget_link_libraries(app mk_controller)\n")
+        "set(CMAKE_C_STANDARD 99)\nset(CMAKE_C_EXTENSIONS ON)\n"
+        f"add_subdirectory({GENERATED} build-mk)\n"
+        "add_executable(app app.c)\ntarget_link_libraries(app mk_controller)\n" + target_lines)
+    return src
+
+
+def _cmake(src, build, *options, check=True):
+    configure = subprocess.run(["cmake", "-S", str(src), "-B", str(build),
+                                "-DCMAKE_EXPORT_COMPILE_COMMANDS=ON", *options],
+                               capture_output=True, text=True, timeout=300)
+    assert configure.returncode == 0, configure.stdout + configure.stderr
+    proc = subprocess.run(["cmake", "--build", str(build)], capture_output=True, text=True,
+                          timeout=300)
+    if check:
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc
+
+
+def _std_flags(build):
+    """``{source file name: the -std flags of its compile command}``."""
+    commands = json.loads((build / "compile_commands.json").read_text())
+    return {Path(c["file"]).name: re.findall(r"-std=\S+", c["command"]) for c in commands}
+
+
+@needs_cmake
+def test_cmake_out_of_tree_host_build(tmp_path):
+    src = _cmake_project(tmp_path / "app")
     build = tmp_path / "build"
-    subprocess.run(["cmake", "-S", str(src), "-B", str(build)], check=True, capture_output=True,
-                   timeout=300)
-    subprocess.run(["cmake", "--build", str(build)], check=True, capture_output=True, timeout=300)
-    assert subprocess.run([str(build / "app")]).returncode == 0
+    _cmake(src, build)
+    run = subprocess.run([str(build / "app")], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "nan_state_code=1" in run.stdout
+    stds = _std_flags(build)
+    # C99 is the controller target's own property; the application keeps its gnu99.
+    assert stds["mk_controller_f32.c"] == ["-std=c99"] == stds["mk_controller_f64.c"]
+    assert stds["app.c"] == ["-std=gnu99"]
+
+
+@needs_cmake
+@needs_arm
+def test_cmake_out_of_tree_cortex_m4f_build_links_newlib_and_runs(tmp_path):
+    (tmp_path / "m4f.cmake").write_text(M4F_TOOLCHAIN)
+    src = _cmake_project(tmp_path / "app", (
+        f"target_sources(app PRIVATE {FIRMWARE}/startup.c)\n"
+        f"target_link_options(app PRIVATE -T{FIRMWARE}/mps2_an386.ld --specs=nano.specs "
+        "--specs=rdimon.specs -Wl,--gc-sections)\n"))
+    build = tmp_path / "build"
+    _cmake(src, build, f"-DCMAKE_TOOLCHAIN_FILE={tmp_path / 'm4f.cmake'}")
+    elf = build / "app"
+    symbols = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True,
+                             check=True).stdout
+    defined = {line.split()[-1] for line in symbols.splitlines() if len(line.split()) == 3}
+    assert {"mk_control_f32", "sinf", "cosf"} <= defined
+    assert not re.search(r"\b__aeabi_d\w+|\bmk_control_f64\b", symbols)
+    proc = subprocess.run(["timeout", "60", "qemu-system-arm", "-M", "mps2-an386", "-nographic",
+                           "-monitor", "none", "-serial", "none", "-semihosting-config",
+                           "enable=on,target=native", "-kernel", str(elf)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    host_build = tmp_path / "host-build"
+    _cmake(_cmake_project(tmp_path / "host-app"), host_build)
+    host = subprocess.run([str(host_build / "app")], capture_output=True, text=True, timeout=60)
+    # The same float controller on the M4F and on the host: the same torques to 1 mN m.
+    got = [int(v) for v in re.search(r"u_mNm=(-?\d+),(-?\d+)", proc.stdout).groups()]
+    want = [int(v) for v in re.search(r"u_mNm=(-?\d+),(-?\d+)", host.stdout).groups()]
+    assert all(abs(a - b) <= 1 for a, b in zip(got, want)), (proc.stdout, host.stdout)
+    assert "nan_state_code=1" in proc.stdout
+
+
+@needs_cmake
+@needs_arm_gcc
+def test_cmake_cortex_m4f_without_the_math_library_fails_to_link(tmp_path):
+    """The control for the test above: without libm, sinf and cosf are undefined."""
+    (tmp_path / "m4f.cmake").write_text(M4F_TOOLCHAIN)
+    src = _cmake_project(tmp_path / "app", "target_link_options(app PRIVATE --specs=nosys.specs)\n")
+    proc = _cmake(src, tmp_path / "build", f"-DCMAKE_TOOLCHAIN_FILE={tmp_path / 'm4f.cmake'}",
+                  "-DMK_CONTROLLER_MATH_LIBRARY=", check=False)
+    assert proc.returncode != 0 and re.search(r"undefined reference to `(sinf|cosf)'",
+                                              proc.stdout + proc.stderr)
+
+
+def _make_project(tmp_path):
+    shutil.copy(POSIX_MAIN, tmp_path / "main.c")
+    (tmp_path / "Makefile").write_text(
+        f"include {GENERATED}/mk_controller.mk\n"
+        "CFLAGS = -std=gnu99 -O2 -Wall -Wextra -Werror\n"
+        "app: main.o $(MK_CONTROLLER_OBJS)\n"
+        "\t$(CC) $^ -o $@ $(MK_CONTROLLER_LDLIBS)\n"
+        "main.o: main.c\n"
+        "\t$(CC) $(CPPFLAGS) $(MK_CONTROLLER_CPPFLAGS) $(CFLAGS) -c $< -o $@\n")
+
+
+def test_make_fragment_out_of_tree_gnu99_posix_main(tmp_path):
+    _make_project(tmp_path)
+    # No goal given: including the fragment first must not change the default goal.
+    proc = subprocess.run(["make", "-C", str(tmp_path)], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    lines = proc.stdout.splitlines()
+    main_line = next(line for line in lines if "-c main.c" in line)
+    controller = [line for line in lines if re.search(r"mk_controller_f(32|64)\.c", line)]
+    assert "-std=gnu99" in main_line and "-std=c99" not in main_line
+    assert len(controller) == 2 and all(line.rstrip().split("-c")[0].endswith("-std=c99 ")
+                                        for line in controller), controller
+    assert (tmp_path / "mk_controller_build" / "mk_controller_f32.o").is_file()
+    run = subprocess.run([str(tmp_path / "app")], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0 and "code=0 calls=1000" in run.stdout, run.stdout
+
+
+def test_posix_main_does_not_build_under_the_controllers_c99(tmp_path):
+    """The control for the test above: the same main under -std=c99 does not compile, so the
+    fragment's own flags must stay off the user's sources."""
+    proc = subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", f"-I{GENERATED}", "-c",
+                           str(POSIX_MAIN), "-o", str(tmp_path / "main.o")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0 and "clock_gettime" in proc.stderr

@@ -16,7 +16,7 @@ TIMEOUT ?= 120
 CPU     := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 WARN    := -Wall -Wextra -Werror -Wfloat-conversion -Wdouble-promotion
 EXTRA_CFLAGS ?=
-CFLAGS  := $(CPU) -O2 $(WARN) $(MK_CONTROLLER_CFLAGS) $(EXTRA_CFLAGS)
+CFLAGS  := $(CPU) -O2 $(WARN) -std=c99 $(MK_CONTROLLER_CPPFLAGS) $(EXTRA_CFLAGS)
 LDFLAGS := $(CPU) -T mps2_an386.ld --specs=nano.specs --specs=rdimon.specs -Wl,--gc-sections
 QEMU_RUN := $(QEMU) -M mps2-an386 -nographic -monitor none -serial none \
             -semihosting-config enable=on,target=native
@@ -29,7 +29,7 @@ $(BUILD):
 	mkdir -p $(BUILD)
 
 $(BUILD)/controller.o: $(MK_CONTROLLER_SRCS_F32) $(GENERATED)/mk_controller.h | $(BUILD)
-	$(CC) $(CFLAGS) -fstack-usage -c $< -o $@
+	$(CC) $(CFLAGS) $(MK_CONTROLLER_OWN_CFLAGS) -fstack-usage -c $< -o $@
 
 $(BUILD)/firmware.o: main.c $(GENERATED)/mk_controller.h | $(BUILD)
 	$(CC) $(CFLAGS) -c $< -o $@
@@ -65,7 +65,7 @@ qemu: $(BUILD)/firmware.elf $(BUILD)/instructions.txt
 	cat $(BUILD)/instructions.txt
 
 $(BUILD)/host_main: main.c $(MK_CONTROLLER_SRCS_F32) $(GENERATED)/mk_controller.h | $(BUILD)
-	gcc -std=c99 -O2 -Wall -Wextra -Werror $(MK_CONTROLLER_CFLAGS) main.c \
+	gcc -std=c99 -O2 -Wall -Wextra -Werror $(MK_CONTROLLER_CPPFLAGS) main.c \
 	  $(MK_CONTROLLER_SRCS_F32) -o $@ -lm
 
 host: $(BUILD)/host_main
@@ -73,7 +73,8 @@ host: $(BUILD)/host_main
 
 report: $(BUILD)/controller.o $(BUILD)/instructions.txt
 	@for opt in -O2 -Os; do \
-	  $(CC) $(CPU) $$opt $(WARN) $(MK_CONTROLLER_CFLAGS) -c $(MK_CONTROLLER_SRCS_F32) \
+	  $(CC) $(CPU) $$opt $(WARN) $(MK_CONTROLLER_CPPFLAGS) $(MK_CONTROLLER_OWN_CFLAGS) \
+	    -c $(MK_CONTROLLER_SRCS_F32) \
 	    -o $(BUILD)/controller$$opt.o; \
 	  echo "controller objects at $$opt (bytes):"; $(SIZE) $(BUILD)/controller$$opt.o; \
 	done
