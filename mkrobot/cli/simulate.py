@@ -84,6 +84,6 @@ def run(args) -> int:
         from mkrobot.reports.metrics import scenario_label
         from mkrobot.reports.plots import figure_bytes, scenario_figure
 
-        plot_out.write(figure_bytes(scenario_figure(result, scenario_label(result)),
-                                    plot_out.suffix))
+        plot_out.write(figure_bytes(scenario_figure(result, scenario_label(result),
+                                                    params=params), plot_out.suffix))
     return 0 if result.completed else 1

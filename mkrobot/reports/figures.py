@@ -20,22 +20,45 @@ from mkrobot.control.trajectories import COMMON_INITIAL_STATE, OMEGA, Trajectory
 
 @dataclass(frozen=True)
 class Scenario:
-    """A figure of the paper: file stem and run."""
+    """A figure of the paper: file stem, figure number, run, and what the paper reports.
+
+    ``paper_completes`` is True where the paper's run tracks the path, False where it fails,
+    None for runs the paper does not show.
+    """
 
     stem: str
     paper: str
     options: SimulationOptions
+    paper_completes: bool | None = True
 
 
 PAPER_SCENARIOS = (
     Scenario("fig3_wide_ellipse_original", "Fig. 3", SimulationOptions("wide_ellipse", "original")),
     Scenario("fig4_narrow_ellipse_original", "Fig. 4",
-             SimulationOptions("narrow_ellipse", "original")),
+             SimulationOptions("narrow_ellipse", "original"), paper_completes=False),
     Scenario("fig5_wide_ellipse_robust", "Fig. 5", SimulationOptions("wide_ellipse", "robust")),
     Scenario("fig6_narrow_ellipse_robust", "Fig. 6", SimulationOptions("narrow_ellipse", "robust")),
     Scenario("fig7_line_robust", "Fig. 7", SimulationOptions("line", "robust")),
-    Scenario("extra_line_original", "(not in the paper)", SimulationOptions("line", "original")),
+    Scenario("extra_line_original", "(not in the paper)", SimulationOptions("line", "original"),
+             paper_completes=None),
 )
+
+#: Where the figures' notes send a reader who wants the why.
+STUDY = "conditions.md (the study) and docs/results.md"
+
+
+def comparison_note(scenario: Scenario, completed: bool, failure: str | None) -> str:
+    """One line: this run against the paper's (from the run's outcome, never assumed)."""
+    if scenario.paper_completes is None:
+        if not completed and failure and "SINGULAR" in failure:
+            return ("Not in the paper: the original law cannot start from rest, where "
+                    "det D = eta123 = 0.")
+        return "Not in the paper."
+    if scenario.paper_completes == completed:
+        return f"As in the paper: the run {'completes' if completed else 'fails'}."
+    if completed:
+        return f"The paper's run fails here; this one completes. Why: see {STUDY}."
+    return f"The paper's run completes here; this one fails. See {STUDY}."
 
 
 def paper_figures(out: Path, progress: Callable[[str], None] = lambda _: None) -> list[RunMetrics]:
@@ -44,7 +67,8 @@ def paper_figures(out: Path, progress: Callable[[str], None] = lambda _: None) -
     for scenario in PAPER_SCENARIOS:
         result = simulate(scenario.options)
         label = f"{scenario.paper}: {scenario_label(result)}"
-        save_figure(scenario_figure(result, label), out / f"{scenario.stem}.png")
+        note = comparison_note(scenario, result.completed, result.failure)
+        save_figure(scenario_figure(result, label, note=note), out / f"{scenario.stem}.png")
         rows.append(RunMetrics.of(label, result))
         progress(f"{scenario.stem}.png: {'completed' if result.completed else result.failure}, "
                  f"final error {result.error[-1]:.3g} m")

@@ -1,0 +1,175 @@
+"""Reports layer: the signals recomputed at a run's rows, the scenario figures, animations."""
+import dataclasses
+
+import matplotlib
+import numpy as np
+import pytest
+from matplotlib.lines import Line2D
+from matplotlib.quiver import Quiver
+
+from mkrobot.control import laws
+from mkrobot.params import RobotParams
+from mkrobot.reports import figures, plots
+from mkrobot.reports.signals import input_projections, plot_rows, run_signals
+from mkrobot.simulation.simulate import SimulationOptions, simulate
+
+
+@pytest.fixture(scope="module")
+def narrow_robust():
+    return simulate(SimulationOptions("narrow_ellipse", "robust", t_end=8.0))
+
+
+@pytest.fixture(scope="module")
+def resting_original():
+    return simulate(SimulationOptions("line", "original"))
+
+
+def test_plot_rows_keep_first_and_last():
+    assert list(plot_rows(5, 10)) == [0, 1, 2, 3, 4]
+    rows = plot_rows(25001, 2500)
+    assert rows[0] == 0 and rows[-1] == 25000 and np.all(np.diff(rows) > 0) and rows.size <= 2501
+
+
+def test_q_is_recovered_from_the_logged_torque(narrow_robust):
+    """Eq. 4: q = P M^-1 B u wherever the logged u was computed; the rows line up."""
+    sig = run_signals(narrow_robust)
+    np.testing.assert_allclose(sig.q_from_u, narrow_robust.q[sig.rows], rtol=0, atol=1e-12)
+    assert np.all(sig.codes == 0) and np.isfinite(sig.v1).all() and np.isfinite(sig.v2).all()
+
+
+def test_the_q_identity_fails_on_misaligned_rows(narrow_robust):
+    """The control for the test above: u shifted by one row breaks the identity."""
+    shifted = dataclasses.replace(narrow_robust, u=np.roll(narrow_robust.u, 1, axis=0))
+    sig = run_signals(shifted)
+    assert np.nanmax(np.abs(sig.q_from_u - narrow_robust.q[sig.rows])) > 1e-4
+
+
+def test_virtual_inputs_match_the_symbolic_law(narrow_robust, terms):
+    """v from the plain derivation: v = D^T (D D^T + eps)^-1 (w - g), with D, g from
+    derivation.decoupling and w from the regulator -- no torque, no input map, no C."""
+    sig = run_signals(narrow_robust, max_points=60)
+    options = narrow_robust.options
+    gains, eps = options.gains.as_tuple(), options.damping
+    for k, row in enumerate(sig.rows):
+        s, q, ref = narrow_robust.states[row], narrow_robust.q[row], narrow_robust.ref[row]
+        D = np.array(terms.decoupling_matrix(s))
+        g = np.array(terms.drift(s, q)).ravel()
+        w = np.array(laws.regulator(s[:2], np.array(terms.output_velocity(s)).ravel(),
+                                    np.array(terms.output_acceleration(s, q)).ravel(), ref,
+                                    gains)).ravel()
+        v = np.linalg.solve(D @ D.T + np.diag(eps), w - g) @ D
+        assert sig.v1[k] == pytest.approx(v[0], rel=1e-8, abs=1e-9)
+        assert sig.v2[k] == pytest.approx(v[1], rel=1e-8, abs=1e-9)
+        assert sig.sigma_min[k] == pytest.approx(np.linalg.svd(D, compute_uv=False)[-1],
+                                                 rel=1e-9)
+
+
+def test_input_projections_invert_the_input_map(terms):
+    rng = np.random.default_rng(4)
+    alphas = rng.uniform(-1.5, 1.5, 7)
+    proj = input_projections(RobotParams(), alphas)
+    for alpha, pq in zip(alphas, proj):
+        s = np.zeros(8)
+        s[4] = alpha
+        np.testing.assert_allclose(pq @ np.array(terms.input_map(s)), np.eye(2), atol=1e-12)
+
+
+def test_failed_run_stops_at_t0_with_the_singular_code(resting_original):
+    sig = run_signals(resting_original)
+    assert len(resting_original.t) == 1 and sig.codes.tolist() == [2]
+    assert np.isnan(sig.v1).all() and np.isnan(sig.v2).all()
+
+
+def _panels(fig):
+    return [ax for ax in fig.axes if ax.get_label() != "inset_axes"]
+
+
+def _time_panels(fig):
+    return [ax for ax in _panels(fig) if ax.get_xlabel() == "t [s]"]
+
+
+def test_path_panel_to_scale_with_inset_markers_and_arrows(narrow_robust):
+    fig = plots.scenario_figure(narrow_robust, "test")
+    try:
+        path = next(ax for ax in fig.axes if ax.get_xlabel() == "x [m]")
+        assert path.get_aspect() == 1.0
+        assert any(isinstance(c, Quiver) for c in path.get_children())
+        labels = [text.get_text() for text in path.get_legend().get_texts()]
+        assert {"reference", "robot", "start", "end", "heading"} <= set(labels)
+        insets = path.child_axes
+        assert len(insets) == 1 and insets[0].get_aspect() == 1.0
+        assert len(_time_panels(fig)) == 9
+    finally:
+        matplotlib.pyplot.close(fig)
+
+
+def test_no_inset_for_the_line():
+    result = simulate(SimulationOptions("line", "robust", t_end=2.0))
+    fig = plots.scenario_figure(result, "test")
+    try:
+        path = next(ax for ax in fig.axes if ax.get_xlabel() == "x [m]")
+        assert path.child_axes == []
+    finally:
+        matplotlib.pyplot.close(fig)
+
+
+def test_legends_sit_off_the_data(narrow_robust):
+    fig = plots.scenario_figure(narrow_robust, "test")
+    try:
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        legends = [ax for ax in fig.axes if ax.get_legend() is not None]
+        assert len(legends) >= 4
+        for ax in legends:
+            box = ax.get_legend().get_window_extent(renderer)
+            assert box.y0 >= ax.get_window_extent(renderer).y1 - 0.5, ax.get_title()
+    finally:
+        matplotlib.pyplot.close(fig)
+
+
+def test_singularity_panel_marks_the_damping_or_the_tolerance(narrow_robust, resting_original):
+    for result, level in ((narrow_robust, np.sqrt(0.01)), (resting_original, 1e-9)):
+        fig = plots.scenario_figure(result, "test")
+        try:
+            ax = next(a for a in fig.axes if a.get_legend() is not None
+                      and a.get_legend().get_title().get_text() == "singularity of D")
+            assert ax.get_yscale() == "log"
+            flat = [line for line in ax.get_lines() if len(set(line.get_ydata())) == 1
+                    and len(line.get_ydata()) == 2]
+            assert [line.get_ydata()[0] for line in flat] == [pytest.approx(level)]
+        finally:
+            matplotlib.pyplot.close(fig)
+
+
+def test_failed_run_draws_what_it_reached(resting_original):
+    fig = plots.scenario_figure(resting_original, "test")
+    try:
+        assert "stopped at t = 0" in fig.get_suptitle()
+        path = next(ax for ax in fig.axes if ax.get_xlabel() == "x [m]")
+        assert any(line.get_marker() == "X" for line in path.get_lines())
+        for ax in _time_panels(fig):
+            assert ax.get_xlim() == (0.0, 25.0)
+            texts = [t.get_text() for t in ax.texts]
+            drawn = [line for line in ax.get_lines() if isinstance(line, Line2D)
+                     and line.get_marker() == "o" and np.isfinite(line.get_ydata()).any()]
+            assert drawn or texts, ax.get_title()
+    finally:
+        matplotlib.pyplot.close(fig)
+
+
+@pytest.mark.parametrize("paper_completes,completed,expected", [
+    (False, True, "The paper's run fails here; this one completes"),
+    (False, False, "As in the paper: the run fails"),
+    (True, True, "As in the paper: the run completes"),
+    (True, False, "The paper's run completes here; this one fails"),
+])
+def test_comparison_note_follows_the_run(paper_completes, completed, expected):
+    scenario = figures.Scenario("x", "Fig. 4", SimulationOptions("narrow_ellipse", "original"),
+                                paper_completes)
+    assert figures.comparison_note(scenario, completed, None).startswith(expected)
+
+
+def test_fig4_is_the_paper_failure():
+    fig4 = next(s for s in figures.PAPER_SCENARIOS if s.paper == "Fig. 4")
+    assert fig4.paper_completes is False
+    assert [s.paper_completes for s in figures.PAPER_SCENARIOS].count(False) == 1
