@@ -1,5 +1,12 @@
 """Reports layer: the signals recomputed at a run's rows, the scenario figures, animations."""
 import dataclasses
+import fcntl
+import os
+import pty
+import struct
+import subprocess
+import sys
+import termios
 
 import matplotlib
 import numpy as np
@@ -173,3 +180,44 @@ def test_fig4_is_the_paper_failure():
     fig4 = next(s for s in figures.PAPER_SCENARIOS if s.paper == "Fig. 4")
     assert fig4.paper_completes is False
     assert [s.paper_completes for s in figures.PAPER_SCENARIOS].count(False) == 1
+
+
+def _stderr_of(args, terminal):
+    """stderr of ``python -m mkrobot ARGS``, on a pseudo-terminal or on a pipe."""
+    command = [sys.executable, "-m", "mkrobot", *args]
+    if not terminal:
+        return subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              text=True, timeout=300).stderr
+    master, slave = pty.openpty()
+    # A terminal of 30 rows and 120 columns (a new pty has 0 x 0, where tqdm draws nothing).
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 30, 120, 0, 0))
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=slave)
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 65536)
+        except OSError:  # EIO: the child closed the terminal
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(timeout=300)
+    os.close(master)
+    return b"".join(chunks).decode(errors="replace")
+
+
+CASADI_RUN = ("simulate", "--trajectory", "wide_ellipse", "--law", "robust", "--backend",
+              "casadi", "--t-end", "1")
+
+
+def test_progress_bar_shows_on_a_terminal():
+    err = _stderr_of(CASADI_RUN, terminal=True)
+    assert "casadi backend:" in err and "%|" in err, err
+
+
+def test_progress_bar_quiet_without_a_terminal_or_with_quiet():
+    piped = _stderr_of(CASADI_RUN, terminal=False)
+    assert "simulating wide_ellipse" in piped and "casadi backend" not in piped, piped
+    quiet = _stderr_of(("--quiet", *CASADI_RUN), terminal=True)
+    assert "simulating wide_ellipse" in quiet and "casadi backend" not in quiet, quiet

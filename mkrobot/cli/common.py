@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from tqdm import tqdm
+
 from mkrobot.params import RobotParams, load_params
 
 
@@ -24,8 +26,8 @@ def params_of(args) -> RobotParams:
 
 
 def progress(message: str) -> None:
-    """One progress line on stderr."""
-    print(message, file=sys.stderr, flush=True)
+    """One progress line on stderr (above any progress bar that is showing)."""
+    tqdm.write(message, file=sys.stderr)
 
 
 def finite(text: str) -> float:

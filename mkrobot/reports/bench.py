@@ -23,6 +23,7 @@ from codegen.emit import count_operations
 from mkrobot.emission.capi import SOURCES
 from mkrobot.emission.exports import exported_kernels, reference_functions
 from mkrobot.model import MKModel
+from mkrobot.progress import bar
 from mkrobot.runtime.compiled import CSRC_DIR, DEFAULT_GENERATED, PACKAGE_DIR
 from mkrobot.simulation.simulate import SimulationOptions, simulate
 
@@ -137,15 +138,16 @@ def run_bench(progress: Callable[[str], None] = lambda _: None) -> dict:
         progress("bench: timing calls")
         result["ns_per_call"] = time_per_call(harness)
         progress("bench: counting instructions with callgrind")
-        result["instructions_per_call"] = {name: callgrind_instructions(harness, name)
-                                           for name in TIMED}
+        result["instructions_per_call"] = {
+            name: callgrind_instructions(harness, name)
+            for name in bar(TIMED, desc="bench: callgrind", unit="function")}
         progress("bench: firmware footprint (make -C examples/firmware report)")
         result["firmware_report"] = firmware_report(Path(tmp) / "firmware")
     progress("bench: CasADi Function called from Python")
     result["ns_per_call"]["casadi_function_from_python"] = python_call_time(model)
     progress("bench: closed loop, 25 s, backend c and backend casadi")
     runs = {}
-    for backend in ("c", "casadi"):
+    for backend in bar(("c", "casadi"), desc="bench: closed loop", unit="run"):
         r = simulate(SimulationOptions("wide_ellipse", "robust", backend=backend))
         runs[backend] = {"sim_wall_s": r.sim_wall_s, "final_error": float(r.error[-1])}
     result["closed_loop"] = runs

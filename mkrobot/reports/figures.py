@@ -12,6 +12,7 @@ import numpy as np
 from mkrobot.simulation.adaptive import integrate_cvodes
 from mkrobot.files import write_atomic
 from mkrobot.params import Damping
+from mkrobot.progress import bar
 from mkrobot.reports.plots import save_figure, scenario_figure
 from mkrobot.reports.metrics import RunMetrics, metrics_table, scenario_label
 from mkrobot.simulation.simulate import SimulationOptions, simulate
@@ -64,7 +65,7 @@ def comparison_note(scenario: Scenario, completed: bool, failure: str | None) ->
 def paper_figures(out: Path, progress: Callable[[str], None] = lambda _: None) -> list[RunMetrics]:
     """Run every scenario, write ``<stem>.png`` into ``out``; return their metrics."""
     rows = []
-    for scenario in PAPER_SCENARIOS:
+    for scenario in bar(PAPER_SCENARIOS, desc="paper figures", unit="run"):
         result = simulate(scenario.options)
         label = f"{scenario.paper}: {scenario_label(result)}"
         note = comparison_note(scenario, result.completed, result.failure)
@@ -103,24 +104,28 @@ def conditions_study(progress: Callable[[str], None] = lambda _: None) -> str:
     narrow = SimulationOptions("narrow_ellipse", "original")
     lines = ["### Original law, narrow ellipse (Fig. 4), by precision, integrator and sample time",
              "", header]
+    fixed = []
     for precision in ("f64", "f32"):
-        for step in (1e-3, 1e-2, 5e-2):
-            lines.append(_sim_row(f"RK4 h = {step * 1e3:g} ms, controller {precision}",
-                                  dataclasses.replace(narrow, precision=precision, step=step)))
-        for ts in (1e-3, 1e-2, 2e-2):
-            lines.append(_sim_row(f"ZOH Ts = {ts * 1e3:g} ms (RK4 1 ms plant), controller "
-                                  f"{precision}", dataclasses.replace(narrow, precision=precision,
-                                                           sample_time=ts)))
+        fixed += [(f"RK4 h = {step * 1e3:g} ms, controller {precision}",
+                   dataclasses.replace(narrow, precision=precision, step=step))
+                  for step in (1e-3, 1e-2, 5e-2)]
+        fixed += [(f"ZOH Ts = {ts * 1e3:g} ms (RK4 1 ms plant), controller {precision}",
+                   dataclasses.replace(narrow, precision=precision, sample_time=ts))
+                  for ts in (1e-3, 1e-2, 2e-2)]
+    lines += [_sim_row(label, options)
+              for label, options in bar(fixed, desc="conditions: fixed-step runs", unit="run")]
     progress("conditions: fixed-step runs done")
-    for reltol in (1e-10, 1e-3, 1e-2, 3e-2):
-        lines.append(_cvodes_row(f"CVODES reltol {reltol:g}", narrow, reltol))
+    lines += [_cvodes_row(f"CVODES reltol {reltol:g}", narrow, reltol)
+              for reltol in bar((1e-10, 1e-3, 1e-2, 3e-2), desc="conditions: CVODES runs",
+                                unit="run")]
     progress("conditions: CVODES runs done")
     lines += ["", "### Narrower ellipses (x = cos(w t) / N), both laws, RK4 1 ms, f64", "", header]
-    for divisor in (60, 90, 120, 240, 1000):
-        for law in ("original", "robust"):
-            options = SimulationOptions(narrower_ellipse(divisor), law,
-                                        initial_state=COMMON_INITIAL_STATE)
-            lines.append(_sim_row(f"N = {divisor:g}, {law}", options))
+    narrower = [(divisor, law) for divisor in (60, 90, 120, 240, 1000)
+                for law in ("original", "robust")]
+    for divisor, law in bar(narrower, desc="conditions: narrower ellipses", unit="run"):
+        options = SimulationOptions(narrower_ellipse(divisor), law,
+                                    initial_state=COMMON_INITIAL_STATE)
+        lines.append(_sim_row(f"N = {divisor:g}, {law}", options))
     lines += ["", "### Robust law on the narrow ellipse, by eps (eps1 = eps2), RK4 1 ms, f64", "",
               header]
     for eps in (1e-4, 1e-3, 1e-2, 1e-1):

@@ -18,6 +18,7 @@ from mkrobot.emission import capi
 from mkrobot.emission.exports import reference_functions
 from mkrobot.model import STATE_NAMES, MKModel
 from mkrobot.params import ORIGINAL, Damping, Gains, RobotParams
+from mkrobot.progress import bar
 from mkrobot.runtime.compiled import generated_for, load_controller
 from mkrobot.control.trajectories import Trajectory, get_trajectory, initial_state
 
@@ -246,7 +247,7 @@ def _run_casadi(options: SimulationOptions, table: np.ndarray, model: MKModel) -
     S, Q, U = np.zeros((n + 1, 8)), np.zeros(n + 1), np.zeros((n + 1, 2))
     start = time.perf_counter()
     code, rows = 0, n + 1
-    for k in range(n):
+    for k in bar(range(n), desc="casadi backend", unit="step"):
         S[k], Q[k] = z[:8], z[8]
         if options.sample_time is None:
             refs = (table[2 * k], table[2 * k + 1], table[2 * k + 1], table[2 * k + 2])
