@@ -3,6 +3,7 @@ import dataclasses
 import fcntl
 import os
 import pty
+import shutil
 import struct
 import subprocess
 import sys
@@ -11,12 +12,16 @@ import termios
 import matplotlib
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from matplotlib.lines import Line2D
 from matplotlib.quiver import Quiver
+from PIL import Image
 
+from mkrobot.cli import main
 from mkrobot.control import laws
 from mkrobot.params import RobotParams
-from mkrobot.reports import figures, plots
+from mkrobot.reports import animate, figures, plots
 from mkrobot.reports.signals import input_projections, plot_rows, run_signals
 from mkrobot.simulation.simulate import SimulationOptions, simulate
 
@@ -221,3 +226,94 @@ def test_progress_bar_quiet_without_a_terminal_or_with_quiet():
     assert "simulating wide_ellipse" in piped and "casadi backend" not in piped, piped
     quiet = _stderr_of(("--quiet", *CASADI_RUN), terminal=True)
     assert "simulating wide_ellipse" in quiet and "casadi backend" not in quiet, quiet
+
+
+# --- animations -------------------------------------------------------------------------------
+
+@given(st.lists(st.floats(-3, 3), min_size=8, max_size=8))
+def test_top_view_has_the_robots_dimensions(state):
+    params = RobotParams()
+    s = np.array(state)
+    shapes = animate.top_view_shapes(s, params)
+    left, right = shapes["wheel_left"].mean(axis=0), shapes["wheel_right"].mean(axis=0)
+    assert np.linalg.norm(left - right) == pytest.approx(2 * params.d)
+    assert np.linalg.norm(shapes["wheel_left"][0] - shapes["wheel_left"][1]) == pytest.approx(
+        2 * params.R)
+    theta = params.R / (2 * params.d) * (s[3] - s[2])
+    forward = np.array([np.cos(theta), np.sin(theta)])
+    shift = shapes["body"].mean(axis=0) - s[:2]
+    assert shift @ forward == pytest.approx(params.l * np.sin(s[4]), abs=1e-12)
+    assert (shapes["heading"][0] - s[:2]) @ forward == pytest.approx(1.6 * params.R)
+    side = animate.side_view_shapes(s, params)
+    assert np.linalg.norm(side["body"] - side["axle"]) == pytest.approx(params.l)
+    assert np.linalg.norm(side["spoke"] - side["axle"]) == pytest.approx(params.R)
+
+
+@pytest.mark.parametrize("speed,fps,frames", [(1.0, 5.0, 11), (2.0, 5.0, 6), (0.5, 2.0, 9)])
+def test_frame_rows_follow_speed_and_fps(speed, fps, frames):
+    t = np.arange(2001) * 1e-3
+    rows = animate.frame_rows(t, animate.AnimationOptions(speed=speed, fps=fps))
+    assert len(rows) == frames and rows[0] == 0 and rows[-1] == 2000
+    np.testing.assert_allclose(np.diff(t[rows]), speed / fps, atol=1e-3)
+
+
+def test_animate_writes_a_gif_of_the_run(tmp_path, capsys):
+    out = tmp_path / "robot.gif"
+    assert main(["animate", "--trajectory", "narrow_ellipse", "--law", "robust", "--t-end", "2",
+                 "--fps", "5", "--width", "480", "--out", str(out)]) == 0
+    with Image.open(out) as gif:
+        assert gif.format == "GIF" and gif.size == (480, 240) and gif.n_frames == 11
+        gif.seek(0)
+        first = np.asarray(gif.convert("RGB")).copy()
+        gif.seek(10)
+        last = np.asarray(gif.convert("RGB"))
+    assert (first != last).any()
+    assert out.stat().st_size < 200_000
+    assert "11 frames" in capsys.readouterr().out
+    assert not [p for p in tmp_path.iterdir() if p.name != "robot.gif"]
+
+
+@pytest.mark.skipif(not animate.ffmpeg_available(), reason="ffmpeg not installed (apt: ffmpeg)")
+def test_animate_writes_an_mp4(tmp_path):
+    out = tmp_path / "robot.mp4"
+    assert main(["animate", "--trajectory", "line", "--law", "robust", "--t-end", "2", "--speed",
+                 "2", "--fps", "5", "--out", str(out)]) == 0
+    assert out.read_bytes()[4:8] == b"ftyp"
+    if shutil.which("ffprobe"):
+        probe = subprocess.run(["ffprobe", "-v", "error", "-count_frames", "-select_streams", "v:0",
+                                "-show_entries", "stream=nb_read_frames,width,height", "-of",
+                                "csv=p=0", str(out)], capture_output=True, text=True, check=True)
+        assert probe.stdout.strip() == "640,320,6"
+
+
+def test_animate_mp4_without_ffmpeg_is_a_one_line_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(animate, "ffmpeg_available", lambda: False)
+    out = tmp_path / "robot.mp4"
+    assert main(["animate", "--trajectory", "line", "--law", "robust", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "MP4 needs ffmpeg" in err[0] and "--out" in err[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("args,fragment", [
+    (["--speed", "0"], "speed: must be a positive number"),
+    (["--fps", "100"], "fps: must be in (0, 60]"),
+    (["--width", "wide"], "not a whole number of pixels"),
+    (["--out", "robot.avi"], "extension must be one of .gif, .mp4"),
+])
+def test_animate_bad_options_exit_2(tmp_path, capsys, args, fragment):
+    argv = ["animate", "--trajectory", "line", "--law", "robust", "--out", str(tmp_path / "r.gif")]
+    if args[0] == "--out":
+        argv[-1] = str(tmp_path / args[1])
+    else:
+        argv += args
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and fragment in err[0], err
+
+
+def test_animate_failed_run_ends_where_it_stopped(tmp_path):
+    out = tmp_path / "stopped.gif"
+    assert main(["animate", "--trajectory", "line", "--law", "original", "--out", str(out)]) == 1
+    with Image.open(out) as gif:
+        assert gif.n_frames == 1
