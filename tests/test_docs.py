@@ -1,0 +1,232 @@
+"""Documentation: nothing refers outside the repository, the guides' walkthroughs run as
+written, the API reference builds without a warning, the docs agree with the code."""
+import doctest
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import mkrobot
+from mkrobot.emission import capi
+
+ROOT = Path(__file__).resolve().parent.parent
+GUIDE = ROOT / "docs" / "guide"
+
+# --- references outside the repository ---------------------------------------------------------
+
+#: Text that names a place outside the repository (the project's working notes live there).
+OUTSIDE = re.compile(r"/work/|DESIGN\.md|\.\./shared\b|\bshared/paper\b")
+#: A relative path that climbs: checked by resolving it against its file's folder.
+CLIMBING = re.compile(r"(?<![\w.])((?:\.\./)+)([\w.-][\w./-]*)?")
+
+
+def repository_files(root: Path) -> list[Path]:
+    """The tracked files of a clone (git ls-files), else every file under ``root``."""
+    proc = subprocess.run(["git", "-C", str(root), "ls-files", "-z"], capture_output=True)
+    if proc.returncode == 0 and proc.stdout:
+        return [root / name for name in proc.stdout.decode().split("\0") if name]
+    return [p for p in root.rglob("*") if p.is_file() and ".git" not in p.parts]
+
+
+def outside_references(root: Path, files: list[Path]) -> list[str]:
+    """``file:line: text`` for each reference to a place outside ``root``."""
+    found = []
+    root = root.resolve()
+    for path in files:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (UnicodeDecodeError, FileNotFoundError):
+            continue  # binary (figures, animations)
+        for number, line in enumerate(text.splitlines(), 1):
+            where = f"{path.relative_to(root)}:{number}: {line.strip()}"
+            if OUTSIDE.search(line):
+                found.append(where)
+                continue
+            for match in CLIMBING.finditer(line):
+                target = (path.parent / (match.group(1) + (match.group(2) or ""))).resolve()
+                if not target.is_relative_to(root):
+                    found.append(where)
+                    break
+    return found
+
+
+def test_nothing_refers_outside_the_repository():
+    assert outside_references(ROOT, repository_files(ROOT)) == []
+
+
+@pytest.mark.parametrize("planted", [
+    "See ../shared/DESIGN.md section 5.",
+    "the paper is in /work/shared/paper/",
+    "as DESIGN.md says",
+    "include ../../../elsewhere/mk.mk",
+    "open ../../../README.md",
+])
+def test_a_planted_outside_reference_is_found(tmp_path, planted):
+    (tmp_path / "docs" / "deep").mkdir(parents=True)
+    (tmp_path / "docs" / "deep" / "page.md").write_text(
+        f"# Page\n\nFine: ../other.md, ../../README.md\n{planted}\n")
+    (tmp_path / "docs" / "other.md").write_text("Inside: ../README.md and ./x\n")
+    (tmp_path / "README.md").write_text("no references\n")
+    found = outside_references(tmp_path, [p for p in tmp_path.rglob("*") if p.is_file()])
+    assert found == [f"docs/deep/page.md:4: {planted}"]
+
+
+# --- walkthroughs ------------------------------------------------------------------------------
+
+FENCE = re.compile(r"^```([^\n]*)\n(.*?)^```[ \t]*$", re.MULTILINE | re.DOTALL)
+
+
+def walkthrough(markdown: str) -> list[tuple[str, str, str]]:
+    """The steps of a page, in order: ``("file", path, text)`` for a block whose info string
+    has ``file=PATH``, ``("sh", "", code)``, ``("python", "", code)``, and
+    ``("expect", "", lines)`` for a ``text expect`` block (lines the step before prints)."""
+    steps = []
+    for info, body in FENCE.findall(markdown):
+        words = info.split()
+        target = next((w[5:] for w in words if w.startswith("file=")), None)
+        if target:
+            steps.append(("file", target, body))
+        elif words[:1] in (["sh"], ["python"]):
+            steps.append((words[0], "", body))
+        elif words[:2] == ["text", "expect"]:
+            steps.append(("expect", "", body))
+    return steps
+
+
+def run_walkthrough(page: Path, folder: Path) -> list[str]:
+    """Run a page's steps in ``folder`` with the test environment's ``mkrobot``; returns the
+    output of each command step. Fails on a non-zero exit or a missing expected line."""
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    outputs = []
+    for kind, target, body in walkthrough(page.read_text()):
+        if kind == "file":
+            (folder / target).parent.mkdir(parents=True, exist_ok=True)
+            (folder / target).write_text(body)
+            continue
+        if kind == "expect":
+            assert outputs, f"{page.name}: an expected output before any command"
+            for line in filter(None, (ln.rstrip() for ln in body.splitlines())):
+                assert line in outputs[-1], f"{page.name}: {line!r} not in\n{outputs[-1]}"
+            continue
+        command = (["bash", "-euo", "pipefail", "-c", body] if kind == "sh"
+                   else [sys.executable, "-c", body])
+        proc = subprocess.run(command, cwd=folder, env=env, capture_output=True, text=True,
+                              timeout=900)
+        assert proc.returncode == 0, f"{page.name}: {body}\n{proc.stdout}\n{proc.stderr}"
+        outputs.append(proc.stdout + proc.stderr)
+    return outputs
+
+
+def test_walkthrough_parser_reads_files_commands_and_expectations():
+    page = ("# T\n```toml file=a/b.toml\nx = 1\n```\ntext\n```sh\necho hi\n```\n"
+            "```text expect\nhi\n```\n```text\nshown only\n```\n```python\nprint(1)\n```\n")
+    assert walkthrough(page) == [("file", "a/b.toml", "x = 1\n"), ("sh", "", "echo hi\n"),
+                                 ("expect", "", "hi\n"), ("python", "", "print(1)\n")]
+
+
+def test_walkthrough_fails_on_a_failing_command_or_a_wrong_expectation(tmp_path):
+    for body in ("```sh\nfalse\n```\n", "```sh\necho hi\n```\n```text expect\nhello\n```\n"):
+        page = tmp_path / "page.md"
+        page.write_text(body)
+        with pytest.raises(AssertionError):
+            run_walkthrough(page, tmp_path)
+
+
+def test_guide_own_robot(tmp_path):
+    run_walkthrough(GUIDE / "own-robot.md", tmp_path)
+    assert (tmp_path / "my_generated" / "mk_controller.h").is_file()
+    assert "mc = 9.0" in (tmp_path / "my_generated" / "mk_controller.h").read_text()
+    assert (tmp_path / "run.png").stat().st_size > 10_000
+    assert (tmp_path / "robot.gif").stat().st_size > 10_000
+
+
+@pytest.mark.skipif(not all(shutil.which(t) for t in ("cmake", "arm-none-eabi-gcc")),
+                    reason="needs cmake, gcc-arm-none-eabi and libnewlib-arm-none-eabi (apt)")
+def test_guide_firmware(tmp_path):
+    outputs = run_walkthrough(GUIDE / "firmware.md", tmp_path)
+    assert any("MK_ERR_SINGULAR" in out for out in outputs)
+    for app in ("build-m4f/app", "build-arm/app"):
+        header = (tmp_path / app).read_bytes()[:20]
+        assert header[:4] == b"\x7fELF" and header[18] == 40  # e_machine EM_ARM
+
+
+def test_guide_index_links_every_page():
+    index = (GUIDE / "README.md").read_text()
+    for page in ("own-robot.md", "firmware.md", "hand-derived.md"):
+        assert f"]({page})" in index
+
+
+# --- the docs agree with the code ---------------------------------------------------------------
+
+def _code_table(page: Path) -> list[tuple[str, int]]:
+    rows = re.findall(r"^\| `(MK_\w+)` \| (\d+) \|", page.read_text(), re.MULTILINE)
+    rows += [(name, int(value)) for value, name in
+             re.findall(r"^\| (\d+) \| `(MK_\w+)` \|", page.read_text(), re.MULTILINE)]
+    return sorted((name, int(value)) for name, value in rows)
+
+
+@pytest.mark.parametrize("page", ["docs/design.md", "docs/guide/firmware.md"])
+def test_error_code_tables_match_the_header(page):
+    assert _code_table(ROOT / page) == sorted((name, value) for name, value, _ in capi.ERRORS)
+
+
+def test_readme_quick_start_is_two_commands():
+    readme = (ROOT / "README.md").read_text()
+    block = re.search(r"## Quick start\n+```sh\n(.*?)```", readme, re.DOTALL).group(1)
+    assert block.strip().splitlines() == [
+        "bash tools/setup.sh && .venv/bin/mkrobot all --out figures",
+        ".venv/bin/python -m pytest -q"]
+
+
+def test_readme_lists_every_command():
+    readme = (ROOT / "README.md").read_text()
+    from mkrobot.cli import COMMANDS
+
+    for command in COMMANDS:
+        name = command.__name__.rsplit(".", 1)[1]
+        assert f"`mkrobot {name}" in readme, name
+
+
+def test_public_api_example_runs():
+    failures, tried = doctest.testmod(mkrobot, verbose=False)
+    assert tried > 0 and failures == 0
+
+
+def test_public_api_is_lazy_and_complete():
+    code = ("import sys, mkrobot; heavy = [m for m in ('casadi', 'numpy', 'matplotlib') "
+            "if m in sys.modules]; print(heavy); "
+            "[getattr(mkrobot, n) for n in mkrobot.__all__]; print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=300).stdout.split("\n")
+    assert out[0] == "[]" and out[1] == "ok"
+    from mkrobot.simulation.simulate import simulate
+
+    assert mkrobot.simulate is simulate and set(mkrobot.__all__) <= set(dir(mkrobot))
+    with pytest.raises(AttributeError):
+        mkrobot.not_a_name  # noqa: B018
+
+
+def test_api_reference_builds_without_warnings(tmp_path):
+    proc = subprocess.run(["bash", str(ROOT / "tools" / "api-reference.sh"), str(tmp_path / "api")],
+                          capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, PYTHON=sys.executable))
+    assert proc.returncode == 0, proc.stderr
+    page = (tmp_path / "api" / "mkrobot.html").read_text()
+    for name in mkrobot.__all__:
+        assert f'id="{name}"' in page, name
+
+
+def test_api_reference_fails_on_a_warning(tmp_path):
+    """The control for the test above: a module pdoc cannot import is an error, not a note."""
+    package = tmp_path / "broken_pkg"
+    package.mkdir()
+    (package / "__init__.py").write_text('"""A package."""\n')
+    (package / "bad.py").write_text('"""A module that fails on import."""\nraise ImportError("x")\n')
+    proc = subprocess.run(["bash", str(ROOT / "tools" / "api-reference.sh"), str(tmp_path / "out"),
+                           "broken_pkg"], capture_output=True, text=True, timeout=300,
+                          env=dict(os.environ, PYTHON=sys.executable, PYTHONPATH=str(tmp_path)))
+    assert proc.returncode != 0 and "broken_pkg.bad" in proc.stderr
