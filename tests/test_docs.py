@@ -55,7 +55,10 @@ def outside_references(root: Path, files: list[Path]) -> list[str]:
 
 
 def test_nothing_refers_outside_the_repository():
-    assert outside_references(ROOT, repository_files(ROOT)) == []
+    # This file is the one exception: it spells the patterns and plants samples of them.
+    files = [p for p in repository_files(ROOT) if p.resolve() != Path(__file__).resolve()]
+    assert len(files) > 50
+    assert outside_references(ROOT, files) == []
 
 
 @pytest.mark.parametrize("planted", [

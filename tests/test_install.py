@@ -120,3 +120,21 @@ def test_installed_bench_says_it_needs_a_clone(installed, tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1, proc.stderr
     assert "needs a clone of the mkrobot repository" in lines[0]
+
+
+def test_all_checks_its_generated_folder_before_any_work(tmp_path, capsys):
+    from mkrobot.cli import main
+
+    taken = tmp_path / "a-file"
+    taken.write_text("a user's file\n")
+    assert main(["all", "--out", str(tmp_path / "figs"), "--generated", str(taken)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mkrobot: error: --generated") and "is a file" in err[0]
+    assert taken.read_text() == "a user's file\n" and not (tmp_path / "figs").exists()
+
+
+def test_all_help_says_what_it_writes_where():
+    proc = subprocess.run([sys.executable, "-m", "mkrobot", "all", "--help"], capture_output=True,
+                          text=True, timeout=300, check=True)
+    assert "--generated DIR" in proc.stdout and "./generated/" in proc.stdout
+    assert "./figures/" in proc.stdout
