@@ -33,6 +33,7 @@ import numpy as np
 from codegen.emit import count_operations
 from mkrobot.emission.exports import exported_kernels, reference_functions
 from mkrobot.model import MKModel
+from mkrobot.progress import bar
 from mkrobot.reports import misra
 from mkrobot.reports.peers import PRECISIONS, casadi as casadi_peer, closed_loop
 from mkrobot.reports.peers import generated as ours, harness, symforce, wrenfold
@@ -192,7 +193,7 @@ def run_bench(progress: Progress = lambda _: None, sections=SECTIONS,
                          if s is peers_section else s for s in sections)
     model = MKModel()
     result: dict = {}
-    for section in sections:
+    for section in bar(sections, desc="bench", unit="section"):
         section(model, result, progress)
     return result
 

@@ -12,6 +12,7 @@ import numpy as np
 from mkrobot.simulation.adaptive import integrate_cvodes
 from mkrobot.files import write_atomic
 from mkrobot.params import Damping
+from mkrobot.progress import bar
 from mkrobot.reports.plots import save_figure, scenario_figure
 from mkrobot.reports.metrics import RunMetrics, metrics_table, scenario_label
 from mkrobot.simulation.simulate import SimulationOptions, simulate
@@ -20,31 +21,55 @@ from mkrobot.control.trajectories import COMMON_INITIAL_STATE, OMEGA, Trajectory
 
 @dataclass(frozen=True)
 class Scenario:
-    """A figure of the paper: file stem and run."""
+    """A figure of the paper: file stem, figure number, run, and what the paper reports.
+
+    ``paper_completes`` is True where the paper's run tracks the path, False where it fails,
+    None for runs the paper does not show.
+    """
 
     stem: str
     paper: str
     options: SimulationOptions
+    paper_completes: bool | None = True
 
 
 PAPER_SCENARIOS = (
     Scenario("fig3_wide_ellipse_original", "Fig. 3", SimulationOptions("wide_ellipse", "original")),
     Scenario("fig4_narrow_ellipse_original", "Fig. 4",
-             SimulationOptions("narrow_ellipse", "original")),
+             SimulationOptions("narrow_ellipse", "original"), paper_completes=False),
     Scenario("fig5_wide_ellipse_robust", "Fig. 5", SimulationOptions("wide_ellipse", "robust")),
     Scenario("fig6_narrow_ellipse_robust", "Fig. 6", SimulationOptions("narrow_ellipse", "robust")),
     Scenario("fig7_line_robust", "Fig. 7", SimulationOptions("line", "robust")),
-    Scenario("extra_line_original", "(not in the paper)", SimulationOptions("line", "original")),
+    Scenario("extra_line_original", "(not in the paper)", SimulationOptions("line", "original"),
+             paper_completes=None),
 )
+
+#: Where the figures' notes send a reader who wants the why.
+STUDY = "conditions.md (the study) and docs/results.md"
+
+
+def comparison_note(scenario: Scenario, completed: bool, failure: str | None) -> str:
+    """One line: this run against the paper's (from the run's outcome, never assumed)."""
+    if scenario.paper_completes is None:
+        if not completed and failure and "SINGULAR" in failure:
+            return ("Not in the paper: the original law cannot start from rest, where "
+                    "det D = eta123 = 0.")
+        return "Not in the paper."
+    if scenario.paper_completes == completed:
+        return f"As in the paper: the run {'completes' if completed else 'fails'}."
+    if completed:
+        return f"The paper's run fails here; this one completes. Why: see {STUDY}."
+    return f"The paper's run completes here; this one fails. See {STUDY}."
 
 
 def paper_figures(out: Path, progress: Callable[[str], None] = lambda _: None) -> list[RunMetrics]:
     """Run every scenario, write ``<stem>.png`` into ``out``; return their metrics."""
     rows = []
-    for scenario in PAPER_SCENARIOS:
+    for scenario in bar(PAPER_SCENARIOS, desc="paper figures", unit="run"):
         result = simulate(scenario.options)
         label = f"{scenario.paper}: {scenario_label(result)}"
-        save_figure(scenario_figure(result, label), out / f"{scenario.stem}.png")
+        note = comparison_note(scenario, result.completed, result.failure)
+        save_figure(scenario_figure(result, label, note=note), out / f"{scenario.stem}.png")
         rows.append(RunMetrics.of(label, result))
         progress(f"{scenario.stem}.png: {'completed' if result.completed else result.failure}, "
                  f"final error {result.error[-1]:.3g} m")
@@ -79,24 +104,28 @@ def conditions_study(progress: Callable[[str], None] = lambda _: None) -> str:
     narrow = SimulationOptions("narrow_ellipse", "original")
     lines = ["### Original law, narrow ellipse (Fig. 4), by precision, integrator and sample time",
              "", header]
+    fixed = []
     for precision in ("f64", "f32"):
-        for step in (1e-3, 1e-2, 5e-2):
-            lines.append(_sim_row(f"RK4 h = {step * 1e3:g} ms, controller {precision}",
-                                  dataclasses.replace(narrow, precision=precision, step=step)))
-        for ts in (1e-3, 1e-2, 2e-2):
-            lines.append(_sim_row(f"ZOH Ts = {ts * 1e3:g} ms (RK4 1 ms plant), controller "
-                                  f"{precision}", dataclasses.replace(narrow, precision=precision,
-                                                           sample_time=ts)))
+        fixed += [(f"RK4 h = {step * 1e3:g} ms, controller {precision}",
+                   dataclasses.replace(narrow, precision=precision, step=step))
+                  for step in (1e-3, 1e-2, 5e-2)]
+        fixed += [(f"ZOH Ts = {ts * 1e3:g} ms (RK4 1 ms plant), controller {precision}",
+                   dataclasses.replace(narrow, precision=precision, sample_time=ts))
+                  for ts in (1e-3, 1e-2, 2e-2)]
+    lines += [_sim_row(label, options)
+              for label, options in bar(fixed, desc="conditions: fixed-step runs", unit="run")]
     progress("conditions: fixed-step runs done")
-    for reltol in (1e-10, 1e-3, 1e-2, 3e-2):
-        lines.append(_cvodes_row(f"CVODES reltol {reltol:g}", narrow, reltol))
+    lines += [_cvodes_row(f"CVODES reltol {reltol:g}", narrow, reltol)
+              for reltol in bar((1e-10, 1e-3, 1e-2, 3e-2), desc="conditions: CVODES runs",
+                                unit="run")]
     progress("conditions: CVODES runs done")
     lines += ["", "### Narrower ellipses (x = cos(w t) / N), both laws, RK4 1 ms, f64", "", header]
-    for divisor in (60, 90, 120, 240, 1000):
-        for law in ("original", "robust"):
-            options = SimulationOptions(narrower_ellipse(divisor), law,
-                                        initial_state=COMMON_INITIAL_STATE)
-            lines.append(_sim_row(f"N = {divisor:g}, {law}", options))
+    narrower = [(divisor, law) for divisor in (60, 90, 120, 240, 1000)
+                for law in ("original", "robust")]
+    for divisor, law in bar(narrower, desc="conditions: narrower ellipses", unit="run"):
+        options = SimulationOptions(narrower_ellipse(divisor), law,
+                                    initial_state=COMMON_INITIAL_STATE)
+        lines.append(_sim_row(f"N = {divisor:g}, {law}", options))
     lines += ["", "### Robust law on the narrow ellipse, by eps (eps1 = eps2), RK4 1 ms, f64", "",
               header]
     for eps in (1e-4, 1e-3, 1e-2, 1e-1):
