@@ -3,9 +3,12 @@
 * :func:`output_file` and :func:`output_dir` check a path given on the command line up front
   (not a directory where a file is meant, an existing parent, a writable and not full
   filesystem) and raise :class:`OutputError` with one line naming the option otherwise.
-* :func:`write_atomic` replaces a regular file through a temporary file and a rename; a path
-  that exists and is not a regular file (``/dev/null``, a FIFO) is written plainly, never
-  replaced.
+* :func:`write_atomic` replaces a regular file through a temporary file in the same folder,
+  synced, then renamed over it (a reader, or a crash, sees the old or the new content, never a
+  part); the file keeps its permissions, and a symbolic link is written through, not replaced.
+  A path that exists and is not a regular file (``/dev/null``, a FIFO, ``/dev/fd/N``) is
+  opened and written plainly, never replaced.
+* :func:`probe_writable` proves a folder writable and not full by writing a small file in it.
 """
 from __future__ import annotations
 
@@ -17,26 +20,47 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+#: Bytes the probe writes: one page, so that a full filesystem refuses it.
+PROBE_BYTES = 4096
+
 
 class OutputError(ValueError):
     """An output path that cannot be written; the message names the option and the rule."""
 
 
-def _probe(folder: Path, label: str) -> None:
-    """Create, fill, sync and remove a small file in ``folder``: proves it writable, not full."""
+def probe_writable(folder: str | Path, label: str) -> None:
+    """Create, fill, sync and remove a small hidden file in ``folder``.
+
+    Raises
+    ------
+    OutputError
+        ``"{label}: cannot write in {folder} (reason)"`` when the folder is missing,
+        read-only, not permitted or full.
+    """
+    folder = Path(folder)
     try:
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=".mkrobot-probe-")
     except OSError as exc:
         raise OutputError(f"{label}: cannot write in {folder} ({exc.strerror})") from None
     try:
         with os.fdopen(fd, "wb") as handle:
-            handle.write(b"\0" * 4096)
+            handle.write(b"\0" * PROBE_BYTES)
             handle.flush()
             os.fsync(handle.fileno())
     except OSError as exc:
         raise OutputError(f"{label}: cannot write in {folder} ({exc.strerror})") from None
     finally:
         Path(tmp).unlink(missing_ok=True)
+
+
+def _label(option: str, value: str) -> str:
+    """``--json run.json``; the value quoted when empty or padded with blanks."""
+    return f"{option} {value!r}" if not value or value != value.strip() else f"{option} {value}"
+
+
+def _resolved(path: Path) -> Path:
+    """``path`` with symbolic links followed (a dangling link gives its target's path)."""
+    return Path(os.path.realpath(path)) if path.is_symlink() else path
 
 
 @dataclass(frozen=True)
@@ -62,7 +86,13 @@ class OutputTarget:
         return "" if self.path is None else self.path.suffix.lower().lstrip(".")
 
     def write(self, data: str | bytes) -> None:
-        """Write ``data`` (standard output, a plain write, or an atomic replacement)."""
+        """Write ``data`` (standard output, a plain write, or an atomic replacement).
+
+        Raises
+        ------
+        OutputError
+            When the write fails (the file is then left as it was).
+        """
         if self.path is None:
             if isinstance(data, bytes):
                 sys.stdout.buffer.write(data)
@@ -93,7 +123,7 @@ def output_file(value: str, option: str, *, allow_stdout: bool = False,
         For an empty path, a directory, a missing parent, an unwritable or full place, or an
         extension not in ``suffixes``.
     """
-    label = f"{option} {value!r}" if not value or value != value.strip() else f"{option} {value}"
+    label = _label(option, value)
     if value == "-":
         if allow_stdout:
             return OutputTarget(label, None)
@@ -106,63 +136,103 @@ def output_file(value: str, option: str, *, allow_stdout: bool = False,
                           f"{', '.join('.' + s for s in suffixes)}")
     if path.is_dir():
         raise OutputError(f"{label}: is a directory, name a file")
-    parent = path.parent
-    if not parent.is_dir():
-        raise OutputError(f"{label}: folder {parent} does not exist")
-    if path.exists() and not stat.S_ISREG(path.stat().st_mode):
-        if not os.access(path, os.W_OK):
+    real = _resolved(path)
+    if not real.parent.is_dir():
+        raise OutputError(f"{label}: folder {real.parent} does not exist")
+    if real.exists():
+        if not os.access(real, os.W_OK):
             raise OutputError(f"{label}: not writable")
-        return OutputTarget(label, path)
-    if path.exists() and not os.access(path, os.W_OK):
-        raise OutputError(f"{label}: not writable")
-    _probe(parent, label)
+        if not stat.S_ISREG(real.stat().st_mode):
+            return OutputTarget(label, path)  # a device or FIFO: written plainly
+    probe_writable(real.parent, label)
     return OutputTarget(label, path)
 
 
-def output_dir(value: str, option: str) -> Path:
+def _contains_cwd(path: Path) -> bool:
+    """Whether ``path`` is the current folder or one of its ancestors."""
+    try:
+        real, cwd = path.resolve(), Path.cwd().resolve()
+    except OSError:
+        return False
+    return real == cwd or real in cwd.parents
+
+
+def output_dir(value: str, option: str, *, own_folder: bool = False) -> Path:
     """Validate ``value`` as the folder of ``option``: an existing writable folder, or a new
     one whose parent exists and is writable (it is not created here).
+
+    Parameters
+    ----------
+    value : the path as given.
+    option : the option's name, for messages (``"--out"``).
+    own_folder : refuse the current folder and the folders that contain it (for a folder the
+        command fills with files of its own, such as ``generate --out``).
 
     Raises
     ------
     OutputError
-        For an empty path, a path naming a file, a missing parent, or an unwritable or full
-        place.
+        For an empty path, a path naming a file, a missing parent, an unwritable or full
+        place, or (with ``own_folder``) the current folder or one containing it.
     """
-    label = f"{option} {value!r}" if not value or value != value.strip() else f"{option} {value}"
+    label = _label(option, value)
     if not value:
         raise OutputError(f"{label}: empty path")
     path = Path(value)
     if path.exists() and not path.is_dir():
         raise OutputError(f"{label}: is a file, name a folder")
+    if own_folder and _contains_cwd(path):
+        raise OutputError(f"{label}: is the current folder or contains it; "
+                          "name a folder of its own (e.g. generated)")
     if path.is_dir():
-        _probe(path, label)
+        probe_writable(path, label)
         return path
     if not path.parent.is_dir():
         raise OutputError(f"{label}: folder {path.parent} does not exist")
-    _probe(path.parent, label)
+    probe_writable(path.parent, label)
     return path
 
 
 def write_atomic(path: str | Path, data: str | bytes) -> None:
     """Write ``data`` to ``path``.
 
-    A regular file (or a new one) is replaced through a temporary file in the same folder
-    and a rename, so a reader sees the old or the new content, never a part. A path that
-    exists and is not a regular file (a device, a FIFO) is opened and written plainly.
+    A regular file (or a new one) is replaced through a synced temporary file in the same
+    folder and a rename, so a reader sees the old or the new content, never a part; it keeps
+    the permissions it had (a new file gets ``0o666`` less the umask). A symbolic link is
+    followed and its target replaced. A path that exists and is not a regular file (a
+    device, a FIFO) is opened and written plainly.
+
+    Raises
+    ------
+    OSError
+        When the write fails; the temporary file is removed and ``path`` left as it was.
+        (A missing folder is created.)
     """
-    path = Path(path)
+    path = _resolved(Path(path))
     mode = "wb" if isinstance(data, bytes) else "w"
-    if path.exists() and not stat.S_ISREG(path.stat().st_mode):
+    try:
+        info = path.stat()
+    except FileNotFoundError:
+        info = None
+    if info is not None and not stat.S_ISREG(info.st_mode):
         with open(path, mode) as handle:
             handle.write(data)
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if info is not None:
+        permissions = stat.S_IMODE(info.st_mode)
+    else:
+        umask = os.umask(0)
+        os.umask(umask)
+        permissions = 0o666 & ~umask
+        path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, mode) as handle:
             handle.write(data)
-        os.chmod(tmp, 0o644)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.chmod(tmp, permissions)
+        if info is not None and os.geteuid() == 0:
+            os.chown(tmp, info.st_uid, info.st_gid)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -98,7 +98,7 @@ def test_f32_matches_casadi(reference, law):
 
 
 def test_generated_folder_is_what_generate_writes(tmp_path):
-    out = generate(MKModel(), tmp_path / "g")
+    out = generate(MKModel(), tmp_path / "g").paths  # the manifest included
     for path in out:
         committed = DEFAULT_GENERATED / path.name
         assert committed.is_file(), f"{committed} missing: run `mkrobot generate` and commit"

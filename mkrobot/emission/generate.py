@@ -1,13 +1,28 @@
-"""Write ``generated/`` atomically: a temporary folder, checked, then renamed into place."""
+"""Write the C API into a folder kept by a manifest (``DIR/.mkrobot-generated``).
+
+Only the files the manifest lists are ever replaced, each atomically and the set as a whole
+through a journal (see :mod:`mkrobot.emission.manifest`); the staged sources are
+syntax-checked with gcc before anything in the folder changes.
+
+A folder without a manifest (for example one written by mkrobot before manifests existed)
+is adopted: files whose content equals what would be written are listed in the new
+manifest as they are; a file with other content is refused (exit 2 naming it) unless
+``force``.
+"""
 from __future__ import annotations
 
 import shutil
-import tempfile
 from pathlib import Path
+from typing import Callable
 
 from codegen.build import BuildError, run_compiler
+from mkrobot import __version__
 from mkrobot.emission.capi import SOURCES, generated_files
+from mkrobot.emission.manifest import MANIFEST, GenerateError, Report, install
 from mkrobot.model import MKModel
+
+#: Recorded in the manifest.
+GENERATOR = f"mkrobot {__version__}"
 
 
 def syntax_check(folder: Path) -> None:
@@ -19,37 +34,35 @@ def syntax_check(folder: Path) -> None:
                       "-fsyntax-only", f"-I{folder}", str(folder / name)])
 
 
-def generate(model: MKModel, out: str | Path) -> list[Path]:
-    """Write every generated file for ``model`` into ``out``, replacing it whole.
+def generate(model: MKModel, out: str | Path, *, force: bool = False, dry_run: bool = False,
+             fault: Callable[[str], None] | None = None) -> Report:
+    """Write every generated file for ``model`` into ``out`` and update its manifest.
 
-    Nothing in ``out`` changes unless all files were written and compile.
+    Parameters
+    ----------
+    model : the robot.
+    out : the folder (created with its parents when missing).
+    force : replace generated files edited since, and same-named files the manifest does
+        not list.
+    dry_run : only check that the update is possible (raise as the update would).
+    fault : test hook, see :func:`mkrobot.emission.manifest.install`.
+
+    Returns
+    -------
+    Report
+        ``paths`` lists every file of the set and the manifest.
 
     Raises
     ------
     codegen.build.BuildError
         When the generated C does not compile (``out`` is left as it was).
+    GenerateError
+        For a file that must not be replaced without ``force`` or a failed write (``out`` is
+        left as it was, or, after a failure in the middle of the update, completed).
     """
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    files = generated_files(model)
-    staging = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.new-"))
-    try:
-        staging.chmod(0o755)
-        for name, text in files.items():
-            (staging / name).write_text(text)
-        syntax_check(staging)
-        if out.exists():
-            retired = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-            retired.rmdir()
-            out.rename(retired)
-            staging.rename(out)
-            shutil.rmtree(retired)
-        else:
-            staging.rename(out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    return [out / name for name in files]
+    return install(out, generated_files(model), generator=GENERATOR, force=force,
+                   check=lambda folder: syntax_check(folder), dry_run=dry_run, fault=fault)
 
 
-__all__ = ["BuildError", "generate", "syntax_check"]
+__all__ = ["BuildError", "GENERATOR", "GenerateError", "MANIFEST", "Report", "generate",
+           "syntax_check"]

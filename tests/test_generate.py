@@ -1,0 +1,443 @@
+"""generate --out DIR: the manifest, foreign files kept, edited files refused, and an update
+that a kill at any step leaves wholly old or wholly new per file (completed by the next run)."""
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from codegen.build import BuildError
+from mkrobot.emission import generate as gen
+from mkrobot.emission.capi import generated_files
+from mkrobot.emission.generate import GENERATOR, generate
+from mkrobot.emission.manifest import (JOURNAL, MANIFEST, GenerateError, InjectedFault,
+                                       install, manifest_text, sha256)
+from mkrobot.model import MKModel
+from mkrobot.params import RobotParams
+
+OLD = generated_files(MKModel())
+NEW_PARAMS = RobotParams(R=0.3)
+NEW = generated_files(MKModel(NEW_PARAMS))
+#: A third set: an update after an interrupted one must not mistake the interrupted update's
+#: new files for user edits.
+THIRD_PARAMS = RobotParams(R=0.35)
+THIRD = generated_files(MKModel(THIRD_PARAMS))
+STAGING = re.compile(r"\.mkrobot-staging-[a-z0-9_]{8}\Z")
+#: Files a user keeps beside the generated ones (relative path -> bytes).
+FOREIGN = {"main.c": b"int main(void) { return 0; }\n", ".git/HEAD": b"ref: refs/heads/main\n",
+           ".git/objects/ab/cdef": b"\x00\x01blob", "notes/todo.txt": b"calibrate wheels\n"}
+
+
+def manifest_of(files):
+    return manifest_text(GENERATOR, {n: sha256(t.encode()) for n, t in files.items()})
+
+
+def tree(folder):
+    """Every regular file under ``folder`` (relative path -> (bytes, inode, mtime_ns))."""
+    out = {}
+    for path in sorted(Path(folder).rglob("*")):
+        if path.is_file() and not path.is_symlink():
+            st = path.stat()
+            out[str(path.relative_to(folder))] = (path.read_bytes(), st.st_ino, st.st_mtime_ns)
+    return out
+
+
+def put(folder, files):
+    for rel, data in files.items():
+        (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+        (folder / rel).write_bytes(data)
+
+
+def assert_complete(folder, files, foreign=FOREIGN):
+    """``folder`` holds exactly ``files``, their manifest and ``foreign``; nothing staged."""
+    names = {p.name for p in folder.iterdir()}
+    top_foreign = {rel.split("/")[0] for rel in foreign}
+    assert names == set(files) | {MANIFEST} | top_foreign, names
+    for name, text in files.items():
+        assert (folder / name).read_text() == text, name
+    assert (folder / MANIFEST).read_text() == manifest_of(files)
+    for rel, data in foreign.items():
+        assert (folder / rel).read_bytes() == data, rel
+
+
+def assert_old_or_new(folder, foreign=FOREIGN):
+    """After a kill: the folder exists, each file is wholly old or wholly new, the manifest
+    is old or new (new only once every file is new), foreign files are intact, and nothing
+    but our own journal and staging folders was added."""
+    assert folder.is_dir()
+    states = {}
+    for name in OLD:
+        data = (folder / name).read_text()
+        assert data in (OLD[name], NEW[name]), f"{name} is neither old nor new"
+        states[name] = "new" if data == NEW[name] and data != OLD[name] else "old"
+    manifest = (folder / MANIFEST).read_text()
+    assert manifest in (manifest_of(OLD), manifest_of(NEW))
+    if manifest == manifest_of(NEW):
+        assert all(NEW[n] == (folder / n).read_text() for n in NEW)
+    for rel, data in foreign.items():
+        assert (folder / rel).read_bytes() == data, rel
+    top_foreign = {rel.split("/")[0] for rel in foreign}
+    extra = {p.name for p in folder.iterdir()} - set(OLD) - {MANIFEST} - top_foreign
+    assert all(name == JOURNAL or STAGING.match(name) for name in extra), extra
+    return states
+
+
+@pytest.fixture
+def old_folder(tmp_path):
+    """A folder with the paper's generated set, its manifest and foreign files."""
+    folder = tmp_path / "g"
+    generate(MKModel(), folder)
+    put(folder, FOREIGN)
+    return folder
+
+
+# -- the manifest and what is touched -----------------------------------------------------
+
+def test_new_folder_filled_with_a_deterministic_manifest(tmp_path):
+    report = generate(MKModel(), tmp_path / "a" / "g")
+    assert_complete(tmp_path / "a" / "g", OLD, foreign={})
+    data = json.loads((tmp_path / "a" / "g" / MANIFEST).read_text())
+    assert data["generator"] == GENERATOR
+    assert data["files"] == {n: sha256((tmp_path / "a" / "g" / n).read_bytes()) for n in OLD}
+    assert sorted(report.written) == sorted(OLD) and [p.name for p in report.paths][-1] == MANIFEST
+    generate(MKModel(), tmp_path / "b")
+    assert (tmp_path / "b" / MANIFEST).read_bytes() == (tmp_path / "a" / "g" / MANIFEST).read_bytes()
+
+
+def test_empty_folder_filled(tmp_path):
+    (tmp_path / "g").mkdir()
+    generate(MKModel(), tmp_path / "g")
+    assert_complete(tmp_path / "g", OLD, foreign={})
+
+
+def test_unchanged_rerun_touches_nothing(old_folder):
+    before = tree(old_folder)
+    report = generate(MKModel(), old_folder)
+    assert report.written == () and sorted(report.unchanged) == sorted(OLD)
+    assert tree(old_folder) == before
+
+
+def test_update_replaces_only_the_manifests_files(old_folder):
+    before = tree(old_folder)
+    report = generate(MKModel(NEW_PARAMS), old_folder)
+    assert_complete(old_folder, NEW)
+    after = tree(old_folder)
+    for rel in FOREIGN:
+        assert after[rel] == before[rel], rel  # same bytes, inode and mtime
+    changed = {n for n in NEW if NEW[n] != OLD[n]}
+    assert set(report.written) == changed and len(changed) == 3
+    for name in set(NEW) - changed:
+        assert after[name] == before[name], name  # unchanged files are not rewritten
+
+
+def test_edited_file_refused_without_force_and_replaced_with_it(old_folder):
+    edited = old_folder / "mk_controller_f64.c"
+    edited.write_text(OLD["mk_controller_f64.c"] + "/* my tweak */\n")
+    before = tree(old_folder)
+    with pytest.raises(GenerateError, match=r"mk_controller_f64\.c: edited since .*--force"):
+        generate(MKModel(NEW_PARAMS), old_folder)
+    assert tree(old_folder) == before  # not one file changed, nothing staged
+    generate(MKModel(NEW_PARAMS), old_folder, force=True)
+    assert_complete(old_folder, NEW)
+
+
+def test_edited_file_with_the_new_content_is_accepted(old_folder):
+    (old_folder / "mk_controller.h").write_text(NEW["mk_controller.h"])
+    generate(MKModel(NEW_PARAMS), old_folder)
+    assert_complete(old_folder, NEW)
+
+
+def test_folder_without_manifest_adopts_equal_files_and_refuses_others(tmp_path):
+    folder = tmp_path / "g"
+    put(folder, {n: t.encode() for n, t in OLD.items()})  # as written before manifests
+    put(folder, FOREIGN)
+    before = tree(folder)
+    report = generate(MKModel(), folder)
+    assert sorted(report.unchanged) == sorted(OLD) and report.written == ()
+    assert_complete(folder, OLD)
+    assert {k: v for k, v in tree(folder).items() if k != MANIFEST} == before
+    (folder / MANIFEST).unlink()
+    with pytest.raises(GenerateError, match=r"mk_controller\.h: exists, not written by mkrobot"):
+        generate(MKModel(NEW_PARAMS), folder)
+    assert not (folder / MANIFEST).exists()
+    generate(MKModel(NEW_PARAMS), folder, force=True)
+    assert_complete(folder, NEW)
+
+
+def test_obsolete_files_removed_when_unedited_kept_when_edited(old_folder):
+    extra = {"mk_old.c": "/* an old generated file */\n", "mk_old2.c": "/* another */\n"}
+    put(old_folder, {n: t.encode() for n, t in extra.items()})
+    (old_folder / MANIFEST).write_text(manifest_of({**OLD, **extra}))
+    (old_folder / "mk_old2.c").write_text("/* edited by the user */\n")
+    report = generate(MKModel(), old_folder)
+    assert report.removed == ("mk_old.c",) and report.kept == ("mk_old2.c",)
+    assert not (old_folder / "mk_old.c").exists()
+    assert (old_folder / "mk_old2.c").read_text() == "/* edited by the user */\n"
+    assert_complete(old_folder, OLD, foreign={**FOREIGN, "mk_old2.c": b"/* edited by the user */\n"})
+
+
+def test_directory_in_place_of_a_generated_file_refused_even_with_force(old_folder):
+    (old_folder / "mk_controller.h").unlink()
+    (old_folder / "mk_controller.h").mkdir()
+    before = tree(old_folder)
+    for force in (False, True):
+        with pytest.raises(GenerateError, match="mk_controller.h: is not a regular file"):
+            generate(MKModel(NEW_PARAMS), old_folder, force=force)
+        assert tree(old_folder) == before
+
+
+def test_symbolic_link_refused_without_force_and_only_the_link_replaced_with_it(old_folder):
+    target = old_folder.parent / "elsewhere.h"
+    target.write_text("/* the user's header */\n")
+    (old_folder / "mk_controller.h").unlink()
+    (old_folder / "mk_controller.h").symlink_to(target)
+    with pytest.raises(GenerateError, match="symbolic link"):
+        generate(MKModel(NEW_PARAMS), old_folder)
+    generate(MKModel(NEW_PARAMS), old_folder, force=True)
+    assert not (old_folder / "mk_controller.h").is_symlink()
+    assert target.read_text() == "/* the user's header */\n"
+    assert_complete(old_folder, NEW)
+
+
+@pytest.mark.parametrize("text", ["not json", "[1, 2]", '{"files": {"../x": "00"}}',
+                                  '{"files": {"mk_controller.h": "short"}}'])
+def test_malformed_manifest_refused_unless_forced(old_folder, text):
+    (old_folder / MANIFEST).write_text(text)
+    before = tree(old_folder)
+    with pytest.raises(GenerateError, match=r"\.mkrobot-generated: not a manifest"):
+        generate(MKModel(NEW_PARAMS), old_folder)
+    assert tree(old_folder) == before
+    generate(MKModel(NEW_PARAMS), old_folder, force=True)
+    assert_complete(old_folder, NEW)
+
+
+def test_build_error_leaves_folder_untouched_and_creates_nothing(old_folder, monkeypatch):
+    def broken(folder):
+        assert (folder / "mk_controller.h").read_text() == NEW["mk_controller.h"]
+        raise BuildError("simulated compiler failure")
+    monkeypatch.setattr(gen, "syntax_check", broken)
+    before = tree(old_folder)
+    with pytest.raises(BuildError):
+        generate(MKModel(NEW_PARAMS), old_folder)
+    assert tree(old_folder) == before
+    with pytest.raises(BuildError):
+        generate(MKModel(NEW_PARAMS), old_folder.parent / "fresh")
+    assert not (old_folder.parent / "fresh").exists()
+
+
+def test_dry_run_changes_nothing(old_folder):
+    before = tree(old_folder)
+    generate(MKModel(NEW_PARAMS), old_folder, dry_run=True)
+    assert tree(old_folder) == before
+
+
+def test_orphaned_staging_folders_cleaned_and_look_alikes_kept(old_folder):
+    orphan = old_folder / ".mkrobot-staging-ab12_x9z"
+    orphan.mkdir()
+    (orphan / "mk_controller.h").write_text("half")
+    look_alikes = {".mkrobot-staging-notes/keep.txt": b"mine",
+                   ".mkrobot-staging-abcdefgh9": b"a file, 9 characters"}
+    put(old_folder, look_alikes)
+    report = generate(MKModel(), old_folder)
+    assert report.cleaned == (orphan.name,) and not orphan.exists()
+    assert_complete(old_folder, OLD, foreign={**FOREIGN, **look_alikes})
+
+
+def test_concurrent_runs_serialize(tmp_path):
+    folder = tmp_path / "g"
+    procs = [subprocess.Popen([sys.executable, "-m", "mkrobot", "generate", "--out", str(folder)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                              cwd=tmp_path) for _ in range(3)]
+    for proc in procs:
+        assert proc.wait(timeout=120) == 0, proc.stderr.read()
+    assert_complete(folder, OLD, foreign={})
+
+
+# -- kills and faults at every step ------------------------------------------------------
+
+def update_steps():
+    """The labels of the steps of the paper -> NEW_PARAMS update of ``old_folder``."""
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / "g"
+        generate(MKModel(), folder)
+        labels = []
+        generate(MKModel(NEW_PARAMS), folder, fault=labels.append)
+    return labels
+
+
+STEPS = update_steps()
+
+
+def test_steps_cover_staging_journal_each_rename_and_manifest():
+    assert STEPS[:2] == ["locked", "recovered"]
+    assert [s for s in STEPS if s.startswith("replaced:")] == [
+        "replaced:mk_controller.h", "replaced:mk_controller_f32.c", "replaced:mk_controller_f64.c"]
+    assert STEPS.index("checked") < STEPS.index("journal") < STEPS.index("replaced:mk_controller.h")
+    assert STEPS[-2:] == ["manifest", "journal-removed"]
+
+
+@pytest.mark.parametrize("step", range(1, len(STEPS) + 1), ids=lambda k: STEPS[k - 1])
+def test_exception_at_each_step_then_next_run_completes(old_folder, step):
+    count = 0
+
+    def fault(label):
+        nonlocal count
+        count += 1
+        if count == step:
+            raise InjectedFault(label)
+    with pytest.raises(InjectedFault):
+        generate(MKModel(NEW_PARAMS), old_folder, fault=fault)
+    states = assert_old_or_new(old_folder)
+    if step <= STEPS.index("journal"):  # before the journal: nothing changed, nothing left
+        assert set(states.values()) == {"old"}
+        assert not (old_folder / JOURNAL).exists()
+        assert not [p for p in old_folder.iterdir() if STAGING.match(p.name)]
+    report = generate(MKModel(THIRD_PARAMS), old_folder)
+    assert report.recovered == (STEPS.index("journal") < step <= STEPS.index("manifest") + 1)
+    assert_complete(old_folder, THIRD)
+
+
+def cli(folder, *extra, env=None, params=None):
+    args = [sys.executable, "-m", "mkrobot", "generate", "--out", str(folder)]
+    if params is not None:
+        args += ["--params", str(params)]
+    return subprocess.run([*extra, *args], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1", **(env or {})})
+
+
+@pytest.fixture
+def new_params_file(tmp_path):
+    path = tmp_path / "new.toml"
+    path.write_text("R = 0.3\n")
+    return path
+
+
+@pytest.mark.parametrize("step", range(1, len(STEPS) + 1), ids=lambda k: STEPS[k - 1])
+def test_sigkill_at_each_step_then_next_run_completes(old_folder, new_params_file, step):
+    proc = cli(old_folder, env={"MKROBOT_GENERATE_FAULT": str(step)}, params=new_params_file)
+    assert proc.returncode == -9, proc.stderr
+    states = assert_old_or_new(old_folder)
+    if step < STEPS.index("replaced:mk_controller.h") + 1:
+        assert set(states.values()) == {"old"}
+    proc = cli(old_folder, params=new_params_file)
+    assert proc.returncode == 0, proc.stderr
+    assert_complete(old_folder, NEW)
+
+
+def raise_at(step):
+    count = 0
+
+    def fault(label):
+        nonlocal count
+        count += 1
+        if count == step:
+            raise InjectedFault(label)
+    return fault
+
+
+@pytest.mark.parametrize("first", range(STEPS.index("journal") + 1, STEPS.index("manifest") + 2),
+                         ids=lambda k: STEPS[k - 1])
+def test_fault_during_the_recovery_at_each_of_its_steps(tmp_path, first):
+    """An update interrupted after its journal, then its recovery interrupted at each step."""
+    recovery_steps = None
+    second = 1
+    while recovery_steps is None or second <= len(recovery_steps):
+        folder = tmp_path / f"g{first}-{second}"
+        generate(MKModel(), folder)
+        put(folder, FOREIGN)
+        with pytest.raises(InjectedFault):
+            generate(MKModel(NEW_PARAMS), folder, fault=raise_at(first))
+        if recovery_steps is None:  # the steps of an uninterrupted recovery, once
+            probe = tmp_path / f"probe{first}"
+            shutil.copytree(folder, probe, symlinks=True)
+            recovery_steps = []
+            generate(MKModel(NEW_PARAMS), probe, fault=recovery_steps.append)
+            assert any(s.startswith("recover:") for s in recovery_steps), recovery_steps
+            assert_complete(probe, NEW)
+        with pytest.raises(InjectedFault):
+            generate(MKModel(NEW_PARAMS), folder, fault=raise_at(second))
+        assert_old_or_new(folder)
+        generate(MKModel(THIRD_PARAMS), folder)
+        assert_complete(folder, THIRD)
+        second += 1
+
+
+strace = pytest.mark.skipif(shutil.which("strace") is None,
+                            reason="strace not installed (apt-get install -y strace)")
+
+
+def renames_of_update(tmp_path, params):
+    """The rename(2) calls of one CLI update, traced."""
+    folder = tmp_path / "count"
+    generate(MKModel(), folder)
+    log = tmp_path / "strace.log"
+    proc = cli(folder, "strace", "-f", "-qq", "-e", "trace=rename,renameat,renameat2",
+               "-o", str(log), params=params)
+    assert proc.returncode == 0, proc.stderr
+    return [line for line in log.read_text().splitlines() if "rename" in line]
+
+
+@strace
+def test_sigkill_at_each_rename_by_strace(tmp_path, new_params_file):
+    calls = renames_of_update(tmp_path, new_params_file)
+    assert all(re.search(r"\brename\(", line) for line in calls), calls  # what Python uses
+    # journal, the three changed files, the manifest
+    assert len(calls) == 5, calls
+    for n in range(1, len(calls) + 1):
+        folder = tmp_path / f"g{n}"
+        generate(MKModel(), folder)
+        put(folder, FOREIGN)
+        proc = cli(folder, "strace", "-f", "-qq", "-o", os.devnull, "-e",
+                   f"inject=rename:signal=KILL:when={n}", params=new_params_file)
+        assert proc.returncode != 0, f"rename {n} not hit"
+        assert_old_or_new(folder)
+        # the killed rename did not happen: exactly n - 1 renames took effect
+        expected_new = {1: 0, 2: 0, 3: 1, 4: 2, 5: 3}[n]
+        changed = [name for name in OLD if OLD[name] != NEW[name]]
+        assert sum((folder / name).read_text() == NEW[name] for name in changed) == expected_new
+        assert cli(folder, params=new_params_file).returncode == 0
+        assert_complete(folder, NEW)
+
+
+# -- --out -------------------------------------------------------------------------------
+
+def test_install_refuses_a_file_named_as_folder(tmp_path):
+    (tmp_path / "f").write_text("mine")
+    with pytest.raises(GenerateError, match="is not a folder"):
+        install(tmp_path / "f", {"a.c": "x"}, generator="t")
+    assert (tmp_path / "f").read_text() == "mine"
+
+
+def test_read_only_folder_left_as_it_was(mount_tmpfs, new_params_file):
+    files = {f"g/{n}": t.encode() for n, t in OLD.items()}
+    files["g/" + MANIFEST] = manifest_of(OLD).encode()
+    files["g/main.c"] = FOREIGN["main.c"]
+    ro = mount_tmpfs("ro", files=files, readonly=True)
+    before = tree(ro)
+    proc = cli(ro / "g", params=new_params_file)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"mkrobot: error: --out {ro / 'g'}: cannot write in {ro / 'g'} (Read-only file system)"]
+    assert tree(ro) == before
+    with pytest.raises(GenerateError, match="Read-only file system"):
+        generate(MKModel(NEW_PARAMS), ro / "g")
+    assert tree(ro) == before
+
+
+def test_full_filesystem_left_as_it_was(mount_tmpfs, new_params_file):
+    files = {f"g/{n}": t.encode() for n, t in OLD.items()}
+    files["g/" + MANIFEST] = manifest_of(OLD).encode()
+    full = mount_tmpfs("full", files=files, full=True)
+    before = tree(full)
+    proc = cli(full / "g", params=new_params_file)
+    assert proc.returncode == 2 and "No space left on device" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert tree(full) == before
+    with pytest.raises(GenerateError, match="No space left on device"):
+        generate(MKModel(NEW_PARAMS), full / "g")
+    assert tree(full) == before
