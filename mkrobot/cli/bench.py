@@ -15,8 +15,10 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from mkrobot.files import json_text, output_file
     from mkrobot.reports.bench import format_table, run_bench
+    from mkrobot.runtime.compiled import require_cache
 
     target = output_file(args.json, "--json", allow_stdout=True) if args.json else None
+    require_cache()
     result = run_bench(progress)
     print(format_table(result), file=sys.stderr if target and target.is_stdout else sys.stdout)
     if target:

@@ -11,11 +11,18 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from mkrobot.files import output_dir
+    from mkrobot.files import OutputError, output_dir
     from mkrobot.reports.figures import write_figures
+    from mkrobot.runtime.compiled import require_cache
 
     output_dir(args.out, "--out")
+    require_cache()
     progress(f"writing figures and tables into {args.out}/")
-    for path in write_figures(args.out, progress):
+    try:
+        paths = write_figures(args.out, progress)
+    except OSError as exc:  # e.g. the disk filled up during the run
+        raise OutputError(f"--out {args.out}: cannot write ({exc.strerror}); files written "
+                          "before stay, each whole") from None
+    for path in paths:
         print(path)
     return 0

@@ -1,23 +1,24 @@
 """Build ``generated/`` (and the simulation loop) into a cached shared library; load it.
 
 The library is built once per content of its sources and flags, in the user's cache
-folder (``$XDG_CACHE_HOME/mkrobot``, else ``~/.cache/mkrobot``).
+folder (``$XDG_CACHE_HOME/mkrobot``, else ``~/.cache/mkrobot``); a cache that cannot be
+written is a :class:`CacheError` (one line, exit 2 on the command line).
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-from codegen.build import WARNINGS, BuildOptions, cached_shared_library
+from codegen.build import WARNINGS, BuildError, BuildOptions, cached_shared_library
 from codegen.load import Arg, CFunction, load_library
 from mkrobot.emission.capi import SOURCES
 from mkrobot.emission.generate import generate
+from mkrobot.emission.manifest import JOURNAL, MANIFEST
+from mkrobot.files import OutputError, probe_writable
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
 
@@ -28,13 +29,71 @@ SIMULATION_SOURCE = CSRC_DIR / "mk_sim.c"
 
 
 def cache_dir() -> Path:
-    """Where built libraries are kept."""
+    """Where built libraries and generated folders are kept (not created here)."""
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "mkrobot"
 
 
+class CacheError(OutputError):
+    """The cache folder cannot be written (read-only, full, not permitted)."""
+
+
+def _cache_label() -> str:
+    source = "XDG_CACHE_HOME" if os.environ.get("XDG_CACHE_HOME") else "~/.cache"
+    return f"cache folder {cache_dir()} (from {source})"
+
+
+def require_cache() -> Path:
+    """The cache folder, created and proved writable and not full.
+
+    Raises
+    ------
+    CacheError
+        One line naming the folder, where its location comes from, and the reason.
+    """
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CacheError(f"{_cache_label()}: cannot create ({exc.strerror})") from None
+    try:
+        probe_writable(folder, _cache_label())
+    except OutputError as exc:
+        raise CacheError(str(exc)) from None
+    return folder
+
+
+#: What the generated C is made from: a change in any of these makes new C.
+GENERATOR_SOURCES = ("codegen", "mkrobot/emission", "mkrobot/model", "mkrobot/derivation",
+                     "mkrobot/control", "mkrobot/params.py")
+
+
+@lru_cache(maxsize=1)
+def generator_fingerprint() -> str:
+    """sha256 of the versions of mkrobot and CasADi and of every source in
+    :data:`GENERATOR_SOURCES` (relative path and content)."""
+    import casadi
+
+    from mkrobot import __version__
+
+    digest = hashlib.sha256(f"mkrobot {__version__}\0casadi {casadi.__version__}\0".encode())
+    root = PACKAGE_DIR.parent
+    for entry in GENERATOR_SOURCES:
+        path = root / entry
+        files = sorted(path.rglob("*.py")) if path.is_dir() else [path]
+        for file in files:
+            digest.update(str(file.relative_to(root)).encode() + b"\0" + file.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
 def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ...] = ()) -> Path:
-    """Build (or find in the cache) the host library of ``generated`` and the simulation loop."""
+    """Build (or find in the cache) the host library of ``generated`` and the simulation loop.
+
+    Raises
+    ------
+    CacheError
+        When the cache folder cannot be written.
+    """
     generated = Path(generated)
     sources = [generated / name for name in SOURCES]
     missing = [str(s) for s in sources if not s.is_file()]
@@ -44,30 +103,46 @@ def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ..
     sources.append(SIMULATION_SOURCE)
     options = BuildOptions(flags=WARNINGS + ("-O2",) + tuple(extra_flags),
                            include_dirs=(generated,))
-    return cached_shared_library(sources, cache_dir(), "mkrobot", options)
+    try:
+        return cached_shared_library(sources, cache_dir(), "mkrobot", options)
+    except OSError as exc:
+        raise CacheError(f"{_cache_label()}: cannot write ({exc.strerror})") from None
+    except BuildError:
+        require_cache()  # a cache that filled up meanwhile is a CacheError, not a build error
+        raise
 
 
 def generated_for(params) -> Path:
-    """A ``generated/`` folder for ``params`` in the cache, written once per parameter set.
+    """A ``generated/`` folder for ``params`` in the cache, written once per parameter set
+    and :func:`generator_fingerprint` (so a changed emitter never reuses stale C).
 
-    The paper's parameters use the checked-in ``generated/``.
+    The paper's parameters use the checked-in ``generated/``. The folder is written by
+    :func:`mkrobot.emission.generate.generate` (manifest, atomic, safe against concurrent
+    runs); one whose manifest is there and whose journal is not is complete.
+
+    Raises
+    ------
+    CacheError
+        When the cache folder cannot be written.
     """
     if params == RobotParams():
         return DEFAULT_GENERATED
-    key = hashlib.sha256(json.dumps(params.as_dict(), sort_keys=True).encode()).hexdigest()[:16]
+    key = hashlib.sha256(json.dumps({"params": params.as_dict(),
+                                     "generator": generator_fingerprint()},
+                                    sort_keys=True).encode()).hexdigest()[:16]
     folder = cache_dir() / f"generated-{key}"
-    if not folder.is_dir():
-        cache_dir().mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(dir=cache_dir(), prefix=".generated-"))
-        try:
-            generate(MKModel(params), staging / "g")
-            try:
-                (staging / "g").rename(folder)
-            except OSError:  # another process put the same folder there first
-                pass
-        finally:
-            shutil.rmtree(staging, ignore_errors=True)
+    if (folder / MANIFEST).is_file() and not (folder / JOURNAL).exists():
+        return folder
+    require_cache()
+    try:
+        generate(MKModel(params), folder)
+    except OSError as exc:  # includes GenerateError
+        raise CacheError(f"{_cache_label()}: {folder.name}: {_reason(exc)}") from None
     return folder
+
+
+def _reason(exc: OSError | ValueError) -> str:
+    return getattr(exc, "strerror", None) or str(exc)
 
 
 def _api(library, precision: str) -> dict[str, CFunction]:
