@@ -141,11 +141,18 @@ def output_file(value: str, option: str, *, allow_stdout: bool = False,
         raise OutputError(f"{label}: folder {real.parent} does not exist")
     if real.exists():
         if not os.access(real, os.W_OK):
-            raise OutputError(f"{label}: not writable")
+            raise OutputError(f"{label}: not writable{_why_not_writable(real)}")
         if not stat.S_ISREG(real.stat().st_mode):
             return OutputTarget(label, path)  # a device or FIFO: written plainly
     probe_writable(real.parent, label)
     return OutputTarget(label, path)
+
+
+def _why_not_writable(path: Path) -> str:
+    try:
+        return " (Read-only file system)" if os.statvfs(path).f_flag & os.ST_RDONLY else ""
+    except OSError:
+        return ""
 
 
 def _contains_cwd(path: Path) -> bool:

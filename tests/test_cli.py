@@ -1,7 +1,11 @@
-"""Command line: exit codes, one-line errors, JSON of check, compare with a user file."""
+"""Command line: exit codes, one-line errors for every bad input, output paths, compare."""
 import json
+import os
+import re
+import stat
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -60,7 +64,7 @@ def test_compare_user_file_mismatch_reports_worst_state(tmp_path, capsys):
         "def h(s, p):\n    return H.h(s, p) * 1.01\n")
     assert main(["compare", "--hand", str(hand), "--samples", "100"]) == 1
     out = capsys.readouterr().out
-    assert "inertia" in out and "h " in out and "MISMATCH" in out and "worst at s = (" in out
+    assert "inertia" in out and "h " in out and "MISMATCH" in out and "worst entry h at s = (" in out
     assert out.count("MISMATCH") == 1
 
 
@@ -69,3 +73,308 @@ def test_compare_file_without_terms_exit_2(tmp_path, capsys):
     hand.write_text("x = 1\n")
     assert main(["compare", "--hand", str(hand)]) == 2
     assert "defines none of" in capsys.readouterr().err
+
+
+# -- every bad input of issue 9 (files, parameters, compare): exit 2, one line, nothing touched
+
+from mkrobot.emission.capi import generated_files  # noqa: E402
+from mkrobot.emission.manifest import MANIFEST  # noqa: E402
+from mkrobot.model import MKModel  # noqa: E402
+
+SIMULATE = ["simulate", "--trajectory", "line", "--law", "robust", "--t-end", "0.5"]
+OUTPUT_OPTIONS = {  # command line before the option, the option, a file name for it
+    "check-json": (["check"], "--json", "out.json"),
+    "simulate-json": (SIMULATE, "--json", "out.json"),
+    "simulate-csv": (SIMULATE, "--csv", "out.csv"),
+    "simulate-plot": (SIMULATE, "--plot", "out.png"),
+    "bench-json": (["bench"], "--json", "out.json"),
+}
+FOLDER_OPTIONS = {"figures-out": ["figures"], "all-out": ["all"], "generate-out": ["generate"]}
+PAPER_FILES = {**{n: t.encode() for n, t in generated_files(MKModel()).items()}}
+
+
+def snapshot(path):
+    """What a path is: absent, a file's bytes, inode and mtime, a folder's tree, a device."""
+    path = Path(path)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return None
+    if stat.S_ISDIR(st.st_mode):
+        return ("dir", st.st_ino, tuple(sorted((p.name, snapshot(p)) for p in path.iterdir())))
+    if stat.S_ISREG(st.st_mode):
+        return ("file", st.st_ino, st.st_mtime_ns, path.read_bytes())
+    return ("special", stat.S_IFMT(st.st_mode), st.st_rdev, st.st_ino, st.st_mtime_ns)
+
+
+def _output_case(kind, name, tmp, mount):
+    """(argv, watched paths) for an output option given a bad place of kind ``kind``."""
+    before, option, filename = OUTPUT_OPTIONS[name]
+    if kind == "directory":  # named like the file it should have been
+        (tmp / filename).mkdir()
+        (tmp / filename / "keep.txt").write_text("mine")
+        target = tmp / filename
+    elif kind == "missing-parent":
+        target = tmp / "missing" / filename
+    elif kind == "read-only":
+        target = mount("ro", files={filename: b"old content"}, readonly=True) / filename
+    else:  # full
+        target = mount("full", files={filename: b"old content"}, full=True) / filename
+    return [*before, option, str(target)], [target]
+
+
+def _folder_case(kind, name, tmp, mount):
+    before = FOLDER_OPTIONS[name]
+    if kind == "a-file":
+        target = tmp / "afile"
+        target.write_text("mine")
+    elif kind == "missing-parent":
+        target = tmp / "missing" / "out"
+    elif kind == "read-only":
+        files = {f"out/{n}": t for n, t in PAPER_FILES.items()} if name == "generate-out" else {
+            "out/results.md": b"old"}
+        target = mount("ro", files=files, readonly=True) / "out"
+    else:
+        target = mount("full", files={"out/results.md": b"old"}, full=True) / "out"
+    return [*before, "--out", str(target)], [target]
+
+
+BAD_PARAMS = {
+    "R-1e308": "R = 1e308", "R-1e-308": "R = 1e-308", "mc-1e308": "mc = 1e308",
+    "gravity-1e308": "gravity = 1e308", "R-1e20-integer": "R = 99999999999999999999",
+    "body-1e-30": "mc = 1e-30\nlc = 1e-30\nrc = 1e-30", "mk-1e-308": "mk = 1e-308",
+    "l-5e-324": "l = 5e-324", "string": 'R = "0.3"', "bool": "mc = true",
+    "array": "d = [0.2, 0.3]", "table": "[l]\nvalue = 0.1", "huge-integer": "R = 1" + "0" * 400,
+    "ill-conditioned": "mo = 1e-3\nmk = 1e-3\nrc = 1e-3", "unknown-key": "wheel = 0.3",
+}
+HAND_FILES = {
+    "not-python": "this is not Python!\n",
+    "raises-on-import": "x = 1 / 0\n",
+    "exits-on-import": "import sys\nsys.exit(3)\n",
+    "wrong-signature": "def inertia(s):\n    return 0\n",
+    "raises-when-called": "def coriolis(s, p):\n    return {}['x']\n",
+    "wrong-type": "def h(s, p):\n    return 'a'\n",
+    "wrong-shape": "import numpy as np\ndef inertia(s, p):\n    return np.zeros(3)\n",
+    "complex": "def h(s, p):\n    return 1j\n",
+    "not-a-function": "inertia = 3\n",
+    "misspelt-term": "def intertia(s, p):\n    return 0\ndef h(s, p):\n    return 0.0\n",
+    "no-term": "x = 1\n",
+}
+
+
+def bad_input_cases():
+    cases = {}
+    for name in OUTPUT_OPTIONS:
+        for kind in ("directory", "missing-parent", "read-only", "full"):
+            cases[f"{name}-{kind}"] = lambda tmp, m, k=kind, n=name: _output_case(k, n, tmp, m)
+    for suffix in ("gif", "txt", ""):
+        cases[f"simulate-plot-extension-{suffix or 'none'}"] = (
+            lambda tmp, m, s=suffix: ([*SIMULATE, "--plot", str(tmp / f"p.{s}" if s else tmp / "p")],
+                                      [tmp / (f"p.{s}" if s else "p")]))
+    cases["simulate-json-and-csv-both-to-stdout"] = lambda tmp, m: (
+        [*SIMULATE, "--json", "-", "--csv", "-"], [])
+    for name in FOLDER_OPTIONS:
+        for kind in ("a-file", "missing-parent", "read-only", "full"):
+            cases[f"{name}-{kind}"] = lambda tmp, m, k=kind, n=name: _folder_case(k, n, tmp, m)
+    cases["generate-out-dot"] = lambda tmp, m: (["generate", "--out", "."], [tmp])
+    cases["generate-out-parent"] = lambda tmp, m: (["generate", "--out", ".."], [tmp])
+    cases["generate-out-empty"] = lambda tmp, m: (["generate", "--out", ""], [tmp])
+    for command in ("figures", "bench", "all"):
+        cases[f"{command}-cache-read-only"] = lambda tmp, m, c=command: (
+            [c, *(["--out", str(tmp / "figs")] if c != "bench" else [])],
+            [tmp / "figs"], {"XDG_CACHE_HOME": str(m("cache", readonly=True))})
+        cases[f"{command}-cache-full"] = lambda tmp, m, c=command: (
+            [c, *(["--out", str(tmp / "figs")] if c != "bench" else [])],
+            [tmp / "figs"], {"XDG_CACHE_HOME": str(m("cache", full=True))})
+    for key, text in BAD_PARAMS.items():
+        def params_case(tmp, m, text=text, command=None):
+            (tmp / "p.toml").write_text(text + "\n")
+            out = {"check": ["--json", str(tmp / "c.json")], "generate": ["--out", str(tmp / "g")],
+                   "simulate": ["--json", str(tmp / "s.json")]}[command]
+            argv = [*(SIMULATE if command == "simulate" else [command]), "--params",
+                    str(tmp / "p.toml"), *out]
+            return argv, [tmp / "c.json", tmp / "g", tmp / "s.json"]
+        for command in ("check", "generate", "simulate"):
+            cases[f"params-{key}-{command}"] = (
+                lambda tmp, m, f=params_case, c=command: f(tmp, m, command=c))
+    for value in ("0", "-5", str(10**12), "1e3", "many"):
+        cases[f"compare-samples-{value}"] = lambda tmp, m, v=value: (
+            ["compare", f"--samples={v}"], [])
+    for key, text in HAND_FILES.items():
+        def hand_case(tmp, m, text=text):
+            (tmp / "hand.py").write_text(text)
+            return ["compare", "--hand", str(tmp / "hand.py"), "--samples", "5"], [tmp / "hand.py"]
+        cases[f"compare-hand-{key}"] = hand_case
+    cases["compare-hand-missing"] = lambda tmp, m: (
+        ["compare", "--hand", str(tmp / "absent.py")], [tmp / "absent.py"])
+
+    def edited(tmp, m, command="generate"):
+        folder = tmp / ("generated" if command == "all" else "g")
+        from mkrobot.emission.generate import generate
+        generate(MKModel(), folder)
+        with open(folder / "mk_controller_f64.c", "a") as handle:
+            handle.write("/* my tweak */\n")
+        if command == "all":
+            return ["all", "--out", str(tmp / "figs")], [folder, tmp / "figs"]
+        return ["generate", "--params", str(tmp / "p.toml"), "--out", str(folder)], [folder]
+    cases["generate-edited-file-without-force"] = lambda tmp, m: (
+        (tmp / "p.toml").write_text("R = 0.3\n"), edited(tmp, m))[1]
+    cases["all-edited-generated-file"] = lambda tmp, m: edited(tmp, m, "all")
+    return cases
+
+
+BAD_INPUT = bad_input_cases()
+
+
+@pytest.mark.parametrize("case", list(BAD_INPUT))
+def test_bad_input_one_line_exit_2_nothing_touched(case, tmp_path, mount_tmpfs, monkeypatch,
+                                                    capsys):
+    made = BAD_INPUT[case](tmp_path, mount_tmpfs)
+    argv, watched = made[0], made[1]
+    for key, value in (made[2] if len(made) > 2 else {}).items():
+        monkeypatch.setenv(key, value)
+    monkeypatch.chdir(tmp_path)
+    before = {str(p): snapshot(p) for p in watched}
+    code = main(argv)
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert code == 2, (argv, captured.err)
+    assert len(lines) == 1 and lines[0].startswith("mkrobot: error: "), captured.err
+    assert "Traceback" not in captured.err and captured.out == ""
+    assert {str(p): snapshot(p) for p in watched} == before
+
+
+@pytest.mark.parametrize("case", ["params-R-1e308-check", "compare-hand-not-python",
+                                  "generate-out-dot", "simulate-json-directory",
+                                  "compare-samples-0"])
+def test_bad_input_as_a_process(case, tmp_path, mount_tmpfs):
+    """The same through a real process: exit status 2, one line, no traceback."""
+    argv, watched = BAD_INPUT[case](tmp_path, mount_tmpfs)[:2]
+    before = {str(p): snapshot(p) for p in watched}
+    proc = subprocess.run([sys.executable, "-m", "mkrobot", *argv], capture_output=True,
+                          text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert {str(p): snapshot(p) for p in watched} == before
+
+
+def test_simulate_with_an_unwritable_cache_is_exit_2(tmp_path, mount_tmpfs, monkeypatch, capsys):
+    """Other parameters need their C generated and built in the cache. (simulate prints its
+    progress line before the cache is first used, so here the error is the last line.)"""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(mount_tmpfs("cache", readonly=True)))
+    (tmp_path / "p.toml").write_text("R = 0.3\n")
+    assert main([*SIMULATE, "--params", str(tmp_path / "p.toml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("mkrobot: error: cache folder ") and "Read-only file system" in err[-1]
+
+
+# -- outputs that must work: devices, FIFOs, standard output, plot formats ----------------
+
+def test_json_to_a_character_device_writes_plainly_and_keeps_the_device(tmp_path):
+    node = tmp_path / "null"
+    try:
+        os.mknod(node, stat.S_IFCHR | 0o666, os.makedev(1, 3))  # like /dev/null
+    except PermissionError:
+        pytest.skip("mknod not permitted")
+    for target in (node, Path("/dev/null")):
+        before = os.stat(target)
+        assert main(["check", "--json", str(target)]) == 0
+        after = os.stat(target)
+        assert stat.S_ISCHR(after.st_mode) and after.st_rdev == before.st_rdev
+        assert after.st_ino == before.st_ino
+
+
+def test_json_to_a_fifo_is_written_plainly(tmp_path):
+    import threading
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    received = []
+    reader = threading.Thread(target=lambda: received.append(fifo.read_bytes()))
+    reader.start()
+    assert main(["check", "--json", str(fifo)]) == 0
+    reader.join(timeout=60)
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+    assert json.loads(received[0])["checks"]
+
+
+def test_json_and_csv_to_standard_output(capsys):
+    assert main(["check", "--json", "-"]) == 0
+    assert json.loads(capsys.readouterr().out)["checks"]
+    assert main([*SIMULATE, "--csv", "-"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("t,") and len(out) > 10
+
+
+@pytest.mark.parametrize("suffix,magic", [("png", b"\x89PNG\r\n\x1a\n"), ("pdf", b"%PDF-"),
+                                          ("svg", b"<?xml"), ("SVG", b"<?xml")])
+def test_plot_writes_the_format_its_extension_names(tmp_path, suffix, magic):
+    out = tmp_path / f"run.{suffix}"
+    assert main([*SIMULATE, "--plot", str(out)]) == 0
+    data = out.read_bytes()
+    assert data.startswith(magic)
+    if suffix.lower() == "svg":
+        assert b"<svg" in data[:2000]
+
+
+def test_regular_output_file_replaced_atomically_keeping_its_mode(tmp_path):
+    out = tmp_path / "c.json"
+    out.write_text("old")
+    os.chmod(out, 0o640)
+    link = tmp_path / "link.json"
+    link.symlink_to(out)
+    assert main(["check", "--json", str(link)]) == 0
+    assert link.is_symlink() and json.loads(out.read_text())["checks"]
+    assert stat.S_IMODE(os.stat(out).st_mode) == 0o640
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.json", "link.json"]
+
+
+# -- compare -----------------------------------------------------------------------------
+
+EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "hand_derived" / "mk_hand.py"
+
+
+def test_compare_example_hand_file_passes(capsys):
+    assert main(["compare", "--hand", str(EXAMPLE), "--samples", "300"]) == 0
+    out = capsys.readouterr().out
+    for term in ("inertia", "coriolis", "input_map", "h", "output_velocity",
+                 "output_acceleration", "decoupling_matrix", "drift"):
+        assert re.search(rf"^{term} .* ok$", out, re.M), term
+
+
+def test_compare_broken_example_names_the_entry(tmp_path, capsys):
+    text = EXAMPLE.read_text()
+    broken = text.replace("m13 = (m + p.mc * p.l / p.R * np.cos(a))",
+                          "m13 = (m + p.mc * p.l / (2 * p.R) * np.cos(a))")
+    assert broken != text
+    (tmp_path / "broken.py").write_text(broken)
+    assert main(["compare", "--hand", str(tmp_path / "broken.py"), "--samples", "200"]) == 1
+    out = capsys.readouterr().out
+    assert "worst entry inertia[0, 2] at s = (" in out
+    assert re.search(r"^inertia .* MISMATCH$", out, re.M)
+    assert re.search(r"^output_velocity .* ok$", out, re.M)
+
+
+def test_compare_report_prints_nan_and_q_only_for_terms_that_take_it(tmp_path, capsys):
+    (tmp_path / "hand.py").write_text(
+        "import numpy as np\n"
+        "from mkrobot.derivation import hand_derived as H\n"
+        "def h(s, p):\n    return float('nan')\n"
+        "def output_acceleration(s, q, p):\n    return H.output_acceleration(s, q, p) * 1.1\n")
+    assert main(["compare", "--hand", str(tmp_path / "hand.py"), "--samples", "50"]) == 1
+    out = capsys.readouterr().out.splitlines()
+    h_line = next(line for line in out if line.strip().startswith("worst entry h "))
+    acc_line = next(line for line in out if "worst entry output_acceleration[" in line)
+    assert "hand NaN" in h_line and ", q = " not in h_line
+    assert ", q = " in acc_line
+
+
+def test_compare_lists_public_functions_that_are_not_terms(tmp_path, capsys):
+    (tmp_path / "hand.py").write_text(
+        "from mkrobot.derivation.hand_derived import h, inertia\n"
+        "def theta(s, p):\n    return 0.0\n"
+        "def _helper(s, p):\n    return 0.0\n")
+    assert main(["compare", "--hand", str(tmp_path / "hand.py"), "--samples", "20"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err.strip().splitlines() == [
+        f"mkrobot: warning: {tmp_path / 'hand.py'}: theta is not a term, not compared"]
+    assert "inertia" in captured.out and "h " in captured.out

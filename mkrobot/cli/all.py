@@ -23,7 +23,7 @@ def run(args) -> int:
     Every output (the figures folder, generated/ and its manifest's files, the cache) is
     validated before the first step starts.
     """
-    from mkrobot.emission.generate import generate as generate_c
+    from mkrobot.emission.generate import GenerateError, generate as generate_c
     from mkrobot.files import output_dir
     from mkrobot.model import MKModel
     from mkrobot.runtime.compiled import require_cache
@@ -31,7 +31,10 @@ def run(args) -> int:
     output_dir(args.out, "--out")
     output_dir(GENERATED, "generated folder", own_folder=True)
     require_cache()
-    generate_c(MKModel(params_of(args)), GENERATED, dry_run=True)
+    try:
+        generate_c(MKModel(params_of(args)), GENERATED, dry_run=True)
+    except GenerateError as exc:
+        raise GenerateError(f"{exc} (with: mkrobot generate --force)") from None
     if check.run(argparse.Namespace(params=args.params, json=None)) != 0:
         return 1
     if generate.run(argparse.Namespace(params=args.params, out=GENERATED, force=False)) != 0:

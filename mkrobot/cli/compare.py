@@ -1,33 +1,75 @@
 """``mkrobot compare``: hand-derived terms against the symbolic ones."""
 from __future__ import annotations
 
+import argparse
+import math
+import sys
+
 from mkrobot.cli.common import UsageError, add_params_option, params_of
+
+#: Same as mkrobot.derivation.compare.MAX_SAMPLES (kept here so that --help needs no CasADi).
+MAX_SAMPLES = 100_000
+
+
+def sample_count(text: str) -> int:
+    """argparse type: a whole number of states from 1 to MAX_SAMPLES."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number from 1 to {MAX_SAMPLES}, "
+                                         f"got {text!r}") from None
+    if not 1 <= value <= MAX_SAMPLES:
+        raise argparse.ArgumentTypeError(f"must be from 1 to {MAX_SAMPLES}, got {text}")
+    return value
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("compare", help="compare hand-derived terms with the symbolic ones")
     p.add_argument("--hand", metavar="FILE.py", help="module of hand-derived terms "
-                   "(default: the built-in one)")
+                   "(default: the built-in one); format: docs/guide/hand-derived.md")
     add_params_option(p)
-    p.add_argument("--samples", type=int, default=1000, help="random states (default 1000)")
+    p.add_argument("--samples", type=sample_count, default=1000,
+                   help=f"random states (default 1000, at most {MAX_SAMPLES})")
     p.set_defaults(run=run)
+
+
+def number(x: float) -> str:
+    """``1.234e-05``; NaN as ``NaN``, infinities as ``inf`` / ``-inf``."""
+    if math.isnan(x):
+        return "NaN"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return f"{x:.3e}"
 
 
 def run(args) -> int:
     from mkrobot.derivation import hand_derived
-    from mkrobot.derivation.compare import CompareError, compare_terms, load_hand_module
+    from mkrobot.derivation.compare import CompareError, compare_terms, hand_terms, load_hand_module
     from mkrobot.model import MKModel
+    from mkrobot.progress import bar
 
+    model = MKModel(params_of(args))
     try:
-        hand = load_hand_module(args.hand) if args.hand else hand_derived
-        results = compare_terms(MKModel(params_of(args)), hand, samples=args.samples)
+        hand = load_hand_module(args.hand) if args.hand else hand_terms(
+            hand_derived, "built-in hand_derived")
     except CompareError as exc:
         raise UsageError(str(exc)) from None
+    for name, close in hand.unknown:
+        hint = f" (closest terms: {', '.join(close)})" if close else ""
+        print(f"mkrobot: warning: {hand.label}: {name} is not a term, not compared{hint}",
+              file=sys.stderr)
+    with bar(total=args.samples * len(hand.functions), desc="compare", unit="call") as progress:
+        try:
+            results = compare_terms(model, hand, samples=args.samples, progress=progress.update)
+        except CompareError as exc:
+            raise UsageError(str(exc)) from None
     print(f"{'term':<22}{'max abs error':>15}{'max rel error':>15}  result")
     for r in results:
-        print(f"{r.name:<22}{r.max_abs_error:>15.3e}{r.max_rel_error:>15.3e}  "
+        print(f"{r.name:<22}{number(r.max_abs_error):>15}{number(r.max_rel_error):>15}  "
               f"{'ok' if r.passed else 'MISMATCH'}")
         if not r.passed:
             state = ", ".join(f"{x:.6g}" for x in r.worst_state)
-            print(f"    worst at s = ({state}), q = {r.worst_q:.6g}")
+            q = f", q = {r.worst_q:.6g}" if r.worst_q is not None else ""
+            print(f"    worst entry {r.entry_label} at s = ({state}){q}: hand "
+                  f"{number(r.hand)}, symbolic {number(r.symbolic)}")
     return 0 if all(r.passed for r in results) else 1
