@@ -441,3 +441,72 @@ def test_full_filesystem_left_as_it_was(mount_tmpfs, new_params_file):
     with pytest.raises(GenerateError, match="No space left on device"):
         generate(MKModel(NEW_PARAMS), full / "g")
     assert tree(full) == before
+
+
+# -- the cache of generated folders (runtime.compiled.generated_for) ----------------------
+
+from mkrobot.runtime import compiled  # noqa: E402
+
+
+def test_cached_folder_written_through_generate_and_reused(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    folder = compiled.generated_for(NEW_PARAMS)
+    assert folder.parent == tmp_path / "cache" / "mkrobot"
+    assert_complete(folder, NEW, foreign={})
+    before = tree(folder)
+    assert compiled.generated_for(NEW_PARAMS) == folder and tree(folder) == before
+    assert compiled.generated_for(RobotParams()) == compiled.DEFAULT_GENERATED
+
+
+def test_cache_key_follows_the_generator(tmp_path, monkeypatch):
+    """A changed emitter (another fingerprint) gets a folder of its own, not stale C."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    first = compiled.generated_for(NEW_PARAMS)
+    monkeypatch.setattr(compiled, "generator_fingerprint", lambda: "another emitter")
+    assert compiled.generated_for(NEW_PARAMS) != first
+
+
+def test_fingerprint_covers_every_generator_source(tmp_path, monkeypatch):
+    root = compiled.PACKAGE_DIR.parent
+    copy = tmp_path / "src"
+    for entry in compiled.GENERATOR_SOURCES:
+        source = root / entry
+        if source.is_dir():
+            shutil.copytree(source, copy / entry, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            (copy / entry).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(source, copy / entry)
+    monkeypatch.setattr(compiled, "PACKAGE_DIR", copy / "mkrobot")
+    base = compiled.generator_fingerprint.__wrapped__()
+    assert base == compiled.generator_fingerprint()  # same sources, same digest
+    for rel in ("codegen/emit.py", "mkrobot/emission/capi.py", "mkrobot/model/paper.py",
+                "mkrobot/derivation/decoupling.py", "mkrobot/control/laws.py",
+                "mkrobot/params.py"):
+        original = (copy / rel).read_bytes()
+        (copy / rel).write_bytes(original + b"\n# changed\n")
+        assert compiled.generator_fingerprint.__wrapped__() != base, rel
+        (copy / rel).write_bytes(original)
+
+
+def test_interrupted_cache_folder_completed_on_next_use(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setenv("MKROBOT_GENERATE_FAULT", f"raise:{STEPS.index('replaced:mk_controller.h') + 1}")
+    with pytest.raises(InjectedFault):
+        compiled.generated_for(NEW_PARAMS)
+    monkeypatch.delenv("MKROBOT_GENERATE_FAULT")
+    folder = compiled.generated_for(NEW_PARAMS)
+    assert_complete(folder, NEW, foreign={})
+
+
+@pytest.mark.parametrize("kind", ["read-only", "full"])
+def test_unwritable_cache_is_a_one_line_cache_error(tmp_path, mount_tmpfs, monkeypatch, kind):
+    cache = mount_tmpfs("cache", readonly=kind == "read-only", full=kind == "full")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(cache))
+    reason = "Read-only file system" if kind == "read-only" else "No space left on device"
+    with pytest.raises(compiled.CacheError, match=rf"^cache folder {cache}/mkrobot \(from "
+                                                  rf"XDG_CACHE_HOME\): .*\({reason}\)$"):
+        compiled.generated_for(NEW_PARAMS)
+    with pytest.raises(compiled.CacheError, match=reason):
+        compiled.library_path(extra_flags=("-DMK_UNCACHED_BUILD_FOR_THIS_TEST",))
+    left = {p.name for p in cache.iterdir()} - {"filler"}
+    assert left <= {"mkrobot"} and not any((cache / "mkrobot").glob("*"))  # at most the folder

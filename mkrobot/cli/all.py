@@ -34,7 +34,7 @@ def run(args) -> int:
     try:
         generate_c(MKModel(params_of(args)), GENERATED, dry_run=True)
     except GenerateError as exc:
-        raise GenerateError(f"{exc} (with: mkrobot generate --force)") from None
+        raise GenerateError(str(exc).replace("--force", "mkrobot generate --force")) from None
     if check.run(argparse.Namespace(params=args.params, json=None)) != 0:
         return 1
     if generate.run(argparse.Namespace(params=args.params, out=GENERATED, force=False)) != 0:
