@@ -88,6 +88,8 @@ class OutputTarget:
     def write(self, data: str | bytes) -> None:
         """Write ``data`` (standard output, a plain write, or an atomic replacement).
 
+        A FIFO blocks until a reader opens it, as any writer would.
+
         Raises
         ------
         OutputError
@@ -137,8 +139,7 @@ def output_file(value: str, option: str, *, allow_stdout: bool = False,
     if path.is_dir():
         raise OutputError(f"{label}: is a directory, name a file")
     real = _resolved(path)
-    if not real.parent.is_dir():
-        raise OutputError(f"{label}: folder {real.parent} does not exist")
+    _require_folder(real.parent, label)
     if real.exists():
         if not os.access(real, os.W_OK):
             raise OutputError(f"{label}: not writable{_why_not_writable(real)}")
@@ -146,6 +147,14 @@ def output_file(value: str, option: str, *, allow_stdout: bool = False,
             return OutputTarget(label, path)  # a device or FIFO: written plainly
     probe_writable(real.parent, label)
     return OutputTarget(label, path)
+
+
+def _require_folder(folder: Path, label: str) -> None:
+    if folder.is_dir():
+        return
+    if folder.exists() or folder.is_symlink():
+        raise OutputError(f"{label}: {folder} is not a folder")
+    raise OutputError(f"{label}: folder {folder} does not exist")
 
 
 def _why_not_writable(path: Path) -> str:
@@ -193,8 +202,7 @@ def output_dir(value: str, option: str, *, own_folder: bool = False) -> Path:
     if path.is_dir():
         probe_writable(path, label)
         return path
-    if not path.parent.is_dir():
-        raise OutputError(f"{label}: folder {path.parent} does not exist")
+    _require_folder(path.parent, label)
     probe_writable(path.parent, label)
     return path
 
@@ -239,7 +247,10 @@ def write_atomic(path: str | Path, data: str | bytes) -> None:
             os.fsync(handle.fileno())
         os.chmod(tmp, permissions)
         if info is not None and os.geteuid() == 0:
-            os.chown(tmp, info.st_uid, info.st_gid)
+            try:  # keep the owner where the filesystem allows it
+                os.chown(tmp, info.st_uid, info.st_gid)
+            except OSError:
+                pass
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

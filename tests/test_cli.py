@@ -178,6 +178,12 @@ def bad_input_cases():
             cases[f"{name}-{kind}"] = lambda tmp, m, k=kind, n=name: _folder_case(k, n, tmp, m)
     cases["generate-out-dot"] = lambda tmp, m: (["generate", "--out", "."], [tmp])
     cases["generate-out-parent"] = lambda tmp, m: (["generate", "--out", ".."], [tmp])
+    cases["generate-out-parent-is-a-file"] = lambda tmp, m: (
+        (tmp / "afile").write_text("mine"), (["generate", "--out", str(tmp / "afile" / "g")],
+                                              [tmp / "afile"]))[1]
+    cases["check-json-parent-is-a-file"] = lambda tmp, m: (
+        (tmp / "afile").write_text("mine"), (["check", "--json", str(tmp / "afile" / "c.json")],
+                                              [tmp / "afile"]))[1]
     cases["generate-out-empty"] = lambda tmp, m: (["generate", "--out", ""], [tmp])
     for command in ("figures", "bench", "all"):
         cases[f"{command}-cache-read-only"] = lambda tmp, m, c=command: (

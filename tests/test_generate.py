@@ -510,3 +510,14 @@ def test_unwritable_cache_is_a_one_line_cache_error(tmp_path, mount_tmpfs, monke
         compiled.library_path(extra_flags=("-DMK_UNCACHED_BUILD_FOR_THIS_TEST",))
     left = {p.name for p in cache.iterdir()} - {"filler"}
     assert left <= {"mkrobot"} and not any((cache / "mkrobot").glob("*"))  # at most the folder
+
+
+@pytest.mark.parametrize("text", ["{", '{"staging": "../x"}', '{"staging": ".mkrobot-staging-abcdefgh"}'])
+def test_malformed_journal_refused_unless_forced(old_folder, text):
+    (old_folder / JOURNAL).write_text(text)
+    before = tree(old_folder)
+    with pytest.raises(GenerateError, match=r"\.mkrobot-generated\.journal: not a journal"):
+        generate(MKModel(NEW_PARAMS), old_folder)
+    assert tree(old_folder) == before
+    generate(MKModel(NEW_PARAMS), old_folder, force=True)
+    assert_complete(old_folder, NEW)

@@ -64,7 +64,8 @@ def test_missing_file(tmp_path):
         load_params(tmp_path / "absent.toml")
 
 
-@pytest.mark.parametrize("eps", [(-0.01, 0.01), (0.0, 0.01), (math.nan, 0.01), (0.01, math.inf)])
+@pytest.mark.parametrize("eps", [(-0.01, 0.01), (0.0, 0.01), (math.nan, 0.01), (0.01, math.inf),
+                                 (True, True), (10**400, 0.01), ("0.01", 0.01)])
 def test_invalid_damping(eps):
     with pytest.raises(ParamsError):
         Damping(*eps)

@@ -172,14 +172,14 @@ def _read_json(path: Path, what: str, force: bool) -> dict | None:
                             "or use --force") from None
 
 
-def _hashes(value, where: Path) -> dict[str, str]:
+def _hashes(value) -> dict[str, str]:
     """A ``{name: sha256}`` mapping from JSON, validated."""
     if not isinstance(value, dict):
-        raise ValueError(f"{where}: 'files' must be an object")
+        raise ValueError("'files' must be an object")
     for name, digest in value.items():
         _check_name(name)
         if not isinstance(digest, str) or not _SHA256.match(digest):
-            raise ValueError(f"{where}: {name}: not a sha256")
+            raise ValueError(f"{name}: not a sha256")
     return dict(value)
 
 
@@ -196,7 +196,7 @@ def read_manifest(folder: Path, force: bool = False) -> dict[str, str]:
     if data is None:
         return {}
     try:
-        return _hashes(data.get("files"), path)
+        return _hashes(data.get("files"))
     except ValueError as exc:
         if force:
             return {}
@@ -245,7 +245,7 @@ class _Folder:
                 staging = journal["staging"]
                 if not (isinstance(staging, str) and _STAGING_NAME.match(staging)):
                     raise ValueError("bad staging folder name")
-                entries = {key: _hashes(journal[key], journal_path)
+                entries = {key: _hashes(journal[key])
                            for key in ("target", "previous", "remove")}
                 over = journal["over"]
                 if not isinstance(over, dict) or not set(over) <= set(entries["target"]) or any(
