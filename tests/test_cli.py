@@ -10,6 +10,9 @@ from pathlib import Path
 import pytest
 
 from mkrobot.cli import main
+from mkrobot.emission.capi import generated_files
+from mkrobot.emission.generate import generate
+from mkrobot.model import MKModel
 
 
 def run(*args):
@@ -64,7 +67,8 @@ def test_compare_user_file_mismatch_reports_worst_state(tmp_path, capsys):
         "def h(s, p):\n    return H.h(s, p) * 1.01\n")
     assert main(["compare", "--hand", str(hand), "--samples", "100"]) == 1
     out = capsys.readouterr().out
-    assert "inertia" in out and "h " in out and "MISMATCH" in out and "worst entry h at s = (" in out
+    assert "inertia" in out and "h " in out and "MISMATCH" in out
+    assert "worst entry h at s = (" in out
     assert out.count("MISMATCH") == 1
 
 
@@ -77,9 +81,6 @@ def test_compare_file_without_terms_exit_2(tmp_path, capsys):
 
 # -- every bad input of issue 9 (files, parameters, compare): exit 2, one line, nothing touched
 
-from mkrobot.emission.capi import generated_files  # noqa: E402
-from mkrobot.emission.manifest import MANIFEST  # noqa: E402
-from mkrobot.model import MKModel  # noqa: E402
 
 SIMULATE = ["simulate", "--trajectory", "line", "--law", "robust", "--t-end", "0.5"]
 OUTPUT_OPTIONS = {  # command line before the option, the option, a file name for it
@@ -90,7 +91,7 @@ OUTPUT_OPTIONS = {  # command line before the option, the option, a file name fo
     "bench-json": (["bench"], "--json", "out.json"),
 }
 FOLDER_OPTIONS = {"figures-out": ["figures"], "all-out": ["all"], "generate-out": ["generate"]}
-PAPER_FILES = {**{n: t.encode() for n, t in generated_files(MKModel()).items()}}
+PAPER_FILES = {n: t.encode() for n, t in generated_files(MKModel()).items()}
 
 
 def snapshot(path):
@@ -169,7 +170,7 @@ def bad_input_cases():
             cases[f"{name}-{kind}"] = lambda tmp, m, k=kind, n=name: _output_case(k, n, tmp, m)
     for suffix in ("gif", "txt", ""):
         cases[f"simulate-plot-extension-{suffix or 'none'}"] = (
-            lambda tmp, m, s=suffix: ([*SIMULATE, "--plot", str(tmp / f"p.{s}" if s else tmp / "p")],
+            lambda tmp, m, s=suffix: ([*SIMULATE, "--plot", str(tmp / (f"p.{s}" if s else "p"))],
                                       [tmp / (f"p.{s}" if s else "p")]))
     cases["simulate-json-and-csv-both-to-stdout"] = lambda tmp, m: (
         [*SIMULATE, "--json", "-", "--csv", "-"], [])
@@ -216,7 +217,6 @@ def bad_input_cases():
 
     def edited(tmp, m, command="generate"):
         folder = tmp / ("generated" if command == "all" else "g")
-        from mkrobot.emission.generate import generate
         generate(MKModel(), folder)
         with open(folder / "mk_controller_f64.c", "a") as handle:
             handle.write("/* my tweak */\n")
@@ -271,7 +271,8 @@ def test_simulate_with_an_unwritable_cache_is_exit_2(tmp_path, mount_tmpfs, monk
     (tmp_path / "p.toml").write_text("R = 0.3\n")
     assert main([*SIMULATE, "--params", str(tmp_path / "p.toml")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("mkrobot: error: cache folder ") and "Read-only file system" in err[-1]
+    assert err[-1].startswith("mkrobot: error: cache folder ")
+    assert "Read-only file system" in err[-1]
 
 
 # -- outputs that must work: devices, FIFOs, standard output, plot formats ----------------

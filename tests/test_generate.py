@@ -18,6 +18,7 @@ from mkrobot.emission.manifest import (JOURNAL, MANIFEST, GenerateError, Injecte
                                        install, manifest_text, sha256)
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
+from mkrobot.runtime import compiled
 
 OLD = generated_files(MKModel())
 NEW_PARAMS = RobotParams(R=0.3)
@@ -105,7 +106,8 @@ def test_new_folder_filled_with_a_deterministic_manifest(tmp_path):
     assert data["files"] == {n: sha256((tmp_path / "a" / "g" / n).read_bytes()) for n in OLD}
     assert sorted(report.written) == sorted(OLD) and [p.name for p in report.paths][-1] == MANIFEST
     generate(MKModel(), tmp_path / "b")
-    assert (tmp_path / "b" / MANIFEST).read_bytes() == (tmp_path / "a" / "g" / MANIFEST).read_bytes()
+    first = (tmp_path / "a" / "g" / MANIFEST).read_bytes()
+    assert (tmp_path / "b" / MANIFEST).read_bytes() == first
 
 
 def test_empty_folder_filled(tmp_path):
@@ -177,7 +179,8 @@ def test_obsolete_files_removed_when_unedited_kept_when_edited(old_folder):
     assert report.removed == ("mk_old.c",) and report.kept == ("mk_old2.c",)
     assert not (old_folder / "mk_old.c").exists()
     assert (old_folder / "mk_old2.c").read_text() == "/* edited by the user */\n"
-    assert_complete(old_folder, OLD, foreign={**FOREIGN, "mk_old2.c": b"/* edited by the user */\n"})
+    assert_complete(old_folder, OLD,
+                    foreign={**FOREIGN, "mk_old2.c": b"/* edited by the user */\n"})
 
 
 def test_directory_in_place_of_a_generated_file_refused_even_with_force(old_folder):
@@ -445,8 +448,6 @@ def test_full_filesystem_left_as_it_was(mount_tmpfs, new_params_file):
 
 # -- the cache of generated folders (runtime.compiled.generated_for) ----------------------
 
-from mkrobot.runtime import compiled  # noqa: E402
-
 
 def test_cached_folder_written_through_generate_and_reused(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
@@ -490,7 +491,8 @@ def test_fingerprint_covers_every_generator_source(tmp_path, monkeypatch):
 
 def test_interrupted_cache_folder_completed_on_next_use(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    monkeypatch.setenv("MKROBOT_GENERATE_FAULT", f"raise:{STEPS.index('replaced:mk_controller.h') + 1}")
+    step = STEPS.index("replaced:mk_controller.h") + 1
+    monkeypatch.setenv("MKROBOT_GENERATE_FAULT", f"raise:{step}")
     with pytest.raises(InjectedFault):
         compiled.generated_for(NEW_PARAMS)
     monkeypatch.delenv("MKROBOT_GENERATE_FAULT")
@@ -512,7 +514,8 @@ def test_unwritable_cache_is_a_one_line_cache_error(tmp_path, mount_tmpfs, monke
     assert left <= {"mkrobot"} and not any((cache / "mkrobot").glob("*"))  # at most the folder
 
 
-@pytest.mark.parametrize("text", ["{", '{"staging": "../x"}', '{"staging": ".mkrobot-staging-abcdefgh"}'])
+@pytest.mark.parametrize("text", ["{", '{"staging": "../x"}',
+                                  '{"staging": ".mkrobot-staging-abcdefgh"}'])
 def test_malformed_journal_refused_unless_forced(old_folder, text):
     (old_folder / JOURNAL).write_text(text)
     before = tree(old_folder)

@@ -1,9 +1,16 @@
-"""Parameter layer: defaults, validation, TOML loading."""
+"""Parameter layer: defaults, validation, TOML loading, and the bounds that keep the
+derivation and the f32 C meaningful (both sides of each, and laws over valid robots)."""
 import math
 import re
 
+import casadi as ca
+import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
+from mkrobot import params as P
+from mkrobot.model import MKModel
 from mkrobot.params import (PARAM_KEYS, Damping, ParamsError, RobotParams, load_params,
                             params_from_mapping)
 
@@ -78,13 +85,6 @@ def test_damping_original_and_robust():
 
 # -- bounds that keep the derivation and the f32 C meaningful ----------------------------
 
-import casadi as ca  # noqa: E402
-import numpy as np  # noqa: E402
-from hypothesis import assume, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
-from mkrobot import params as P  # noqa: E402
-from mkrobot.model import MKModel  # noqa: E402
 
 PAPER = RobotParams()
 ALPHA = np.linspace(-np.pi, np.pi, P.ALPHA_GRID_POINTS)
@@ -107,7 +107,8 @@ def numeric_condition(M):
 
 def numeric_pivots(M):
     a, b, c, e = M[:, 0, 0], M[:, 0, 1], M[:, 0, 2], M[:, 2, 2]
-    return {"a": a, "e": e, "a - b": a - b, "a + b": a + b, "e - 2 c^2 / (a + b)": e - 2 * c * c / (a + b)}
+    return {"a": a, "e": e, "a - b": a - b, "a + b": a + b,
+            "e - 2 c^2 / (a + b)": e - 2 * c * c / (a + b)}
 
 
 @pytest.mark.parametrize("values,fragment", [
@@ -115,11 +116,13 @@ def numeric_pivots(M):
     ({"R": 1e-308}, "R: 1e-308 is outside float32's normal range"),
     ({"mc": 1e308}, "mc: 1e+308 is outside float32's normal range"),
     ({"gravity": 1e308}, "gravity: 1e+308 is outside float32's normal range"),
-    ({"R": 99999999999999999999}, "R: the model's coefficient R^2 = 1e+40 is outside [2^-31, 2^31]"),
+    ({"R": 99999999999999999999},
+     "R: the model's coefficient R^2 = 1e+40 is outside [2^-31, 2^31]"),
     ({"mc": 1e-30, "lc": 1e-30, "rc": 1e-30}, "the model's coefficient"),
     ({"mk": 1e-308}, "mk: 1e-308 is outside float32's normal range"),
     ({"l": 5e-324}, "l: 4.94e-324 is outside float32's normal range"),
-    ({"mo": 1e-3, "mk": 1e-3, "rc": 1e-3}, "condition number 5.56e+04 at alpha = 0 rad, above 16777"),
+    ({"mo": 1e-3, "mk": 1e-3, "rc": 1e-3},
+     "condition number 5.56e+04 at alpha = 0 rad, above 16777"),
     ({"R": 10**400}, "R: must fit a float (|x| < 1.8e308), got an integer of about 401 digits"),
 ])
 def test_values_that_break_the_derivation_are_refused(values, fragment):

@@ -277,7 +277,8 @@ def _worst(name, got, want, S, Q, tolerance) -> TermComparison:
     flat = rel.reshape(n, -1)
     index = int(np.argmax(flat))
     sample, position = divmod(index, flat.shape[1])
-    entry = tuple(int(i) for i in np.unravel_index(position, want.shape[1:])) if want.ndim > 1 else ()
+    entry = (tuple(int(i) for i in np.unravel_index(position, want.shape[1:]))
+             if want.ndim > 1 else ())
     return TermComparison(
         name, float(diff.max()), float(flat[sample, position]), entry,
         tuple(float(x) for x in S[sample]), float(Q[sample]) if TERMS[name].takes_q else None,
