@@ -281,9 +281,9 @@ def validate(p) -> None:
        :data:`FLOAT32_FOURTH_ROOT_RANGE` = [2^-31, 2^31], and so are ``M(alpha)``'s
        diagonal entries and block pivots for every alpha: products of up to four of them,
        which the f32 controller forms, are normal float32 numbers, and so is every constant
-       of the f32 C. (Lengths below about 20 um, friction or gravity so small that their
-       coefficient is below 2^-31 but not 0, or a robot the size of a building must be
-       written in other units, or as 0.)
+       of the f32 C. (For the paper's proportions: lengths from about 0.5 mm to 400 m,
+       masses from about 1e-7 kg to 1e9 kg; a friction or gravity whose coefficient would
+       fall below 2^-31 is written as 0.)
     3. ``M(alpha)`` scaled to a unit diagonal has a condition number at most
        :data:`INERTIA_CONDITION_MAX` = 1e-3 / 2^-24 = 16777 for every alpha: the f32
        controller's first-order error bound for its solve with M stays within the 1e-3
