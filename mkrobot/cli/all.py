@@ -4,7 +4,8 @@ from __future__ import annotations
 import argparse
 
 from mkrobot.cli import check, figures, generate
-from mkrobot.cli.common import add_params_option
+from mkrobot.cli.common import add_params_option, params_of
+
 
 DESCRIPTION = """\
 The main job, in three steps:
@@ -30,13 +31,25 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    """Check the derivation, write the generated C, simulate the paper's runs, write figures."""
+    """Check the derivation, regenerate generated/, simulate, write figures.
+
+    Every output (the figures folder, generated/ and its manifest's files, the cache) is
+    validated before the first step starts.
+    """
+    from mkrobot.emission.generate import GenerateError, generate as generate_c
     from mkrobot.files import output_dir
+    from mkrobot.model import MKModel
+    from mkrobot.runtime.compiled import require_cache
 
     output_dir(args.out, "--out")
-    output_dir(args.generated, "--generated")
+    output_dir(args.generated, "--generated", own_folder=True)
+    require_cache()
+    try:
+        generate_c(MKModel(params_of(args)), args.generated, dry_run=True)
+    except GenerateError as exc:
+        raise GenerateError(str(exc).replace("--force", "mkrobot generate --force")) from None
     if check.run(argparse.Namespace(params=args.params, json=None)) != 0:
         return 1
-    if generate.run(argparse.Namespace(params=args.params, out=args.generated)) != 0:
+    if generate.run(argparse.Namespace(params=args.params, out=args.generated, force=False)) != 0:
         return 1
     return figures.run(argparse.Namespace(out=args.out))

@@ -24,8 +24,10 @@ def run(args) -> int:
                          "examples/firmware); this mkrobot is an installed package, run "
                          "bench from a clone")
     from mkrobot.reports.bench import format_table, run_bench
+    from mkrobot.runtime.compiled import require_cache
 
     target = output_file(args.json, "--json", allow_stdout=True) if args.json else None
+    require_cache()
     result = run_bench(progress, symforce_sympy=args.symforce_sympy)
     print(format_table(result), file=sys.stderr if target and target.is_stdout else sys.stdout)
     if target:
