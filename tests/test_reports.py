@@ -317,3 +317,54 @@ def test_animate_failed_run_ends_where_it_stopped(tmp_path):
     assert main(["animate", "--trajectory", "line", "--law", "original", "--out", str(out)]) == 1
     with Image.open(out) as gif:
         assert gif.n_frames == 1
+
+
+from mkrobot.emission.manifest import GenerateError  # noqa: E402
+
+
+def _fast_figures(monkeypatch):
+    """write_figures without the runs: one fixed PNG per scenario and a one-line study."""
+    import mkrobot.reports.figures as figs
+
+    monkeypatch.setattr(figs, "paper_figures", lambda progress=None: (
+        [], {f"{s.stem}.png": b"\x89PNG\r\n\x1a\nfake" for s in figs.PAPER_SCENARIOS}))
+    monkeypatch.setattr(figs, "conditions_study", lambda progress=None: "study\n")
+    return figs
+
+
+def test_figures_folder_keeps_foreign_files_and_refuses_to_replace_them(tmp_path, monkeypatch):
+    figs = _fast_figures(monkeypatch)
+    out = tmp_path / "figs"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    (out / "results.md").write_text("my own results")
+    with pytest.raises(GenerateError, match="results.md"):
+        figs.check_figures_folder(out)
+    with pytest.raises(GenerateError, match="results.md"):
+        figs.write_figures(out)
+    assert (out / "results.md").read_text() == "my own results"
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "results.md"]
+    figs.write_figures(out, force=True)
+    assert (out / "notes.txt").read_text() == "mine"
+    assert (out / "results.md").read_text().startswith("# Paper scenarios")
+    assert (out / ".mkrobot-generated").is_file()
+    figs.check_figures_folder(out)          # its own files may be replaced now
+    figs.write_figures(out)
+    (out / "conditions.md").write_text("edited by hand")
+    with pytest.raises(GenerateError, match="conditions.md"):
+        figs.check_figures_folder(out)
+
+
+def test_figures_cli_refuses_before_the_work(tmp_path, monkeypatch, capsys):
+    from mkrobot.cli import main
+
+    figs = _fast_figures(monkeypatch)
+    ran = []
+    monkeypatch.setattr(figs, "paper_figures", lambda progress=None: ran.append(1) or ([], {}))
+    out = tmp_path / "figs"
+    out.mkdir()
+    (out / "fig3_wide_ellipse_original.png").write_bytes(b"user's picture")
+    assert main(["figures", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "fig3_wide_ellipse_original.png" in err[0] and not ran
+    assert (out / "fig3_wide_ellipse_original.png").read_bytes() == b"user's picture"

@@ -121,10 +121,10 @@ def test_options_validated(bad, match):
         SimulationOptions(**bad)
 
 
-def test_paper_figures_and_metrics(tmp_path):
-    rows = paper_figures(tmp_path)
-    assert {p.name for p in tmp_path.glob("*.png")} == {f"{s.stem}.png" for s in PAPER_SCENARIOS}
-    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in tmp_path.glob("*.png"))
+def test_paper_figures_and_metrics():
+    rows, images = paper_figures()
+    assert set(images) == {f"{s.stem}.png" for s in PAPER_SCENARIOS}
+    assert all(data[:8] == b"\x89PNG\r\n\x1a\n" for data in images.values())
     by = {r.label.split(":")[0]: r for r in rows}
     assert by["Fig. 7"].completed and by["Fig. 7"].direction_reversals >= 1
     assert by["Fig. 3"].direction_reversals == 0 and min(by["Fig. 5"].wheel_reversals) >= 1

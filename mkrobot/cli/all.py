@@ -38,6 +38,7 @@ def run(args) -> int:
     """
     from mkrobot.emission.generate import GenerateError, generate as generate_c
     from mkrobot.files import output_dir
+    from mkrobot.reports.figures import check_figures_folder
     from mkrobot.model import MKModel
     from mkrobot.runtime.compiled import require_cache
 
@@ -48,8 +49,12 @@ def run(args) -> int:
         generate_c(MKModel(params_of(args)), args.generated, dry_run=True)
     except GenerateError as exc:
         raise GenerateError(str(exc).replace("--force", "mkrobot generate --force")) from None
+    try:
+        check_figures_folder(args.out)
+    except GenerateError as exc:
+        raise GenerateError(str(exc).replace("--force", "mkrobot figures --force")) from None
     if check.run(argparse.Namespace(params=args.params, json=None)) != 0:
         return 1
     if generate.run(argparse.Namespace(params=args.params, out=args.generated, force=False)) != 0:
         return 1
-    return figures.run(argparse.Namespace(out=args.out))
+    return figures.run(argparse.Namespace(out=args.out, force=False))

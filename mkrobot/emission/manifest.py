@@ -54,7 +54,7 @@ FAULT_ENV = "MKROBOT_GENERATE_FAULT"
 #: Names ``tempfile.mkdtemp`` gives with STAGING_PREFIX: eight of [a-z0-9_].
 _STAGING_NAME = re.compile(r"\.mkrobot-staging-[a-z0-9_]{8}\Z")
 _SHA256 = re.compile(r"[0-9a-f]{64}\Z")
-_NOTE = ("Written by mkrobot generate. A run replaces the files listed here (unless edited "
+_NOTE = ("Written by mkrobot. A run replaces the files listed here (unless edited "
          "since: sha256 differs) and touches no other file in this folder.")
 
 

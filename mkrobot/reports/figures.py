@@ -10,10 +10,11 @@ import casadi as ca
 import numpy as np
 
 from mkrobot.simulation.adaptive import integrate_cvodes
-from mkrobot.files import write_atomic
+from mkrobot.emission.generate import GENERATOR
+from mkrobot.emission.manifest import install
 from mkrobot.params import Damping
 from mkrobot.progress import bar
-from mkrobot.reports.plots import save_figure, scenario_figure
+from mkrobot.reports.plots import figure_bytes, scenario_figure
 from mkrobot.reports.metrics import RunMetrics, metrics_table, scenario_label
 from mkrobot.simulation.simulate import SimulationOptions, simulate
 from mkrobot.control.trajectories import COMMON_INITIAL_STATE, OMEGA, Trajectory
@@ -62,18 +63,19 @@ def comparison_note(scenario: Scenario, completed: bool, failure: str | None) ->
     return f"The paper's run completes here; this one fails. See {STUDY}."
 
 
-def paper_figures(out: Path, progress: Callable[[str], None] = lambda _: None) -> list[RunMetrics]:
-    """Run every scenario, write ``<stem>.png`` into ``out``; return their metrics."""
-    rows = []
+def paper_figures(progress: Callable[[str], None] = lambda _: None
+                  ) -> tuple[list[RunMetrics], dict[str, bytes]]:
+    """Run every scenario; return their metrics and the PNG of each (``<stem>.png``)."""
+    rows, images = [], {}
     for scenario in bar(PAPER_SCENARIOS, desc="paper figures", unit="run"):
         result = simulate(scenario.options)
         label = f"{scenario.paper}: {scenario_label(result)}"
         note = comparison_note(scenario, result.completed, result.failure)
-        save_figure(scenario_figure(result, label, note=note), out / f"{scenario.stem}.png")
+        images[f"{scenario.stem}.png"] = figure_bytes(scenario_figure(result, label, note=note))
         rows.append(RunMetrics.of(label, result))
         progress(f"{scenario.stem}.png: {'completed' if result.completed else result.failure}, "
                  f"final error {result.error[-1]:.3g} m")
-    return rows
+    return rows, images
 
 
 def narrower_ellipse(divisor: float) -> Trajectory:
@@ -135,18 +137,37 @@ def conditions_study(progress: Callable[[str], None] = lambda _: None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_figures(out: str | Path, progress: Callable[[str], None] = lambda _: None) -> list[Path]:
-    """Figures, ``results.md`` (scenario table) and ``conditions.md`` (study) into ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    rows = paper_figures(out, progress)
-    written = [out / f"{s.stem}.png" for s in PAPER_SCENARIOS]
-    table = ("# Paper scenarios (mkrobot figures)\n\nBackend c, RK4 1 ms, 25 s, paper parameters "
-             "and gains; eps = 0.01 for the robust law.\n\n" + metrics_table(rows))
-    write_atomic(out / "results.md", table)
-    write_atomic(out / "conditions.md", "# When does the original law fail? (mkrobot figures)\n\n"
-                 + conditions_study(progress))
-    return written + [out / "results.md", out / "conditions.md"]
+#: The files ``write_figures`` writes, besides the figures' PNGs.
+TABLES = ("results.md", "conditions.md")
+
+
+def figure_names() -> list[str]:
+    """Every file name that :func:`write_figures` writes."""
+    return [f"{s.stem}.png" for s in PAPER_SCENARIOS] + list(TABLES)
+
+
+def check_figures_folder(out: str | Path, force: bool = False) -> None:
+    """Raise :class:`~mkrobot.emission.manifest.GenerateError` now if :func:`write_figures`
+    would have to replace a file of ``out`` that it did not write (or that was edited since)."""
+    install(out, {name: b"" for name in figure_names()}, generator=f"{GENERATOR} figures",
+            force=force, dry_run=True)
+
+
+def write_figures(out: str | Path, progress: Callable[[str], None] = lambda _: None,
+                  force: bool = False) -> list[Path]:
+    """Figures, ``results.md`` (scenario table) and ``conditions.md`` (study) into ``out``.
+
+    ``out`` is kept by a manifest as ``generate`` keeps its folder: only files this command
+    wrote are replaced (others of the same name only with ``force``), nothing else is touched.
+    """
+    rows, files = paper_figures(progress)
+    files["results.md"] = ("# Paper scenarios (mkrobot figures)\n\nBackend c, RK4 1 ms, 25 s, "
+                           "paper parameters and gains; eps = 0.01 for the robust law.\n\n"
+                           + metrics_table(rows))
+    files["conditions.md"] = ("# When does the original law fail? (mkrobot figures)\n\n"
+                              + conditions_study(progress))
+    report = install(out, files, generator=f"{GENERATOR} figures", force=force)
+    return [Path(out) / name for name in figure_names()] + [report.paths[-1]]
 
 
 __all__ = ["PAPER_SCENARIOS", "write_figures", "conditions_study", "narrower_ellipse"]
