@@ -111,10 +111,11 @@ def test_sampled_mode_converges_to_continuous():
 
 
 @pytest.mark.parametrize("bad,match", [
-    (dict(law="pid"), "unknown law"), (dict(backend="gpu"), "unknown backend"),
+    (dict(law="pid"), "law pid: unknown"), (dict(backend="gpu"), "backend gpu: unknown"),
     (dict(trajectory="circle"), "valid: wide_ellipse"), (dict(eps=Damping(0, 0)), "robust law needs"),
     (dict(backend="casadi", precision="f32"), "needs backend c"),
-    (dict(initial_state=(0,) * 7), "8 finite"), (dict(sample_time=-1.0), "sample time"),
+    (dict(initial_state=(0,) * 7), "needs 8 numbers"),
+    (dict(sample_time=-1.0), "sample_time -1: must be positive"),
 ])
 def test_options_validated(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -148,8 +149,9 @@ def test_simulate_cli_outputs(tmp_path):
         assert key in data
     assert data["completed"] and math.isclose(data["t_end"], 2.0)
     lines = (tmp_path / "r.csv").read_text().splitlines()
-    assert lines[0] == "t,x,y,phi1,phi2,alpha,eta1,eta2,eta3,q,u1,u2,x_d,y_d"
-    assert len(lines) == 2002
+    assert lines[0] == "t,x,y,phi1,phi2,alpha,eta1,eta2,eta3,q,u1,u2,x_d,y_d,theta"
+    assert lines[1].split(",")[:3] == ["s", "m", "m"] and len(lines[1].split(",")) == 15
+    assert len(lines) == 2003
     assert (tmp_path / "r.png").stat().st_size > 10000
 
 

@@ -25,6 +25,8 @@ PACKAGE_DIR = Path(__file__).resolve().parent.parent
 CSRC_DIR = Path(__file__).resolve().parent / "csrc"
 DEFAULT_GENERATED = PACKAGE_DIR.parent / "generated"
 SIMULATION_SOURCE = CSRC_DIR / "mk_sim.c"
+#: The closed loop, the plant kernels (parameters as run-time inputs) and the PRNG.
+SIMULATION_SOURCES = (SIMULATION_SOURCE, CSRC_DIR / "mk_plant.c", CSRC_DIR / "mk_random.c")
 
 
 def cache_dir() -> Path:
@@ -41,9 +43,9 @@ def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ..
     if missing:
         raise FileNotFoundError(f"generated C missing: {', '.join(missing)} "
                                 f"(run: mkrobot generate --out {generated})")
-    sources.append(SIMULATION_SOURCE)
+    sources.extend(SIMULATION_SOURCES)
     options = BuildOptions(flags=WARNINGS + ("-O2",) + tuple(extra_flags),
-                           include_dirs=(generated,))
+                           include_dirs=(generated, CSRC_DIR))
     return cached_shared_library(sources, cache_dir(), "mkrobot", options)
 
 

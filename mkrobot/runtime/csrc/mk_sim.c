@@ -1,48 +1,141 @@
-/* Closed-loop simulation of the MK robot through the generated C API (host only).
+/* The closed loop (see mk_sim.h). Two separable parts meet here: the controller step
+ * (measurement and controller state -> torque command and state rate) and the plant
+ * (state, applied torque, time -> state rate); between them the actuator (delay, rate limit,
+ * saturation) and the sensor (noise, encoder quantization).
  *
- * The plant is integrated in double with mk_dynamics_f64 by classical RK4. The controller
- * (mk_control_f64 or mk_control_f32) is evaluated either inside every RK4 stage
- * (continuous mode), or once per sample with u held and q advanced by Euler (sampled mode,
- * as firmware would).
- */
+ * Continuous mode: the controller sees the true state inside every RK4 stage; only the
+ * saturation applies. Sampled mode, at each sample time t_k: measure, compute the command,
+ * pass it through the actuator, hold it for `substeps` RK4 steps of the plant, advance q by
+ * Euler. With no condition set, both modes are exactly the loop of the paper's figures. */
 #include <math.h>
+#include <string.h>
 
 #include "mk_controller.h"
+#include "mk_plant.h"
+#include "mk_sim.h"
 
-#define MK_SIM_DIVERGED 100
+#define MK_TWO_PI 6.283185307179586
 
-int mk_sim_run(int use_f32, int sampled, const double *ref_table, int n_steps, double h,
-               int substeps, const double s0[8], double q0, const double gains[6],
-               const double eps[2], double limit, double *s_out, double *q_out, double *u_out,
-               int *fail_code);
+size_t mk_sim_sizeof(int which)
+{
+  switch (which) {
+  case 0:
+    return sizeof(mk_sim_config);
+  case 1:
+    return sizeof(mk_sim_metrics);
+  case 2:
+    return sizeof(mk_sim_state);
+  default:
+    return 0;
+  }
+}
 
-static int control(int use_f32, const double z[9], const double ref[8], const double gains[6],
-                   const double eps[2], double u[2], double *qdot)
+/* ---- controller step ---------------------------------------------------------------- */
+
+static int controller_step(const mk_sim_config *c, const double meas[8], double q,
+                           const double ref[8], double u[2], double *qdot)
 {
   int i, code;
-  if (use_f32) {
+  if (c->use_f32) {
     float sf[8], reff[8], gainsf[6], epsf[2], uf[2], qdf;
     for (i = 0; i < 8; ++i) {
-      sf[i] = (float)z[i];
+      sf[i] = (float)meas[i];
       reff[i] = (float)ref[i];
     }
     for (i = 0; i < 6; ++i) {
-      gainsf[i] = (float)gains[i];
+      gainsf[i] = (float)c->gains[i];
     }
-    epsf[0] = (float)eps[0];
-    epsf[1] = (float)eps[1];
-    code = mk_control_f32(sf, (float)z[8], reff, gainsf, epsf, uf, &qdf);
+    epsf[0] = (float)c->eps[0];
+    epsf[1] = (float)c->eps[1];
+    code = mk_control_f32(sf, (float)q, reff, gainsf, epsf, uf, &qdf);
     u[0] = uf[0];
     u[1] = uf[1];
     *qdot = qdf;
     return code;
   }
-  return mk_control_f64(z, z[8], ref, gains, eps, u, qdot);
+  return mk_control_f64(meas, q, ref, c->gains, c->eps, u, qdot);
 }
 
-/* Rate of z = (s, q): with the controller when u_held is NULL, else with u_held and qdot 0. */
-static int rate(int use_f32, const double z[9], const double ref[8], const double gains[6],
-                const double eps[2], const double *u_held, double dz[9], double u[2])
+/* ---- plant ---------------------------------------------------------------------------- */
+
+static int plant_rate(const mk_sim_config *c, const double s[8], const double u[2], double t,
+                      double sdot[8])
+{
+  static const double none[3] = {0.0, 0.0, 0.0};
+  int i;
+  if (c->plant == 0) {
+    return mk_dynamics_f64(s, u, sdot);
+  }
+  mk_plant_paper(s, u, c->plant_params, t >= c->disturbance_start ? c->disturbance : none,
+                 sdot);
+  for (i = 0; i < 8; ++i) {
+    if (!(sdot[i] - sdot[i] == 0.0)) {
+      return MK_SIM_PLANT_NONFINITE;
+    }
+  }
+  return MK_OK;
+}
+
+/* ---- actuator and sensor -------------------------------------------------------------- */
+
+static double clip(double x, double limit)
+{
+  return x > limit ? limit : (x < -limit ? -limit : x);
+}
+
+/* The torque applied for this sample from the command computed now: delayed by
+ * delay_samples (zero torque until the first command arrives), rate limited, saturated. */
+static void actuator(const mk_sim_config *c, mk_sim_state *st, const double cmd[2],
+                     double out[2])
+{
+  int i;
+  double sample_time = c->h * c->substeps;
+  for (i = 0; i < 2; ++i) {
+    out[i] = cmd[i];
+  }
+  if (c->delay_samples > 0) {
+    double *slot = st->fifo[st->fifo_head];
+    for (i = 0; i < 2; ++i) {
+      out[i] = slot[i];
+      slot[i] = cmd[i];
+    }
+    st->fifo_head = (st->fifo_head + 1) % c->delay_samples;
+  }
+  if (c->torque_rate_limit < INFINITY) {
+    for (i = 0; i < 2; ++i) {
+      out[i] = st->u_prev[i] + clip(out[i] - st->u_prev[i], c->torque_rate_limit * sample_time);
+    }
+  }
+  for (i = 0; i < 2; ++i) {
+    out[i] = clip(out[i], c->torque_limit);
+    st->u_prev[i] = out[i];
+  }
+}
+
+/* What the controller sees of the true state s: noise, then the encoders' quantization. */
+static void measure(const mk_sim_config *c, mk_sim_state *st, const double s[8], double meas[8])
+{
+  static const int group[8] = {0, 0, 1, 1, 1, 2, 2, 2};
+  int i;
+  for (i = 0; i < 8; ++i) {
+    meas[i] = s[i];
+    if (c->noise_std[group[i]] > 0.0) {
+      meas[i] += c->noise_std[group[i]] * mk_rng_normal(&st->rng);
+    }
+  }
+  if (c->encoder_counts > 0) {
+    double count = MK_TWO_PI / c->encoder_counts;
+    meas[2] = floor(meas[2] / count + 0.5) * count;
+    meas[3] = floor(meas[3] / count + 0.5) * count;
+  }
+}
+
+/* ---- integration ---------------------------------------------------------------------- */
+
+/* Rate of z = (s, q): with the controller (on the true state) when u_held is NULL, else with
+ * u_held and q frozen. u: the torque applied. */
+static int rate(const mk_sim_config *c, const double z[9], double t, const double ref[8],
+                const double *u_held, double dz[9], double u[2])
 {
   int code;
   double qdot = 0.0;
@@ -50,42 +143,43 @@ static int rate(int use_f32, const double z[9], const double ref[8], const doubl
     u[0] = u_held[0];
     u[1] = u_held[1];
   } else {
-    code = control(use_f32, z, ref, gains, eps, u, &qdot);
+    code = controller_step(c, z, z[8], ref, u, &qdot);
     if (code != MK_OK) {
       return code;
     }
+    u[0] = clip(u[0], c->torque_limit);
+    u[1] = clip(u[1], c->torque_limit);
   }
-  code = mk_dynamics_f64(z, u, dz);
+  code = plant_rate(c, z, u, t, dz);
   dz[8] = qdot;
   return code;
 }
 
-static int rk4(int use_f32, double z[9], const double *ref0, const double *ref_mid,
-               const double *ref1, const double gains[6], const double eps[2],
-               const double *u_held, double h, double u0[2])
+static int rk4(const mk_sim_config *c, double z[9], double t, const double *ref0,
+               const double *ref_mid, const double *ref1, const double *u_held, double u0[2])
 {
-  double k1[9], k2[9], k3[9], k4[9], tmp[9], u[2];
+  double k1[9], k2[9], k3[9], k4[9], tmp[9], u[2], h = c->h;
   int i, code;
-  code = rate(use_f32, z, ref0, gains, eps, u_held, k1, u0);
+  code = rate(c, z, t, ref0, u_held, k1, u0);
   if (code != MK_OK) {
     return code;
   }
   for (i = 0; i < 9; ++i) {
     tmp[i] = z[i] + 0.5 * h * k1[i];
   }
-  if ((code = rate(use_f32, tmp, ref_mid, gains, eps, u_held, k2, u)) != MK_OK) {
+  if ((code = rate(c, tmp, t + 0.5 * h, ref_mid, u_held, k2, u)) != MK_OK) {
     return code;
   }
   for (i = 0; i < 9; ++i) {
     tmp[i] = z[i] + 0.5 * h * k2[i];
   }
-  if ((code = rate(use_f32, tmp, ref_mid, gains, eps, u_held, k3, u)) != MK_OK) {
+  if ((code = rate(c, tmp, t + 0.5 * h, ref_mid, u_held, k3, u)) != MK_OK) {
     return code;
   }
   for (i = 0; i < 9; ++i) {
     tmp[i] = z[i] + h * k3[i];
   }
-  if ((code = rate(use_f32, tmp, ref1, gains, eps, u_held, k4, u)) != MK_OK) {
+  if ((code = rate(c, tmp, t + h, ref1, u_held, k4, u)) != MK_OK) {
     return code;
   }
   for (i = 0; i < 9; ++i) {
@@ -105,65 +199,206 @@ static int bounded(const double z[9], double limit)
   return 1;
 }
 
-static void store(double *s_out, double *q_out, int row, const double z[9])
+/* ---- rows and metrics ----------------------------------------------------------------- */
+
+static double row_time(const mk_sim_config *c, int64_t k)
 {
-  int i;
-  for (i = 0; i < 8; ++i) {
-    s_out[8 * row + i] = z[i];
-  }
-  q_out[row] = z[8];
+  return (double)k * c->h * (double)c->substeps;
 }
 
-/* Runs n_steps steps; returns the number of rows written to s_out (8 each), q_out, u_out (2).
- * Continuous mode: ref_table holds 2 n_steps + 1 rows at t0 + k h / 2; step h.
- * Sampled mode: ref_table holds n_steps + 1 rows at the sample times; each sample holds u
- * for `substeps` RK4 steps of h and advances q by Euler. *fail_code: 0, an MK_ERR_* code,
- * or MK_SIM_DIVERGED (non-finite or |z_i| > limit). */
-int mk_sim_run(int use_f32, int sampled, const double *ref_table, int n_steps, double h,
-               int substeps, const double s0[8], double q0, const double gains[6],
-               const double eps[2], double limit, double *s_out, double *q_out, double *u_out,
-               int *fail_code)
+/* Metrics of row k (true state z, applied u, reference ref); 1 when the error is past the
+ * error limit. */
+static int account(const mk_sim_config *c, mk_sim_metrics *m, int64_t k, const double z[9],
+                   const double u[2], const double ref[8])
 {
-  double z[9], u[2], qdot;
-  int i, k, j, code;
-  for (i = 0; i < 8; ++i) {
-    z[i] = s0[i];
+  double t = row_time(c, k);
+  double err = hypot(z[0] - ref[0], z[1] - ref[1]);
+  double torque = fabs(u[0]) > fabs(u[1]) ? fabs(u[0]) : fabs(u[1]);
+  double eta123 = fabs(z[5] + z[6] + z[7]);
+  m->last_index = k;
+  m->t_last = t;
+  m->final_error = err;
+  if (err > m->max_error) {
+    m->max_error = err;
   }
-  z[8] = q0;
-  *fail_code = MK_OK;
-  for (k = 0; k < n_steps; ++k) {
-    store(s_out, q_out, k, z);
-    if (sampled) {
-      const double *ref = ref_table + 8 * k;
-      code = control(use_f32, z, ref, gains, eps, u, &qdot);
-      u_out[2 * k] = u[0];
-      u_out[2 * k + 1] = u[1];
-      for (j = 0; j < substeps && code == MK_OK; ++j) {
+  if (t > c->metrics_after) {
+    m->rows_after += 1;
+    m->sum_sq_error_after += err * err;
+    if (err > m->max_error_after) {
+      m->max_error_after = err;
+    }
+  }
+  if (torque > m->peak_torque) {
+    m->peak_torque = torque;
+  }
+  if (fabs(z[4]) > m->max_abs_alpha) {
+    m->max_abs_alpha = fabs(z[4]);
+  }
+  if (eta123 < m->min_abs_eta123) {
+    m->min_abs_eta123 = eta123;
+  }
+  return !(err <= c->error_limit);
+}
+
+typedef struct {
+  int64_t *k;
+  double *s, *q, *u;
+  int64_t capacity, written;
+} rows_out;
+
+static void record(rows_out *out, int64_t k, const double z[9], const double u[2])
+{
+  int64_t r = out->written;
+  int i;
+  if (r >= out->capacity) {
+    return;
+  }
+  if (out->k) {
+    out->k[r] = k;
+  }
+  if (out->s) {
+    for (i = 0; i < 8; ++i) {
+      out->s[8 * r + i] = z[i];
+    }
+  }
+  if (out->q) {
+    out->q[r] = z[8];
+  }
+  if (out->u) {
+    out->u[2 * r] = u[0];
+    out->u[2 * r + 1] = u[1];
+  }
+  out->written = r + 1;
+}
+
+/* ---- the run -------------------------------------------------------------------------- */
+
+int mk_sim_start(const mk_sim_config *c, mk_sim_state *st)
+{
+  int i;
+  memset(st, 0, sizeof *st);
+  st->m.finished = 1;
+  st->m.fail_code = MK_SIM_BAD_CONFIG;
+  if (c->n_steps < 1 || c->record_every < 1 || c->substeps < 1 || !(c->h > 0.0)
+      || c->plant < 0 || c->plant > 1 || c->delay_samples < 0
+      || c->delay_samples > MK_SIM_MAX_DELAY || c->encoder_counts < 0
+      || !(c->torque_limit > 0.0) || !(c->torque_rate_limit > 0.0)) {
+    return MK_SIM_BAD_CONFIG;
+  }
+  if (!c->sampled && (c->substeps != 1 || c->delay_samples || c->encoder_counts
+                      || c->torque_rate_limit < INFINITY || c->noise_std[0] > 0.0
+                      || c->noise_std[1] > 0.0 || c->noise_std[2] > 0.0)) {
+    return MK_SIM_BAD_CONFIG;
+  }
+  if (c->plant == 0 && (c->disturbance[0] != 0.0 || c->disturbance[1] != 0.0
+                        || c->disturbance[2] != 0.0)) {
+    return MK_SIM_BAD_CONFIG;
+  }
+  for (i = 0; i < 8; ++i) {
+    st->z[i] = c->s0[i];
+  }
+  st->z[8] = c->q0;
+  mk_rng_seed(&st->rng, c->noise_seed);
+  st->m.min_abs_eta123 = INFINITY;
+  st->m.finished = 0;
+  st->m.fail_code = MK_OK;
+  return MK_OK;
+}
+
+/* The torque of sample k from the true state z: measurement, controller, actuator. */
+static int sample_torque(const mk_sim_config *c, mk_sim_state *st, const double z[9],
+                         const double ref[8], double u[2], double *qdot)
+{
+  double meas[8], cmd[2];
+  int code;
+  measure(c, st, z, meas);
+  code = controller_step(c, meas, z[8], ref, cmd, qdot);
+  if (code != MK_OK) {
+    u[0] = u[1] = 0.0;
+    *qdot = 0.0;
+    return code;
+  }
+  actuator(c, st, cmd, u);
+  return MK_OK;
+}
+
+static void finish(mk_sim_state *st, int code)
+{
+  st->m.fail_code = code;
+  st->m.finished = 1;
+}
+
+int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *ref,
+                       int64_t count, int64_t *k_out, double *s_out, double *q_out,
+                       double *u_out, int64_t capacity)
+{
+  rows_out out;
+  int64_t k0 = st->k, end = st->k + count;
+  double zk[9], u[2], qdot;
+  int code, j;
+  out.k = k_out;
+  out.s = s_out;
+  out.q = q_out;
+  out.u = u_out;
+  out.capacity = capacity;
+  out.written = 0;
+  if (st->m.finished) {
+    return 0;
+  }
+  if (end > c->n_steps) {
+    end = c->n_steps;
+  }
+  for (; st->k < end; ++st->k) {
+    int64_t k = st->k;
+    double t = row_time(c, k);
+    const double *r = ref + (c->sampled ? 8 : 16) * (k - k0);
+    memcpy(zk, st->z, sizeof zk);
+    if (c->sampled) {
+      code = sample_torque(c, st, zk, r, u, &qdot);
+      for (j = 0; j < c->substeps && code == MK_OK; ++j) {
         double unused[2];
-        code = rk4(use_f32, z, ref, ref, ref, gains, eps, u, h, unused);
+        code = rk4(c, st->z, t + j * c->h, r, r, r, u, unused);
       }
-      z[8] += h * substeps * qdot;
+      st->z[8] += c->h * c->substeps * qdot;
     } else {
-      const double *ref = ref_table + 16 * k;
-      code = rk4(use_f32, z, ref, ref + 8, ref + 16, gains, eps, 0, h, u);
-      u_out[2 * k] = u[0];
-      u_out[2 * k + 1] = u[1];
+      code = rk4(c, st->z, t, r, r + 8, r + 16, 0, u);
+    }
+    if (account(c, &st->m, k, zk, u, r) && code == MK_OK) {
+      code = MK_SIM_LOST_TRACK;
+    }
+    if (code == MK_OK && !bounded(st->z, c->divergence_limit)) {
+      code = MK_SIM_DIVERGED;
+    }
+    if (code != MK_OK || k % c->record_every == 0) {
+      record(&out, k, zk, u);
     }
     if (code != MK_OK) {
-      *fail_code = code;
-      return k + 1;
-    }
-    if (!bounded(z, limit)) {
-      *fail_code = MK_SIM_DIVERGED;
-      return k + 1;
+      finish(st, code);
+      st->m.rows += out.written;
+      return out.written;
     }
   }
-  store(s_out, q_out, n_steps, z);
-  code = control(use_f32, z, ref_table + (sampled ? 8 : 16) * n_steps, gains, eps, u, &qdot);
-  u_out[2 * n_steps] = u[0];
-  u_out[2 * n_steps + 1] = u[1];
-  if (code != MK_OK) {
-    *fail_code = code;
+  if (st->k == c->n_steps) {
+    int64_t k = st->k;
+    const double *r = ref + (c->sampled ? 8 : 16) * (k - k0);
+    if (c->sampled) {
+      code = sample_torque(c, st, st->z, r, u, &qdot);
+    } else {
+      code = controller_step(c, st->z, st->z[8], r, u, &qdot);
+      u[0] = clip(u[0], c->torque_limit);
+      u[1] = clip(u[1], c->torque_limit);
+    }
+    if (account(c, &st->m, k, st->z, u, r) && code == MK_OK) {
+      code = MK_SIM_LOST_TRACK;
+    }
+    record(&out, k, st->z, u);
+    finish(st, code);
   }
-  return n_steps + 1;
+  st->m.rows += out.written;
+  return out.written;
+}
+
+void mk_sim_read(const mk_sim_state *st, mk_sim_metrics *m)
+{
+  *m = st->m;
 }

@@ -1,0 +1,293 @@
+"""The options of one closed-loop run, validated at construction, and their flat key form.
+
+Every option has one key (``sample_time``, ``torque_limit`` ...): the key of a study spec's
+scenario and grid, of the JSON record of a run, and, with ``-`` for ``_``, the option of
+``mkrobot simulate``. :func:`options_from_mapping` and :func:`options_to_mapping` convert.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Mapping
+
+import casadi as ca
+import numpy as np
+
+from mkrobot.control.trajectories import OMEGA, TRAJECTORIES, Trajectory, get_trajectory, initial_state
+from mkrobot.model import STATE_NAMES
+from mkrobot.params import ORIGINAL, Damping, Gains, ParamsError, RobotParams, params_from_mapping
+from mkrobot.simulation.conditions import Conditions, require_sampling
+from mkrobot.simulation.validate import OptionError, integer, non_negative, positive, real, vector
+
+LAWS = ("original", "robust")
+BACKENDS = ("c", "casadi")
+PRECISIONS = ("f64", "f32")
+#: A run records at most this many bytes of rows (about 4 million rows): see
+#: :meth:`SimulationOptions.check_memory`.
+MEMORY_LIMIT_BYTES = 2 << 30
+#: Bytes per recorded row, rows and their reference kept, with the CSV text when asked.
+BYTES_PER_ROW = 512
+#: Tolerance of "a whole number of steps" [relative].
+_WHOLE = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Ellipse(Trajectory):
+    """``(a cos(w t), b sin(w t))`` [m], ``w = pi/12`` rad/s; the spec's ``{ellipse = [a, b]}``."""
+
+    semi_axes: tuple[float, float] = (0.0, 0.0)
+
+    def __eq__(self, other):
+        return isinstance(other, Ellipse) and self.semi_axes == other.semi_axes
+
+    def __hash__(self):
+        return hash(("ellipse", self.semi_axes))
+
+
+@lru_cache(maxsize=None)
+def ellipse(a: float, b: float) -> Ellipse:
+    """The ellipse with semi-axes ``a`` (x) and ``b`` (y) [m]."""
+    return Ellipse(f"ellipse_{a:g}_{b:g}",
+                   lambda t: (a * ca.cos(OMEGA * t), b * ca.sin(OMEGA * t)), (a, b))
+
+
+def trajectory_of(value) -> Trajectory:
+    """A trajectory from its key value: a built-in name, ``{"ellipse": [a, b]}`` or a
+    :class:`Trajectory`."""
+    if isinstance(value, Trajectory):
+        return value
+    if isinstance(value, str):
+        if value not in TRAJECTORIES:
+            raise OptionError("trajectory", value,
+                              f"unknown (valid: {', '.join(TRAJECTORIES)}, or {{ellipse = [a, b]}})")
+        return get_trajectory(value)
+    if isinstance(value, Mapping) and set(value) == {"ellipse"}:
+        a, b = vector("trajectory", value["ellipse"], 2, positive, " (ellipse = [a, b] in m)")
+        return ellipse(a, b)
+    raise OptionError("trajectory", value, "must be a built-in name or {ellipse = [a, b]}")
+
+
+def trajectory_value(trajectory: Trajectory):
+    """The key value of a trajectory, or None for one that only Python can describe."""
+    if isinstance(trajectory, Ellipse):
+        return {"ellipse": list(trajectory.semi_axes)}
+    if TRAJECTORIES.get(trajectory.name) is trajectory:
+        return trajectory.name
+    return None
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """One closed-loop run. Vectors may be given as lists, tuples or numpy arrays.
+
+    Attributes
+    ----------
+    trajectory : a built-in name, ``{"ellipse": [a, b]}`` or a :class:`Trajectory`.
+    law : ``"original"`` or ``"robust"``.
+    eps : damping of the robust law, a :class:`Damping` or two numbers.
+    initial_state : s(0), 8 numbers; None takes the paper's for the trajectory.
+    q0 : q(0) [m/s^2].
+    t_end : duration [s]; a whole number of steps (or samples).
+    step : RK4 step [s].
+    sample_time : None for the controller inside every RK4 stage; else the controller period
+        [s] (zero-order hold on u, q advanced by Euler once per sample).
+    backend : ``"c"`` or ``"casadi"`` (the Python reference loop).
+    precision : controller precision, ``"f64"`` or ``"f32"`` (f32 needs backend c).
+    gains : a :class:`Gains` or six numbers ``(k10, k11, k12, k20, k21, k22)``.
+    divergence_limit : a run fails when any |s_i| or |q| exceeds it.
+    error_limit : a run fails when the tracking error exceeds it [m] (it has lost the path).
+    metrics_after : the ``*_after`` metrics use the rows with t > this [s].
+    record_every : keep every k-th row (and the last); the metrics use every row.
+    conditions : the real robot's :class:`Conditions` (or a mapping of them).
+    plant : parameters of the plant; None: the controller's model is the plant.
+    """
+
+    trajectory: object = "wide_ellipse"
+    law: str = "robust"
+    eps: Damping = field(default_factory=Damping)
+    initial_state: tuple[float, ...] | None = None
+    q0: float = 0.0
+    t_end: float = 25.0
+    step: float = 1e-3
+    sample_time: float | None = None
+    backend: str = "c"
+    precision: str = "f64"
+    gains: Gains = field(default_factory=Gains)
+    divergence_limit: float = 1e6
+    error_limit: float = 10.0
+    metrics_after: float = 10.0
+    record_every: int = 1
+    conditions: Conditions = field(default_factory=Conditions)
+    plant: RobotParams | None = None
+
+    def __post_init__(self) -> None:
+        def put(name, value):
+            object.__setattr__(self, name, value)
+
+        put("trajectory", trajectory_of(self.trajectory))
+        for name, valid in (("law", LAWS), ("backend", BACKENDS), ("precision", PRECISIONS)):
+            if getattr(self, name) not in valid:
+                raise OptionError(name, getattr(self, name), f"unknown (valid: {', '.join(valid)})")
+        if not isinstance(self.eps, Damping):
+            eps = vector("eps", self.eps, 2, non_negative, " (E1 E2)")
+            try:
+                put("eps", Damping(*eps))
+            except ParamsError as exc:
+                raise OptionError("eps", eps, str(exc).split(": ", 1)[-1]) from None
+        if self.law == "robust" and self.eps == ORIGINAL:
+            raise OptionError("eps", self.eps.as_tuple(),
+                              "the robust law needs eps1, eps2 > 0 (eps = 0 is law original)")
+        if self.backend == "casadi" and self.precision == "f32":
+            raise OptionError("precision", "f32", "needs backend c (CasADi evaluates in double)")
+        if self.initial_state is not None:
+            put("initial_state", vector("initial_state", self.initial_state, 8, real,
+                                        f" ({' '.join(STATE_NAMES)})"))
+        put("q0", real("q0", self.q0))
+        if not isinstance(self.gains, Gains):
+            put("gains", Gains(*vector("gains", self.gains, 6, real,
+                                       " (k10 k11 k12 k20 k21 k22)")))
+        for name in ("t_end", "step", "divergence_limit", "error_limit"):
+            put(name, positive(name, getattr(self, name)))
+        if self.sample_time is not None:
+            put("sample_time", positive("sample_time", self.sample_time))
+        put("metrics_after", non_negative("metrics_after", self.metrics_after))
+        put("record_every", integer("record_every", self.record_every, 1))
+        if isinstance(self.conditions, Mapping):
+            put("conditions", Conditions(**self.conditions))
+        elif not isinstance(self.conditions, Conditions):
+            raise OptionError("conditions", self.conditions, "must be Conditions")
+        require_sampling(self.conditions, self.sample_time)
+        if self.plant is not None and not isinstance(self.plant, RobotParams):
+            raise OptionError("plant_params", self.plant, "must be RobotParams")
+        self.grid()
+
+    @property
+    def damping(self) -> tuple[float, float]:
+        """The ``eps`` passed to the controller: (0, 0) for the original law."""
+        return ORIGINAL.as_tuple() if self.law == "original" else self.eps.as_tuple()
+
+    @property
+    def start(self) -> np.ndarray:
+        """s(0)."""
+        return np.array(self.initial_state or initial_state(self.trajectory), dtype=float)
+
+    def grid(self) -> tuple[int, float, int]:
+        """``(n, h, substeps)``: steps (or samples), RK4 step and RK4 steps per sample.
+
+        Raises
+        ------
+        OptionError
+            When ``t_end`` is not a whole number of steps (or samples), or one step (or
+            sample) is longer than the run.
+        """
+        key, period = ("step", self.step) if self.sample_time is None else ("sample_time",
+                                                                             self.sample_time)
+        count = self.t_end / period
+        n = round(count)
+        if n < 1:
+            raise OptionError(key, period, f"longer than the run (t_end {self.t_end:g} s)")
+        if abs(count - n) > _WHOLE * n:
+            raise OptionError("t_end", self.t_end, f"must be a whole number of {key} "
+                              f"{period:g} s ({self.t_end:g} / {period:g} = {count:.6g})")
+        if self.sample_time is None:
+            return n, self.step, 1
+        substeps = max(1, math.ceil(self.sample_time / self.step - 1e-9))
+        if substeps > 2**31 - 1:
+            raise OptionError("step", self.step, "too small for the sample time "
+                              f"({self.sample_time:g} s)")
+        return n, self.sample_time / substeps, substeps
+
+    def recorded_rows(self) -> int:
+        """Rows a run records at most: every ``record_every``-th and the last."""
+        return self.grid()[0] // self.record_every + 2
+
+    def check_memory(self) -> None:
+        """OptionError when the rows of this run would pass :data:`MEMORY_LIMIT_BYTES`."""
+        rows = self.recorded_rows()
+        if rows * BYTES_PER_ROW <= MEMORY_LIMIT_BYTES:
+            return
+        needed = math.ceil(self.grid()[0] * BYTES_PER_ROW / MEMORY_LIMIT_BYTES)
+        key = ("record_every" if self.record_every > 1
+               else "step" if self.sample_time is None else "sample_time")
+        raise OptionError(key, getattr(self, key),
+                          f"{rows} rows (~{rows * BYTES_PER_ROW / 2**30:.1f} GiB) pass the "
+                          f"{MEMORY_LIMIT_BYTES / 2**30:g} GiB limit of recorded rows: "
+                          f"record_every >= {needed}, or a coarser step")
+
+
+#: The keys of :class:`SimulationOptions` itself, in order.
+OPTION_KEYS = tuple(f.name for f in dataclasses.fields(SimulationOptions)
+                    if f.name not in ("conditions", "plant"))
+#: The keys of :class:`Conditions`.
+CONDITION_KEYS = tuple(f.name for f in dataclasses.fields(Conditions))
+#: Every key of a run: options, conditions, the plant's parameters.
+RUN_KEYS = OPTION_KEYS + CONDITION_KEYS + ("plant_params",)
+
+
+def plant_from_value(value, controller: RobotParams) -> RobotParams | None:
+    """Plant parameters from a key value: a mapping of parameters (missing ones are the
+    controller's), a :class:`RobotParams`, or None (the controller's model)."""
+    if value is None or isinstance(value, RobotParams):
+        return value
+    if not isinstance(value, Mapping):
+        raise OptionError("plant_params", value, "must be a table of parameters")
+    try:
+        return params_from_mapping({**controller.as_dict(), **value})
+    except ParamsError as exc:
+        raise OptionError("plant_params", dict(value), str(exc)) from None
+
+
+def options_from_mapping(values: Mapping, controller: RobotParams = RobotParams(),
+                         base: SimulationOptions | None = None) -> SimulationOptions:
+    """Options from flat keys (:data:`RUN_KEYS`) over ``base`` (default: the defaults).
+
+    Raises
+    ------
+    OptionError
+        For an unknown key or a value that breaks its rule.
+    """
+    base = base or SimulationOptions()
+    unknown = [k for k in values if k not in RUN_KEYS]
+    if unknown:
+        raise OptionError(unknown[0], values[unknown[0]],
+                          f"unknown option (known: {' '.join(RUN_KEYS)})")
+    direct = {k: v for k, v in values.items() if k in OPTION_KEYS}
+    conditions = {k: v for k, v in values.items() if k in CONDITION_KEYS}
+    if conditions:
+        merged = {**dataclasses.asdict(base.conditions), **conditions}
+        if merged.get("encoder_counts") == 0:
+            merged["encoder_counts"] = None
+        direct["conditions"] = Conditions(**merged)
+    if "plant_params" in values:
+        direct["plant"] = plant_from_value(values["plant_params"], controller)
+    return dataclasses.replace(base, **direct)
+
+
+def options_to_mapping(options: SimulationOptions) -> dict:
+    """Every key of ``options``, JSON-ready (the trajectory as its key value, or its name
+    when only Python can describe it; the initial state resolved)."""
+    values = {}
+    for key in OPTION_KEYS:
+        value = getattr(options, key)
+        if key == "trajectory":
+            value = trajectory_value(value) or value.name
+        elif key == "eps":
+            value = list(options.damping)
+        elif key == "initial_state":
+            value = options.start.tolist()
+        elif key == "gains":
+            value = list(value.as_tuple())
+        values[key] = value
+    for key in CONDITION_KEYS:
+        value = getattr(options.conditions, key)
+        values[key] = list(value) if isinstance(value, tuple) else value
+    values["plant_params"] = None if options.plant is None else options.plant.as_dict()
+    return values
+
+
+__all__ = ["SimulationOptions", "Ellipse", "ellipse", "trajectory_of", "trajectory_value",
+           "options_from_mapping", "options_to_mapping", "plant_from_value", "OptionError",
+           "RUN_KEYS", "OPTION_KEYS", "CONDITION_KEYS", "LAWS", "BACKENDS", "PRECISIONS",
+           "MEMORY_LIMIT_BYTES"]

@@ -1,0 +1,231 @@
+"""The closed loop of ``runtime/csrc/mk_sim.c`` written again in Python with CasADi Functions
+of the plain derivation (backend ``casadi``): the reference that the C loop, its plant kernel
+and its conditions are tested against. Slow (tens of microseconds per stage); short runs only.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import casadi as ca
+import numpy as np
+
+from mkrobot.emission import capi
+from mkrobot.emission.exports import reference_functions
+from mkrobot.model import MKModel
+from mkrobot.params import RobotParams
+from mkrobot.simulation.outcome import DIVERGED, LOST_TRACK, PLANT_NONFINITE, outcome_from_rows
+from mkrobot.simulation.plant import generalized_disturbance
+
+_MASK = (1 << 64) - 1
+#: Measurement noise group of each state component: position, angle, speed.
+_NOISE_GROUP = (0, 0, 1, 1, 1, 2, 2, 2)
+
+
+def closed_loop_function(model: MKModel, law: str, fns: dict | None = None) -> ca.Function:
+    """``(s, q, ref, gains, eps) -> (sdot, qdot, u)`` from the plain derivation (reference)."""
+    fns = reference_functions(model) if fns is None else fns
+    s, q = ca.SX.sym("s", 8), ca.SX.sym("q")
+    ref, gains, eps = ca.SX.sym("ref", 8), ca.SX.sym("gains", 6), ca.SX.sym("eps", 2)
+    if law == "original":
+        u, qdot = fns["control_original"](s, q, ref, gains)
+    else:
+        u, qdot = fns["control_robust"](s, q, ref, gains, eps)
+    return ca.Function("closed_loop", [s, q, ref, gains, eps], [fns["dynamics"](s, u), qdot, u])
+
+
+class Xoshiro:
+    """xoshiro256** seeded by splitmix64 with Gaussian deviates by the polar method: the
+    stream of ``csrc/mk_random.c``, in Python integers."""
+
+    def __init__(self, seed: int):
+        x, self.s = seed & _MASK, []
+        for _ in range(4):
+            x = (x + 0x9E3779B97F4A7C15) & _MASK
+            z = x
+            z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+            z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
+            self.s.append(z ^ (z >> 31))
+        self.spare = None
+
+    @staticmethod
+    def _rotl(x: int, k: int) -> int:
+        return ((x << k) | (x >> (64 - k))) & _MASK
+
+    def next(self) -> int:
+        s = self.s
+        result = (self._rotl((s[1] * 5) & _MASK, 7) * 9) & _MASK
+        t = (s[1] << 17) & _MASK
+        s[2] ^= s[0]
+        s[3] ^= s[1]
+        s[1] ^= s[2]
+        s[0] ^= s[3]
+        s[2] ^= t
+        s[3] = self._rotl(s[3], 45)
+        return result
+
+    def uniform(self) -> float:
+        return (self.next() >> 11) * 2.0**-53
+
+    def normal(self) -> float:
+        if self.spare is not None:
+            value, self.spare = self.spare, None
+            return value
+        while True:
+            u, v = 2.0 * self.uniform() - 1.0, 2.0 * self.uniform() - 1.0
+            r2 = u * u + v * v
+            if 0.0 < r2 < 1.0:
+                break
+        f = math.sqrt(-2.0 * math.log(r2) / r2)
+        self.spare = v * f
+        return u * f
+
+
+class _Loop:
+    """Controller, actuator, sensor and plant of one run, each a small method."""
+
+    def __init__(self, options, params: RobotParams):
+        self.o, self.c = options, options.conditions
+        fns = reference_functions(MKModel(params))
+        self.law = fns["control_original" if options.law == "original" else "control_robust"]
+        self.gains, self.eps = np.array(options.gains.as_tuple()), np.array(options.damping)
+        s, u, w = ca.SX.sym("s", 8), ca.SX.sym("u", 2), ca.SX.sym("w", 3)
+        if options.plant is None and not self.c.disturbed:
+            self.plant = lambda z, u_, t: np.array(fns["dynamics"](z[:8], u_)).ravel()
+        else:
+            model = MKModel(options.plant or params)
+            force = generalized_disturbance(model, s, w)
+            extra = ca.vertcat(ca.DM.zeros(5), ca.solve(model.inertia(s[4]), force))
+            fn = ca.Function("plant", [s, u, w], [model.dynamics(s, u) + extra])
+            dist = np.array(self.c.disturbance)
+            self.plant = lambda z, u_, t: np.array(
+                fn(z[:8], u_, dist if t >= self.c.disturbance_start else np.zeros(3))).ravel()
+        self.limit = math.inf if self.c.torque_limit is None else self.c.torque_limit
+        self.rng = Xoshiro(self.c.noise_seed)
+        self.fifo = [np.zeros(2) for _ in range(self.c.delay_samples)]
+        self.u_prev = np.zeros(2)
+
+    def control(self, meas, q, ref):
+        """``(u, qdot, code)`` as the C API's mk_control_f64."""
+        if self.o.law == "original" and abs(meas[5:8].sum()) <= capi.SINGULAR_TOL["f64"]:
+            return np.zeros(2), 0.0, 2
+        args = (meas, q, ref, self.gains) + ((self.eps,) if self.o.law == "robust" else ())
+        u, qdot = self.law(*args)
+        u, qdot = np.array(u).ravel(), float(qdot)
+        if not (np.all(np.isfinite(u)) and math.isfinite(qdot)):
+            return np.zeros(2), 0.0, 4
+        return u, qdot, 0
+
+    def clip(self, u):
+        return np.minimum(np.maximum(u, -self.limit), self.limit)
+
+    def measure(self, s):
+        meas = s.copy()
+        for i in range(8):
+            std = self.c.noise_std[_NOISE_GROUP[i]]
+            if std > 0:
+                meas[i] += std * self.rng.normal()
+        if self.c.encoder_counts:
+            count = 2 * math.pi / self.c.encoder_counts
+            meas[2:4] = np.floor(meas[2:4] / count + 0.5) * count
+        return meas
+
+    def actuate(self, cmd, sample_time):
+        out = cmd
+        if self.fifo:
+            out = self.fifo.pop(0)
+            self.fifo.append(cmd)
+        if self.c.torque_rate_limit is not None:
+            step = self.c.torque_rate_limit * sample_time
+            out = self.u_prev + np.clip(out - self.u_prev, -step, step)
+        out = self.clip(out)
+        self.u_prev = out
+        return out
+
+    def rate(self, z, t, ref, u_held=None):
+        """``(dz, u applied, code)``."""
+        qdot = 0.0
+        if u_held is None:
+            u, qdot, code = self.control(z[:8], z[8], ref)
+            if code:
+                return None, u, code
+            u = self.clip(u)
+        else:
+            u = u_held
+        sdot = self.plant(z, u, t)
+        if not np.all(np.isfinite(sdot)):
+            return None, u, PLANT_NONFINITE
+        return np.r_[sdot, qdot], u, 0
+
+    def rk4(self, z, t, h, refs, u_held=None):
+        """One RK4 step: ``(z_next, u of the first stage, code)``."""
+        stages, u0 = [], None
+        for offset, ref in zip((0.0, 0.5, 0.5, 1.0), refs):
+            zi = z if not stages else z + offset * h * stages[-1]
+            dz, u, code = self.rate(zi, t + offset * h, ref, u_held)
+            u0 = u if u0 is None else u0
+            if code:
+                return None, u0, code
+            stages.append(dz)
+        k1, k2, k3, k4 = stages
+        return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), u0, 0
+
+    def sample_torque(self, z, ref, sample_time):
+        cmd, qdot, code = self.control(self.measure(z[:8]), z[8], ref)
+        if code:
+            return np.zeros(2), 0.0, code
+        return self.actuate(cmd, sample_time), qdot, 0
+
+
+def run_reference(options, params: RobotParams, table: np.ndarray):
+    """Run ``options`` in Python: ``(k, states, q, u, outcome)`` of the recorded rows."""
+    loop = _Loop(options, params)
+    n, h, substeps = options.grid()
+    sampled, ts = options.sample_time is not None, h * substeps
+    z = np.r_[options.start, options.q0]
+    S, Q, U = np.zeros((n + 1, 8)), np.zeros(n + 1), np.zeros((n + 1, 2))
+    refs = table if sampled else table[::2]
+    start = time.perf_counter()
+    code, rows = 0, n + 1
+    for k in range(n):
+        S[k], Q[k] = z[:8], z[8]
+        t = k * h * substeps
+        if sampled:
+            U[k], qdot, code = loop.sample_torque(z, table[k], ts)
+            z_next = z
+            for j in range(substeps if not code else 0):
+                z_next, _, code = loop.rk4(z_next, t + j * h, h, (table[k],) * 4, U[k])
+                if code:
+                    break
+            if not code:
+                z_next = z_next + np.r_[np.zeros(8), ts * qdot]
+        else:
+            refs4 = (table[2 * k], table[2 * k + 1], table[2 * k + 1], table[2 * k + 2])
+            z_next, U[k], code = loop.rk4(z, t, h, refs4)
+        error = math.hypot(z[0] - refs[k][0], z[1] - refs[k][1])
+        if not code and not error <= options.error_limit:
+            code = LOST_TRACK
+        if not code and not np.all(np.abs(z_next) <= options.divergence_limit):
+            code = DIVERGED
+        if code:
+            rows = k + 1
+            break
+        z = z_next
+    else:
+        S[n], Q[n] = z[:8], z[8]
+        if sampled:
+            U[n], _, code = loop.sample_torque(z, table[n], ts)
+        else:
+            u, _, code = loop.control(z[:8], z[8], table[2 * n])
+            U[n] = loop.clip(u)
+        if not code and not math.hypot(z[0] - refs[n][0], z[1] - refs[n][1]) <= options.error_limit:
+            code = LOST_TRACK
+    wall = time.perf_counter() - start
+    k = np.arange(rows)
+    outcome = outcome_from_rows(code, k * h * substeps, S[:rows], U[:rows], refs[:rows],
+                                options.metrics_after, wall)
+    keep = (k % options.record_every == 0) | (k == rows - 1)
+    return k[keep], S[:rows][keep], Q[:rows][keep], U[:rows][keep], outcome
+
+
+__all__ = ["closed_loop_function", "run_reference", "Xoshiro"]
