@@ -1,81 +1,215 @@
 """``mkrobot simulate``: one closed-loop run."""
 from __future__ import annotations
 
+import argparse
+import json
 import sys
+from pathlib import Path
 
 from mkrobot.cli.common import UsageError, add_params_option, finite, params_of, progress
 
 #: Formats of --plot, by extension.
 PLOT_FORMATS = ("png", "svg", "pdf")
+#: The summary line's fields.
+SUMMARY_LINE = ("completed", "t_end", "final_error", "max_error", "max_error_after",
+                "peak_torque", "sim_wall_s")
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="one closed-loop run; exit 1 when it fails")
     add_run_options(p)
-    p.add_argument("--json", metavar="F", help="write the summary as JSON (- for standard output)")
-    p.add_argument("--csv", metavar="F", help="write every row as CSV (- for standard output)")
+    p.add_argument("--json", metavar="F", help="write the summary and the run's record as JSON "
+                                               "(- for standard output)")
+    p.add_argument("--csv", metavar="F", help="write the rows as CSV, a header and a units row "
+                                              "first (- for standard output)")
     p.add_argument("--plot", metavar="F.png", help="write a figure (.png, .svg or .pdf)")
     p.set_defaults(run=run)
 
 
+def _integer(text: str) -> int:
+    try:
+        return int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+
+
 def add_run_options(p) -> None:
     """The options that define one closed-loop run (shared by simulate and animate)."""
-    p.add_argument("--trajectory", required=True,
-                   choices=["wide_ellipse", "narrow_ellipse", "line"])
-    p.add_argument("--law", required=True, choices=["original", "robust"])
+    p.add_argument("--trajectory", choices=["wide_ellipse", "narrow_ellipse", "line"],
+                   help="reference path (required unless --from-json)")
+    p.add_argument("--law", choices=["original", "robust"],
+                   help="control law (required unless --from-json)")
     p.add_argument("--eps", nargs=2, type=finite, metavar=("E1", "E2"),
                    help="robust-law damping (default 0.01 0.01)")
     p.add_argument("--initial-state", nargs=8, type=finite, metavar="S",
                    help="x y phi1 phi2 alpha eta1 eta2 eta3 (default: the paper's)")
-    p.add_argument("--backend", choices=["c", "casadi"], default="c")
-    p.add_argument("--precision", choices=["f64", "f32"], default="f64")
+    p.add_argument("--gains", nargs=6, type=finite, metavar="K",
+                   help="k10 k11 k12 k20 k21 k22 (default 7 20 20 7 20 20)")
+    p.add_argument("--backend", choices=["c", "casadi"], help="c (default) or casadi")
+    p.add_argument("--precision", choices=["f64", "f32"], help="controller precision "
+                                                                "(default f64)")
     p.add_argument("--sample-time", type=finite, metavar="TS",
                    help="controller period [s]: zero-order hold on u (default: in every "
-                        "RK4 stage)")
-    p.add_argument("--step", type=finite, default=1e-3, help="RK4 step [s] (default 0.001)")
-    p.add_argument("--t-end", type=finite, default=25.0, help="duration [s] (default 25)")
+                        "RK4 stage); t-end must be a whole number of samples")
+    p.add_argument("--step", type=finite, help="RK4 step [s] (default 0.001)")
+    p.add_argument("--t-end", type=finite, help="duration [s] (default 25)")
     add_params_option(p, "; other values generate and build their own C in the cache")
+    g = p.add_argument_group("the plant and the conditions of a real robot")
+    g.add_argument("--plant-params", metavar="F.toml",
+                   help="parameters of the plant (keys as --params; missing keys are the "
+                        "controller's); default: the controller's model is the plant")
+    g.add_argument("--torque-limit", type=finite, metavar="U", help="|u_i| <= U [N m]")
+    g.add_argument("--torque-rate-limit", type=finite, metavar="R",
+                   help="|u_i(t_k) - u_i(t_k-1)| <= R TS [N m/s] (needs --sample-time)")
+    g.add_argument("--noise-std", nargs=3, type=finite, metavar=("POS", "ANGLE", "SPEED"),
+                   help="Gaussian measurement noise on x, y [m]; phi1, phi2, alpha [rad]; "
+                        "eta [m/s] (needs --sample-time)")
+    g.add_argument("--noise-seed", type=_integer, metavar="S",
+                   help="seed of the noise, 0 <= S < 2**64 (default 0)")
+    g.add_argument("--encoder-counts", type=_integer, metavar="N",
+                   help="phi1, phi2 measured in counts of 2 pi / N (needs --sample-time)")
+    g.add_argument("--delay-samples", type=_integer, metavar="K",
+                   help="torque applied K samples after its measurement (needs --sample-time)")
+    g.add_argument("--disturbance", nargs=3, type=finite, metavar=("BODY", "WHEEL1", "WHEEL2"),
+                   help="disturbance torques on the body and on each wheel against the "
+                        "ground [N m]")
+    g.add_argument("--disturbance-start", type=finite, metavar="T",
+                   help="the disturbance acts from T [s] on (default 0: constant)")
+    r = p.add_argument_group("failure, metrics and rows")
+    r.add_argument("--error-limit", type=finite, metavar="E",
+                   help="a run fails when its tracking error passes E [m] (default 10)")
+    r.add_argument("--divergence-limit", type=finite, metavar="L",
+                   help="a run fails when any |s_i| or |q| passes L (default 1e6)")
+    r.add_argument("--metrics-after", type=finite, metavar="T",
+                   help="the *_after metrics use t > T [s] (default 10)")
+    r.add_argument("--record-every", type=_integer, metavar="K",
+                   help="keep every K-th row (default 1); metrics use every step")
+    r.add_argument("--from-json", metavar="F",
+                   help="repeat the run recorded in F (the --json of an earlier run); other "
+                        "run options given here override it")
+
+
+#: Run options whose attribute names are keys of :data:`mkrobot.simulation.options.RUN_KEYS`.
+_KEYS = ("trajectory", "law", "eps", "initial_state", "gains", "backend", "precision",
+         "sample_time", "step", "t_end", "torque_limit", "torque_rate_limit", "noise_std",
+         "noise_seed", "encoder_counts", "delay_samples", "disturbance", "disturbance_start",
+         "error_limit", "divergence_limit", "metrics_after", "record_every")
+
+
+def _flag(key: str) -> str:
+    return "--" + key.replace("_", "-")
+
+
+def _recorded(path: str) -> tuple[dict, dict]:
+    """The run and controller parameters recorded in a ``--json`` file."""
+    label = f"--from-json {path}"
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise UsageError(f"{label}: cannot read ({exc.strerror})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{label}: not JSON ({exc})") from None
+    run = data.get("run") if isinstance(data, dict) else None
+    if not isinstance(run, dict):
+        raise UsageError(f"{label}: no 'run' record (write one with simulate --json)")
+    run = dict(run)
+    params = run.pop("params", {})
+    version = data.get("mkrobot_version")
+    import mkrobot
+
+    if version != mkrobot.__version__:
+        progress(f"note: {path} was written by mkrobot {version}, this is "
+                 f"{mkrobot.__version__}; results may differ")
+    return run, params
+
+
+def run_from_args(args):
+    """``(SimulationOptions, controller RobotParams)`` of the run options; UsageError (or
+    ParamsError) when they break a rule."""
+    from mkrobot.params import ParamsError, params_from_mapping
+    from mkrobot.simulation.options import OptionError, options_from_mapping
+
+    values, source = {}, getattr(args, "from_json", None)
+    if source:
+        values, recorded_params = _recorded(source)
+        if args.params:
+            raise UsageError("--params and --from-json: the controller's parameters are "
+                             "recorded in the JSON")
+        try:
+            params = params_from_mapping(recorded_params)
+        except ParamsError as exc:
+            raise UsageError(f"--from-json {source}: params: {exc}") from None
+    else:
+        params = params_of(args)
+        missing = [_flag(k) for k in ("trajectory", "law") if getattr(args, k) is None]
+        if missing:
+            raise UsageError(f"the following arguments are required: {', '.join(missing)}")
+    given = {k: getattr(args, k) for k in _KEYS if getattr(args, k, None) is not None}
+    if given.get("law", values.get("law")) == "original" and args.eps is not None:
+        raise UsageError("--eps applies to the robust law only (the original law is eps = 0)")
+    values.update(given)
+    if getattr(args, "plant_params", None):
+        values["plant_params"] = given["plant_params"] = _plant_table(args.plant_params)
+    try:
+        options = options_from_mapping(values, params)
+        options.check_memory()
+    except OptionError as exc:
+        where = (_flag(exc.key) if exc.key in given or not source
+                 else f"--from-json {source}: {exc.key}")
+        raise UsageError(exc.message(where, rename=_flag)) from None
+    return options, params
+
+
+def _plant_table(path: str) -> dict:
+    """The keys of a ``--plant-params`` file (validated against the controller's later)."""
+    import tomllib
+
+    from mkrobot.params import PARAM_KEYS
+
+    label = f"--plant-params {path}"
+    try:
+        values = tomllib.loads(Path(path).read_bytes().decode("utf-8"))
+    except OSError as exc:
+        raise UsageError(f"{label}: cannot read ({exc.strerror})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{label}: malformed TOML ({exc})") from None
+    unknown = sorted(set(values) - set(PARAM_KEYS))
+    if unknown:
+        raise UsageError(f"{label}: {unknown[0]}: unknown key (known keys: {' '.join(PARAM_KEYS)})")
+    return values
 
 
 def options_from_args(args):
     """The :class:`SimulationOptions` of the run options; UsageError when they break a rule."""
-    from mkrobot.params import Damping
-    from mkrobot.simulation.simulate import SimulationOptions
+    return run_from_args(args)[0]
 
-    if args.law == "original" and args.eps is not None:
-        raise UsageError("--eps applies to the robust law only (the original law is eps = 0)")
-    try:
-        eps = Damping(*args.eps) if args.eps is not None else Damping()
-        return SimulationOptions(
-            trajectory=args.trajectory, law=args.law, eps=eps,
-            initial_state=tuple(args.initial_state) if args.initial_state else None,
-            t_end=args.t_end, step=args.step, sample_time=args.sample_time,
-            backend=args.backend, precision=args.precision)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+
+def _rounded(value) -> str:
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
 
 
 def run(args) -> int:
     from mkrobot.files import json_text, output_file
+    from mkrobot.progress import bar
     from mkrobot.simulation.simulate import simulate
 
-    options = options_from_args(args)
+    options, params = run_from_args(args)
     json_out = output_file(args.json, "--json", allow_stdout=True) if args.json else None
     csv_out = output_file(args.csv, "--csv", allow_stdout=True) if args.csv else None
     if json_out and csv_out and json_out.is_stdout and csv_out.is_stdout:
         raise UsageError("--json - and --csv -: only one output can go to standard output")
     plot_out = (output_file(args.plot, "--plot", suffixes=PLOT_FORMATS) if args.plot else None)
-    params = params_of(args)
-    progress(f"simulating {args.trajectory} / {args.law} for {args.t_end:g} s "
-             f"(backend {args.backend}, {args.precision})")
-    result = simulate(options, params)
+    progress(f"simulating {options.trajectory.name} / {options.law} for {options.t_end:g} s "
+             f"(backend {options.backend}, {options.precision})")
+    n = options.grid()[0]
+    with bar(total=n, desc="simulate", unit="step") as steps:
+        result = simulate(options, params, on_chunk=lambda done: steps.update(done - steps.n))
     summary = result.summary()
     stdout_taken = (json_out and json_out.is_stdout) or (csv_out and csv_out.is_stdout)
-    print(" ".join(f"{k}={v}" for k, v in summary.items()
-                   if k in ("completed", "t_end", "final_error", "max_error", "sim_wall_s")),
-          file=sys.stderr if stdout_taken else sys.stdout)
+    out = sys.stderr if stdout_taken else sys.stdout
+    print(" ".join(f"{k}={_rounded(summary[k])}" for k in SUMMARY_LINE), file=out)
     if result.failure:
-        print(f"failure: {result.failure}", file=sys.stderr if stdout_taken else sys.stdout)
+        print(f"failure: {result.failure}", file=out)
     if json_out:
         json_out.write(json_text(summary))
     if csv_out:

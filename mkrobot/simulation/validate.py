@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import re
 
 import numpy as np
 
@@ -22,9 +23,15 @@ class OptionError(ValueError):
         self.key, self.value, self.rule = key, value, rule
         super().__init__(f"{key} {show(value)}: {rule}")
 
-    def message(self, label: str) -> str:
-        """The same message with ``label`` in place of the key (``--sample-time``)."""
-        return f"{label} {show(self.value)}: {self.rule}"
+    def message(self, label: str, rename=None) -> str:
+        """The same message with ``label`` in place of the key (``--sample-time``), and each
+        key named in the rule renamed by ``rename(key)`` when given (``sample_time`` ->
+        ``--sample-time``)."""
+        rule = self.rule
+        if rename is not None:
+            rule = re.sub(r"\b[a-z][a-z0-9]*(?:_[a-z0-9]+)+\b|\bstep\b",
+                          lambda m: rename(m.group(0)), rule)
+        return f"{label} {show(self.value)}: {rule}"
 
 
 def show(value) -> str:

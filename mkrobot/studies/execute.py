@@ -1,0 +1,178 @@
+"""Run a study's runs in chunks: in this process, on local worker processes, or on a Dask
+distributed cluster; each finished chunk is written at once, so an interrupted study resumes.
+
+A chunk is a fixed range of run ids (``chunk_size`` of them); its result is a list of rows
+(one dict per run: ids, the grid point, every drawn input, every metric). Each worker process
+builds the spec once and loads the compiled C once; a run costs its C loop and well under a
+millisecond of Python around it.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import os
+import time
+from functools import lru_cache
+from typing import Callable, Iterable, Iterator
+
+from mkrobot.model import STATE_NAMES
+from mkrobot.params import ParamsError
+from mkrobot.simulation.simulate import outcome_of
+from mkrobot.simulation.validate import OptionError
+from mkrobot.studies.spec import StudySpec, spec_from_dict
+
+#: Failure kind of a run whose drawn inputs are not a valid run (a parameter drawn <= 0).
+INVALID_DRAW = "MK_STUDY_INVALID_DRAW"
+#: Outcome fields copied into each row.
+METRICS = ("completed", "failure_kind", "t_end", "t_fail", "final_error", "max_error",
+           "max_error_after", "rms_error_after", "peak_torque", "max_abs_alpha",
+           "min_abs_eta123", "sim_wall_s")
+
+
+def chunk_size_of(spec: StudySpec, workers: int) -> int:
+    """The spec's ``chunk_size``, else about eight chunks per worker, 5 to 200 runs each."""
+    if spec.chunk_size:
+        return spec.chunk_size
+    return max(5, min(200, spec.total_runs // (8 * max(1, workers)) or 1))
+
+
+def chunks(spec: StudySpec, size: int) -> list[tuple[int, range]]:
+    """``(chunk index, run ids)`` of every chunk."""
+    return [(i, range(start, min(start + size, spec.total_runs)))
+            for i, start in enumerate(range(0, spec.total_runs, size))]
+
+
+def run_row(spec: StudySpec, run_id: int) -> dict:
+    """Run ``run_id`` of ``spec``: its row."""
+    inputs = spec.run(run_id)
+    row = {"run_id": run_id, "point": inputs.point, "replicate": inputs.replicate}
+    for name in spec.draws.drawn_parameters:
+        row[f"factor.{name}"] = inputs.drawn["factor"][name]
+    for name in spec.draws.drawn_states:
+        row[f"delta.{name}"] = inputs.drawn["state"][name]
+    if spec.draws.noise_seed:
+        row["noise_seed"] = inputs.drawn["noise_seed"]
+    try:
+        options = inputs.options(spec.params)
+    except (OptionError, ParamsError) as exc:
+        row.update({m: None for m in METRICS}, completed=False, failure_kind=INVALID_DRAW,
+                   failure=str(exc), survived=False)
+        return row
+    plant = options.plant or spec.params
+    for name in spec.draws.drawn_parameters:
+        row[f"plant.{name}"] = getattr(plant, name)
+    for i, name in enumerate(STATE_NAMES):
+        if name in spec.draws.drawn_states:
+            row[f"s0.{name}"] = float(options.start[i])
+    metrics = outcome_of(options, spec.params).metrics()
+    row.update({m: metrics[m] for m in METRICS}, failure=metrics["failure"])
+    after = row["max_error_after"]
+    row["survived"] = bool(row["completed"] and after is not None
+                           and after < spec.survival_max_error)
+    return row
+
+
+@lru_cache(maxsize=4)
+def _spec(digest: str, data_json: str) -> StudySpec:
+    import json
+
+    return spec_from_dict(json.loads(data_json))
+
+
+def run_chunk(data_json: str, digest: str, run_ids: list[int]) -> list[dict]:
+    """Rows of ``run_ids`` of the spec ``data_json`` (a worker's task; the spec is built once
+    per process)."""
+    spec = _spec(digest, data_json)
+    return [run_row(spec, i) for i in run_ids]
+
+
+def _spec_payload(spec: StudySpec) -> tuple[str, str]:
+    import json
+
+    return json.dumps(spec.as_dict(), sort_keys=True), spec.digest
+
+
+def run_serial(spec: StudySpec, todo: Iterable[tuple[int, range]]) -> Iterator[tuple[int, list[dict]]]:
+    """Chunks in this process, in order."""
+    for index, ids in todo:
+        yield index, [run_row(spec, i) for i in ids]
+
+
+def _warm() -> None:
+    """Worker initializer: build (or find) and load the compiled C once."""
+    from mkrobot.runtime.compiled import DEFAULT_GENERATED
+    from mkrobot.runtime.loop import loop_for
+
+    loop_for(DEFAULT_GENERATED)
+
+
+def run_local(spec: StudySpec, todo: list[tuple[int, range]], workers: int
+              ) -> Iterator[tuple[int, list[dict]]]:
+    """Chunks on ``workers`` local processes, as they finish."""
+    payload = _spec_payload(spec)
+    context = multiprocessing.get_context("forkserver")
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context,
+                                                initializer=_warm) as pool:
+        futures = {pool.submit(run_chunk, *payload, list(ids)): index for index, ids in todo}
+        try:
+            for future in concurrent.futures.as_completed(futures):
+                yield futures[future], future.result()
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+
+
+class ClusterUnavailable(RuntimeError):
+    """``--scheduler`` without the ``cluster`` extra, or a scheduler that does not answer."""
+
+
+def run_cluster(spec: StudySpec, todo: list[tuple[int, range]], address: str
+                ) -> Iterator[tuple[int, list[dict]]]:
+    """Chunks as tasks on the Dask distributed cluster at ``address``, as they finish."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise ClusterUnavailable("--scheduler needs dask distributed: pip install "
+                                 "'mkrobot[cluster]'") from None
+    try:
+        client = Client(address, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise ClusterUnavailable(f"--scheduler {address}: no scheduler answers ({exc})") from None
+    with client:
+        payload = _spec_payload(spec)
+        data = client.scatter(payload[0], broadcast=True)
+        indices = [index for index, _ in todo]
+        futures = client.map(run_chunk, [data] * len(todo), [payload[1]] * len(todo),
+                             [list(ids) for _, ids in todo], pure=False)
+        by_key = {f.key: i for f, i in zip(futures, indices)}
+        for future in as_completed(futures):
+            yield by_key[future.key], future.result()
+
+
+def execute(spec: StudySpec, todo: list[tuple[int, range]], workers: int,
+            scheduler: str | None = None) -> Iterator[tuple[int, list[dict]]]:
+    """The chunks of ``todo`` by the chosen executor: a scheduler address, else ``workers``
+    local processes (1: in this process)."""
+    if scheduler:
+        return run_cluster(spec, todo, scheduler)
+    if workers <= 1 or len(todo) <= 1:
+        return run_serial(spec, todo)
+    return run_local(spec, todo, min(workers, len(todo)))
+
+
+def default_workers() -> int:
+    """All local cores."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def timed(iterator: Iterator, on_item: Callable) -> float:
+    """Consume ``iterator`` calling ``on_item`` on each item; the wall time [s]."""
+    start = time.perf_counter()
+    for item in iterator:
+        on_item(item)
+    return time.perf_counter() - start
+
+
+__all__ = ["execute", "run_row", "run_chunk", "chunks", "chunk_size_of", "default_workers",
+           "ClusterUnavailable", "INVALID_DRAW", "METRICS"]
