@@ -17,6 +17,10 @@ from mkrobot.studies.results import GroupSummary, point_keys, wilson_interval  #
 from mkrobot.studies.spec import StudySpec  # noqa: E402
 
 
+#: Lines in one survival plot; beyond, the other keys' values are pooled.
+MAX_SERIES = 10
+
+
 def _text(value) -> str:
     return value if isinstance(value, str) else json.dumps(value)
 
@@ -31,7 +35,16 @@ def survival_figure(spec: StudySpec, groups: list[GroupSummary], key: str):
     series: dict[str, dict[str, GroupSummary]] = {}
     for g in groups:
         series.setdefault(_others(g.point, key), {})[_text(g.point[key])] = g
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.6 * len(values) + 3), 4.5), constrained_layout=True)
+    if len(series) > MAX_SERIES:   # pool the other keys' values
+        pooled: dict[str, list] = {}
+        for g in groups:
+            pooled.setdefault(_text(g.point[key]), []).append(g)
+        series = {f"all {len(series)} combinations of the other keys, pooled": {
+            v: GroupSummary({}, sum(x.runs for x in gs), sum(x.completed for x in gs),
+                            sum(x.survived for x in gs), None, None, None, None, {})
+            for v, gs in pooled.items()}}
+    fig, ax = plt.subplots(figsize=(min(24.0, max(7.0, 0.5 * len(values) + 4)), 5.0),
+                           constrained_layout=True)
     x = np.arange(len(values))
     width = 0.8 / max(1, len(series))
     for i, (label, by_value) in enumerate(series.items()):
@@ -59,9 +72,19 @@ def _columns(table: pa.Table) -> dict:
 
 
 def _groups_of(spec: StudySpec, columns: dict) -> tuple[np.ndarray, list[str]]:
+    """A color group per run and the groups' labels: the points themselves when few, else
+    the values of the first varying key (law, case, then the grid's) that has few."""
     point = np.array(columns["point"], dtype=int)
-    labels = [", ".join(f"{k} {_text(v)}" for k, v in p.values) or "all" for p in spec.points]
-    return point, labels
+    if len(spec.points) <= MAX_SERIES:
+        return point, [", ".join(f"{k} {_text(v)}" for k, v in p.values) or "all"
+                       for p in spec.points]
+    keys = [k for k in ("law", "case", *(k for k, _ in spec.axes)) if k in dict(spec.points[0].values)]
+    for key in keys:
+        values = list(dict.fromkeys(_text(dict(p.values)[key]) for p in spec.points))
+        if len(values) <= MAX_SERIES:
+            of_point = np.array([values.index(_text(dict(p.values)[key])) for p in spec.points])
+            return of_point[point], [f"{key} {v}" for v in values]
+    return np.zeros_like(point), ["all runs"]
 
 
 def _as_float(values) -> np.ndarray:

@@ -258,8 +258,43 @@ def summary_markdown(spec: StudySpec, groups: list[GroupSummary], summary: dict)
                      f"{g.survival:.3f} [{lo:.3f}, {hi:.3f}] | "
                      f"{_fmt(g.max_error_after_median)} / {_fmt(g.max_error_after_p95)} | "
                      f"{_fmt(g.peak_torque_median)} / {_fmt(g.peak_torque_p95)} | {kinds} |")
+    pivot = pivot_markdown(spec, groups)
+    if pivot:
+        lines += ["", "By case (survived/runs, median max error after, median peak torque):",
+                  "", pivot.rstrip("\n")]
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["StudyFolder", "GroupSummary", "summarize", "summary_json", "summary_markdown",
+def pivot_markdown(spec: StudySpec, groups: list[GroupSummary]) -> str:
+    """A compact table of a study with cases and a grid: one row per case, one column per
+    combination of the grid's values; each cell ``survived/runs, median max error after [m],
+    median peak torque [N m]`` (or the failures)."""
+    if not spec.cases or not spec.axes:
+        return ""
+    columns = list(dict.fromkeys(_point_text({k: v for k, v in g.point.items() if k != "case"})
+                                 for g in groups))
+    cells: dict[str, dict[str, str]] = {}
+    for g in groups:
+        column = _point_text({k: v for k, v in g.point.items() if k != "case"})
+        if g.survived == g.runs:
+            mark = "ok"
+        elif g.survived:
+            mark = "partly"
+        else:
+            mark = "FAILS"
+        text = f"{mark} {g.survived}/{g.runs}"
+        if g.completed:
+            text += (f", {_fmt(g.max_error_after_median)} m, "
+                     f"{_fmt(g.peak_torque_median)} N m")
+        if g.failure_kinds:
+            text += ", " + ", ".join(f"{k.replace('MK_SIM_', '').replace('MK_ERR_', '')} {v}"
+                                     for k, v in g.failure_kinds.items())
+        cells.setdefault(g.point["case"], {})[column] = text
+    lines = ["| case | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
+    for case, row in cells.items():
+        lines.append(f"| {case} | " + " | ".join(row.get(c, "") for c in columns) + " |")
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["StudyFolder", "pivot_markdown", "GroupSummary", "summarize", "summary_json", "summary_markdown",
            "wilson_interval", "row_schema", "OWNED", "MANIFEST"]
