@@ -39,7 +39,9 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
     denom = 1 + z * z / n
     center = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, center - half), min(1.0, center + half))
+    lo = 0.0 if successes == 0 else min(p, center - half)    # exact ends, whatever the rounding
+    hi = 1.0 if successes == n else max(p, center + half)
+    return (max(0.0, lo), min(1.0, hi))
 
 
 def row_schema(spec: StudySpec) -> pa.Schema:
