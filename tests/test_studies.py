@@ -271,3 +271,18 @@ def test_invalid_draw_is_a_failed_run():
     for r in rows:
         assert (r["factor.k1"] < 0) == (r in bad)
     assert all(not r["completed"] and not r["survived"] and "k1" in r["failure"] for r in bad)
+
+
+def test_bench_study_section_runs_small():
+    """The bench section on a small study (the targets apply to the 1000-run study only)."""
+    from mkrobot.reports import bench_study
+
+    result = bench_study.run(runs=6, t_end=1.0)
+    by = result["throughput"]["by_workers"]
+    assert set(by) == {"1", "2"} and all(v["wall_s"] > 0 and v["met"] is None for v in by.values())
+    per = result["per_run"]
+    assert 0 < per["c_loop_s_per_run"] < per["whole_s_per_run"]
+    if result["loop_instructions"] is not None:
+        ins = result["loop_instructions"]
+        assert ins["plant_kernel"] > 1000 and ins["controller_model"] > 1000
+    assert any("per run" in line for line in bench_study.format_lines(result))

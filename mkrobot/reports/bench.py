@@ -156,6 +156,9 @@ def run_bench(progress: Callable[[str], None] = lambda _: None) -> dict:
         "mkrobot check": process_seconds(["check"]),
     }
     result["ratios"] = _ratios(result)
+    from mkrobot.reports import bench_study
+
+    result["study"] = bench_study.run(progress)
     return result
 
 
@@ -193,6 +196,10 @@ def format_table(result: dict) -> str:
     lines += [f"whole process, {k}: {v:.2f} s" for k, v in result["process_s"].items()]
     lines += ["", "ratios:"]
     lines += [f"  {k}: {v:.3f}" for k, v in result["ratios"].items()]
+    if result.get("study"):
+        from mkrobot.reports import bench_study
+
+        lines += [""] + bench_study.format_lines(result["study"])
     if result.get("firmware_report"):
         lines += ["", "firmware (Cortex-M4F):", result["firmware_report"].rstrip()]
     return "\n".join(lines)
