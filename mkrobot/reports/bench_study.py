@@ -15,8 +15,7 @@ from codegen.build import BuildOptions, build_executable
 from mkrobot.emission.capi import SOURCES
 from mkrobot.runtime.compiled import CSRC_DIR, DEFAULT_GENERATED, SIMULATION_SOURCES
 
-from mkrobot.params import RobotParams
-from mkrobot.simulation.simulate import outcome_of
+from mkrobot.studies.execute import run_row
 from mkrobot.studies.run import run_study
 from mkrobot.studies.spec import spec_from_toml
 
@@ -67,12 +66,12 @@ def loop_instructions(steps: int = 2000) -> dict | None:
 
 
 def python_overhead(runs: int = 200, t_end: float = 25.0) -> dict:
-    """Seconds per run in this process: whole ``outcome_of`` call, its C loop, and the rest."""
+    """Seconds per run of a study's worker in this process: the whole run (spec to row), its
+    C loop, and the Python around it."""
     spec = spec_from_toml(throughput_spec(runs, t_end))
-    options = [spec.run(i).options(spec.params) for i in range(runs)]
-    outcome_of(options[0], RobotParams())             # build, load, fill the caches
+    run_row(spec, 0)                                  # build, load, fill the caches
     start = time.perf_counter()
-    c_time = sum(outcome_of(o, spec.params).sim_wall_s for o in options)
+    c_time = sum(run_row(spec, i)["sim_wall_s"] for i in range(runs))
     whole = time.perf_counter() - start
     return {"runs": runs, "whole_s_per_run": whole / runs, "c_loop_s_per_run": c_time / runs,
             "overhead_s_per_run": (whole - c_time) / runs,

@@ -47,6 +47,8 @@ def show(value) -> str:
 
 def real(key: str, value) -> float:
     """``value`` as a finite float (bool and non-numbers refused)."""
+    if type(value) is float and math.isfinite(value):    # the common case, fast
+        return value
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise OptionError(key, value, "must be a number")
     value = float(value)

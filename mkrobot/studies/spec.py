@@ -9,6 +9,7 @@ same draws (common random numbers) and no execution order can change a result.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -60,22 +61,25 @@ class Draws:
         "noise_seed": int | None}``; every spread is drawn, in order, whatever its value."""
         rng = np.random.default_rng([seed, replicate])
         factor, state = {}, {}
-        for name, a in self.plant_uniform:
-            factor[name] = factor.get(name, 1.0) * float(rng.uniform(1 - a, 1 + a))
-        for name, a in self.plant_normal:
-            factor[name] = factor.get(name, 1.0) * float(rng.normal(1.0, a))
-        for name, h in self.state_uniform:
-            state[name] = state.get(name, 0.0) + float(rng.uniform(-h, h))
-        for name, h in self.state_normal:
-            state[name] = state.get(name, 0.0) + float(rng.normal(0.0, h))
+        groups = ((self.plant_uniform, factor, lambda a: rng.uniform(1 - a, 1 + a), 1.0),
+                  (self.plant_normal, factor, lambda a: rng.normal(1.0, a), 1.0),
+                  (self.state_uniform, state, lambda h: rng.uniform(-h, h), 0.0),
+                  (self.state_normal, state, lambda h: rng.normal(0.0, h), 0.0))
+        for spreads, out, sample, neutral in groups:
+            if not spreads:
+                continue
+            values = sample(np.array([a for _, a in spreads]))   # one call: the same stream
+            for (name, _), value in zip(spreads, values.tolist()):
+                out[name] = out[name] * value if neutral == 1.0 and name in out else (
+                    out[name] + value if name in out else value)
         noise_seed = int(rng.integers(0, 2**63)) if self.noise_seed else None
         return {"factor": factor, "state": state, "noise_seed": noise_seed}
 
-    @property
+    @cached_property
     def drawn_parameters(self) -> tuple[str, ...]:
         return tuple(dict.fromkeys(n for n, _ in self.plant_uniform + self.plant_normal))
 
-    @property
+    @cached_property
     def drawn_states(self) -> tuple[str, ...]:
         return tuple(dict.fromkeys(n for n, _ in self.state_uniform + self.state_normal))
 
@@ -141,15 +145,24 @@ class StudySpec:
         """The inputs of run ``run_id``."""
         point = self.point_of(run_id)
         replicate = run_id - point.first_run
-        drawn = self.draws.draw(self.seed, replicate)
+        values, scale = self._point_values(point.index)
+        return RunInputs(run_id, point.index, replicate, values, scale,
+                         self.draws.draw(self.seed, replicate), self._bases)
+
+    def _point_values(self, index: int) -> tuple[dict, dict]:
         values = {**dict(self.scenario), "metrics_after": self.survival_after}
         scale = dict(values.pop(PLANT_SCALE, {}))
-        for key, value in point.overrides:
+        for key, value in self.points[index].overrides:
             if key == PLANT_SCALE:
                 scale = {**scale, **value}
             else:
                 values[key] = value
-        return RunInputs(run_id, point.index, replicate, values, scale, drawn)
+        return values, scale
+
+    @cached_property
+    def _bases(self) -> dict:
+        """Options of each grid point before its draws, built once (``RunInputs.options``)."""
+        return {}
 
     @cached_property
     def digest(self) -> str:
@@ -198,6 +211,7 @@ class RunInputs:
     values: dict
     plant_scale: dict
     drawn: dict
+    bases: dict = field(default_factory=dict, repr=False, compare=False)
 
     def plant(self, controller: RobotParams) -> RobotParams | None:
         """The plant: the controller's parameters, then ``plant_params``, ``plant_scale`` and
@@ -211,18 +225,26 @@ class RunInputs:
         return params_from_mapping(values)
 
     def options(self, controller: RobotParams) -> SimulationOptions:
-        """The run's options (OptionError or ParamsError for an invalid draw)."""
-        values = {k: v for k, v in self.values.items() if k != "plant_params"}
+        """The run's options (OptionError or ParamsError for an invalid draw). The grid
+        point's options are built once; a run replaces only what it draws."""
+        key = (self.point, controller)
+        if key not in self.bases:
+            values = {k: v for k, v in self.values.items() if k != "plant_params"}
+            self.bases[key] = options_from_mapping(values, controller)
+        base = self.bases[key]
+        changes = {}
         if self.drawn["noise_seed"] is not None:
-            values["noise_seed"] = self.drawn["noise_seed"]
-        options = options_from_mapping(values, controller)
+            changes["conditions"] = dataclasses.replace(base.conditions,
+                                                        noise_seed=self.drawn["noise_seed"])
         if self.drawn["state"]:
-            start = options.start.copy()
+            start = base.start.copy()
             for name, delta in self.drawn["state"].items():
                 start[STATE_NAMES.index(name)] += delta
-            values["initial_state"] = start
-        values["plant_params"] = self.plant(controller)
-        return options_from_mapping(values, controller)
+            changes["initial_state"] = start
+        plant = self.plant(controller)
+        if plant is not None:
+            changes["plant"] = plant
+        return dataclasses.replace(base, **changes) if changes else base
 
 
 # ---- loading and validation ------------------------------------------------------------
