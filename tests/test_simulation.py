@@ -194,7 +194,7 @@ from mkrobot.runtime.compiled import load_controller  # noqa: E402
 from mkrobot.runtime.plant_source import PLANT_HEADER, PLANT_SOURCE, plant_header, plant_source  # noqa: E402
 from mkrobot.simulation import simulate as simulate_module  # noqa: E402
 from mkrobot.simulation.conditions import Conditions  # noqa: E402
-from mkrobot.simulation.options import OptionError, options_from_mapping  # noqa: E402
+from mkrobot.simulation.options import OptionError  # noqa: E402
 from mkrobot.simulation.outcome import outcome_from_rows  # noqa: E402
 from mkrobot.simulation.plant import PAPER_FAMILY, generalized_disturbance  # noqa: E402
 from mkrobot.simulation.reference_loop import Xoshiro  # noqa: E402

@@ -13,7 +13,7 @@ import pytest
 
 from mkrobot.studies.execute import chunks, run_row
 from mkrobot.studies.results import wilson_interval
-from mkrobot.studies.spec import SpecError, load_spec, spec_from_dict, spec_from_toml
+from mkrobot.studies.spec import load_spec, spec_from_dict, spec_from_toml
 
 SPEC = """
 title = "small"

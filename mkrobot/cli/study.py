@@ -47,7 +47,7 @@ def run(args) -> int:
         raise UsageError("--workers and --scheduler: the cluster's workers run the study")
     if args.scheduler:
         try:
-            import distributed  # noqa: F401
+            import distributed  # noqa: F401  (the extra is installed)
         except ImportError:
             raise UsageError("--scheduler needs dask distributed: pip install "
                              "'mkrobot[cluster]'") from None

@@ -3,6 +3,7 @@ Monte Carlo spec's robust law on mismatched plants), with 1 worker and with 2, a
 time per run around the C loop. Targets: <= 40 s with 1 worker, <= 25 s with 2, <= 1 ms."""
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -65,18 +66,31 @@ def loop_instructions(steps: int = 2000) -> dict | None:
     return result
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and its reaped children (user + system)."""
+    times = os.times()
+    return times.user + times.system + times.children_user + times.children_system
+
+
 def python_overhead(runs: int = 200, t_end: float = 25.0) -> dict:
-    """Seconds per run of a study's worker in this process: the whole run (spec to row), its
-    C loop, and the Python around it."""
-    spec = spec_from_toml(throughput_spec(runs, t_end))
-    run_row(spec, 0)                                  # build, load, fill the caches
-    start = time.perf_counter()
-    c_time = sum(run_row(spec, i)["sim_wall_s"] for i in range(runs))
-    whole = time.perf_counter() - start
-    return {"runs": runs, "whole_s_per_run": whole / runs, "c_loop_s_per_run": c_time / runs,
-            "overhead_s_per_run": (whole - c_time) / runs,
-            "overhead_target_s": OVERHEAD_TARGET,
-            "overhead_met": (whole - c_time) / runs <= OVERHEAD_TARGET}
+    """CPU seconds per run of a study's worker in this process (CPU time, so that other jobs
+    on the machine do not count): the Python around the C loop, from runs of two steps (the
+    same spec, draws and calls; the Python work does not depend on the run's length), and a
+    whole run of ``t_end``."""
+    short = spec_from_toml(throughput_spec(runs, 0.002))
+    whole = spec_from_toml(throughput_spec(runs, t_end))
+    run_row(short, 0), run_row(whole, 0)             # build, load, fill the caches
+    start = time.process_time()
+    loop_s = sum(run_row(short, i)["sim_wall_s"] for i in range(runs))
+    overhead = (time.process_time() - start - loop_s) / runs
+    count = max(1, runs // 10)
+    start = time.process_time()
+    for i in range(count):
+        run_row(whole, i)
+    per_run = (time.process_time() - start) / count
+    return {"runs": runs, "whole_s_per_run": per_run, "c_loop_s_per_run": per_run - overhead,
+            "overhead_s_per_run": overhead, "overhead_target_s": OVERHEAD_TARGET,
+            "overhead_met": overhead <= OVERHEAD_TARGET}
 
 
 def study_throughput(workers: tuple[int, ...] = (1, 2), runs: int = 1000, t_end: float = 25.0,
@@ -87,12 +101,12 @@ def study_throughput(workers: tuple[int, ...] = (1, 2), runs: int = 1000, t_end:
     for n in workers:
         progress(f"bench: study of {runs} runs with {n} worker{'s' if n > 1 else ''}")
         with tempfile.TemporaryDirectory() as tmp:
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), _cpu()
             report = run_study(spec, Path(tmp) / "study", n, plots=False)
-            wall = time.perf_counter() - start
+            wall, cpu = time.perf_counter() - start, _cpu() - cpu
         target = TARGETS.get(n) if runs == 1000 and t_end == 25.0 else None
         result["by_workers"][str(n)] = {
-            "wall_s": wall, "runs_per_s": runs / wall, "target_s": target,
+            "wall_s": wall, "runs_per_s": runs / wall, "cpu_s": cpu, "target_s": target,
             "met": None if target is None else wall <= target,
             "survival": report.summary["groups"][0]["survival"]}
     return result
@@ -118,8 +132,8 @@ def format_lines(result: dict) -> list[str]:
         target = (f" (target {r['target_s']:g} s: {'met' if r['met'] else 'MISSED'})"
                   if r["target_s"] else "")
         lines.append(f"  {n} worker{'s' if n != '1' else ''}: {r['wall_s']:.1f} s, "
-                     f"{r['runs_per_s']:.1f} runs/s{target}")
-    lines.append(f"  per run: C loop {per['c_loop_s_per_run'] * 1e3:.2f} ms, Python around it "
+                     f"{r['runs_per_s']:.1f} runs/s, {r['cpu_s']:.1f} CPU s{target}")
+    lines.append(f"  per run (CPU time): C loop {per['c_loop_s_per_run'] * 1e3:.2f} ms, Python around it "
                  f"{per['overhead_s_per_run'] * 1e3:.3f} ms (target "
                  f"{per['overhead_target_s'] * 1e3:g} ms: "
                  f"{'met' if per['overhead_met'] else 'MISSED'})")

@@ -11,9 +11,8 @@ from __future__ import annotations
 import concurrent.futures
 import multiprocessing
 import os
-import time
 from functools import lru_cache
-from typing import Callable, Iterable, Iterator
+from typing import Iterable, Iterator
 
 from mkrobot.model import STATE_NAMES
 from mkrobot.params import ParamsError
@@ -164,14 +163,6 @@ def execute(spec: StudySpec, todo: list[tuple[int, range]], workers: int,
 def default_workers() -> int:
     """All local cores."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
-
-def timed(iterator: Iterator, on_item: Callable) -> float:
-    """Consume ``iterator`` calling ``on_item`` on each item; the wall time [s]."""
-    start = time.perf_counter()
-    for item in iterator:
-        on_item(item)
-    return time.perf_counter() - start
 
 
 __all__ = ["execute", "run_row", "run_chunk", "chunks", "chunk_size_of", "default_workers",
