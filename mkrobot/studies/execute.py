@@ -109,7 +109,7 @@ def run_local(spec: StudySpec, todo: list[tuple[int, range]], workers: int
               ) -> Iterator[tuple[int, list[dict]]]:
     """Chunks on ``workers`` local processes, as they finish."""
     payload = _spec_payload(spec)
-    context = multiprocessing.get_context("forkserver")
+    context = multiprocessing.get_context("spawn")   # workers are our children: their CPU time is ours
     with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context,
                                                 initializer=_warm) as pool:
         futures = {pool.submit(run_chunk, *payload, list(ids)): index for index, ids in todo}
