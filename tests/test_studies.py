@@ -286,3 +286,13 @@ def test_bench_study_section_runs_small():
         ins = result["loop_instructions"]
         assert ins["plant_kernel"] > 1000 and ins["controller_model"] > 1000
     assert any("per run" in line for line in bench_study.format_lines(result))
+
+
+def test_scheduler_without_the_cluster_extra_is_one_line(tmp_path):
+    spec = write_spec(tmp_path)
+    code = ("import sys; sys.modules['distributed'] = None; from mkrobot.cli import main; "
+            f"sys.exit(main(['study', {str(spec)!r}, '--out', {str(tmp_path / 'o')!r}, "
+            "'--scheduler', 'tcp://127.0.0.1:8786']))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "mkrobot[cluster]" in lines[0]
