@@ -33,56 +33,69 @@ def _integer(text: str) -> int:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
 
 
+class Given(argparse.Action):
+    """Store the value and remember that the option was given on the command line (with
+    ``--from-json``, only given options override the recorded run)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        namespace.given = set(getattr(namespace, "given", ())) | {self.dest}
+
+
 def add_run_options(p) -> None:
     """The options that define one closed-loop run (shared by simulate and animate)."""
-    p.add_argument("--trajectory", choices=["wide_ellipse", "narrow_ellipse", "line"],
+    p.add_argument("--trajectory", action=Given, choices=["wide_ellipse", "narrow_ellipse", "line"],
                    help="reference path (required unless --from-json)")
-    p.add_argument("--law", choices=["original", "robust"],
+    p.add_argument("--law", action=Given, choices=["original", "robust"],
                    help="control law (required unless --from-json)")
-    p.add_argument("--eps", nargs=2, type=finite, metavar=("E1", "E2"),
+    p.add_argument("--eps", action=Given, nargs=2, type=finite, metavar=("E1", "E2"),
                    help="robust-law damping (default 0.01 0.01)")
-    p.add_argument("--initial-state", nargs=8, type=finite, metavar="S",
+    p.add_argument("--initial-state", action=Given, nargs=8, type=finite, metavar="S",
                    help="x y phi1 phi2 alpha eta1 eta2 eta3 (default: the paper's)")
-    p.add_argument("--gains", nargs=6, type=finite, metavar="K",
+    p.add_argument("--gains", action=Given, nargs=6, type=finite, metavar="K",
                    help="k10 k11 k12 k20 k21 k22 (default 7 20 20 7 20 20)")
-    p.add_argument("--backend", choices=["c", "casadi"], help="c (default) or casadi")
-    p.add_argument("--precision", choices=["f64", "f32"], help="controller precision "
+    p.add_argument("--backend", action=Given, choices=["c", "casadi"], default="c",
+                   help="c (default) or casadi")
+    p.add_argument("--precision", action=Given, choices=["f64", "f32"], default="f64",
+                   help="controller precision "
                                                                 "(default f64)")
-    p.add_argument("--sample-time", type=finite, metavar="TS",
+    p.add_argument("--sample-time", action=Given, type=finite, metavar="TS",
                    help="controller period [s]: zero-order hold on u (default: in every "
                         "RK4 stage); t-end must be a whole number of samples")
-    p.add_argument("--step", type=finite, help="RK4 step [s] (default 0.001)")
-    p.add_argument("--t-end", type=finite, help="duration [s] (default 25)")
+    p.add_argument("--step", action=Given, type=finite, default=1e-3,
+                   help="RK4 step [s] (default 0.001)")
+    p.add_argument("--t-end", action=Given, type=finite, default=25.0,
+                   help="duration [s] (default 25)")
     add_params_option(p, "; other values generate and build their own C in the cache")
     g = p.add_argument_group("the plant and the conditions of a real robot")
     g.add_argument("--plant-params", metavar="F.toml",
                    help="parameters of the plant (keys as --params; missing keys are the "
                         "controller's); default: the controller's model is the plant")
-    g.add_argument("--torque-limit", type=finite, metavar="U", help="|u_i| <= U [N m]")
-    g.add_argument("--torque-rate-limit", type=finite, metavar="R",
+    g.add_argument("--torque-limit", action=Given, type=finite, metavar="U", help="|u_i| <= U [N m]")
+    g.add_argument("--torque-rate-limit", action=Given, type=finite, metavar="R",
                    help="|u_i(t_k) - u_i(t_k-1)| <= R TS [N m/s] (needs --sample-time)")
-    g.add_argument("--noise-std", nargs=3, type=finite, metavar=("POS", "ANGLE", "SPEED"),
+    g.add_argument("--noise-std", action=Given, nargs=3, type=finite, metavar=("POS", "ANGLE", "SPEED"),
                    help="Gaussian measurement noise on x, y [m]; phi1, phi2, alpha [rad]; "
                         "eta [m/s] (needs --sample-time)")
-    g.add_argument("--noise-seed", type=_integer, metavar="S",
+    g.add_argument("--noise-seed", action=Given, type=_integer, metavar="S",
                    help="seed of the noise, 0 <= S < 2**64 (default 0)")
-    g.add_argument("--encoder-counts", type=_integer, metavar="N",
+    g.add_argument("--encoder-counts", action=Given, type=_integer, metavar="N",
                    help="phi1, phi2 measured in counts of 2 pi / N (needs --sample-time)")
-    g.add_argument("--delay-samples", type=_integer, metavar="K",
+    g.add_argument("--delay-samples", action=Given, type=_integer, metavar="K",
                    help="torque applied K samples after its measurement (needs --sample-time)")
-    g.add_argument("--disturbance", nargs=3, type=finite, metavar=("BODY", "WHEEL1", "WHEEL2"),
+    g.add_argument("--disturbance", action=Given, nargs=3, type=finite, metavar=("BODY", "WHEEL1", "WHEEL2"),
                    help="disturbance torques on the body and on each wheel against the "
                         "ground [N m]")
-    g.add_argument("--disturbance-start", type=finite, metavar="T",
+    g.add_argument("--disturbance-start", action=Given, type=finite, metavar="T",
                    help="the disturbance acts from T [s] on (default 0: constant)")
     r = p.add_argument_group("failure, metrics and rows")
-    r.add_argument("--error-limit", type=finite, metavar="E",
+    r.add_argument("--error-limit", action=Given, type=finite, metavar="E",
                    help="a run fails when its tracking error passes E [m] (default 10)")
-    r.add_argument("--divergence-limit", type=finite, metavar="L",
+    r.add_argument("--divergence-limit", action=Given, type=finite, metavar="L",
                    help="a run fails when any |s_i| or |q| passes L (default 1e6)")
-    r.add_argument("--metrics-after", type=finite, metavar="T",
+    r.add_argument("--metrics-after", action=Given, type=finite, metavar="T",
                    help="the *_after metrics use t > T [s] (default 10)")
-    r.add_argument("--record-every", type=_integer, metavar="K",
+    r.add_argument("--record-every", action=Given, type=_integer, metavar="K",
                    help="keep every K-th row (default 1); metrics use every step")
     r.add_argument("--from-json", metavar="F",
                    help="repeat the run recorded in F (the --json of an earlier run); other "
@@ -144,7 +157,7 @@ def run_from_args(args):
         missing = [_flag(k) for k in ("trajectory", "law") if getattr(args, k) is None]
         if missing:
             raise UsageError(f"the following arguments are required: {', '.join(missing)}")
-    given = {k: getattr(args, k) for k in _KEYS if getattr(args, k, None) is not None}
+    given = {k: getattr(args, k) for k in _KEYS if k in getattr(args, "given", ())}
     if given.get("law", values.get("law")) == "original" and args.eps is not None:
         raise UsageError("--eps applies to the robust law only (the original law is eps = 0)")
     values.update(given)

@@ -14,6 +14,7 @@ from mkrobot.emission import capi
 from mkrobot.emission.exports import reference_functions
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
+from mkrobot.progress import bar
 from mkrobot.simulation.outcome import DIVERGED, LOST_TRACK, PLANT_NONFINITE, outcome_from_rows
 from mkrobot.simulation.plant import generalized_disturbance
 
@@ -187,7 +188,7 @@ def run_reference(options, params: RobotParams, table: np.ndarray):
     refs = table if sampled else table[::2]
     start = time.perf_counter()
     code, rows = 0, n + 1
-    for k in range(n):
+    for k in bar(range(n), desc="casadi backend", unit="step"):
         S[k], Q[k] = z[:8], z[8]
         t = k * h * substeps
         if sampled:
