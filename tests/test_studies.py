@@ -232,7 +232,7 @@ def test_unreachable_scheduler_is_one_line(tmp_path):
 
 def test_resume_after_kill_does_not_recompute(tmp_path):
     text = SPEC.replace("runs = 3", "runs = 10").replace("chunk_size = 2", "chunk_size = 1")
-    text = text.replace("t_end = 2.0", "t_end = 5.0")
+    text = text.replace("t_end = 2.0", "t_end = 10.0")
     spec = write_spec(tmp_path, text)
     out = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "mkrobot", "study", str(spec), "--out", str(out),
@@ -243,7 +243,7 @@ def test_resume_after_kill_does_not_recompute(tmp_path):
         written = list((out / "chunks").glob("chunk-*.parquet")) if (out / "chunks").exists() else []
         if len(written) >= 5:
             break
-        time.sleep(0.05)
+        time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     before = {p.name: (p.stat().st_mtime_ns, p.read_bytes())
