@@ -179,9 +179,15 @@ def misra_section(model: MKModel, result: dict, progress: Progress) -> None:
     result["misra"] = misra.report(DEFAULT_GENERATED)
 
 
+def study_section(model: MKModel, result: dict, progress: Progress) -> None:
+    from mkrobot.reports import bench_study
+
+    result["study"] = bench_study.run(progress)
+
+
 SECTIONS: tuple[Callable[[MKModel, dict, Progress], None], ...] = (
     operations_section, peers_section, python_section, closed_loop_section, process_section,
-    firmware_section, misra_section)
+    study_section, firmware_section, misra_section)
 
 
 def run_bench(progress: Progress = lambda _: None, sections=SECTIONS,
@@ -255,6 +261,10 @@ def format_table(result: dict) -> str:
     if result.get("sincos_m4f"):
         lines += ["", "sincos on the Cortex-M4F (QEMU, instructions per call, worst of the "
                       "arguments):", result["sincos_m4f"].rstrip()]
+    if result.get("study"):
+        from mkrobot.reports import bench_study
+
+        lines += [""] + bench_study.format_lines(result["study"])
     if result.get("firmware_report"):
         lines += ["", "firmware (Cortex-M4F):", result["firmware_report"].rstrip()]
     return "\n".join(lines)
