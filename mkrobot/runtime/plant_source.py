@@ -5,6 +5,7 @@ Regenerate with ``python -m mkrobot.runtime.plant_source``.
 """
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -56,6 +57,19 @@ def write_plant_sources(folder: Path = CSRC_DIR) -> list[Path]:
     return paths
 
 
-if __name__ == "__main__":
-    for written in write_plant_sources(Path(sys.argv[1]) if len(sys.argv) > 1 else CSRC_DIR):
+def main(argv: list[str] | None = None) -> int:
+    """Regenerate the checked-in plant sources (or write them into ``--out``)."""
+    parser = argparse.ArgumentParser(prog="python -m mkrobot.runtime.plant_source",
+                                     description="Write mk_plant.c and mk_plant.h.")
+    parser.add_argument("--out", metavar="DIR", type=Path, default=CSRC_DIR,
+                        help=f"an existing folder (default {CSRC_DIR})")
+    args = parser.parse_args(argv)
+    if not args.out.is_dir():
+        parser.error(f"--out {args.out}: not an existing folder")
+    for written in write_plant_sources(args.out):
         print(written)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
