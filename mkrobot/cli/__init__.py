@@ -8,13 +8,13 @@ import argparse
 import sys
 
 from mkrobot.cli import all as all_command
-from mkrobot.cli import bench, check, compare, figures, generate, simulate
+from mkrobot.cli import bench, check, compare, derive, figures, generate, simulate
 from mkrobot.cli.common import Parser, UsageError
 from mkrobot.files import OutputError
 from mkrobot.params import ParamsError
 from mkrobot.progress import quiet
 
-COMMANDS = (check, compare, generate, simulate, figures, bench, all_command)
+COMMANDS = (check, compare, derive, generate, simulate, figures, bench, all_command)
 
 
 def build_parser() -> argparse.ArgumentParser:

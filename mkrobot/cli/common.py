@@ -43,3 +43,51 @@ def add_params_option(parser: argparse.ArgumentParser, extra: str = "") -> None:
     """``--params F.toml``."""
     parser.add_argument("--params", metavar="F.toml",
                         help=f"robot parameters (default: paper{extra})")
+
+
+def add_model_options(parser: argparse.ArgumentParser, extra: str = "") -> None:
+    """``--params F.toml`` or ``--robot F.toml`` (mutually exclusive)."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--params", metavar="F.toml",
+                       help=f"parameters of the paper's printed model (default: paper{extra})")
+    group.add_argument("--robot", metavar="F.toml",
+                       help="a robot's physical description: M, N, B derived from it "
+                            "(docs/mechanics.md)")
+
+
+def model_of(args):
+    """The model named by ``--robot`` (derived from the description) or ``--params`` (the
+    paper's printed model; the paper's parameters when both are absent).
+
+    Raises
+    ------
+    mkrobot.params.ParamsError
+        For a parameter or description file that breaks a rule (one line, exit 2).
+    """
+    robot = getattr(args, "robot", None)
+    if robot:
+        from mkrobot.model.mechanics import DerivedModel, load_robot
+
+        return DerivedModel(load_robot(robot))
+    from mkrobot.model import MKModel
+
+    return MKModel(params_of(args))
+
+
+def model_label(args) -> str:
+    """How a command names its model in progress lines."""
+    if getattr(args, "robot", None):
+        return f"robot {args.robot}"
+    return f"parameters {args.params}" if getattr(args, "params", None) else "paper parameters"
+
+
+def require_emittable(model, option: str = "--robot") -> None:
+    """UsageError unless the emission accepts ``model`` (today: M11 = M22, M13 = M23 and
+    B = beta [e1 e2]; a description with broken symmetry waits for the general passes)."""
+    from mkrobot.emission.structured import require_structure
+
+    try:
+        require_structure(model)
+    except ValueError as exc:
+        raise UsageError(f"{option}: this robot cannot be emitted as C yet ({exc}); "
+                         "check and derive accept it") from None

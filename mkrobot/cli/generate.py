@@ -3,12 +3,13 @@ from __future__ import annotations
 
 import sys
 
-from mkrobot.cli.common import add_params_option, params_of, progress
+from mkrobot.cli.common import (add_model_options, model_label, model_of, progress,
+                                require_emittable)
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("generate", help="write the C API into a folder")
-    add_params_option(p)
+    add_model_options(p)
     p.add_argument("--out", metavar="DIR", default="generated",
                    help="folder (default generated/)")
     p.set_defaults(run=run)
@@ -17,11 +18,10 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from codegen.build import BuildError
     from mkrobot.emission.generate import generate
-    from mkrobot.model import MKModel
 
-    model = MKModel(params_of(args))
-    progress(f"generating C for {'paper parameters' if not args.params else args.params} "
-             f"into {args.out}/")
+    model = model_of(args)
+    require_emittable(model)
+    progress(f"generating C for {model_label(args)} into {args.out}/")
     try:
         paths = generate(model, args.out)
     except (BuildError, OSError) as exc:

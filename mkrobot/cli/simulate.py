@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import sys
 
-from mkrobot.cli.common import UsageError, add_params_option, finite, params_of, progress
+from mkrobot.cli.common import (UsageError, add_model_options, finite, model_of, progress,
+                                require_emittable)
 
 #: Formats of --plot, by extension.
 PLOT_FORMATS = ("png", "svg", "pdf")
@@ -34,7 +35,7 @@ def add_run_options(p) -> None:
                         "RK4 stage)")
     p.add_argument("--step", type=finite, default=1e-3, help="RK4 step [s] (default 0.001)")
     p.add_argument("--t-end", type=finite, default=25.0, help="duration [s] (default 25)")
-    add_params_option(p, "; other values generate and build their own C in the cache")
+    add_model_options(p, "; other values generate and build their own C in the cache")
 
 
 def options_from_args(args):
@@ -65,10 +66,12 @@ def run(args) -> int:
     if json_out and csv_out and json_out.is_stdout and csv_out.is_stdout:
         raise UsageError("--json - and --csv -: only one output can go to standard output")
     plot_out = (output_file(args.plot, "--plot", suffixes=PLOT_FORMATS) if args.plot else None)
-    params = params_of(args)
+    model = model_of(args)
+    if args.backend == "c":
+        require_emittable(model)
     progress(f"simulating {args.trajectory} / {args.law} for {args.t_end:g} s "
              f"(backend {args.backend}, {args.precision})")
-    result = simulate(options, params)
+    result = simulate(options, model=model)
     summary = result.summary()
     stdout_taken = (json_out and json_out.is_stdout) or (csv_out and csv_out.is_stdout)
     print(" ".join(f"{k}={v}" for k, v in summary.items()

@@ -6,7 +6,6 @@ check's tolerance.
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Callable
@@ -14,9 +13,9 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from mkrobot.derivation import hand_derived
+from mkrobot.derivation import closed_forms
 from mkrobot.derivation.decoupling import DecouplingTerms, derive
-from mkrobot.model import STATE_SIZE, MKModel
+from mkrobot.model import STATE_SIZE, RobotModel
 
 
 @dataclass(frozen=True)
@@ -71,13 +70,13 @@ def _mapped(fn: ca.Function, *columns: np.ndarray) -> np.ndarray:
     return stacked[:, :, 0] if cols == 1 else stacked
 
 
-def brute_force_lie_derivatives(model: MKModel) -> ca.Function:
+def brute_force_lie_derivatives(model: RobotModel) -> ca.Function:
     """``(s, q, v) -> (d L2/dv as 4-vector, L3)``: Lie derivatives of ``y = (x, y)`` along the
     extended field ``(f(s, u), v1)`` with ``u`` solving ``[P M^-1 B; Q M^-1 B] u = (q, v2)``."""
     s = ca.SX.sym("s", STATE_SIZE)
     q = ca.SX.sym("q")
     v = ca.SX.sym("v", 2)
-    d = model.params.d
+    d = model.half_track
     inertia_inv_b = ca.solve(model.inertia(s[4]), model.input_matrix())
     selection = ca.vertcat(ca.mtimes(ca.DM([[1, 1, 1]]), inertia_inv_b),
                            ca.mtimes(ca.DM([[-1, 1, 0]]) / d, inertia_inv_b))
@@ -90,7 +89,7 @@ def brute_force_lie_derivatives(model: MKModel) -> ca.Function:
     return ca.Function("brute", [s, q, v], [ca.jacobian(lie[2], v).reshape((4, 1)), lie[3]])
 
 
-def lie_derivative_identity(model: MKModel, terms: DecouplingTerms,
+def lie_derivative_identity(model: RobotModel, terms: DecouplingTerms,
                             options: CheckOptions = CheckOptions()) -> CheckResult:
     """Third Lie derivative of y along ``(sdot, q' = v1)`` equals ``g + D v``; the second has no v."""
     brute = brute_force_lie_derivatives(model)
@@ -109,13 +108,15 @@ def lie_derivative_identity(model: MKModel, terms: DecouplingTerms,
                        f"{identity:.3g} at {n} states")
 
 
-def closed_form_decoupling(model: MKModel, terms: DecouplingTerms,
+def closed_form_decoupling(model: RobotModel, terms: DecouplingTerms,
                            options: CheckOptions = CheckOptions(),
-                           hand: ModuleType = hand_derived) -> CheckResult:
-    """D, h, y', y'' and the input map agree with the hand-derived closed forms."""
+                           hand: ModuleType | None = None) -> CheckResult:
+    """D, h, y', y'' and the input map agree with the closed forms: the hand-derived ones of
+    the paper's model, or for another model the general ones of ``closed_forms``."""
     S, Qv, _ = random_points(options.samples, options.seed + 1)
     n = options.samples
-    p = model.params
+    default_hand, p = closed_forms.closed_form_side(model)
+    hand = default_hand if hand is None else hand
     derived = {
         "decoupling_matrix": _mapped(terms.decoupling_matrix, S),
         "h": _mapped(terms.h, S).reshape(n),
@@ -138,7 +139,7 @@ def closed_form_decoupling(model: MKModel, terms: DecouplingTerms,
                        options.identity_tolerance, detail)
 
 
-def det_d_equals_eta123(model: MKModel, terms: DecouplingTerms,
+def det_d_equals_eta123(model: RobotModel, terms: DecouplingTerms,
                         options: CheckOptions = CheckOptions()) -> CheckResult:
     """``det D = eta1 + eta2 + eta3`` at random states."""
     del model
@@ -150,11 +151,12 @@ def det_d_equals_eta123(model: MKModel, terms: DecouplingTerms,
                        options.identity_tolerance, f"max rel |det D - eta123| at {n} states")
 
 
-def _energy_runs(model: MKModel, options: CheckOptions, seed: int) -> list[float]:
+def _energy_runs(model: RobotModel, options: CheckOptions, seed: int) -> list[float]:
     """Free runs (u = 0) from random states; per run ``|E(T) - E(0) + W(T)| / scale``, max over t.
 
     ``W`` is the friction work integrated alongside by CVODES; ``scale`` is
-    ``1/2 eta^T M eta + mc g l d^2`` at t = 0.
+    ``1/2 eta^T M eta`` at t = 0 plus half the potential's range over alpha (for the paper's
+    model ``mc g l d^2``).
     """
     s = ca.SX.sym("s", STATE_SIZE)
     rate = model.dynamics(s, ca.DM.zeros(2))
@@ -164,9 +166,12 @@ def _energy_runs(model: MKModel, options: CheckOptions, seed: int) -> list[float
                           {"abstol": 1e-13, "reltol": 1e-13, "max_num_steps": 200000,
                            "disable_internal_warnings": True, "show_eval_warnings": False})
     energy = ca.Function("E", [s], [model.energy(s)])
-    kinetic = ca.Function("T", [s], [model.energy(s) + model.params.mc * model.params.gravity
-                                     * model.params.l * model.params.d**2 * ca.cos(s[4])])
-    p = model.params
+    kinetic = ca.Function("T", [s], [model.energy(s) - model.potential(s)])
+    potential = ca.Function("V", [s], [model.potential(s)])
+    swing = np.zeros((STATE_SIZE, 721))
+    swing[4] = np.linspace(-np.pi, np.pi, 721)
+    heights = np.array(potential.map(swing.shape[1])(swing)).ravel()
+    amplitude = 0.5 * float(heights.max() - heights.min())
     rng = np.random.default_rng(seed)
     drifts = []
     for _ in range(options.energy_runs):
@@ -181,12 +186,12 @@ def _energy_runs(model: MKModel, options: CheckOptions, seed: int) -> list[float
             continue
         xs, work = np.array(out["xf"]), np.array(out["qf"]).ravel()
         e = np.array(energy.map(xs.shape[1])(xs)).ravel()
-        scale = float(kinetic(s0)) + p.mc * p.gravity * p.l * p.d**2
+        scale = float(kinetic(s0)) + amplitude
         drifts.append(float(np.max(np.abs(e - float(energy(s0)) + work)) / scale))
     return drifts
 
 
-def energy_balance(model: MKModel, terms: DecouplingTerms | None = None,
+def energy_balance(model: RobotModel, terms: DecouplingTerms | None = None,
                    options: CheckOptions = CheckOptions()) -> CheckResult:
     """M symmetric positive definite on [-pi, pi]; E conserved without friction, and with
     friction E's decrease equals the friction work (CVODES, tight tolerance)."""
@@ -198,9 +203,7 @@ def energy_balance(model: MKModel, terms: DecouplingTerms | None = None,
     Ms = Ms.transpose(1, 0, 2)
     asym = float(np.max(np.abs(Ms - Ms.transpose(0, 2, 1))))
     min_eig = float(np.min(np.linalg.eigvalsh(0.5 * (Ms + Ms.transpose(0, 2, 1)))))
-    frictionless = dataclasses.replace(
-        model, params=dataclasses.replace(model.params, k1=0.0, k2=0.0))
-    conserved = max(_energy_runs(frictionless, options, options.seed + 3))
+    conserved = max(_energy_runs(model.frictionless(), options, options.seed + 3))
     dissipated = max(_energy_runs(model, options, options.seed + 4))
     worst = max(conserved, dissipated, asym)
     passed = bool(worst <= options.energy_tolerance and min_eig > 0)
@@ -213,7 +216,7 @@ CHECKS: tuple[Callable[..., CheckResult], ...] = (
     lie_derivative_identity, closed_form_decoupling, det_d_equals_eta123, energy_balance)
 
 
-def run_checks(model: MKModel, terms: DecouplingTerms | None = None,
+def run_checks(model: RobotModel, terms: DecouplingTerms | None = None,
                options: CheckOptions = CheckOptions(),
                progress: Callable[[CheckResult], None] | None = None) -> list[CheckResult]:
     """Run every check on ``model`` (terms derived from it unless given); report each to ``progress``."""

@@ -10,8 +10,9 @@ import casadi as ca
 import numpy as np
 
 from mkrobot.derivation.checks import random_points
+from mkrobot.derivation.closed_forms import closed_form_side
 from mkrobot.derivation.decoupling import derive_expressions
-from mkrobot.model import MKModel
+from mkrobot.model import RobotModel
 
 #: Term name -> whether it takes q; the hand functions are ``name(s, [q,] p)``.
 TERMS = {
@@ -53,7 +54,7 @@ def load_hand_module(path: str | Path) -> ModuleType:
     return module
 
 
-def symbolic_terms(model: MKModel) -> dict[str, ca.Function]:
+def symbolic_terms(model: RobotModel) -> dict[str, ca.Function]:
     """The symbolic side of each term, as Functions of ``(s, q)``."""
     expr = derive_expressions(model)
     s, q = expr.s, expr.q
@@ -66,12 +67,18 @@ def symbolic_terms(model: MKModel) -> dict[str, ca.Function]:
     return {k: ca.Function(k, [s, q], [v]) for k, v in values.items()}
 
 
-def compare_terms(model: MKModel, hand: ModuleType, samples: int = 1000, seed: int = 0,
-                  tolerance: float = 1e-8) -> list[TermComparison]:
+def compare_terms(model: RobotModel, hand: ModuleType | None = None, samples: int = 1000,
+                  seed: int = 0, tolerance: float = 1e-8) -> list[TermComparison]:
     """Compare every term ``hand`` defines with the symbolic one; relative error is
-    ``|hand - symbolic| / (1 + |symbolic|)``."""
+    ``|hand - symbolic| / (1 + |symbolic|)``.
+
+    The hand functions get the paper's parameters for the paper's model, else a
+    :class:`~mkrobot.derivation.closed_forms.ModelNumbers`; ``hand`` None takes the closed
+    forms that fit the model (``closed_forms.closed_form_side``).
+    """
     S, Q, _ = random_points(samples, seed)
-    p = model.params
+    default_hand, p = closed_form_side(model)
+    hand = default_hand if hand is None else hand
     results = []
     for name, fn in symbolic_terms(model).items():
         user = getattr(hand, name, None)

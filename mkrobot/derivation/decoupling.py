@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from mkrobot.model import STATE_SIZE, MKModel
+from mkrobot.model import STATE_SIZE, RobotModel
 
 #: Row vectors with ``P eta = eta123`` and ``Q eta = theta_dot`` (Q is scaled by 1/d).
 P_ROW = (1.0, 1.0, 1.0)
@@ -50,14 +50,14 @@ class DecouplingTerms:
     input_map: ca.Function
 
 
-def derive_expressions(model: MKModel) -> DecouplingExpressions:
+def derive_expressions(model: RobotModel) -> DecouplingExpressions:
     """Derive g, D, h, the input map and the output derivatives of ``model`` symbolically."""
     s = ca.SX.sym("s", STATE_SIZE)
     q = ca.SX.sym("q")
     v = ca.SX.sym("v", 2)
     alpha, eta = s[4], s[5:8]
     p_row = ca.DM(P_ROW).T
-    q_row = ca.DM(Q_ROW).T / model.params.d
+    q_row = ca.DM(Q_ROW).T / model.half_track
 
     inertia = model.inertia(alpha)
     inertia_inv_b = ca.solve(inertia, model.input_matrix())
@@ -103,6 +103,6 @@ def make_functions(expr: DecouplingExpressions) -> DecouplingTerms:
     )
 
 
-def derive(model: MKModel) -> DecouplingTerms:
+def derive(model: RobotModel) -> DecouplingTerms:
     """Derive the decoupling terms of ``model`` and return them as CasADi Functions."""
     return make_functions(derive_expressions(model))

@@ -112,7 +112,7 @@ def _paper_form_matches(model: MKModel) -> bool:
 def coriolis_split(model: MKModel, alpha, eta):
     """``(N1 + N2, N1 - N2, N3)``: the collected paper form when it equals ``model.coriolis``
     at sample points, else the model's own N combined."""
-    if _paper_form_matches(model):
+    if isinstance(model, MKModel) and _paper_form_matches(model):
         return _paper_coriolis_split(model, alpha, eta)
     n = model.coriolis(alpha, eta)
     return n[0] + n[1], n[0] - n[1], n[2]
@@ -157,7 +157,7 @@ def structured_terms(model: MKModel, s, q) -> StructuredTerms:
     ``h = P M^-1 dN/deta omega_v2``: CasADi differentiates only N and M.
     """
     beta = require_structure(model)
-    d = model.params.d
+    d = model.half_track
     alpha, eta = s[4], s[5:8]
     blocks = _blocks(model, alpha)
     split = ca.vertcat(*coriolis_split(model, alpha, eta))     # (N1 + N2, N1 - N2, N3)

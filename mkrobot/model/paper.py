@@ -7,6 +7,7 @@ Inputs ``u = (u1, u2)``: wheel torques [N m] measured against the body.
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -26,6 +27,16 @@ class MKModel:
     """
 
     params: RobotParams = field(default_factory=RobotParams)
+
+    @property
+    def half_track(self) -> float:
+        """d [m]."""
+        return self.params.d
+
+    @property
+    def wheel_radius(self) -> float:
+        """R [m]."""
+        return self.params.R
 
     def body_inertia(self, alpha):
         """``J(alpha) = mc (l^2 sin^2 alpha + lc^2/3 + rc^2/2)`` [kg m^2]."""
@@ -85,16 +96,29 @@ class MKModel:
         rhs = ca.mtimes(self.input_matrix(), u) - self.coriolis(alpha, eta)
         return ca.vertcat(self.kinematics(s), ca.solve(self.inertia(alpha), rhs))
 
+    def potential(self, s):
+        """Potential energy ``-mc g l d^2 cos(alpha)`` in the model's scaling [kg m^4/s^2]."""
+        p = self.params
+        return -p.mc * p.gravity * p.l * p.d**2 * ca.cos(s[4])
+
     def energy(self, s):
         """Energy ``E = 1/2 eta^T M eta - mc g l d^2 cos(alpha)`` in the model's scaling [kg m^4/s^2]."""
-        p = self.params
         eta = s[5:8]
-        return (0.5 * ca.dot(eta, ca.mtimes(self.inertia(s[4]), eta))
-                - p.mc * p.gravity * p.l * p.d**2 * ca.cos(s[4]))
+        return 0.5 * ca.dot(eta, ca.mtimes(self.inertia(s[4]), eta)) + self.potential(s)
 
     def friction_power(self, s):
         """Power dissipated by viscous friction, ``eta^T (N - N|_{k1=k2=0})`` [kg m^4/s^3]."""
         alpha, eta = s[4], s[5:8]
-        frictionless = dataclasses.replace(
-            self, params=dataclasses.replace(self.params, k1=0.0, k2=0.0))
-        return ca.dot(eta, self.coriolis(alpha, eta) - frictionless.coriolis(alpha, eta))
+        return ca.dot(eta, self.coriolis(alpha, eta) - self.frictionless().coriolis(alpha, eta))
+
+    def frictionless(self) -> "MKModel":
+        """The same model (and subclass) with ``k1 = k2 = 0``."""
+        return dataclasses.replace(self, params=dataclasses.replace(self.params, k1=0.0, k2=0.0))
+
+    def description(self) -> dict[str, float]:
+        """The parameters baked into generated C (its banner)."""
+        return self.params.as_dict()
+
+    def cache_key(self) -> str:
+        """Text equal for equal parameters (and model class)."""
+        return f"{type(self).__name__}:{json.dumps(self.params.as_dict(), sort_keys=True)}"

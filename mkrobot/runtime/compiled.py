@@ -48,19 +48,25 @@ def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ..
 
 
 def generated_for(params) -> Path:
-    """A ``generated/`` folder for ``params`` in the cache, written once per parameter set.
+    """A ``generated/`` folder for ``params`` (a :class:`RobotParams`, or a model such as a
+    :class:`~mkrobot.model.mechanics.DerivedModel`) in the cache, written once per model.
 
     The paper's parameters use the checked-in ``generated/``.
     """
-    if params == RobotParams():
+    model = MKModel(params) if isinstance(params, RobotParams) else params
+    if model == MKModel():
         return DEFAULT_GENERATED
-    key = hashlib.sha256(json.dumps(params.as_dict(), sort_keys=True).encode()).hexdigest()[:16]
+    if isinstance(model, MKModel):
+        text = json.dumps(model.params.as_dict(), sort_keys=True)
+    else:
+        text = model.cache_key()
+    key = hashlib.sha256(text.encode()).hexdigest()[:16]
     folder = cache_dir() / f"generated-{key}"
     if not folder.is_dir():
         cache_dir().mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(dir=cache_dir(), prefix=".generated-"))
         try:
-            generate(MKModel(params), staging / "g")
+            generate(model, staging / "g")
             try:
                 (staging / "g").rename(folder)
             except OSError:  # another process put the same folder there first

@@ -33,12 +33,15 @@ class AdaptiveResult:
 
 
 def integrate_cvodes(options: SimulationOptions, reltol: float = 1e-10, abstol: float = 1e-12,
-                     output_step: float = 0.01, params: RobotParams | None = None) -> AdaptiveResult:
+                     output_step: float = 0.01, params: RobotParams | None = None,
+                     plant_model=None) -> AdaptiveResult:
     """Integrate the continuous closed loop (controller as an expression of t) with CVODES.
 
-    Output every ``output_step``. When CVODES fails over the horizon, ``completed`` is False
-    with its message, and the rows are those of a restart per output interval (kept up to
-    where that fails too).
+    The controller is the model of ``params``; the plant is the same model, or
+    ``plant_model`` when given (any model of the interface, e.g. one derived from a
+    description). Output every ``output_step``. When CVODES fails over the horizon,
+    ``completed`` is False with its message, and the rows are those of a restart per output
+    interval (kept up to where that fails too).
     """
     if options.sample_time is not None:
         raise ValueError("CVODES integrates the continuous loop: no sample time")
@@ -46,7 +49,9 @@ def integrate_cvodes(options: SimulationOptions, reltol: float = 1e-10, abstol: 
     loop = closed_loop_function(model, options.law)
     t, z = ca.SX.sym("t"), ca.SX.sym("z", 9)
     ref = get_trajectory(options.trajectory).reference_expression(t)
-    sdot, qdot, _ = loop(z[:8], z[8], ref, ca.DM(options.gains.as_tuple()), ca.DM(options.damping))
+    sdot, qdot, u = loop(z[:8], z[8], ref, ca.DM(options.gains.as_tuple()), ca.DM(options.damping))
+    if plant_model is not None:
+        sdot = plant_model.dynamics(z[:8], u)
     ode = ca.vertcat(sdot, qdot)
     grid = np.arange(0.0, options.t_end + output_step / 2, output_step)
     integ = ca.integrator("closed_loop", "cvodes", {"t": t, "x": z, "ode": ode}, 0.0, grid[1:],

@@ -272,15 +272,18 @@ def _run_casadi(options: SimulationOptions, table: np.ndarray, model: MKModel) -
     return rows, S, Q, U, code, wall
 
 
-def simulate(options: SimulationOptions, params: RobotParams | None = None) -> SimulationResult:
-    """Run one closed loop for ``params`` (default: the paper's); never returns NaN rows (a
-    failing run stops at the last good row). Backend c uses the C generated for ``params``."""
-    params = params or RobotParams()
+def simulate(options: SimulationOptions, params: RobotParams | None = None, *,
+             model=None) -> SimulationResult:
+    """Run one closed loop for ``params`` (default: the paper's), or for ``model`` (e.g. a
+    :class:`~mkrobot.model.mechanics.DerivedModel`) as plant and controller; never returns
+    NaN rows (a failing run stops at the last good row). Backend c uses the C generated for
+    the model."""
+    model = MKModel(params or RobotParams()) if model is None else model
     table = _reference_table(options)
     if options.backend == "c":
-        rows, S, Q, U, code, wall = _run_c(options, table, generated_for(params))
+        rows, S, Q, U, code, wall = _run_c(options, table, generated_for(model))
     else:
-        rows, S, Q, U, code, wall = _run_casadi(options, table, MKModel(params))
+        rows, S, Q, U, code, wall = _run_casadi(options, table, model)
     n, h, substeps = options.grid()
     t = np.arange(n + 1) * h * substeps
     ref = table[::2] if options.sample_time is None else table
