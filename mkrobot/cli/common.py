@@ -81,7 +81,7 @@ def model_label(args) -> str:
     return f"parameters {args.params}" if getattr(args, "params", None) else "paper parameters"
 
 
-def require_emittable(model, option: str = "--robot") -> None:
+def require_emittable(model, label: str) -> None:
     """UsageError unless the emission accepts ``model`` (today: M11 = M22, M13 = M23 and
     B = beta [e1 e2]; a description with broken symmetry waits for the general passes)."""
     from mkrobot.emission.structured import require_structure
@@ -89,5 +89,5 @@ def require_emittable(model, option: str = "--robot") -> None:
     try:
         require_structure(model)
     except ValueError as exc:
-        raise UsageError(f"{option}: this robot cannot be emitted as C yet ({exc}); "
+        raise UsageError(f"{label}: this robot cannot be emitted as C yet ({exc}); "
                          "check and derive accept it") from None

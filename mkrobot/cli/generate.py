@@ -20,7 +20,7 @@ def run(args) -> int:
     from mkrobot.emission.generate import generate
 
     model = model_of(args)
-    require_emittable(model)
+    require_emittable(model, f"--robot {args.robot}")
     progress(f"generating C for {model_label(args)} into {args.out}/")
     try:
         paths = generate(model, args.out)

@@ -68,7 +68,7 @@ def run(args) -> int:
     plot_out = (output_file(args.plot, "--plot", suffixes=PLOT_FORMATS) if args.plot else None)
     model = model_of(args)
     if args.backend == "c":
-        require_emittable(model)
+        require_emittable(model, f"--robot {args.robot}")
     progress(f"simulating {args.trajectory} / {args.law} for {args.t_end:g} s "
              f"(backend {args.backend}, {args.precision})")
     result = simulate(options, model=model)

@@ -76,16 +76,6 @@ def _theta(s, p):
     return p.R / (2 * p.d) * (s[3] - s[2])
 
 
-def inertia(s, p):
-    """``M(alpha)``, 3x3."""
-    return p.inertia(s)
-
-
-def coriolis(s, p):
-    """``N(alpha, eta)``, 3."""
-    return p.coriolis(s)
-
-
 def input_map(s, p):
     """``[P M^-1 B; Q M^-1 B]^-1``, 2x2."""
     inv_b = np.linalg.solve(p.inertia(s), p.input_matrix)

@@ -106,6 +106,12 @@ def potential_energy(system: ConstrainedSystem) -> ca.SX:
     return sum(system.gravity * body.mass * body.position[2] for body in system.bodies)
 
 
+def constraint_acceleration(system: ConstrainedSystem) -> ca.SX:
+    """``G' eta = (dG/dq G eta) eta``: the part of ``qddot`` at ``eta' = 0``."""
+    admissible = ca.mtimes(system.velocity_map, system.eta)
+    return ca.jtimes(admissible, system.q, admissible)
+
+
 def lagrange_dalembert(system: ConstrainedSystem, kappa=1.0) -> ReducedEquations:
     """The projected equations of motion, scaled by ``kappa``; see the module docstring."""
     q, eta, G = system.q, system.eta, system.velocity_map
@@ -116,7 +122,7 @@ def lagrange_dalembert(system: ConstrainedSystem, kappa=1.0) -> ReducedEquations
     mass_matrix = ca.jacobian(momentum, qdot)            # M_q(q)
     convective = ca.jtimes(momentum, q, qdot) - ca.gradient(T, q)   # M_q' qdot - dT/dq
     admissible = ca.mtimes(G, eta)
-    g_rate_eta = ca.jtimes(admissible, q, admissible)    # G' eta at fixed eta
+    g_rate_eta = constraint_acceleration(system)
     mass_matrix = ca.substitute(mass_matrix, qdot, admissible)
     convective = ca.substitute(convective, qdot, admissible)
     velocity = ca.mtimes(G.T, ca.mtimes(mass_matrix, g_rate_eta) + convective)

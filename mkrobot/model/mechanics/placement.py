@@ -87,6 +87,18 @@ def _part(body: RigidBody, quantity: Quantities):
     return mass, _tensor(inertia_entries(body.shape, mass, dims, body.axis)), com
 
 
+def wheel_placement(heading, axle, alpha, phi, offset) -> tuple[ca.SX, ca.SX]:
+    """``(centre, frame)`` of a wheel at lateral ``offset`` turned by ``phi`` against the body."""
+    return axle + ca.mtimes(heading, ca.vertcat(0, offset, 0)), ca.mtimes(heading,
+                                                                       rot_y(alpha + phi))
+
+
+def part_placement(heading, axle, alpha, com, swing) -> tuple[ca.SX, ca.SX]:
+    """``(CoM, frame)`` of a part of the body: frame ``H Ry(swing alpha)``, CoM ``com`` in it."""
+    frame = ca.mtimes(heading, rot_y(swing * alpha))
+    return axle + ca.mtimes(frame, com), frame
+
+
 @dataclass(frozen=True)
 class RobotSystem:
     """The constrained system of a description, in symbols.
@@ -129,8 +141,7 @@ def robot_system(robot: RobotDescription) -> RobotSystem:
         wheel_tensor = _tensor(inertia_entries(w.shape, m_w, {"radius": R}, "y"))
     centres, frames = [], []
     for side, phi in ((1, phi1), (-1, phi2)):
-        centre = axle + ca.mtimes(heading, ca.vertcat(0, side * d, 0))
-        frame = ca.mtimes(heading, rot_y(alpha + phi))
+        centre, frame = wheel_placement(heading, axle, alpha, phi, side * d)
         centres.append(centre)
         frames.append(frame)
         bodies.append(PlacedBody(m_w, wheel_tensor, centre, frame))
@@ -145,8 +156,8 @@ def robot_system(robot: RobotDescription) -> RobotSystem:
 
     for part in robot.bodies:
         mass, tensor, com = _part(part, quantity)
-        frame = ca.mtimes(heading, rot_y(part.swing * alpha))
-        bodies.append(PlacedBody(mass, tensor, axle + ca.mtimes(frame, com), frame))
+        position, frame = part_placement(heading, axle, alpha, com, part.swing)
+        bodies.append(PlacedBody(mass, tensor, position, frame))
 
     k1, k2 = quantity("k1", m.friction[0]), quantity("k2", m.friction[1])
     g = quantity("g", robot.gravity)
