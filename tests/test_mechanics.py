@@ -22,7 +22,7 @@ from mkrobot.derivation import hand_derived
 from mkrobot.derivation.checks import CheckOptions, energy_balance, run_checks
 from mkrobot.model import MKModel, RobotModel
 from mkrobot.model.mechanics import (DerivedModel, DescriptionError, RobotDescription, Wheels,
-                                     derive_equations, load_robot)
+                                     load_robot)
 from mkrobot.model.mechanics import bodies, derived, lagrange, placement, polynomial, printing
 from mkrobot.model.mechanics.checks import (MechanicsCheckOptions, derived_model_checks,
                                             energy_consistency, expanded_form,
@@ -194,7 +194,6 @@ def test_example_files_are_the_coded_descriptions():
                                                         paper_printed_robot())):
         loaded = load_robot(ROBOTS / name)
         a, b = loaded.as_dict(), coded.as_dict()
-        assert json.dumps(a, sort_keys=True, default=str).replace(" ", "") != ""  # plain data
         flat_a, flat_b = _flatten(a), _flatten(b)
         assert flat_a.keys() == flat_b.keys()
         for key in flat_a:
@@ -607,3 +606,14 @@ def test_zero_dynamics_at_rest_are_unstable_for_the_physical_robot():
     assert simulate(options, model=MKModel()).completed
     run = simulate(options, model=physical)
     assert not run.completed and run.t[-1] < 1.0
+
+
+def test_check_robot_json_lists_all_eight_checks():
+    proc = run_cli("check", "--robot", str(ROBOTS / "battery_offset.toml"), "--json", "-")
+    assert proc.returncode == 0, proc.stderr
+    checks = json.loads(proc.stdout)["checks"]
+    assert [c["name"] for c in checks] == [
+        "lie_derivative_identity", "closed_form_decoupling", "det_D_equals_eta123",
+        "energy_balance", "rolling_constraint", "expanded_form", "inertia_positive_definite",
+        "energy_consistency"]
+    assert all(c["passed"] for c in checks)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from mkrobot.cli.common import UsageError
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("derive", help="equations of motion from a robot description")
@@ -14,6 +16,8 @@ def add_parser(sub) -> None:
     p.add_argument("--closed-loop", action="store_true",
                    help="also run the paper's controller on the derived plant (CVODES, the "
                         "paper's five scenarios)")
+    p.add_argument("--plot", metavar="F.png",
+                   help="with --closed-loop: error and swing vs time (.png, .svg or .pdf)")
     p.add_argument("--json", metavar="F", help="write the results as JSON (- for standard output)")
     p.add_argument("--latex", metavar="F.tex", help="write M, N, B as LaTeX (- for standard output)")
     p.set_defaults(run=run)
@@ -61,9 +65,11 @@ def run(args) -> int:
     json_out = output_file(args.json, "--json", allow_stdout=True) if args.json else None
     latex_out = output_file(args.latex, "--latex", allow_stdout=True) if args.latex else None
     if json_out and latex_out and json_out.is_stdout and latex_out.is_stdout:
-        from mkrobot.cli.common import UsageError
-
         raise UsageError("--json - and --latex -: only one output can go to standard output")
+    if args.plot and not args.closed_loop:
+        raise UsageError("--plot draws the closed loops: add --closed-loop")
+    plot_out = (output_file(args.plot, "--plot", suffixes=("png", "svg", "pdf"))
+                if args.plot else None)
     robot = load_robot(args.robot) if args.robot else paper_robot()
     label = args.robot or "paper"
     model = DerivedModel(robot)
@@ -117,6 +123,14 @@ def run(args) -> int:
                   file=out, flush=True)
 
         loops = controller_on_plant(model, progress=report)
+        if plot_out:
+            from mkrobot.model import MKModel
+            from mkrobot.model.mechanics.closed_loop import closed_loop_figure
+            from mkrobot.reports.plots import figure_bytes
+
+            printed = controller_on_plant(MKModel())
+            plot_out.write(figure_bytes(closed_loop_figure(
+                loops, printed, f"the paper's controller on {robot.name}"), plot_out.suffix))
 
     if json_out:
         json_out.write(json_text({

@@ -7,7 +7,7 @@ model of the interface. CVODES integrates the continuous loop (``integrate_cvode
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,9 +30,12 @@ class LoopOutcome:
     max_error: float
     max_abs_alpha: float
     message: str
+    t: np.ndarray = field(default=None, repr=False, compare=False)       #: [s]
+    alpha: np.ndarray = field(default=None, repr=False, compare=False)   #: [rad]
+    error: np.ndarray = field(default=None, repr=False, compare=False)   #: [m]
 
     def as_json(self) -> dict:
-        return dict(self.__dict__)
+        return {k: v for k, v in self.__dict__.items() if k not in ("t", "alpha", "error")}
 
 
 def controller_on_plant(plant, scenarios=PAPER_SCENARIOS, controller: RobotParams | None = None,
@@ -40,11 +43,12 @@ def controller_on_plant(plant, scenarios=PAPER_SCENARIOS, controller: RobotParam
                         ) -> list[LoopOutcome]:
     """The printed model's controller (for ``controller``, default the paper's parameters) on
     ``plant``, per scenario; ``progress(outcome)`` after each run."""
+    from mkrobot.progress import bar
     from mkrobot.simulation.adaptive import integrate_cvodes
     from mkrobot.simulation.simulate import SimulationOptions
 
     out = []
-    for trajectory, law in scenarios:
+    for trajectory, law in bar(scenarios, desc="closed loops (CVODES)", unit="run"):
         options = SimulationOptions(trajectory=trajectory, law=law,
                                     eps=ORIGINAL if law == "original" else Damping())
         run = integrate_cvodes(options, reltol=reltol, abstol=abstol, params=controller,
@@ -52,8 +56,37 @@ def controller_on_plant(plant, scenarios=PAPER_SCENARIOS, controller: RobotParam
         error = run.error
         outcome = LoopOutcome(trajectory, law, run.completed, float(run.t[-1]),
                               float(error[-1]), float(error.max()),
-                              float(np.abs(run.states[:, 4]).max()), run.message)
+                              float(np.abs(run.states[:, 4]).max()), run.message,
+                              run.t, run.states[:, 4], error)
         out.append(outcome)
         if progress is not None:
             progress(outcome)
     return out
+
+
+def closed_loop_figure(outcomes: list[LoopOutcome], references: list[LoopOutcome], title: str):
+    """Tracking error and swing vs time per scenario: on the plant (solid) and on the
+    printed model (dashed, the paper's closed loop)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True, constrained_layout=True)
+    for i, (mine, paper) in enumerate(zip(outcomes, references)):
+        label = f"{mine.trajectory} / {mine.law}"
+        if not mine.completed:
+            label += f" (stops at {mine.t_end:.2f} s)"
+        axes[0].semilogy(mine.t, mine.error + 1e-12, color=f"C{i}", lw=1.2, label=label)
+        axes[0].semilogy(paper.t, paper.error + 1e-12, color=f"C{i}", lw=0.8, ls="--")
+        axes[1].plot(mine.t, mine.alpha, color=f"C{i}", lw=1.2)
+        axes[1].plot(paper.t, paper.alpha, color=f"C{i}", lw=0.8, ls="--")
+    axes[0].set(ylabel="tracking error [m]", title=title)
+    axes[0].set_ylim(bottom=1e-7)
+    axes[1].set(xlabel="t [s]", ylabel="alpha [rad]")
+    axes[0].legend(fontsize=8, loc="lower left")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.text(0.99, 0.005, "solid: this plant; dashed: the printed model", ha="right",
+             fontsize=8)
+    return fig

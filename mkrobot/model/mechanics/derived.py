@@ -71,7 +71,7 @@ def _matrix(polys: list[Poly], rows: int, cols: int) -> tuple[tuple[Poly, ...], 
     return tuple(tuple(polys[j * rows + i] for j in range(cols)) for i in range(rows))
 
 
-@lru_cache(maxsize=None)
+@lru_cache(maxsize=64)
 def derive_equations(robot: RobotDescription) -> DerivedEquations:
     """Derive M, N, B of ``robot``; see the module docstring."""
     placed = robot_system(robot)
@@ -103,7 +103,7 @@ class _Functions:
     input_matrix: ca.DM
 
 
-@lru_cache(maxsize=None)
+@lru_cache(maxsize=64)
 def _functions(robot: RobotDescription) -> _Functions:
     eq = derive_equations(robot)
     alpha = ca.SX.sym("alpha")

@@ -123,6 +123,9 @@ class RobotDescription:
 
     def __post_init__(self) -> None:
         _number("gravity", self.gravity, "non-negative")
+        if not self.name.isprintable() or "*/" in self.name:
+            raise DescriptionError(f"name: {self.name!r}: printable text without '*/' is "
+                                   "needed (it goes into the generated C's banner)")
         if not self.bodies:
             raise DescriptionError("bodies: at least one part of the body is needed")
         names = [b.name for b in self.bodies]
