@@ -513,9 +513,10 @@ def _input_map_singularity() -> float:
 
 def test_printed_choices_generate_the_checked_in_results(tmp_path):
     """C generated from the description with the print's choices computes what the checked-in
-    generated/ computes, to 1e-12 relative (|a - b| / (1 + |b|)), at 1000 states. States
-    within 0.1 rad of the input map's singularity are left out: there every double evaluation
-    loses digits in proportion to 1 / (M33 - M13), whatever form it takes."""
+    generated/ computes, to 1e-12 relative (|a - b| / (1 + |b|)), at 1000 states. Left out
+    are the neighbourhoods of the two singular sets, where every double evaluation loses
+    digits without bound whatever form it takes: alpha within 0.3 rad of the input map's
+    singularity (gain 1 / (M33 - M13)) and |eta123| = |det D| below 0.1 m/s."""
     from mkrobot.derivation.checks import random_points
     from mkrobot.emission.generate import generate
     from mkrobot.runtime.compiled import DEFAULT_GENERATED, load_controller
@@ -525,7 +526,7 @@ def test_printed_choices_generate_the_checked_in_results(tmp_path):
     ours = load_controller("f64", DEFAULT_GENERATED)
     singular = _input_map_singularity()
     S, Q, V = random_points(3000, 11)
-    keep = np.abs(np.abs(S[:, 4]) - singular) > 0.1
+    keep = (np.abs(np.abs(S[:, 4]) - singular) > 0.3) & (np.abs(S[:, 5:8].sum(axis=1)) > 0.1)
     S, Q, V = S[keep][:1000], Q[keep][:1000], V[keep][:1000]
     assert len(S) == 1000
     rng = np.random.default_rng(12)

@@ -10,6 +10,8 @@ therefore exact. Expressions outside this class (a division by a sum, ``sqrt``) 
 """
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from fractions import Fraction
 from typing import Iterable
 
@@ -219,7 +221,8 @@ def expand(expr: ca.SX) -> list[Poly]:
 
 
 def to_sx(poly: Poly, symbols: dict[str, ca.SX]) -> ca.SX:
-    """Rebuild ``poly`` as SX over ``symbols`` (names -> SX; ``sin(x)`` from ``x``)."""
+    """Rebuild ``poly`` as SX over ``symbols`` (names -> SX; ``sin(x)`` from ``x``), in the
+    greedily factored form of :func:`factor` (fewer operations than the flat sum)."""
     def atom(name: str) -> ca.SX:
         if name.startswith("sin("):
             return ca.sin(symbols[name[4:-1]])
@@ -227,15 +230,73 @@ def to_sx(poly: Poly, symbols: dict[str, ca.SX]) -> ca.SX:
             return ca.cos(symbols[name[4:-1]])
         return symbols[name]
 
-    total = ca.SX(0)
-    for m, c in sorted(poly.terms.items()):
-        term = ca.SX(float(c))
-        for name, e in m:
-            term = term * (atom(name) ** e if e != 1 else atom(name))
-        total = total + term
-    return total
+    def build(f: Factored) -> ca.SX:
+        total = ca.SX(0)
+        for c, m, inner in f.terms:
+            term = ca.SX(float(c))
+            for name, e in m:
+                term = term * (atom(name) ** e if e != 1 else atom(name))
+            if inner is not None:
+                term = term * build(inner)
+            total = total + term
+        return total
+
+    return build(factor(poly))
 
 
 def expand_all(exprs: Iterable[ca.SX]) -> list[list[Poly]]:
     """:func:`expand` of each expression."""
     return [expand(e) for e in exprs]
+
+
+@dataclass(frozen=True)
+class Factored:
+    """``sum of (coefficient * monomial * inner)``; ``inner`` None means 1."""
+
+    terms: tuple[tuple[Fraction, Monomial, "Factored | None"], ...]
+
+
+def factor(poly: Poly) -> Factored:
+    """Greedy factorization: the power of an atom shared by the most terms is taken out
+    first, recursively (ties: the higher power, then the name)."""
+    terms = list(poly.terms.items())
+    return Factored(tuple(_factor(terms)))
+
+
+def _factor(terms):
+    if len(terms) <= 1:
+        return [(c, m, None) for m, c in terms]
+    counts: dict[tuple[str, int], int] = {}
+    for m, _ in terms:
+        for atom_power in m:
+            counts[atom_power] = counts.get(atom_power, 0) + 1
+    best = max(counts.items(), key=lambda kv: (kv[1], abs(kv[0][1]), kv[0][0]), default=None)
+    if best is None or best[1] < 2:
+        return [(c, m, None) for m, c in sorted(terms, key=_term_order)]
+    (atom, power), _ = best
+    inside = [(tuple(x for x in m if x != (atom, power)), c) for m, c in terms
+              if (atom, power) in m]
+    outside = [(m, c) for m, c in terms if (atom, power) not in m]
+    inner = _factor(inside)
+    if len(inner) == 1:
+        c, m, sub = inner[0]
+        merged = (c, tuple(sorted(m + ((atom, power),))), sub)
+    else:
+        content = integer_content([c for c, _, _ in inner])
+        inner = [(c / content, m, sub) for c, m, sub in inner]
+        merged = (content, ((atom, power),), Factored(tuple(inner)))
+    return [merged] + _factor(outside)
+
+
+def integer_content(coefficients) -> Fraction:
+    """The integer (with the sign when all are negative) that divides every coefficient."""
+    sign = -1 if all(c < 0 for c in coefficients) else 1
+    common = 0
+    for c in coefficients:
+        common = math.gcd(common, c.numerator) if c.denominator == 1 else 1
+    return Fraction(sign * max(common, 1))
+
+
+def _term_order(term):
+    m, c = term
+    return (c < 0, -sum(abs(e) for _, e in m), m)

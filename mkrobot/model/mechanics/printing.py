@@ -1,72 +1,19 @@
 """Readable text and LaTeX of collected polynomials (``polynomial.Poly``).
 
 Each entry is grouped by its state part (powers of sin(alpha), cos(alpha), eta), and each
-group's coefficient, a polynomial in the description's quantities, is factored greedily: the
-power of a quantity shared by the most terms is taken out first, recursively, so that
-``d^2 m_a + d^2 m_b + R^2 m_w`` prints as ``d^2 (m_a + m_b) + R^2 m_w``.
+group's coefficient, a polynomial in the description's quantities, is factored greedily
+(``polynomial.factor``), so that ``d^2 m_a + d^2 m_b + R^2 m_w`` prints as
+``d^2 (m_a + m_b) + R^2 m_w``.
 """
 from __future__ import annotations
 
-import math
 import re
-from dataclasses import dataclass
 from fractions import Fraction
 
-from mkrobot.model.mechanics.polynomial import Monomial, Poly
+from mkrobot.model.mechanics.polynomial import (Factored, Monomial, Poly, factor,
+                                                integer_content)
 
 _STATE_ORDER = ("sin(alpha)", "cos(alpha)", "eta1", "eta2", "eta3")
-
-
-@dataclass(frozen=True)
-class Factored:
-    """``sum of (coefficient * monomial * inner)``; ``inner`` None means 1."""
-
-    terms: tuple[tuple[Fraction, Monomial, "Factored | None"], ...]
-
-
-def factor(poly: Poly) -> Factored:
-    """Greedy factorization of ``poly`` (see the module docstring)."""
-    terms = list(poly.terms.items())
-    return Factored(tuple(_factor(terms)))
-
-
-def _factor(terms):
-    if len(terms) <= 1:
-        return [(c, m, None) for m, c in terms]
-    counts: dict[tuple[str, int], int] = {}
-    for m, _ in terms:
-        for atom_power in m:
-            counts[atom_power] = counts.get(atom_power, 0) + 1
-    best = max(counts.items(), key=lambda kv: (kv[1], abs(kv[0][1]), kv[0][0]), default=None)
-    if best is None or best[1] < 2:
-        return [(c, m, None) for m, c in sorted(terms, key=_term_order)]
-    (atom, power), _ = best
-    inside = [(tuple(x for x in m if x != (atom, power)), c) for m, c in terms
-              if (atom, power) in m]
-    outside = [(m, c) for m, c in terms if (atom, power) not in m]
-    inner = _factor(inside)
-    if len(inner) == 1:
-        c, m, sub = inner[0]
-        merged = (c, tuple(sorted(m + ((atom, power),))), sub)
-    else:
-        content = _content([c for c, _, _ in inner])
-        inner = [(c / content, m, sub) for c, m, sub in inner]
-        merged = (content, ((atom, power),), Factored(tuple(inner)))
-    return [merged] + _factor(outside)
-
-
-def _content(coefficients) -> Fraction:
-    """The integer (with the sign when all are negative) that divides every coefficient."""
-    sign = -1 if all(c < 0 for c in coefficients) else 1
-    common = 0
-    for c in coefficients:
-        common = math.gcd(common, c.numerator) if c.denominator == 1 else 1
-    return Fraction(sign * max(common, 1))
-
-
-def _term_order(term):
-    m, c = term
-    return (c < 0, -sum(abs(e) for _, e in m), m)
 
 
 class _Style:
@@ -191,7 +138,7 @@ def _grouped(poly: Poly, style: _Style) -> str:
             c, m, inner = factored.terms[0]
             terms.append((c, tuple(sorted(m + state)), inner))
         else:
-            content = _content([c for c, _, _ in factored.terms])
+            content = integer_content([c for c, _, _ in factored.terms])
             inner = Factored(tuple((c / content, m, sub) for c, m, sub in factored.terms))
             if state:
                 terms.append((content, state, inner))
