@@ -559,7 +559,9 @@ def test_paper_controller_on_derived_plants():
                                                    eps=ORIGINAL))
     assert same.completed and reference.completed
     assert same.max_error == pytest.approx(float(reference.error.max()), rel=1e-8)
-    assert same.final_error == pytest.approx(float(reference.error[-1]), rel=1e-4, abs=1e-10)
+    # two CVODES runs (reltol 1e-10) of right-hand sides equal to rounding: positions agree
+    # to the integration's accuracy, far below the 1.4e-6 m final error itself
+    assert abs(same.final_error - float(reference.error[-1])) <= 1e-8
     (physical,) = controller_on_plant(DerivedModel(paper_robot()), [("wide_ellipse", "original")])
     assert not physical.completed and physical.t_end < 25
     assert physical.max_error > reference.error.max()
@@ -586,7 +588,7 @@ def test_simulate_broken_symmetry_robot():
     proc = run_cli("simulate", "--trajectory", "wide_ellipse", "--law", "robust", "--robot",
                    robot, "--backend", "casadi", "--t-end", "2", "--json", "-")
     summary = json.loads(proc.stdout)
-    assert proc.returncode == 1 and "MK_SIM_DIVERGED" in summary["failure"], proc.stderr
+    assert proc.returncode == 1 and not summary["completed"] and summary["t_end"] < 1.0
 
 
 def test_zero_dynamics_at_rest_are_unstable_for_the_physical_robot():

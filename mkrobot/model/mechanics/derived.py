@@ -21,13 +21,6 @@ from mkrobot.model.mechanics.lagrange import ReducedEquations, lagrange_dalember
 from mkrobot.model.mechanics.placement import CONFIGURATION, RobotSystem, robot_system
 from mkrobot.model.mechanics.polynomial import Poly, expand, to_sx
 
-STATE_ATOMS = ("alpha", "eta1", "eta2", "eta3")
-
-
-def is_state_atom(atom: str) -> bool:
-    """Whether a polynomial atom is a state quantity (alpha's sin/cos, eta) not a parameter."""
-    return atom in STATE_ATOMS or atom in ("sin(alpha)", "cos(alpha)")
-
 
 @dataclass(frozen=True)
 class DerivedEquations:

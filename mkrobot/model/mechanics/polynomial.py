@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import Iterable
 
 import casadi as ca
 
@@ -71,9 +70,6 @@ class Poly:
                 terms[m] = terms.get(m, 0) + ca_ * cb
         return Poly(terms).reduced()
 
-    def scaled(self, factor: Fraction) -> "Poly":
-        return Poly({m: c * factor for m, c in self.terms.items()})
-
     def power(self, n: int) -> "Poly":
         if n < 0:
             return self.inverse().power(-n)
@@ -108,12 +104,6 @@ class Poly:
             work.append((rest, c))
             work.append((_mul_monomials(rest, ((sin_atom, 2),)), -c))
         return Poly(terms)
-
-    def is_zero(self) -> bool:
-        return not self.terms
-
-    def atoms(self) -> set[str]:
-        return {a for m in self.terms for a, _ in m}
 
     def __eq__(self, other) -> bool:
         return isinstance(other, Poly) and self.terms == other.terms
@@ -242,11 +232,6 @@ def to_sx(poly: Poly, symbols: dict[str, ca.SX]) -> ca.SX:
         return total
 
     return build(factor(poly))
-
-
-def expand_all(exprs: Iterable[ca.SX]) -> list[list[Poly]]:
-    """:func:`expand` of each expression."""
-    return [expand(e) for e in exprs]
 
 
 @dataclass(frozen=True)
