@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import argparse
 
-from mkrobot.cli.common import UsageError, finite, params_of, progress
-from mkrobot.cli.simulate import add_run_options, options_from_args
+from mkrobot.cli.common import UsageError, finite, progress
+from mkrobot.cli.simulate import add_run_options, run_from_args
 
 
 def _pixels(text: str) -> int:
@@ -40,7 +40,10 @@ def run(args) -> int:
     from mkrobot.reports.metrics import scenario_label
     from mkrobot.simulation.simulate import simulate
 
-    options = options_from_args(args)
+    options, model = run_from_args(args)
+    if getattr(args, "robot", None):
+        raise UsageError("--robot: animate draws the paper's body shapes (--params); a robot "
+                         "description has its own bodies, not drawn yet")
     try:
         look = AnimationOptions(speed=args.speed, fps=args.fps, width=args.width,
                                 trail=args.trail)
@@ -50,10 +53,10 @@ def run(args) -> int:
     if target.suffix == "mp4" and not ffmpeg_available():
         raise UsageError(f"--out {args.out}: MP4 needs ffmpeg, which is not installed "
                          "(Debian: apt-get install ffmpeg); write a .gif instead")
-    params = params_of(args)
-    progress(f"simulating {args.trajectory} / {args.law} for {args.t_end:g} s")
-    result = simulate(options, params)
-    frames = write_animation(result, target.path, scenario_label(result), look, params)
+    progress(f"simulating {options.trajectory.name} / {options.law} for {options.t_end:g} s")
+    result = simulate(options, model=model)
+    frames = write_animation(result, target.path, scenario_label(result), look,
+                             result.options.plant or result.params)
     print(f"{target.path}: {frames} frames at {look.fps:g} fps, "
           f"{target.path.stat().st_size / 1024:.0f} KiB")
     if result.failure:

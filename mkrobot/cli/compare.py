@@ -5,7 +5,7 @@ import argparse
 import math
 import sys
 
-from mkrobot.cli.common import UsageError, add_params_option, params_of
+from mkrobot.cli.common import UsageError, add_model_options, model_of
 
 #: Same as mkrobot.derivation.compare.MAX_SAMPLES (kept here so that --help needs no CasADi).
 MAX_SAMPLES = 100_000
@@ -26,8 +26,10 @@ def sample_count(text: str) -> int:
 def add_parser(sub) -> None:
     p = sub.add_parser("compare", help="compare hand-derived terms with the symbolic ones")
     p.add_argument("--hand", metavar="FILE.py", help="module of hand-derived terms "
-                   "(default: the built-in one); format: docs/guide/hand-derived.md")
-    add_params_option(p)
+                   "(default: the built-in one; with --robot the general closed forms, and a "
+                   "file's functions get the model's numbers as p); format: "
+                   "docs/guide/hand-derived.md")
+    add_model_options(p)
     p.add_argument("--samples", type=sample_count, default=1000,
                    help=f"random states (default 1000, at most {MAX_SAMPLES})")
     p.set_defaults(run=run)
@@ -43,18 +45,17 @@ def number(x: float) -> str:
 
 
 def run(args) -> int:
-    from mkrobot.derivation import hand_derived
+    from mkrobot.derivation.closed_forms import closed_form_side
     from mkrobot.derivation.compare import CompareError, compare_terms, hand_terms, load_hand_module
-    from mkrobot.model import MKModel
     from mkrobot.progress import bar
 
-    model = MKModel(params_of(args))
+    model = model_of(args)
     try:
         hand = load_hand_module(args.hand) if args.hand else hand_terms(
-            hand_derived, "built-in hand_derived")
+            closed_form_side(model)[0], "built-in closed forms")
     except CompareError as exc:
         raise UsageError(str(exc)) from None
-    for name, close in hand.unknown:
+    for name, close in hand.unknown if args.hand else ():
         hint = f" (closest terms: {', '.join(close)})" if close else ""
         print(f"mkrobot: warning: {hand.label}: {name} is not a term, not compared{hint}",
               file=sys.stderr)

@@ -3,12 +3,13 @@ from __future__ import annotations
 
 import sys
 
-from mkrobot.cli.common import add_params_option, params_of, progress
+from mkrobot.cli.common import (add_model_options, model_label, model_of, progress,
+                                require_emittable)
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("generate", help="write the C API into a folder")
-    add_params_option(p)
+    add_model_options(p)
     p.add_argument("--out", metavar="DIR", default="generated",
                    help="folder (default generated/); only the files listed in its manifest "
                         "DIR/.mkrobot-generated are replaced, nothing else is touched")
@@ -22,14 +23,13 @@ def run(args) -> int:
     from codegen.build import BuildError
     from mkrobot.emission.generate import generate
     from mkrobot.files import output_dir
-    from mkrobot.model import MKModel
 
     output_dir(args.out, "--out", own_folder=True)
-    model = MKModel(params_of(args))
+    model = model_of(args)
+    require_emittable(model, f"--robot {args.robot}")
     force = getattr(args, "force", False)
     generate(model, args.out, force=force, dry_run=True)
-    progress(f"generating C for {'paper parameters' if not args.params else args.params} "
-             f"into {args.out}/")
+    progress(f"generating C for {model_label(args)} into {args.out}/")
     try:
         report = generate(model, args.out, force=force)
     except BuildError as exc:

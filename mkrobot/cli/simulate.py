@@ -6,7 +6,8 @@ import json
 import sys
 from pathlib import Path
 
-from mkrobot.cli.common import UsageError, add_params_option, finite, params_of, progress
+from mkrobot.cli.common import (UsageError, add_model_options, finite, model_of, progress,
+                                require_emittable)
 
 #: Formats of --plot, by extension.
 PLOT_FORMATS = ("png", "svg", "pdf")
@@ -66,7 +67,7 @@ def add_run_options(p) -> None:
                    help="RK4 step [s] (default 0.001)")
     p.add_argument("--t-end", action=Given, type=finite, default=25.0,
                    help="duration [s] (default 25)")
-    add_params_option(p, "; other values generate and build their own C in the cache")
+    add_model_options(p, "; other values generate and build their own C in the cache")
     g = p.add_argument_group("the plant and the conditions of a real robot")
     g.add_argument("--plant-params", metavar="F.toml",
                    help="parameters of the plant (keys as --params; missing keys are the "
@@ -127,6 +128,9 @@ def _recorded(path: str) -> tuple[dict, dict]:
         raise UsageError(f"{label}: no 'run' record (write one with simulate --json)")
     run = dict(run)
     params = run.pop("params", {})
+    if "robot" in run:
+        run.pop("robot")
+        params = None
     version = data.get("mkrobot_version")
     import mkrobot
 
@@ -137,23 +141,32 @@ def _recorded(path: str) -> tuple[dict, dict]:
 
 
 def run_from_args(args):
-    """``(SimulationOptions, controller RobotParams)`` of the run options; UsageError (or
+    """``(SimulationOptions, controller model)`` of the run options (the model an
+    :class:`~mkrobot.model.MKModel`, or a model derived from ``--robot``); UsageError (or
     ParamsError) when they break a rule."""
-    from mkrobot.params import ParamsError, params_from_mapping
+    from mkrobot.model import MKModel
+    from mkrobot.params import ParamsError, RobotParams, params_from_mapping
     from mkrobot.simulation.options import OptionError, options_from_mapping
 
     values, source = {}, getattr(args, "from_json", None)
+    robot = getattr(args, "robot", None)
     if source:
         values, recorded_params = _recorded(source)
         if args.params:
             raise UsageError("--params and --from-json: the controller's parameters are "
                              "recorded in the JSON")
-        try:
-            params = params_from_mapping(recorded_params)
-        except ParamsError as exc:
-            raise UsageError(f"--from-json {source}: params: {exc}") from None
+        if recorded_params is None and not robot:
+            raise UsageError(f"--from-json {source}: the run used a robot description; "
+                             "repeat it with --robot F.toml")
+        if robot:
+            model = model_of(args)
+        else:
+            try:
+                model = MKModel(params_from_mapping(recorded_params))
+            except ParamsError as exc:
+                raise UsageError(f"--from-json {source}: params: {exc}") from None
     else:
-        params = params_of(args)
+        model = model_of(args)
         missing = [_flag(k) for k in ("trajectory", "law") if getattr(args, k) is None]
         if missing:
             raise UsageError(f"the following arguments are required: {', '.join(missing)}")
@@ -164,13 +177,20 @@ def run_from_args(args):
     if getattr(args, "plant_params", None):
         values["plant_params"] = given["plant_params"] = _plant_table(args.plant_params)
     try:
-        options = options_from_mapping(values, params)
+        options = options_from_mapping(
+            values, model.params if isinstance(model, MKModel) else RobotParams())
         options.check_memory()
     except OptionError as exc:
         where = (_flag(exc.key) if exc.key in given or not source
                  else f"--from-json {source}: {exc.key}")
         raise UsageError(exc.message(where, rename=_flag)) from None
-    return options, params
+    if not isinstance(model, MKModel) and (options.plant is not None
+                                           or options.conditions.disturbed):
+        raise UsageError("--robot: another plant (--plant-params) or a disturbance needs the "
+                         "paper's model family (--params); a described robot is its own plant")
+    if options.backend == "c":
+        require_emittable(model, f"--robot {robot}")
+    return options, model
 
 
 def _plant_table(path: str) -> dict:
@@ -206,7 +226,7 @@ def run(args) -> int:
     from mkrobot.progress import bar
     from mkrobot.simulation.simulate import simulate
 
-    options, params = run_from_args(args)
+    options, model = run_from_args(args)
     json_out = output_file(args.json, "--json", allow_stdout=True) if args.json else None
     csv_out = output_file(args.csv, "--csv", allow_stdout=True) if args.csv else None
     if json_out and csv_out and json_out.is_stdout and csv_out.is_stdout:
@@ -220,7 +240,7 @@ def run(args) -> int:
              f"(backend {options.backend}, {options.precision})")
     n = options.grid()[0]
     with bar(total=n, desc="simulate", unit="step") as steps:
-        result = simulate(options, params, on_chunk=lambda done: steps.update(done - steps.n))
+        result = simulate(options, model=model, on_chunk=lambda done: steps.update(done - steps.n))
     summary = result.summary()
     stdout_taken = (json_out and json_out.is_stdout) or (csv_out and csv_out.is_stdout)
     out = sys.stderr if stdout_taken else sys.stdout
@@ -235,6 +255,6 @@ def run(args) -> int:
         from mkrobot.reports.metrics import scenario_label
         from mkrobot.reports.plots import figure_bytes, scenario_figure
 
-        plot_out.write(figure_bytes(scenario_figure(result, scenario_label(result),
-                                                    params=params), plot_out.suffix))
+        plot_out.write(figure_bytes(scenario_figure(result, scenario_label(result)),
+                                    plot_out.suffix))
     return 0 if result.completed else 1

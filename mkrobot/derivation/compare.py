@@ -23,8 +23,9 @@ import casadi as ca
 import numpy as np
 
 from mkrobot.derivation.checks import random_points
+from mkrobot.derivation.closed_forms import closed_form_side
 from mkrobot.derivation.decoupling import derive_expressions
-from mkrobot.model import MKModel
+from mkrobot.model import RobotModel
 
 
 @dataclass(frozen=True)
@@ -185,7 +186,7 @@ def load_hand_module(path: str | Path) -> HandTerms:
     return hand_terms(module, str(path))
 
 
-def symbolic_terms(model: MKModel) -> dict[str, ca.Function]:
+def symbolic_terms(model: RobotModel) -> dict[str, ca.Function]:
     """The symbolic side of each term, as Functions of ``(s, q)``."""
     expr = derive_expressions(model)
     s, q = expr.s, expr.q
@@ -231,14 +232,17 @@ def _hand_value(hand: HandTerms, name: str, s: np.ndarray, q: float, p) -> np.nd
     return array
 
 
-def compare_terms(model: MKModel, hand: HandTerms, samples: int = 1000, seed: int = 0,
+def compare_terms(model: RobotModel, hand: HandTerms | None = None, samples: int = 1000, seed: int = 0,
                   tolerance: float = 1e-8,
                   progress: Callable[[int], None] | None = None) -> list[TermComparison]:
     """Compare every term ``hand`` defines with the symbolic one at ``samples`` random states.
 
     The error of an entry is ``|hand - symbolic| / (1 + |symbolic|)`` (NaN or an infinity on
     one side only counts as infinite; the same non-finite value on both sides agrees).
-    ``progress(k)`` is called after every k hand calls.
+    ``progress(k)`` is called after every k hand calls. The hand functions get the paper's
+    parameters for the paper's model, else a
+    :class:`~mkrobot.derivation.closed_forms.ModelNumbers`; ``hand`` None takes the closed
+    forms that fit the model (``closed_forms.closed_form_side``).
 
     Raises
     ------
@@ -250,7 +254,8 @@ def compare_terms(model: MKModel, hand: HandTerms, samples: int = 1000, seed: in
     if not 1 <= samples <= MAX_SAMPLES:
         raise ValueError(f"samples: must be from 1 to {MAX_SAMPLES}, got {samples}")
     S, Q, _ = random_points(samples, seed)
-    p = model.params
+    default_hand, p = closed_form_side(model)
+    hand = hand_terms(default_hand, "built-in closed forms") if hand is None else hand
     symbolic = symbolic_terms(model)
     results = []
     for name, fn in symbolic.items():

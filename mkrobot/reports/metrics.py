@@ -49,7 +49,7 @@ class RunMetrics:
 
     @classmethod
     def of(cls, label: str, result: SimulationResult) -> "RunMetrics":
-        th = heading(result.states)
+        th = result.theta
         return cls(label, result.completed, float(result.t[-1]), float(result.error[-1]),
                    float(result.error.max()), float(np.abs(result.u).max()),
                    float(np.abs(result.states[:, 4]).max()),

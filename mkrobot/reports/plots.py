@@ -21,9 +21,7 @@ import numpy as np  # noqa: E402
 
 from mkrobot.emission.capi import SINGULAR_TOL  # noqa: E402
 from mkrobot.files import write_atomic  # noqa: E402
-from mkrobot.params import RobotParams  # noqa: E402
 from mkrobot.control.trajectories import get_trajectory  # noqa: E402
-from mkrobot.reports.metrics import heading  # noqa: E402
 from mkrobot.reports.signals import RunSignals, plot_rows, run_signals  # noqa: E402
 from mkrobot.simulation.simulate import SimulationResult  # noqa: E402
 
@@ -65,9 +63,9 @@ def planned_reference(result: SimulationResult, points: int = 1001) -> np.ndarra
     return get_trajectory(result.options.trajectory).sample(times)
 
 
-def _path_panel(ax, result: SimulationResult, params: RobotParams) -> None:
+def _path_panel(ax, result: SimulationResult) -> None:
     s, ref = result.states, planned_reference(result)
-    theta = heading(s, params)
+    theta = result.theta
     ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="reference", zorder=2)
     _series(ax, s[:, 0], s[:, 1], "C0", lw=1.2, label="robot", zorder=3)
     ax.plot(s[0, 0], s[0, 1], "o", color="C2", ms=7, label="start", zorder=5)
@@ -143,22 +141,19 @@ def _singularity_panel(ax, result: SimulationResult, sig: RunSignals) -> None:
     _legend_above(ax, ncol=1)
 
 
-def scenario_figure(result: SimulationResult, title: str, params: RobotParams | None = None,
-                    note: str | None = None):
-    """The figure of one run (for the robot ``params``, default the paper's).
+def scenario_figure(result: SimulationResult, title: str, note: str | None = None):
+    """The figure of one run (``v2`` and ``D`` from the run's controller model).
 
     Parameters
     ----------
     result : the run.
     title : first line of the figure's title.
-    params : the robot the run simulated (for ``v2`` and ``D``).
     note : an optional line under the title (e.g. how the run compares with the paper).
     """
-    params = params or RobotParams()
-    sig = run_signals(result, params)
+    sig = run_signals(result)
     fig = plt.figure(figsize=(17, 11), constrained_layout=True)
     grid = fig.add_gridspec(3, 4, width_ratios=(1.15, 1, 1, 1))
-    _path_panel(fig.add_subplot(grid[:, 0]), result, params)
+    _path_panel(fig.add_subplot(grid[:, 0]), result)
     axes = [fig.add_subplot(grid[r, c]) for r in range(3) for c in range(1, 4)]
     t, s = result.t, result.states
 
@@ -181,7 +176,7 @@ def scenario_figure(result: SimulationResult, title: str, params: RobotParams | 
     _time_axes(ax, result, "wheel angles (against the body)", "[rad]")
     _legend_above(ax)
     ax = axes[4]
-    _series(ax, t, heading(s, params), "C4")
+    _series(ax, t, result.theta, "C4")
     _time_axes(ax, result, "heading", "theta [rad]")
     _singularity_panel(axes[5], result, sig)
 

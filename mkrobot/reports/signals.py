@@ -59,26 +59,26 @@ def plot_rows(n: int, max_points: int) -> np.ndarray:
     return np.unique(np.r_[np.linspace(0, n - 1, max_points).round().astype(int), n - 1])
 
 
-def input_projections(params: RobotParams, alphas: np.ndarray) -> np.ndarray:
-    """``[P; Q] M(alpha)^-1 B`` per alpha, shape ``(n, 2, 2)``; rows map u to (q, v2)."""
-    model = MKModel(params)
+def input_projections(model, alphas: np.ndarray) -> np.ndarray:
+    """``[P; Q] M(alpha)^-1 B`` per alpha for ``model`` (a RobotModel, or the RobotParams of
+    the paper's model), shape ``(n, 2, 2)``; rows map u to (q, v2)."""
+    model = MKModel(model) if isinstance(model, RobotParams) else model
     alpha = ca.SX.sym("alpha")
-    rows = ca.vertcat(ca.DM(P_ROW).T, ca.DM(Q_ROW).T / params.d)
+    rows = ca.vertcat(ca.DM(P_ROW).T, ca.DM(Q_ROW).T / model.half_track)
     fn = ca.Function("pq_inv_m_b", [alpha],
                      [ca.mtimes(rows, ca.solve(model.inertia(alpha), model.input_matrix()))])
     values = np.array(fn.map(alphas.size)(alphas.reshape(1, -1)))  # (2, 2 n), column blocks
     return values.reshape(2, alphas.size, 2).transpose(1, 0, 2)
 
 
-def run_signals(result: SimulationResult, params: RobotParams | None = None,
-                max_points: int = 2500) -> RunSignals:
-    """The signals of ``result`` (run for ``params``, default the paper's) at up to
-    ``max_points`` rows."""
-    params = params or RobotParams()
+def run_signals(result: SimulationResult, max_points: int = 2500) -> RunSignals:
+    """The signals of ``result`` at up to ``max_points`` rows, from its controller model
+    evaluated at the logged (true) states."""
+    model = result.model
     options = result.options
     rows = plot_rows(len(result.t), max_points)
     s, q, u, ref = result.states[rows], result.q[rows], result.u[rows], result.ref[rows]
-    controller = load_controller(options.precision, generated_for(params))
+    controller = load_controller(options.precision, generated_for(model))
     gains, eps = np.array(options.gains.as_tuple()), np.array(options.damping)
     v1 = np.full(rows.size, np.nan)
     sigma = np.full(rows.size, np.nan)
@@ -91,7 +91,7 @@ def run_signals(result: SimulationResult, params: RobotParams | None = None,
         code, out = controller.decoupling(s[i], q[i])
         if code == 0:
             sigma[i] = np.linalg.svd(out["D"].astype(float), compute_uv=False)[-1]
-    projected = np.einsum("nij,nj->ni", input_projections(params, s[:, 4]), u)
+    projected = np.einsum("nij,nj->ni", input_projections(model, s[:, 4]), u)
     v2 = np.where(codes == 0, projected[:, 1], np.nan)
     return RunSignals(rows, result.t[rows], s[:, 5:8].sum(axis=1), sigma, v1, v2,
                       np.where(codes == 0, projected[:, 0], np.nan), codes)

@@ -141,8 +141,9 @@ def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ..
 
 
 def generated_for(params) -> Path:
-    """A ``generated/`` folder for ``params`` in the cache, written once per parameter set
-    and :func:`generator_fingerprint` (so a changed emitter never reuses stale C).
+    """A ``generated/`` folder for ``params`` (a :class:`RobotParams`, or a model such as a
+    :class:`~mkrobot.model.mechanics.DerivedModel`) in the cache, written once per model and
+    :func:`generator_fingerprint` (so a changed emitter never reuses stale C).
 
     The paper's parameters use the checked-in ``generated/``. The folder is written by
     :func:`mkrobot.emission.generate.generate` (manifest, atomic, safe against concurrent
@@ -153,9 +154,10 @@ def generated_for(params) -> Path:
     CacheError
         When the cache folder cannot be written.
     """
-    if params == RobotParams():
+    model = MKModel(params) if isinstance(params, RobotParams) else params
+    if model == MKModel():
         return DEFAULT_GENERATED
-    key = hashlib.sha256(json.dumps({"params": params.as_dict(),
+    key = hashlib.sha256(json.dumps({"model": model.cache_key(),
                                      "generator": generator_fingerprint()},
                                     sort_keys=True).encode()).hexdigest()[:16]
     folder = cache_dir() / f"generated-{key}"
@@ -163,7 +165,7 @@ def generated_for(params) -> Path:
         return folder
     require_cache()
     try:
-        generate(MKModel(params), folder)
+        generate(model, folder)
     except OSError as exc:  # includes GenerateError
         raise CacheError(f"{_cache_label()}: {folder.name}: {_reason(exc)}") from None
     return folder

@@ -13,7 +13,6 @@ import numpy as np
 from mkrobot.emission import capi
 from mkrobot.emission.exports import reference_functions
 from mkrobot.model import MKModel
-from mkrobot.params import RobotParams
 from mkrobot.progress import bar
 from mkrobot.simulation.outcome import DIVERGED, LOST_TRACK, PLANT_NONFINITE, outcome_from_rows
 from mkrobot.simulation.plant import generalized_disturbance
@@ -85,16 +84,16 @@ class Xoshiro:
 class _Loop:
     """Controller, actuator, sensor and plant of one run, each a small method."""
 
-    def __init__(self, options, params: RobotParams):
+    def __init__(self, options, model):
         self.o, self.c = options, options.conditions
-        fns = reference_functions(MKModel(params))
+        fns = reference_functions(model)
         self.law = fns["control_original" if options.law == "original" else "control_robust"]
         self.gains, self.eps = np.array(options.gains.as_tuple()), np.array(options.damping)
         s, u, w = ca.SX.sym("s", 8), ca.SX.sym("u", 2), ca.SX.sym("w", 3)
         if options.plant is None and not self.c.disturbed:
             self.plant = lambda z, u_, t: np.array(fns["dynamics"](z[:8], u_)).ravel()
         else:
-            model = MKModel(options.plant or params)
+            model = MKModel(options.plant) if options.plant is not None else model
             force = generalized_disturbance(model, s, w)
             extra = ca.vertcat(ca.DM.zeros(5), ca.solve(model.inertia(s[4]), force))
             fn = ca.Function("plant", [s, u, w], [model.dynamics(s, u) + extra])
@@ -178,9 +177,10 @@ class _Loop:
         return self.actuate(cmd, sample_time), qdot, 0
 
 
-def run_reference(options, params: RobotParams, table: np.ndarray):
-    """Run ``options`` in Python: ``(k, states, q, u, outcome)`` of the recorded rows."""
-    loop = _Loop(options, params)
+def run_reference(options, model, table: np.ndarray):
+    """Run ``options`` in Python with the controller for ``model`` (a RobotModel):
+    ``(k, states, q, u, outcome)`` of the recorded rows."""
+    loop = _Loop(options, model)
     n, h, substeps = options.grid()
     sampled, ts = options.sample_time is not None, h * substeps
     z = np.r_[options.start, options.q0]

@@ -13,7 +13,7 @@ from functools import lru_cache
 import numpy as np
 
 import mkrobot
-from mkrobot.model import STATE_NAMES, MKModel
+from mkrobot.model import STATE_NAMES, MKModel, RobotModel
 from mkrobot.params import RobotParams
 from mkrobot.runtime.compiled import generated_for
 from mkrobot.runtime.loop import CHUNK_STEPS, loop_for, make_config
@@ -36,13 +36,23 @@ class SimulationResult:
     reference; the outcome over every step."""
 
     options: SimulationOptions
-    params: RobotParams
+    model: RobotModel
     t: np.ndarray
     states: np.ndarray
     q: np.ndarray
     u: np.ndarray
     ref: np.ndarray
     outcome: RunOutcome
+
+    @property
+    def params(self) -> RobotParams | None:
+        """The controller's parameters (None for a model derived from a description)."""
+        return self.model.params if isinstance(self.model, MKModel) else None
+
+    @property
+    def plant_model(self) -> RobotModel:
+        """The model the plant was integrated with."""
+        return MKModel(self.options.plant) if self.options.plant is not None else self.model
 
     @property
     def failure_code(self) -> int:
@@ -68,12 +78,13 @@ class SimulationResult:
     @property
     def theta(self) -> np.ndarray:
         """Heading [rad] per row, from the plant's kinematics."""
-        return np.asarray(MKModel(self.options.plant or self.params).heading(self.states.T),
-                          dtype=float)
+        return np.asarray(self.plant_model.heading(self.states.T), dtype=float).ravel()
 
     def record(self) -> dict:
         """Everything needed to repeat the run (``mkrobot simulate --from-json``)."""
-        return {**options_to_mapping(self.options), "params": self.params.as_dict()}
+        controller = ({"params": self.params.as_dict()} if self.params is not None
+                      else {"robot": self.model.description()})
+        return {**options_to_mapping(self.options), **controller}
 
     def summary(self) -> dict:
         """The JSON summary: the run's settings, its outcome and metrics, and its record."""
@@ -132,8 +143,20 @@ def reference_rows(options: SimulationOptions, k: np.ndarray) -> np.ndarray:
 
 # ---- the C loop ------------------------------------------------------------------------
 
-def loop_config(options: SimulationOptions, params: RobotParams):
-    """The ``mk_sim_config`` of a run of the controller for ``params``."""
+def _require_plant_family(options: SimulationOptions, model: RobotModel) -> None:
+    """OptionError when a run needs the plant kernel (another plant, or a disturbance) and
+    the controller's model is not of the paper's family (a model from a description)."""
+    if not isinstance(model, MKModel) and (options.plant is not None
+                                           or options.conditions.disturbed):
+        key = "plant_params" if options.plant is not None else "disturbance"
+        raise OptionError(key, getattr(options, "plant", None) if key == "plant_params"
+                          else options.conditions.disturbance,
+                          "needs the controller of the paper's model family (--params); "
+                          "a model from a robot description is its own plant")
+
+
+def loop_config(options: SimulationOptions, model: RobotModel):
+    """The ``mk_sim_config`` of a run of the controller for ``model``."""
     n, h, substeps = options.grid()
     conditions = options.conditions
     values = dict(
@@ -143,7 +166,8 @@ def loop_config(options: SimulationOptions, params: RobotParams):
         metrics_after=options.metrics_after, q0=options.q0, s0=options.start,
         gains=options.gains.as_tuple(), eps=options.damping, **conditions.c_values())
     if options.plant is not None or conditions.disturbed:
-        plant = options.plant or params
+        _require_plant_family(options, model)
+        plant = options.plant or model.params
         family = plant_family(plant)
         values.update(plant=FAMILIES.index(family) + 1, plant_params=family.vector(plant))
     return make_config(**values)
@@ -161,42 +185,54 @@ def _outcome(metrics, wall: float) -> RunOutcome:
         min_abs_eta123=float(metrics.min_abs_eta123), sim_wall_s=wall)
 
 
-def run_c(options: SimulationOptions, params: RobotParams, record: bool = True,
+def run_c(options: SimulationOptions, model: RobotModel, record: bool = True,
           on_chunk=None):
-    """Run the C loop: ``(outcome, rows or None)``; ``on_chunk(steps_done)`` after each chunk."""
-    config = loop_config(options, params)
-    loop = loop_for(generated_for(params))
+    """Run the C loop of the controller for ``model``: ``(outcome, rows or None)``;
+    ``on_chunk(steps_done)`` after each chunk."""
+    config = loop_config(options, model)
+    loop = loop_for(generated_for(model))
     metrics, rows, wall = loop.run(config, lambda k0, count: reference_table(options, k0, count),
                                    options.recorded_rows() if record else 0, on_chunk)
     return _outcome(metrics, wall), rows
 
 
-def outcome_of(options: SimulationOptions, params: RobotParams | None = None) -> RunOutcome:
+def _controller(params: RobotParams | None, model: RobotModel | None) -> RobotModel:
+    if model is not None and params is not None:
+        raise ValueError("give the controller's params or its model, not both")
+    return model if model is not None else MKModel(params or RobotParams())
+
+
+def outcome_of(options: SimulationOptions, params: RobotParams | None = None, *,
+               model: RobotModel | None = None) -> RunOutcome:
     """The outcome of a run without its rows (the fast path of a study)."""
+    controller = _controller(params, model)
     if options.backend != "c":
-        return simulate(options, params).outcome
-    return run_c(options, params or RobotParams(), record=False)[0]
+        return simulate(options, model=controller).outcome
+    return run_c(options, controller, record=False)[0]
 
 
 def simulate(options: SimulationOptions, params: RobotParams | None = None,
-             on_chunk=None) -> SimulationResult:
-    """Run one closed loop of the controller for ``params`` (default: the paper's); never
-    returns NaN rows (a failing run stops at its last good row).
+             on_chunk=None, *, model: RobotModel | None = None) -> SimulationResult:
+    """Run one closed loop of the controller for ``params`` (default: the paper's), or for
+    ``model`` (e.g. a :class:`~mkrobot.model.mechanics.DerivedModel`, which is then also the
+    plant); never returns NaN rows (a failing run stops at its last good row).
 
     Raises
     ------
     OptionError
-        When the rows would not fit the memory limit (``options.check_memory``).
+        When the rows would not fit the memory limit (``options.check_memory``), or a model
+        from a description is asked to run another plant or a disturbance.
     """
-    params = params or RobotParams()
+    controller = _controller(params, model)
     options.check_memory()
+    _require_plant_family(options, controller)
     n, h, substeps = options.grid()
     if options.backend == "c":
-        outcome, rows = run_c(options, params, True, on_chunk)
+        outcome, rows = run_c(options, controller, True, on_chunk)
         k, S, Q, U = rows.k, rows.s, rows.q, rows.u
     else:
-        k, S, Q, U, outcome = run_reference(options, params, reference_table(options))
-    return SimulationResult(options, params, k * h * substeps, S, Q, U,
+        k, S, Q, U, outcome = run_reference(options, controller, reference_table(options))
+    return SimulationResult(options, controller, k * h * substeps, S, Q, U,
                             reference_rows(options, k), outcome)
 
 
