@@ -4,6 +4,9 @@ Each Function becomes one C function ``void NAME(const T *in0, ..., T *out0, ...
 dense inputs and outputs, one statement per SX instruction, work values in local scalars
 (no work arrays, no malloc, no global state). With precision f32 every literal is a float
 literal and every math call the float variant (``sinf``, ``sqrtf``): no double arithmetic.
+There is no ``==`` or ``!=`` on floating point (``-Wfloat-equal``): equality is written as the
+pair of ordered comparisons that IEEE 754 defines it by, ``x <= y && x >= y``, which is false
+for NaN as ``==`` is.
 """
 from __future__ import annotations
 
@@ -26,8 +29,12 @@ _MATH1 = {ca.OP_SQRT: "sqrt", ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_TAN: "ta
 _MATH2 = {ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow", ca.OP_ATAN2: "atan2", ca.OP_FMIN: "fmin",
           ca.OP_FMAX: "fmax", ca.OP_FMOD: "fmod", ca.OP_COPYSIGN: "copysign",
           ca.OP_HYPOT: "hypot"}
-_COMPARE = {ca.OP_LT: "<", ca.OP_LE: "<=", ca.OP_EQ: "==", ca.OP_NE: "!=", ca.OP_AND: "&&",
-            ca.OP_OR: "||"}
+_ORDERED = {ca.OP_LT: "<", ca.OP_LE: "<="}
+#: Equality tests as ordered comparisons ({eq} is ``a == b``, {za} ``a == 0``, {zb} ``b == 0``).
+_EQUALITY = {ca.OP_EQ: "{eq} ? {one} : {zero}", ca.OP_NE: "{eq} ? {zero} : {one}",
+             ca.OP_NOT: "{za} ? {one} : {zero}", ca.OP_AND: "({za} || {zb}) ? {zero} : {one}",
+             ca.OP_OR: "({za} && {zb}) ? {zero} : {one}",
+             ca.OP_IF_ELSE_ZERO: "{za} ? {zero} : {b}"}
 
 #: Operation kinds reported by :func:`count_operations`.
 _KIND = {ca.OP_ADD: "add", ca.OP_SUB: "add", ca.OP_NEG: "add", ca.OP_TWICE: "add",
@@ -71,36 +78,41 @@ def _check_dense(fn: ca.Function) -> None:
 
 
 @dataclass(frozen=True)
-class _Instruction:
+class Instruction:
+    """One statement of an emitted program: ``outs[0] = op(ins)`` over work slots."""
+
     op: int
     ins: tuple[int, ...]
     outs: tuple[int, ...]
     constant: float = 0.0   #: the value of OP_CONST; the reciprocal divisor for folded DIV
 
 
-def _program(fn: ca.Function) -> list[_Instruction]:
-    """The SX algorithm of ``fn``, rewritten for emission (exact up to rounding):
+def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
+    """The SX algorithm of ``fn``; ``as_emitted`` rewrites it as it is emitted (exact up to
+    rounding):
 
     1. a division by a constant becomes a multiplication by its reciprocal
        (``OP_MUL`` with ``ins = (a,)`` and the reciprocal in ``constant``);
-    2. divisions by the same value share one reciprocal, held in a fresh slot;
+    2. divisions by the same value share one reciprocal (``OP_INV``), held in a fresh slot;
     3. instructions whose result is never read are dropped.
     """
     raw = []
     for k in range(fn.n_instructions()):
         op = fn.instruction_id(k)
         value = fn.instruction_constant(k) if op == ca.OP_CONST else 0.0
-        raw.append(_Instruction(op, tuple(fn.instruction_input(k)),
-                                tuple(fn.instruction_output(k)), value))
+        raw.append(Instruction(op, tuple(fn.instruction_input(k)),
+                               tuple(fn.instruction_output(k)), value))
+    if not as_emitted:
+        return raw
     return _drop_dead(_share_reciprocals(_fold_constant_divisions(raw), fn.sz_w()))
 
 
-def _fold_constant_divisions(program: list[_Instruction]) -> list[_Instruction]:
+def _fold_constant_divisions(program: list[Instruction]) -> list[Instruction]:
     constants: dict[int, float] = {}
     result = []
     for ins in program:
         if ins.op == ca.OP_DIV and constants.get(ins.ins[1], 0.0) != 0.0:
-            result.append(_Instruction(ca.OP_MUL, ins.ins[:1], ins.outs,
+            result.append(Instruction(ca.OP_MUL, ins.ins[:1], ins.outs,
                                        1.0 / constants[ins.ins[1]]))
         else:
             result.append(ins)
@@ -111,7 +123,7 @@ def _fold_constant_divisions(program: list[_Instruction]) -> list[_Instruction]:
     return result
 
 
-def _share_reciprocals(program: list[_Instruction], first_free_slot: int) -> list[_Instruction]:
+def _share_reciprocals(program: list[Instruction], first_free_slot: int) -> list[Instruction]:
     version: dict[int, int] = {}
     keys = []  # the (slot, version) of each division's denominator
     for ins in program:
@@ -127,12 +139,12 @@ def _share_reciprocals(program: list[_Instruction], first_free_slot: int) -> lis
             continue
         if key not in reciprocal:
             reciprocal[key] = first_free_slot + len(reciprocal)
-            result.append(_Instruction(ca.OP_INV, (key[0],), (reciprocal[key],)))
-        result.append(_Instruction(ca.OP_MUL, (ins.ins[0], reciprocal[key]), ins.outs))
+            result.append(Instruction(ca.OP_INV, (key[0],), (reciprocal[key],)))
+        result.append(Instruction(ca.OP_MUL, (ins.ins[0], reciprocal[key]), ins.outs))
     return result
 
 
-def _drop_dead(program: list[_Instruction]) -> list[_Instruction]:
+def _drop_dead(program: list[Instruction]) -> list[Instruction]:
     live: set[int] = set()
     kept = []
     for ins in reversed(program):
@@ -148,7 +160,12 @@ def _drop_dead(program: list[_Instruction]) -> list[_Instruction]:
     return kept[::-1]
 
 
-def _statement(fn: ca.Function, ins: _Instruction, real: Precision) -> str:
+def _equal(a: str, b: str) -> str:
+    """``a == b`` in C without ``==`` on floating point (same result for NaN and signed zeros)."""
+    return f"({a} <= {b} && {a} >= {b})"
+
+
+def _statement(fn: ca.Function, ins: Instruction, real: Precision) -> str:
     op, outs = ins.op, ins.outs
     if op == ca.OP_INPUT:
         return f"w{outs[0]} = in{ins.ins[0]}[{ins.ins[1]}];"
@@ -167,12 +184,11 @@ def _statement(fn: ca.Function, ins: _Instruction, real: Precision) -> str:
         rhs = f"{_MATH1[op]}{real.math_suffix}({a})"
     elif op in _MATH2:
         rhs = f"{_MATH2[op]}{real.math_suffix}({a}, {b})"
-    elif op in _COMPARE:
-        rhs = f"({a} {_COMPARE[op]} {b}) ? {one} : {zero}"
-    elif op == ca.OP_NOT:
-        rhs = f"({a} == {zero}) ? {one} : {zero}"
-    elif op == ca.OP_IF_ELSE_ZERO:
-        rhs = f"({a} != {zero}) ? {b} : {zero}"
+    elif op in _ORDERED:
+        rhs = f"({a} {_ORDERED[op]} {b}) ? {one} : {zero}"
+    elif op in _EQUALITY:
+        rhs = _EQUALITY[op].format(eq=_equal(a, b), za=_equal(a, zero), zb=_equal(b, zero),
+                                   b=b, one=one, zero=zero)
     elif op == ca.OP_SIGN:
         rhs = f"({a} > {zero}) ? {one} : (({a} < {zero}) ? -{one} : {zero})"
     else:
@@ -196,7 +212,7 @@ def emit_function(fn: ca.Function, name: str, options: EmitOptions) -> str:
                             for i in range(fn.n_out()))
     body = []
     used = set()
-    for ins in _program(fn):
+    for ins in program(fn):
         if ins.op != ca.OP_OUTPUT:
             used.add(ins.outs[0])
         body.append("  " + _statement(fn, ins, real))
@@ -218,11 +234,9 @@ def count_operations(fn: ca.Function, as_emitted: bool = True) -> dict[str, int]
     reciprocals shared, dead code dropped); otherwise CasADi's own algorithm.
     """
     counts = Counter({"add": 0, "mul": 0, "div": 0, "sqrt": 0, "sin/cos": 0, "other": 0})
-    ops = ([ins.op for ins in _program(fn)] if as_emitted
-           else [fn.instruction_id(k) for k in range(fn.n_instructions())])
-    for op in ops:
-        if op not in _FREE:
-            counts[_KIND.get(op, "other")] += 1
+    for ins in program(fn, as_emitted):
+        if ins.op not in _FREE:
+            counts[_KIND.get(ins.op, "other")] += 1
     return dict(counts)
 
 
@@ -246,21 +260,24 @@ _PRESERVING = {ca.OP_ADD: (0, 1), ca.OP_SUB: (0, 1), ca.OP_MUL: (0, 1), ca.OP_DI
                ca.OP_SQRT: (0,), ca.OP_SIN: (0,), ca.OP_COS: (0,), ca.OP_TAN: (0,)}
 
 
-def non_finite_propagation(fn: ca.Function) -> list[list[bool]]:
+def non_finite_propagation(fn: ca.Function, outputs=None) -> list[list[bool]]:
     """For each input nonzero of ``fn``: does a NaN or +-inf there always make some output
     non-finite, whatever the other inputs are?
 
     Proven along paths of operations in ``_PRESERVING`` in the emitted program; False means
-    "not proven" (the caller should check that input explicitly).
+    "not proven" (the caller should check that input explicitly). ``outputs`` (indices)
+    limits "some output" to those the caller checks; default all.
     """
+    checked = range(fn.n_out()) if outputs is None else set(outputs)
     offsets = np.cumsum([0] + [fn.nnz_in(i) for i in range(fn.n_in())])
     taint: dict[int, int] = {}
     reached = 0
-    for ins in _program(fn):
+    for ins in program(fn):
         if ins.op == ca.OP_INPUT:
             taint[ins.outs[0]] = 1 << int(offsets[ins.ins[0]] + ins.ins[1])
         elif ins.op == ca.OP_OUTPUT:
-            reached |= taint.get(ins.ins[0], 0)
+            if ins.outs[0] in checked:
+                reached |= taint.get(ins.ins[0], 0)
         else:
             mask = 0
             for position in _PRESERVING.get(ins.op, ()):

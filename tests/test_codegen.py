@@ -152,3 +152,77 @@ def test_propagation_claim_holds_numerically(index, bad, values):
     x_val[index] = bad
     if flags[index]:
         assert not np.all(np.isfinite(np.array(TOY(x_val)).ravel()))
+
+
+def test_non_finite_propagation_of_chosen_outputs():
+    from codegen.emit import non_finite_propagation
+    a = ca.SX.sym("a", 2)
+    fn = ca.Function("p", [a], [a[0] + 1, a[1] * 2])
+    assert non_finite_propagation(fn) == [[True, True]]
+    assert non_finite_propagation(fn, outputs=[0]) == [[True, False]]
+
+
+EQUALITY = ca.Function("eq", [x], [ca.vertcat(
+    x[0] == x[1], x[0] != x[1], ca.logic_not(x[2]), ca.logic_and(x[0], x[2]),
+    ca.logic_or(x[1], x[2]), ca.if_else(x[2] != 0, x[0] / x[2], 0))], ["x"], ["y"])
+
+
+def test_equality_is_emitted_without_float_equal(tmp_path):
+    """==, !=, !, &&, || and if_else compile under -Wfloat-equal and agree with CasADi on
+    NaN, signed zeros and infinities."""
+    src = tmp_path / "eq.c"
+    src.write_text("#include <math.h>\n" + emit_function(EQUALITY, "eq", EmitOptions(static=False)))
+    assert " == " not in src.read_text() and " != " not in src.read_text()
+    flags = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wfloat-equal",
+             "-Wno-missing-prototypes", "-O2")
+    lib = load_library(build_shared_library([src], tmp_path / "eq.so", BuildOptions(flags=flags)))
+    fn = CFunction(lib, "eq", [Arg("x", "in", (3,)), Arg("y", "out", (6,))], restype=None)
+    special = [0.0, -0.0, 1.0, -2.5, np.inf, -np.inf, np.nan]
+    for a in special:
+        for b in special:
+            for c in special:
+                _, out = fn(np.array([a, b, c]))
+                expected = np.array(EQUALITY([a, b, c])).ravel()
+                np.testing.assert_array_equal(out["y"], expected, err_msg=str((a, b, c)))
+
+
+ROUNDED = ca.Function("r", [x], [ca.vertcat(
+    (x[0] + x[1]) * x[2] - x[0] * x[1] / 3.0, x[0] / (x[1] * x[1] + x[2]),
+    ca.sqrt(x[0] * x[0] + x[1] * x[1]) - ca.fabs(x[2]) / 7.0)], ["x"], ["y"])
+
+
+@pytest.mark.parametrize("real", [np.float32, np.float64])
+def test_rounding_bound_holds_and_is_not_vacuous(real):
+    """The emitted program run in float32 / float64 (numpy rounds each operation as C does)
+    stays within error_bound of the long-double result; the bound is within 100x of the
+    worst error, and a program that differs by one rounding too many breaks it."""
+    from codegen.interpret import evaluate
+    from codegen.rounding import error_bound
+    u = float(np.finfo(real).eps / 2)
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-3, 3, (20000, 3)).astype(real).astype(float)
+    exact = np.asarray(evaluate(ROUNDED, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    got = np.asarray(evaluate(ROUNDED, [X], real, as_emitted=True)[0], dtype=float)
+    bound = error_bound(ROUNDED, [X], u)[0]
+    ratio = np.abs(got - exact) / bound
+    assert ratio.max() <= 1.0 and ratio.max() > 0.01
+    # a 3 u error in the first output's constant: no longer within the bound
+    wrong = np.asarray(evaluate(ca.Function("w", [x], [ca.vertcat(
+        (x[0] + x[1]) * x[2] - x[0] * x[1] / (3.0 * (1 + 6 * u)))]), [X], real)[0], dtype=float)
+    assert (np.abs(wrong[:, 0] - exact[:, 0]) / bound[:, 0]).max() > 1.0
+
+
+def test_rounding_bound_of_the_compiled_toy(toy_library):
+    """TOY compiled (sin, cos, exp, atan2, fmax, if_else ...) within its bound, both precisions."""
+    from codegen.interpret import evaluate
+    from codegen.rounding import error_bound
+    rng = np.random.default_rng(2)
+    for precision, real in (("f64", np.float64), ("f32", np.float32)):
+        fn = CFunction(toy_library, f"t_toy_{precision}",
+                       [Arg("x", "in", (3,), np.dtype(real).name),
+                        Arg("y", "out", (4,), np.dtype(real).name)], restype=None)
+        X = rng.uniform(-3, 3, (2000, 3)).astype(real).astype(float)
+        got = np.array([fn(xv)[1]["y"] for xv in X], dtype=float)
+        exact = np.asarray(evaluate(TOY, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+        bound = error_bound(TOY, [X], float(np.finfo(real).eps / 2))[0]
+        assert np.all(np.abs(got - exact) <= bound), precision

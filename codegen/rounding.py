@@ -1,0 +1,167 @@
+"""First-order bounds of the rounding error of a straight-line program.
+
+A program computes ``w_k = op_k(...)`` and, in floating point, ``w_k (1 + delta_k)``. To
+first order in the unit roundoff ``u`` (``2**-53`` for double, ``2**-24`` for float), the
+error of an output ``y`` is then bounded by
+
+    |y_computed - y| <= u * sum_k f_k |dy/dw_k| |w_k|                                   (1)
+
+with ``f_k`` the relative error of instruction k in units of u (:class:`RoundingModel`):
+one for ``+ - * /``, reciprocal, square and sqrt (IEEE: correctly rounded); ``2 libm_ulps``
+for sin, cos and the other library functions (one ulp is at most 2u of the value);
+``constant`` for a literal (it is the rounded value of an exact constant); zero for exact
+operations (negation, doubling, copies, fabs, comparisons, selections: a rounding that
+flips a comparison is outside this first-order bound). A folded division
+by a constant carries both its product's rounding and the rounding of the reciprocal.
+
+:func:`error_bound` evaluates (1) at points by reverse mode: the sensitivities ``dy/dw_k``
+are accumulated backwards through the program.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from codegen.emit import Instruction, program
+from codegen.interpret import as_inputs, run_program
+
+_EXACT = {ca.OP_ASSIGN, ca.OP_NEG, ca.OP_TWICE, ca.OP_FABS, ca.OP_LT, ca.OP_LE, ca.OP_EQ,
+          ca.OP_NE, ca.OP_NOT, ca.OP_IF_ELSE_ZERO, ca.OP_FMIN, ca.OP_FMAX, ca.OP_INPUT}
+_ARITHMETIC = {ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_DIV, ca.OP_INV, ca.OP_SQ, ca.OP_SQRT}
+_LIBM = {ca.OP_SIN, ca.OP_COS, ca.OP_TAN, ca.OP_EXP, ca.OP_LOG, ca.OP_POW, ca.OP_CONSTPOW,
+         ca.OP_ATAN2}
+
+
+@dataclass(frozen=True)
+class RoundingModel:
+    """Relative error of each kind of instruction, in units of the unit roundoff.
+
+    Attributes
+    ----------
+    libm_ulps : error of sin, cos and the other library functions [ulp of the result].
+    constant : error of a literal [u]: 1 when it is the correctly rounded value of the exact
+        constant; more when the constant was itself computed in floating point.
+    """
+
+    libm_ulps: float = 1.0
+    constant: float = 1.0
+
+    def factor(self, ins: Instruction) -> float:
+        """``f_k`` of instruction ``ins`` [u]."""
+        if ins.op == ca.OP_CONST:
+            return self.constant
+        if ins.op == ca.OP_MUL and len(ins.ins) == 1:     # x * (1/c): product and reciprocal
+            return 1.0 + self.constant
+        if ins.op in _ARITHMETIC:
+            return 1.0
+        if ins.op in _LIBM:
+            return 2.0 * self.libm_ulps
+        if ins.op in _EXACT:
+            return 0.0
+        raise ValueError(f"SX operation {ins.op}: no rounding model")
+
+
+def _partials(ins: Instruction, a, b, z):
+    """``(dz/da, dz/db)`` (``db`` None for unary operations) at the values ``a, b, z``."""
+    op = ins.op
+    one = np.ones_like(a)
+    le = (a <= b).astype(a.dtype) if b is not None else None
+    if op == ca.OP_MUL and len(ins.ins) == 1:
+        return one * ins.constant, None
+    table = {
+        ca.OP_ASSIGN: lambda: (one, None), ca.OP_ADD: lambda: (one, one),
+        ca.OP_SUB: lambda: (one, -one), ca.OP_MUL: lambda: (b, a),
+        ca.OP_DIV: lambda: (1 / b, -z / b), ca.OP_NEG: lambda: (-one, None),
+        ca.OP_SQ: lambda: (2 * a, None), ca.OP_TWICE: lambda: (2 * one, None),
+        ca.OP_INV: lambda: (-z * z, None), ca.OP_SQRT: lambda: (0.5 / z, None),
+        ca.OP_SIN: lambda: (np.cos(a), None), ca.OP_COS: lambda: (-np.sin(a), None),
+        ca.OP_TAN: lambda: (1 + z * z, None), ca.OP_EXP: lambda: (z, None),
+        ca.OP_LOG: lambda: (1 / a, None), ca.OP_FABS: lambda: (np.sign(a), None),
+        ca.OP_IF_ELSE_ZERO: lambda: (0 * one, np.sign(np.fabs(a))),
+        ca.OP_FMIN: lambda: (le, 1 - le), ca.OP_FMAX: lambda: (1 - le, le),
+        ca.OP_ATAN2: lambda: (b / (a * a + b * b), -a / (a * a + b * b)),
+        ca.OP_POW: lambda: (b * z / a, z * np.log(a)),
+        ca.OP_CONSTPOW: lambda: (b * z / a, 0 * one),
+    }
+    if op in table:
+        return table[op]()
+    if op in (ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_NOT):
+        return 0 * one, (0 * one if b is not None else None)
+    raise ValueError(f"SX operation {op}: no derivative here")
+
+
+def error_bound(fn: ca.Function, args, unit_roundoff: float, model: RoundingModel = RoundingModel(),
+                as_emitted: bool = True, dtype=np.float64, chunk: int = 4096) -> list[np.ndarray]:
+    """Bound (1) on the rounding error of every output nonzero of ``fn``, at a batch of points.
+
+    Parameters
+    ----------
+    fn : an SX Function.
+    args : one array per input, ``(n, nnz)`` or ``(n,)`` (as :func:`codegen.interpret.evaluate`).
+    unit_roundoff : ``u`` of the precision the program runs in (``np.finfo(T).eps / 2``).
+    model : the relative error of each instruction kind.
+    as_emitted : analyse the program :mod:`codegen.emit` writes (else CasADi's algorithm).
+    dtype : the precision in which the bound itself is evaluated.
+
+    Returns
+    -------
+    list of arrays ``(n, nnz_out)``, one per output, in the outputs' units; ``inf`` where the
+    program has no finite first-order bound (an infinite sensitivity, e.g. at a 0 / 0).
+    """
+    instructions = program(fn, as_emitted)
+    n_out = [fn.nnz_out(i) for i in range(fn.n_out())]
+    offsets = np.cumsum([0] + n_out)
+    inputs = as_inputs(fn, args, dtype)
+    n = len(inputs[0])
+    total = np.zeros((n, offsets[-1]), dtype=dtype)
+    for start in range(0, n, chunk):
+        part = [x[start:start + chunk] for x in inputs]
+        total[start:start + chunk] = _reverse(fn.name(), instructions, part, n_out, offsets,
+                                              model, dtype)
+    total = np.where(np.isnan(total), np.inf, total)     # inf - inf: no finite bound
+    return [total[:, offsets[i]:offsets[i + 1]] * unit_roundoff for i in range(len(n_out))]
+
+
+def _reverse(name, instructions, inputs, n_out, offsets, model, dtype) -> np.ndarray:
+    _, values = run_program(name, instructions, inputs, n_out, dtype, keep=True)
+    n, width = len(inputs[0]), int(offsets[-1])
+    adjoint: dict[int, np.ndarray] = {}
+    bound = np.zeros((n, width), dtype=dtype)
+    # the value each slot holds before instruction k (needed for the partials)
+    before = []
+    work: dict[int, np.ndarray] = {}
+    for ins, value in zip(instructions, values):
+        before.append({slot: work.get(slot) for slot in ins.ins} if ins.op not in
+                      (ca.OP_INPUT, ca.OP_CONST, ca.OP_OUTPUT) else {})
+        if ins.op != ca.OP_OUTPUT:
+            work[ins.outs[0]] = value
+    with np.errstate(all="ignore"):
+        for ins, value, seen in zip(reversed(instructions), reversed(values), reversed(before)):
+            if ins.op == ca.OP_OUTPUT:
+                column = offsets[ins.outs[0]] + ins.outs[1]
+                adj = adjoint.setdefault(ins.ins[0], np.zeros((n, width), dtype=dtype))
+                adj[:, column] += 1
+                continue
+            slot = ins.outs[0]
+            adj = adjoint.pop(slot, None)
+            if adj is None:
+                continue
+            factor = model.factor(ins)
+            if factor:   # an unused infinite value (a branch not taken) adds nothing
+                bound += factor * np.where(adj == 0, 0, np.abs(adj) * np.abs(value)[:, None])
+            if ins.op in (ca.OP_INPUT, ca.OP_CONST):
+                continue
+            a = seen[ins.ins[0]]
+            b = seen[ins.ins[1]] if len(ins.ins) > 1 else None
+            for source, partial in zip(ins.ins, _partials(ins, a, b, value)):
+                if partial is None:
+                    continue
+                # 0 * inf = 0: a zero sensitivity through an infinite partial adds nothing
+                term = np.where(adj == 0, 0, adj * partial[:, None])
+                if source in adjoint:
+                    adjoint[source] = adjoint[source] + term
+                else:
+                    adjoint[source] = term
+    return bound
