@@ -19,9 +19,29 @@
  *   g[2], D[4]  decoupling terms of y''' = g + D v; D row-major (D11, D12, D21, D22)
  *   sdot[8]  time derivative of s
  *
- * Every function returns MK_OK or an error code; on an error every output is zero
- * (never NaN). No function allocates memory or keeps state; all are reentrant.
- * Do not compile with -ffast-math or -ffinite-math-only: the NaN checks rely on IEEE.
+ * Every function returns MK_OK or an error code: on MK_OK every output is finite; on an
+ * error every output is zero (never NaN). Inputs are never written. A NULL pointer gives
+ * MK_ERR_NULL; otherwise a NaN or infinite input gives MK_ERR_NONFINITE_INPUT, whatever
+ * else is wrong. No function allocates memory or keeps state; all are reentrant. The .c
+ * files refuse to compile with -ffast-math or -ffinite-math-only (#error): the NaN checks
+ * rely on IEEE arithmetic.
+ *
+ * MK_ERR_INPUT_MAP_SINGULAR, derived. With B = beta [e1 e2], the common torque is
+ *   u1 + u2 = q ((M11 + M12) M33 - 2 M13^2) / (beta (M33 - M13)),
+ * and M33 - M13 vanishes at alpha* = -2.0858, +2.0858 rad for this robot:
+ * there a common torque no longer accelerates eta123, and the input map is singular. The
+ * computed M33 - M13 carries an absolute rounding error of at most u E(alpha) to first
+ * order (u the unit roundoff, 2^-53 or 2^-24; E the sum over its operations of
+ * |d(M33 - M13)/d op| |op|, one ulp for cos), so every term that q contributes to u, qdot
+ * and g has a relative error of up to u E / |M33 - M13|. With q != 0, mk_control_* and
+ * mk_decoupling_* return this code where
+ *   |M33 - M13| < MK_INPUT_MAP_TOL = sqrt(u) E*,   E* = max E near alpha*,
+ * i.e. wherever that error could exceed sqrt(u). Outside, the torque keeps at least half of
+ * the precision's significant digits and is returned as it is, however large (limit it in
+ * the caller); inside, it may keep none. The band:
+ *   f64: |alpha - alpha*| < 3.3e-07 rad about each alpha*.
+ *   f32: |alpha - alpha*| < 7.7e-03 rad about each alpha*.
+ * With q = 0 the input map is not used and no error is returned.
  *
  * Build: compile mk_controller_f32.c (float, for a single-precision FPU) and/or
  * mk_controller_f64.c (double) with -lm; or add this folder with one line:
@@ -36,14 +56,18 @@ extern "C" {
 #endif
 
 #define MK_OK 0  /* success */
-#define MK_ERR_NONFINITE_INPUT 1  /* an input is NaN or infinite */
+#define MK_ERR_NONFINITE_INPUT 1  /* an input is NaN or infinite (whatever else is wrong) */
 #define MK_ERR_SINGULAR 2  /* original law (eps = 0) with |eta123| <= MK_SINGULAR_TOL: D singular */
 #define MK_ERR_INVALID_EPS 3  /* eps negative, or exactly one of eps1, eps2 zero */
 #define MK_ERR_NONFINITE_OUTPUT 4  /* the result overflowed to a non-finite value */
 #define MK_ERR_NULL 5  /* a pointer argument is NULL */
+#define MK_ERR_INPUT_MAP_SINGULAR 6  /* q != 0 and |M33 - M13| < MK_INPUT_MAP_TOL: the input map is too close to singular (alpha near alpha*) for the torque to mean anything */
 
 #define MK_SINGULAR_TOL_F64 1e-09
 #define MK_SINGULAR_TOL_F32 1e-06f
+/* |M33 - M13| [kg m^2] below which q != 0 gives MK_ERR_INPUT_MAP_SINGULAR (see above). */
+#define MK_INPUT_MAP_TOL_F64 4.75e-08
+#define MK_INPUT_MAP_TOL_F32 0.00112f
 
 int mk_decoupling_f64(const double s[8], double q, double g[2], double D[4]);
 int mk_control_f64(const double s[8], double q, const double ref[8], const double gains[6],

@@ -8,8 +8,10 @@ import pytest
 
 from codegen.build import run_compiler
 from codegen.interpret import evaluate as interpret
-from mkrobot.emission.capi import SOURCES, generated_files
-from mkrobot.emission.exports import reference_functions
+from codegen.rounding import RoundingModel, error_bound
+from mkrobot.emission.capi import SOURCES, UNIT_ROUNDOFF, generated_files, input_map_tolerances
+from mkrobot.emission.exports import exported_kernels, reference_functions
+from mkrobot.emission.singularity import band_half_width, denominator_function, singular_angles
 from mkrobot.emission.generate import generate
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
@@ -18,21 +20,27 @@ from mkrobot.runtime.compiled import DEFAULT_GENERATED, load_controller
 GAINS = np.array([7.0, 20, 20, 7, 20, 20])
 HERE = __import__("pathlib").Path(__file__).parent
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+DTYPE = {"f64": np.float64, "f32": np.float32}
+U_LONG = float(np.finfo(np.longdouble).eps / 2)
+MK_ERR_INPUT_MAP_SINGULAR = 6
 arm = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None,
                          reason="arm-none-eabi-gcc not installed (apt: gcc-arm-none-eabi "
                                 "libnewlib-arm-none-eabi)")
 
 
-def sample(n=1000, seed=11, min_speed=0.05):
-    """Random (s, q, ref, gains, eps) with |eta123| >= min_speed."""
+def sample(n=1000, seed=11, min_speed=0.05, precision="f64"):
+    """Random (s, q, ref, gains, eps) with |eta123| >= min_speed, each value exactly
+    representable in ``precision``."""
     rng = np.random.default_rng(seed)
+    real = DTYPE[precision]
     rows = []
     while len(rows) < n:
         s = np.r_[rng.uniform(-5, 5, 4), rng.uniform(-np.pi, np.pi), rng.uniform(-1.5, 1.5, 3)]
         if abs(s[5:8].sum()) < min_speed:
             continue
-        rows.append((s, rng.uniform(-5, 5), rng.uniform(-1, 1, 8),
-                     GAINS * rng.uniform(0.5, 1.5, 6), rng.uniform(1e-3, 0.1, 2)))
+        row = (s, rng.uniform(-5, 5), rng.uniform(-1, 1, 8), GAINS * rng.uniform(0.5, 1.5, 6),
+               rng.uniform(1e-3, 0.1, 2))
+        rows.append(tuple(np.asarray(x, dtype=real).astype(float) for x in row))
     return rows
 
 
@@ -41,60 +49,176 @@ def reference(model):
     return reference_functions(model)
 
 
-def evaluate(controller, reference, law, n=1000):
-    """Compiled outputs and the plain derivation's outputs in long double, per output name."""
-    rows = sample(n)
+@pytest.fixture(scope="module")
+def kernels(model):
+    return {k.name: k.function for k in exported_kernels(model)}
+
+
+def rounding_bound(kernel, ref_fn, args, precision):
+    """First-order rounding-error bound of the emitted kernel in ``precision`` plus that of
+    the long-double reference (whose literals are doubles), per output."""
+    emitted = error_bound(kernel, args, UNIT_ROUNDOFF[precision], RoundingModel())
+    reference = error_bound(ref_fn, args, U_LONG,
+                            RoundingModel(constant=UNIT_ROUNDOFF["f64"] / U_LONG),
+                            as_emitted=False, dtype=np.longdouble)
+    return [e + r for e, r in zip(emitted, reference)]
+
+
+def accuracy(controller, reference, kernels, law, rows, model=MKModel()):
+    """``|C - reference| / bound`` per output name over ``rows`` (the reference: the plain
+    derivation in long double; the bound: :func:`rounding_bound`), the number of states
+    refused with MK_ERR_INPUT_MAP_SINGULAR (checked against the guard's tolerance), and
+    ``(|C - reference|, reference)`` per output name."""
+    precision = controller.precision
     S, Q, REF, GAINS_, EPS = (np.array([r[i] for r in rows]) for i in range(5))
     EPS = EPS if law == "robust" else np.zeros_like(EPS)
-    got = {k: [] for k in ("u", "qdot", "g", "D", "sdot")}
-    for s, q, ref, gains, eps in zip(S, Q, REF, GAINS_, EPS):
-        code, out = controller.control(s, q, ref, gains, eps)
-        assert code == 0
-        code_d, dec = controller.decoupling(s, q)
-        code_s, dyn = controller.dynamics(s, out["u"])
-        assert code_d == 0 and code_s == 0
-        for key, value in (("u", out["u"]), ("qdot", out["qdot"]), ("g", dec["g"]),
-                           ("D", dec["D"].ravel()), ("sdot", dyn["sdot"])):
-            got[key].append(np.ravel(value).astype(float))
-    got = {k: np.array(v) for k, v in got.items()}
+    n = len(rows)
+    got = {"u": np.zeros((n, 2)), "qdot": np.zeros((n, 1)), "g": np.zeros((n, 2)),
+           "D": np.zeros((n, 4)), "sdot": np.zeros((n, 8))}
+    codes = np.zeros((n, 3), dtype=int)
+    for i in range(n):
+        codes[i, 0], out = controller.control(S[i], Q[i], REF[i], GAINS_[i], EPS[i])
+        codes[i, 1], dec = controller.decoupling(S[i], Q[i])
+        codes[i, 2], dyn = controller.dynamics(S[i], out["u"])
+        got["u"][i], got["qdot"][i], got["g"][i] = out["u"], out["qdot"], dec["g"]
+        got["D"][i], got["sdot"][i] = dec["D"].ravel(), dyn["sdot"]
+    refused = codes[:, 0] == MK_ERR_INPUT_MAP_SINGULAR
+    assert np.array_equal(refused, codes[:, 1] == MK_ERR_INPUT_MAP_SINGULAR)
+    assert np.all(codes[~refused] == 0), np.unique(codes, axis=0)
+    check_guard(model, S[:, 4], refused, precision)
+    keep = ~refused
     args = (S, Q, REF, GAINS_, EPS) if law == "robust" else (S, Q, REF, GAINS_)
-    u, qdot = evaluate_long(reference[f"control_{law}"], args)
-    g, D = evaluate_long(reference["decoupling"], (S, Q))
-    (sdot,) = evaluate_long(reference["dynamics"], (S, got["u"]))
-    return got, {"u": u, "qdot": qdot, "g": g, "D": D, "sdot": sdot}
+    args = tuple(a[keep] for a in args)
+    pairs = ((("u", "qdot"), f"control_{law}", args), (("g", "D"), "decoupling", args[:2]),
+             (("sdot",), "dynamics", (S[keep], got["u"][keep])))
+    ratios, errors = {}, {}
+    for names, kernel, kernel_args in pairs:
+        want = interpret(reference[kernel], kernel_args, np.longdouble)
+        bound = rounding_bound(kernels[kernel], reference[kernel], kernel_args, precision)
+        for name, w, b in zip(names, want, bound):
+            w = np.asarray(w, dtype=float)
+            err = np.abs(got[name][keep] - w)
+            ratios[name] = np.where(err > 0, err / np.where(b > 0, b, np.inf), 0.0)
+            errors[name] = (err, w)
+    return ratios, int(refused.sum()), errors
 
 
-def evaluate_long(fn, args):
-    return [np.asarray(o, dtype=float) for o in interpret(fn, args, np.longdouble)]
+def check_guard(model, alpha, refused, precision):
+    """Refused exactly where |M33 - M13| < MK_INPUT_MAP_TOL, up to the rounding of M33 - M13."""
+    den = denominator_function(model)
+    exact = np.abs(np.asarray(interpret(den, [alpha], np.longdouble)[0], dtype=float).ravel())
+    slack = error_bound(den, [alpha], UNIT_ROUNDOFF[precision], RoundingModel())[0].ravel()
+    tol = input_map_tolerances(model)[precision]
+    assert np.all(exact[refused] < tol + slack[refused])
+    assert np.all(exact[~refused] >= tol - slack[~refused])
 
 
+@pytest.mark.parametrize("precision", ["f64", "f32"])
 @pytest.mark.parametrize("law", ["original", "robust"])
-def test_f64_matches_casadi(reference, law):
-    got, want = evaluate(load_controller("f64"), reference, law)
-    for key in got:
-        scale = np.abs(want[key]).max()
-        np.testing.assert_allclose(got[key], want[key], rtol=1e-12, atol=1e-12 * scale,
-                                   err_msg=key)
+def test_matches_reference_within_rounding_bound(reference, kernels, precision, law):
+    """Every output within its first-order rounding bound of the plain derivation in long
+    double (tools/accuracy_sweep.py runs the same check over many seeds)."""
+    ratios, _, _ = accuracy(load_controller(precision), reference, kernels, law,
+                            sample(3000, seed=11, precision=precision))
+    worst = {name: float(r.max()) for name, r in ratios.items()}
+    assert all(w <= 1.0 for w in worst.values()), worst
+
+
+@pytest.mark.parametrize("precision,literal,changed", [
+    ("f64", "0.5644444444444444", "0.5644444444445"), ("f32", "0.5644444f", "0.56445f")])
+def test_accuracy_check_catches_a_wrong_constant(tmp_path, reference, kernels, precision,
+                                                 literal, changed):
+    """The bound is tight enough to flag the heading's constant R / 2d off by 1e-13 (f64) or
+    1e-5 (f32) relative."""
+    generate(MKModel(), tmp_path / "g")
+    path = tmp_path / "g" / f"mk_controller_{precision}.c"
+    text = path.read_text()
+    assert literal in text
+    path.write_text(text.replace(literal, changed))
+    ratios, _, _ = accuracy(load_controller(precision, tmp_path / "g"), reference, kernels,
+                            "robust", sample(200, seed=3, precision=precision))
+    assert ratios["u"].max() > 10 and ratios["sdot"].max() > 10
 
 
 def test_long_double_reference_agrees_with_casadi(reference):
     """The interpreted reference is CasADi's own Function, only rounded more finely."""
     rows = sample(100, seed=2)
     S, Q = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
-    g, D = evaluate_long(reference["decoupling"], (S, Q))
+    g, D = (np.asarray(x, dtype=float) for x in interpret(reference["decoupling"], (S, Q)))
     for i in range(len(S)):
         g_c, D_c = (np.array(x).ravel() for x in reference["decoupling"](S[i], Q[i]))
         np.testing.assert_allclose(g[i], g_c, rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(D[i], D_c, rtol=1e-10, atol=1e-12)
 
 
+def ulp_walk(center, precision, steps=2000):
+    """The ``2 steps + 1`` adjacent values of ``precision`` centred on ``center``."""
+    real = DTYPE[precision]
+    integer = np.int64 if real is np.float64 else np.int32
+    bits = np.array([center], dtype=real).view(integer)
+    return (bits + np.arange(-steps, steps + 1, dtype=integer)).view(real).astype(float)
+
+
+WALK_STATE = np.array([0.1, -0.2, 0.3, -0.1, 2.0857977518363855, 0.5, 0.4, 0.3])
+
+
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+def test_no_false_error_across_the_singular_angles(reference, kernels, precision):
+    """Issue: mk_dynamics returned code 4 at alpha* (a removable 0/0 in the emitted M^-1).
+    Walking 2000 ulp either side of each alpha* (and the reported state), the dynamics, and the
+    decoupling and control at q = 0, return MK_OK within the rounding bound of the reference."""
+    controller = load_controller(precision)
+    angles = (*singular_angles(MKModel()), WALK_STATE[4])
+    alpha = np.concatenate([ulp_walk(a, precision) for a in angles])
+    S = np.tile(WALK_STATE, (len(alpha), 1))
+    S[:, 4] = alpha
+    S = S.astype(DTYPE[precision]).astype(float)
+    zero, U = np.zeros(len(S)), np.ones((len(S), 2))
+    ref, gains, eps = np.zeros(8), GAINS, np.array([0.01, 0.01])
+    calls = {
+        "dynamics": ((S, U), lambda i: controller.dynamics(S[i], U[i])),
+        "decoupling": ((S, zero), lambda i: controller.decoupling(S[i], 0.0)),
+        "control_robust": ((S, zero, np.tile(ref, (len(S), 1)), np.tile(gains, (len(S), 1)),
+                            np.tile(eps, (len(S), 1))),
+                           lambda i: controller.control(S[i], 0.0, ref, gains, eps)),
+    }
+    every = slice(None, None, 4)      # the bounds on every 4th point, the rest by continuity
+    for name, (args, call) in calls.items():
+        results = [call(i) for i in range(len(S))]
+        assert {code for code, _ in results} == {0}, name
+        got = [np.array([np.ravel(out[k]) for _, out in results]) for k in results[0][1]]
+        want = [np.asarray(w, dtype=float) for w in interpret(reference[name], args, np.longdouble)]
+        bound = rounding_bound(kernels[name], reference[name], tuple(a[every] for a in args),
+                               precision)
+        for g, w, b in zip(got, want, bound):
+            # the plain derivation has 0 * inf at q = 0 where M33 - M13 rounds to 0
+            finite = np.all(np.isfinite(w[every]) & np.isfinite(b), axis=1)
+            assert finite.mean() > 0.99, name
+            assert np.all(np.abs(g[every] - w[every])[finite] <= b[finite]), name
+            steps = np.abs(np.diff(w[np.all(np.isfinite(w), axis=1)], axis=0)).max(axis=0)
+            assert np.all(np.abs(np.diff(g, axis=0)).max(axis=0)
+                          <= 4 * b[finite].max(axis=0) + steps), name
+
+
+@pytest.mark.parametrize("precision", ["f64", "f32"])
 @pytest.mark.parametrize("law", ["original", "robust"])
-def test_f32_matches_casadi(reference, law):
-    got, want = evaluate(load_controller("f32"), reference, law)
-    for key in got:
-        scale = np.abs(want[key]).max(axis=0)
-        err = np.abs(got[key] - want[key]).max(axis=0)
-        assert np.all(err <= 1e-3 * scale), (key, err / scale)
+def test_input_map_guard_band(reference, kernels, precision, law):
+    """Within 3 band half-widths of alpha*: MK_ERR_INPUT_MAP_SINGULAR exactly where
+    |M33 - M13| < MK_INPUT_MAP_TOL (up to its rounding), MK_OK within the rounding bound
+    elsewhere; eps does not change it."""
+    model = MKModel()
+    width = band_half_width(model, input_map_tolerances(model)[precision])
+    rng = np.random.default_rng(5)
+    angles = singular_angles(model)
+    rows = []
+    for s, q, r, gains, eps in sample(600, seed=5, precision=precision):
+        s = s.copy()
+        s[4] = rng.choice(angles) + rng.uniform(-3, 3) * width
+        rows.append(tuple(np.asarray(x, dtype=DTYPE[precision]).astype(float)
+                          for x in (s, q, r, gains, eps)))
+    ratios, refused, _ = accuracy(load_controller(precision), reference, kernels, law, rows)
+    assert 0.2 * len(rows) < refused < 0.5 * len(rows)
+    assert max(r.max() for r in ratios.values()) <= 1.0
 
 
 def test_generated_folder_is_what_generate_writes(tmp_path):
@@ -109,17 +233,17 @@ def test_generated_folder_is_what_generate_writes(tmp_path):
 
 def test_other_params_give_other_consistent_code(tmp_path):
     params = RobotParams(R=0.3, mc=9.0, l=0.2, k1=0.1)
-    generate(MKModel(params), tmp_path / "g")
+    model = MKModel(params)
+    generate(model, tmp_path / "g")
     paper = generated_files(MKModel())
     assert (tmp_path / "g" / "mk_controller_f64.c").read_text() != paper["mk_controller_f64.c"]
     assert "R = 0.3" in (tmp_path / "g" / "mk_controller.h").read_text()
-    controller = load_controller("f64", tmp_path / "g")
-    ref = reference_functions(MKModel(params))
-    for s, q, r, gains, eps in sample(50, seed=4):
-        _, out = controller.control(s, q, r, gains, eps)
-        u, _ = ref["control_robust"](s, q, r, gains, eps)
-        np.testing.assert_allclose(out["u"], np.array(u).ravel(), rtol=1e-11,
-                                   atol=1e-11 * np.abs(np.array(u)).max())
+    kernels = {k.name: k.function for k in exported_kernels(model)}
+    for precision in ("f64", "f32"):
+        ratios, _, _ = accuracy(load_controller(precision, tmp_path / "g"),
+                                reference_functions(model), kernels, "robust",
+                                sample(300, seed=4, precision=precision), model)
+        assert max(r.max() for r in ratios.values()) <= 1.0
 
 
 def test_failed_generation_leaves_folder_as_it_was(tmp_path, monkeypatch):
@@ -138,12 +262,37 @@ def test_failed_generation_leaves_folder_as_it_was(tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir()] == ["g"]
 
 
+#: Beyond STRICT: each source compiles warning-free (-Werror) under each of these.
+WARNING_SETS = {
+    "gcc": ["-Wfloat-equal", "-Wconversion", "-Wshadow", "-Wundef", "-Wcast-qual"],
+    "clang": ["-Weverything"],
+}
+F32_WARNINGS = ["-Wfloat-conversion", "-Wdouble-promotion"]
+clang = pytest.mark.skipif(shutil.which("clang") is None,
+                           reason="clang not installed (apt: clang; tools/setup.sh installs it)")
+
+
+@pytest.mark.parametrize("compiler", ["gcc", pytest.param("clang", marks=clang)])
 @pytest.mark.parametrize("name", SOURCES)
-def test_strict_warnings(tmp_path, name):
-    extra = ["-Wfloat-conversion", "-Wdouble-promotion"] if "f32" in name else []
+def test_strict_warnings(tmp_path, name, compiler):
+    extra = WARNING_SETS[compiler] + (F32_WARNINGS if "f32" in name else [])
     for opt in ("-O0", "-O2"):
-        run_compiler(["gcc", *STRICT, *extra, opt, f"-I{DEFAULT_GENERATED}", "-c",
+        run_compiler([compiler, *STRICT, *extra, opt, f"-I{DEFAULT_GENERATED}", "-c",
                       str(DEFAULT_GENERATED / name), "-o", str(tmp_path / "x.o")])
+
+
+@pytest.mark.parametrize("compiler", ["gcc", pytest.param("clang", marks=clang)])
+@pytest.mark.parametrize("flag", ["-ffast-math", "-ffinite-math-only"])
+@pytest.mark.parametrize("name", SOURCES)
+def test_fast_math_is_refused(tmp_path, name, compiler, flag):
+    """Under -ffast-math the compilers delete the NaN checks (NaN returned with MK_OK); the
+    sources refuse to compile, saying why."""
+    proc = subprocess.run([compiler, "-std=c99", "-O2", flag, f"-I{DEFAULT_GENERATED}", "-c",
+                           str(DEFAULT_GENERATED / name), "-o", str(tmp_path / "x.o")],
+                          capture_output=True, text=True)
+    assert proc.returncode != 0 and not (tmp_path / "x.o").exists()
+    assert "do not compile with -ffast-math or -ffinite-math-only" in proc.stderr
+    assert "NaN or infinite" in proc.stderr
 
 
 def test_only_prefixed_symbols_exported(tmp_path):

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Install everything mkrobot needs on a fresh Debian machine: the Cortex-M4F toolchain,
-# QEMU and valgrind (apt, when run as root), a virtual environment .venv, and the package.
+# QEMU, valgrind and clang (apt, when run as root), a virtual environment .venv, and the package.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-apt_packages=(gcc gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind make cmake)
+apt_packages=(gcc clang gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind make cmake)
 missing=()
 for pkg in "${apt_packages[@]}"; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")

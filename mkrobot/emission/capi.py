@@ -5,9 +5,14 @@ the documentation around them, for each precision.
 """
 from __future__ import annotations
 
+import math
+
+import numpy as np
+
 from codegen.emit import emit_kernels, format_literal, non_finite_propagation
 from codegen.options import EmitOptions
 from mkrobot.emission.exports import exported_kernels
+from mkrobot.emission.singularity import band_half_width, input_map_tolerance, singular_angles
 from mkrobot.model import MKModel
 
 REGENERATE = "mkrobot generate [--params F.toml] --out generated"
@@ -17,14 +22,34 @@ HEADER = "mk_controller.h"
 #: Error codes: name, value, meaning.
 ERRORS = (
     ("MK_OK", 0, "success"),
-    ("MK_ERR_NONFINITE_INPUT", 1, "an input is NaN or infinite"),
+    ("MK_ERR_NONFINITE_INPUT", 1, "an input is NaN or infinite (whatever else is wrong)"),
     ("MK_ERR_SINGULAR", 2, "original law (eps = 0) with |eta123| <= MK_SINGULAR_TOL: D singular"),
     ("MK_ERR_INVALID_EPS", 3, "eps negative, or exactly one of eps1, eps2 zero"),
     ("MK_ERR_NONFINITE_OUTPUT", 4, "the result overflowed to a non-finite value"),
     ("MK_ERR_NULL", 5, "a pointer argument is NULL"),
+    ("MK_ERR_INPUT_MAP_SINGULAR", 6, "q != 0 and |M33 - M13| < MK_INPUT_MAP_TOL: the input "
+     "map is too close to singular (alpha near alpha*) for the torque to mean anything"),
 )
 #: |eta123| at or below which the original law reports MK_ERR_SINGULAR [m/s].
 SINGULAR_TOL = {"f64": 1e-9, "f32": 1e-6}
+#: The unit roundoff u of each precision (half the machine epsilon).
+UNIT_ROUNDOFF = {"f64": float(np.finfo(np.float64).eps / 2),
+                 "f32": float(np.finfo(np.float32).eps / 2)}
+
+
+def _round_up(value: float, digits: int = 3) -> float:
+    """``value`` rounded up to ``digits`` significant digits, so that the header's literals
+    do not depend on the last bits of a libm."""
+    if value <= 0:
+        return 0.0
+    scale = 10.0 ** (math.floor(math.log10(value)) - digits + 1)
+    return float(f"{math.ceil(value / scale * (1 - 1e-9)) * scale:.{digits}g}")
+
+
+def input_map_tolerances(model: MKModel) -> dict[str, float]:
+    """``MK_INPUT_MAP_TOL`` of each precision [kg m^2] (``singularity.input_map_tolerance``,
+    rounded up to 3 digits)."""
+    return {p: _round_up(input_map_tolerance(model, u)) for p, u in UNIT_ROUNDOFF.items()}
 
 
 def _banner(model: MKModel) -> str:
@@ -34,9 +59,40 @@ def _banner(model: MKModel) -> str:
             f" * Robot parameters baked in (SI units):\n *   {values}\n */\n")
 
 
+def _guard_text(model: MKModel, tolerances: dict[str, float]) -> str:
+    """The header's derivation of MK_ERR_INPUT_MAP_SINGULAR, with ``model``'s numbers."""
+    angles = singular_angles(model)
+    if angles:
+        where = ("vanishes at alpha* = " + ", ".join(f"{a:+.4f}" for a in angles)
+                 + " rad for this robot")
+        band = "".join(f" *   {p}: |alpha - alpha*| < "
+                       f"{band_half_width(model, tolerances[p]):.1e} rad about each alpha*.\n"
+                       for p in ("f64", "f32"))
+    else:
+        where = "has no root for this robot"
+        band = " *   never, for this robot: its input map is regular at every alpha.\n"
+    return f""" * MK_ERR_INPUT_MAP_SINGULAR, derived. With B = beta [e1 e2], the common torque is
+ *   u1 + u2 = q ((M11 + M12) M33 - 2 M13^2) / (beta (M33 - M13)),
+ * and M33 - M13 {where}:
+ * there a common torque no longer accelerates eta123, and the input map is singular. The
+ * computed M33 - M13 carries an absolute rounding error of at most u E(alpha) to first
+ * order (u the unit roundoff, 2^-53 or 2^-24; E the sum over its operations of
+ * |d(M33 - M13)/d op| |op|, one ulp for cos), so every term that q contributes to u, qdot
+ * and g has a relative error of up to u E / |M33 - M13|. With q != 0, mk_control_* and
+ * mk_decoupling_* return this code where
+ *   |M33 - M13| < MK_INPUT_MAP_TOL = sqrt(u) E*,   E* = max E near alpha*,
+ * i.e. wherever that error could exceed sqrt(u). Outside, the torque keeps at least half of
+ * the precision's significant digits and is returned as it is, however large (limit it in
+ * the caller); inside, it may keep none. The band:
+{band} * With q = 0 the input map is not used and no error is returned.
+"""
+
+
 def header(model: MKModel) -> str:
     """The text of ``mk_controller.h``."""
     codes = "\n".join(f"#define {name} {value}  /* {doc} */" for name, value, doc in ERRORS)
+    tolerances = input_map_tolerances(model)
+    f64, f32 = EmitOptions("f64").real, EmitOptions("f32").real
     return _banner(model) + f"""/*
  * MK robot controller: dynamic linearization, original and singularity-robust law.
  *
@@ -53,10 +109,14 @@ def header(model: MKModel) -> str:
  *   g[2], D[4]  decoupling terms of y''' = g + D v; D row-major (D11, D12, D21, D22)
  *   sdot[8]  time derivative of s
  *
- * Every function returns MK_OK or an error code; on an error every output is zero
- * (never NaN). No function allocates memory or keeps state; all are reentrant.
- * Do not compile with -ffast-math or -ffinite-math-only: the NaN checks rely on IEEE.
+ * Every function returns MK_OK or an error code: on MK_OK every output is finite; on an
+ * error every output is zero (never NaN). Inputs are never written. A NULL pointer gives
+ * MK_ERR_NULL; otherwise a NaN or infinite input gives MK_ERR_NONFINITE_INPUT, whatever
+ * else is wrong. No function allocates memory or keeps state; all are reentrant. The .c
+ * files refuse to compile with -ffast-math or -ffinite-math-only (#error): the NaN checks
+ * rely on IEEE arithmetic.
  *
+{_guard_text(model, tolerances)} *
  * Build: compile mk_controller_f32.c (float, for a single-precision FPU) and/or
  * mk_controller_f64.c (double) with -lm; or add this folder with one line:
  *   CMake: add_subdirectory(generated) and link the target mk_controller;
@@ -71,8 +131,11 @@ extern "C" {{
 
 {codes}
 
-#define MK_SINGULAR_TOL_F64 {format_literal(SINGULAR_TOL["f64"], EmitOptions("f64").real)}
-#define MK_SINGULAR_TOL_F32 {format_literal(SINGULAR_TOL["f32"], EmitOptions("f32").real)}
+#define MK_SINGULAR_TOL_F64 {format_literal(SINGULAR_TOL["f64"], f64)}
+#define MK_SINGULAR_TOL_F32 {format_literal(SINGULAR_TOL["f32"], f32)}
+/* |M33 - M13| [kg m^2] below which q != 0 gives MK_ERR_INPUT_MAP_SINGULAR (see above). */
+#define MK_INPUT_MAP_TOL_F64 {format_literal(tolerances["f64"], f64)}
+#define MK_INPUT_MAP_TOL_F32 {format_literal(tolerances["f32"], f32)}
 
 int mk_decoupling_f64(const double s[8], double q, double g[2], double D[4]);
 int mk_control_f64(const double s[8], double q, const double ref[8], const double gains[6],
@@ -92,8 +155,16 @@ int mk_dynamics_f32(const float s[8], const float u[2], float sdot[8]);
 """
 
 
+_FAST_MATH_GUARD = """\
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
+#error "mk_controller: do not compile with -ffast-math or -ffinite-math-only: they let \
+the compiler assume that no value is NaN or infinite, which deletes the checks for \
+non-finite inputs and outputs that the API's error codes rely on"
+#endif
+"""
+
 _WRAPPERS = """
-/* 0 for finite x[0..n-1], NaN otherwise (x - x is NaN exactly for NaN and +-inf). */
+/* +0 for finite x[0..n-1], NaN otherwise (x - x is NaN exactly for NaN and +-inf). */
 static {T} mk_nonfinite_{S}(const {T} *x, int n)
 {{
   {T} acc = {ZERO};
@@ -114,67 +185,84 @@ static void mk_zero_{S}({T} *x, int n)
   }}
 }}
 
-/* Inputs are checked up front only where a NaN or inf need not reach an output (codegen's
- * non_finite_propagation proves the rest do); a non-finite output is then classified here. */
-static int mk_classify_{S}({T} inputs_nonfinite)
+/* code when every input is finite (inputs_nonfinite is +0, from mk_nonfinite), else
+ * MK_ERR_NONFINITE_INPUT. Inputs are checked up front only where a NaN or inf need not
+ * reach an output (codegen's non_finite_propagation proves the rest do); every failure
+ * path classifies here, off the fast path. */
+static int mk_classify_{S}({T} inputs_nonfinite, int code)
 {{
-  return inputs_nonfinite == {ZERO} ? MK_ERR_NONFINITE_OUTPUT : MK_ERR_NONFINITE_INPUT;
+  return inputs_nonfinite >= {ZERO} ? code : MK_ERR_NONFINITE_INPUT;
+}}
+
+/* Nonzero for q != 0 with |M33 - M13| < MK_INPUT_MAP_TOL (or NaN): see the header. */
+static int mk_input_map_singular_{S}({T} q, {T} den)
+{{
+  return (q < {ZERO} || q > {ZERO}) && !(fabs{F}(den) >= MK_INPUT_MAP_TOL_{U});
 }}
 
 int mk_decoupling_{S}(const {T} s[8], {T} q, {T} g[2], {T} D[4])
 {{
-  {T} gv[2], dv[4];
-  int i;
+  {T} gv[2], dv[4], den;
+  int i, code;
   mk_zero_{S}(g, 2);
   mk_zero_{S}(D, 4);
   if (!s || !g || !D) {{
     return MK_ERR_NULL;
   }}
-{PRE_DECOUPLING}  mk_kernel_decoupling_{S}(s, &q, gv, dv);
-  if (!(mk_nonfinite_{S}(gv, 2) + mk_nonfinite_{S}(dv, 4) == {ZERO})) {{
-    return mk_classify_{S}(mk_nonfinite_{S}(s, 8) + (q - q));
+{PRE_DECOUPLING}  mk_kernel_decoupling_{S}(s, &q, gv, dv, &den);
+  if (mk_input_map_singular_{S}(q, den)) {{
+    code = MK_ERR_INPUT_MAP_SINGULAR;
+  }} else if (!(mk_nonfinite_{S}(gv, 2) + mk_nonfinite_{S}(dv, 4) >= {ZERO})) {{
+    code = MK_ERR_NONFINITE_OUTPUT;
+  }} else {{
+    for (i = 0; i < 2; ++i) {{
+      g[i] = gv[i];
+    }}
+    for (i = 0; i < 4; ++i) {{
+      D[i] = dv[i];
+    }}
+    return MK_OK;
   }}
-  for (i = 0; i < 2; ++i) {{
-    g[i] = gv[i];
-  }}
-  for (i = 0; i < 4; ++i) {{
-    D[i] = dv[i];
-  }}
-  return MK_OK;
+  return mk_classify_{S}(mk_nonfinite_{S}(s, 8) + (q - q), code);
 }}
 
 int mk_control_{S}(const {T} s[8], {T} q, const {T} ref[8], const {T} gains[6],
                    const {T} eps[2], {T} u[2], {T} *qdot)
 {{
-  {T} uv[2], qd, eta123;
+  {T} uv[2], qd, den, eta123;
   int code;
   if (!s || !ref || !gains || !eps || !u || !qdot) {{
     code = MK_ERR_NULL;
     goto fail;
   }}
-{PRE_CONTROL_GOTO}  if (eps[0] < {ZERO} || eps[1] < {ZERO} || ((eps[0] == {ZERO}) != (eps[1] == {ZERO}))) {{
-    code = mk_nonfinite_{S}(eps, 2) == {ZERO} ? MK_ERR_INVALID_EPS : MK_ERR_NONFINITE_INPUT;
-    goto fail;
-  }}
-  if (eps[0] == {ZERO}) {{
+{PRE_CONTROL_GOTO}  if (eps[0] > {ZERO} && eps[1] > {ZERO}) {{
+    mk_kernel_control_robust_{S}(s, &q, ref, gains, eps, uv, &qd, &den);
+  }} else if (eps[0] <= {ZERO} && eps[0] >= {ZERO} && eps[1] <= {ZERO} && eps[1] >= {ZERO}) {{
     eta123 = s[5] + s[6] + s[7];
     if (eta123 <= MK_SINGULAR_TOL_{U} && eta123 >= -MK_SINGULAR_TOL_{U}) {{
-      code = mk_nonfinite_{S}(s, 8) == {ZERO} ? MK_ERR_SINGULAR : MK_ERR_NONFINITE_INPUT;
-      goto fail;
+      code = MK_ERR_SINGULAR;
+      goto classify;
     }}
-    mk_kernel_control_original_{S}(s, &q, ref, gains, uv, &qd);
+    mk_kernel_control_original_{S}(s, &q, ref, gains, uv, &qd, &den);
   }} else {{
-    mk_kernel_control_robust_{S}(s, &q, ref, gains, eps, uv, &qd);
+    code = MK_ERR_INVALID_EPS;
+    goto classify;
   }}
-  if (!(uv[0] - uv[0] + (uv[1] - uv[1]) + (qd - qd) == {ZERO})) {{
-    code = mk_classify_{S}(mk_nonfinite_{S}(s, 8) + (q - q) + mk_nonfinite_{S}(ref, 8)
-                           + mk_nonfinite_{S}(gains, 6) + mk_nonfinite_{S}(eps, 2));
-    goto fail;
+  if (mk_input_map_singular_{S}(q, den)) {{
+    code = MK_ERR_INPUT_MAP_SINGULAR;
+    goto classify;
+  }}
+  if (!(uv[0] - uv[0] + (uv[1] - uv[1]) + (qd - qd) >= {ZERO})) {{
+    code = MK_ERR_NONFINITE_OUTPUT;
+    goto classify;
   }}
   u[0] = uv[0];
   u[1] = uv[1];
   *qdot = qd;
   return MK_OK;
+classify:
+  code = mk_classify_{S}(mk_nonfinite_{S}(s, 8) + (q - q) + mk_nonfinite_{S}(ref, 8)
+                         + mk_nonfinite_{S}(gains, 6) + mk_nonfinite_{S}(eps, 2), code);
 fail:
   mk_zero_{S}(u, 2);
   mk_zero_{S}(qdot, 1);
@@ -190,8 +278,9 @@ int mk_dynamics_{S}(const {T} s[8], const {T} u[2], {T} sdot[8])
     return MK_ERR_NULL;
   }}
 {PRE_DYNAMICS}  mk_kernel_dynamics_{S}(s, u, rate);
-  if (!(mk_nonfinite_{S}(rate, 8) == {ZERO})) {{
-    return mk_classify_{S}(mk_nonfinite_{S}(s, 8) + mk_nonfinite_{S}(u, 2));
+  if (!(mk_nonfinite_{S}(rate, 8) >= {ZERO})) {{
+    return mk_classify_{S}(mk_nonfinite_{S}(s, 8) + mk_nonfinite_{S}(u, 2),
+                           MK_ERR_NONFINITE_OUTPUT);
   }}
   for (i = 0; i < 8; ++i) {{
     sdot[i] = rate[i];
@@ -208,13 +297,18 @@ _WRAPPER_ARGS = {
     "dynamics": ("s", "u"),
 }
 _SCALARS = {"q"}
+#: Kernel outputs that the wrappers compare rather than check for finiteness.
+_GUARD_OUTPUTS = {"input_map_den"}
 
 
 def _precheck(kernels: list, real, on_fail: str = "return MK_ERR_NONFINITE_INPUT;") -> str:
-    """An up-front finite check of the inputs that the kernels do not provably propagate."""
+    """An up-front finite check of the inputs that the kernels do not provably propagate to
+    the outputs that the wrapper checks."""
     terms = []
     for kernel in kernels:
-        for arg, flags in zip(_WRAPPER_ARGS[kernel.name], non_finite_propagation(kernel.function)):
+        fn = kernel.function
+        checked = [i for i in range(fn.n_out()) if fn.name_out(i) not in _GUARD_OUTPUTS]
+        for arg, flags in zip(_WRAPPER_ARGS[kernel.name], non_finite_propagation(fn, checked)):
             for index, propagates in enumerate(flags):
                 ref = arg if arg in _SCALARS else f"{arg}[{index}]"
                 if not propagates and f"({ref} - {ref})" not in terms:
@@ -222,7 +316,7 @@ def _precheck(kernels: list, real, on_fail: str = "return MK_ERR_NONFINITE_INPUT
     if not terms:
         return ""
     zero = format_literal(0.0, real)
-    lines = [f"  if (!({' + '.join(terms)} == {zero})) {{",
+    lines = [f"  if (!({' + '.join(terms)} >= {zero})) {{",
              f"    {on_fail}", "  }"]
     return "\n".join(lines) + "\n"
 
@@ -241,11 +335,11 @@ def source(model: MKModel, precision: str, kernels=None) -> str:
         "PRE_DYNAMICS": _precheck([by_name["dynamics"]], real),
     }
     what = "float (single-precision FPU; no double arithmetic)" if precision == "f32" else "double"
-    return (_banner(model) + f"/* Precision: {what}. */\n\n"
-            f'#include <math.h>\n\n#include "{HEADER}"\n\n'
+    return (_banner(model) + f"/* Precision: {what}. */\n\n" + _FAST_MATH_GUARD
+            + f'\n#include <math.h>\n\n#include "{HEADER}"\n\n'
             + emit_kernels(suffixed, options)
             + _WRAPPERS.format(S=precision, U=precision.upper(), T=real.c_type,
-                               ZERO=format_literal(0.0, real), **pre))
+                               F=real.math_suffix, ZERO=format_literal(0.0, real), **pre))
 
 
 MAKE_FRAGMENT = """# Generated by mkrobot: DO NOT EDIT. Use from a Makefile with one line:

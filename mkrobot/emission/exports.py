@@ -8,6 +8,10 @@
 * ``control_original(s[8], q, ref[8], gains[6]) -> (u[2], qdot)``
 * ``control_robust(s[8], q, ref[8], gains[6], eps[2]) -> (u[2], qdot)``
 * ``dynamics(s[8], u[2]) -> sdot[8]``
+
+The exported decoupling and control kernels have one more output, ``input_map_den``: the
+input map's denominator ``M33 - M13``, which the C wrappers compare with a tolerance
+(``capi.input_map_tolerance``) to refuse where the input map is singular.
 """
 from __future__ import annotations
 
@@ -31,15 +35,19 @@ def _row_major(D):
     return ca.vertcat(D[0, 0], D[0, 1], D[1, 0], D[1, 1])
 
 
-def _functions(s, q, ref, gains, eps, u, y_terms, laws, sdot, simplify) -> dict[str, ca.Function]:
+def _functions(s, q, ref, gains, eps, u, y_terms, laws, sdot, simplify,
+               guard=None) -> dict[str, ca.Function]:
     ydot, yddot, g, D, torque = y_terms
     w = control.regulator(s[0:2], ydot, yddot, ref, gains)
+    extra, extra_names = ([guard], ["input_map_den"]) if guard is not None else ([], [])
     outputs = {
-        "decoupling": ([s, q], ["s", "q"], [g, _row_major(D)], ["g", "D"]),
+        "decoupling": ([s, q], ["s", "q"], [g, _row_major(D), *extra], ["g", "D", *extra_names]),
         "control_original": ([s, q, ref, gains], ["s", "q", "ref", "gains"],
-                             _law_outputs(laws[0](D, g, w), torque), ["u", "qdot"]),
+                             [*_law_outputs(laws[0](D, g, w), torque), *extra],
+                             ["u", "qdot", *extra_names]),
         "control_robust": ([s, q, ref, gains, eps], ["s", "q", "ref", "gains", "eps"],
-                           _law_outputs(laws[1](D, g, w, eps), torque), ["u", "qdot"]),
+                           [*_law_outputs(laws[1](D, g, w, eps), torque), *extra],
+                           ["u", "qdot", *extra_names]),
         "dynamics": ([s, u], ["s", "u"], [sdot], ["sdot"]),
     }
     result = {}
@@ -61,10 +69,9 @@ def exported_kernels(model: MKModel) -> list[Kernel]:
     t = structured.structured_terms(model, s, q)
     fns = _functions(
         s, q, ref, gains, eps, u,
-        (t.output_velocity, t.output_acceleration, t.drift, t.decoupling_matrix,
-         lambda v2: t.torque(q, v2)),
+        (t.output_velocity, t.output_acceleration, t.drift, t.decoupling_matrix, t.torque),
         (lambda D, g, w: control.original_law(D, g, w, det=t.eta123), control.robust_law),
-        structured.dynamics(model, s, u), simplify=True)
+        structured.dynamics(model, s, u), simplify=True, guard=t.input_map_denominator)
     return [Kernel(name, fns[name]) for name in KERNEL_NAMES]
 
 

@@ -2,16 +2,18 @@
 ``decoupling``, computed with the structure of the MK robot's model.
 
 * ``M`` has ``M11 = M22`` and ``M13 = M23``: in the basis ``(e1 + e2, e1 - e2, e3)`` it splits
-  into a 2x2 block and a scalar, so ``M^-1`` costs two reciprocals, not a 3x3 solve.
+  into a 2x2 block and a scalar, so ``M^-1`` costs one shared reciprocal, not a 3x3 solve.
 * ``P M^-1 B input_map = [1, 0]`` and ``Q M^-1 B input_map = [0, 1]`` fix the columns
   ``M^-1 B input_map = [omega_q, omega_v2]``: ``omega_q = (e, e, -2c) / (2 (e - c))`` and
-  ``omega_v2 = d/2 (-1, 1, 0)``.
+  ``omega_v2 = d/2 (-1, 1, 0)``. ``e - c = M33 - M13`` is the input map's denominator: it
+  vanishes where a common torque no longer moves eta123 (the input map is singular there), so
+  it appears only in ``q / (e - c)``, which is written as exactly 0 for ``q = 0``; the
+  dynamics never divide by it.
 * ``y'' = a (cos, sin) + eta123 theta' (-sin, cos)`` is differentiated
   once more by hand through its kinematic structure; only ``pi = P M^-1 N`` is differentiated
   through N and M (``jtimes``). ``det D = eta123`` is used in the original law.
 
-Three reciprocals share one division. ``tests/test_emission.py`` compares the result with the
-plain derivation of ``decoupling``.
+``tests/test_generated.py`` compares the result with the plain derivation of ``decoupling``.
 """
 from __future__ import annotations
 
@@ -35,7 +37,6 @@ class _Blocks:
     sym_det: ca.SX       #: (a + b) e - 2 c^2
     inv_anti: ca.SX      #: 1 / (a - b)
     inv_sym_det: ca.SX   #: 1 / ((a + b) e - 2 c^2)
-    inv_e_minus_c: ca.SX  #: 1 / (e - c)
 
     def solve_split(self, total, difference, third):
         """``M^-1 n`` from ``n1 + n2``, ``n1 - n2`` and ``n3``."""
@@ -70,11 +71,20 @@ def require_structure(model: MKModel) -> float:
 
 
 def _blocks(model: MKModel, alpha) -> _Blocks:
+    """The blocks of ``M(alpha)``; ``a - b`` and ``sym_det`` are positive for a positive
+    definite M, so their one shared reciprocal is never a removable 0/0."""
     M = model.inertia(alpha)
     a, b, c, e = M[0, 0], M[0, 1], M[0, 2], M[2, 2]
-    anti, sym_det, e_minus_c = a - b, (a + b) * e - 2 * c * c, e - c
-    r = 1 / (anti * sym_det * e_minus_c)
-    return _Blocks(a, b, c, e, sym_det, sym_det * e_minus_c * r, anti * e_minus_c * r, anti * sym_det * r)
+    anti, sym_det = a - b, (a + b) * e - 2 * c * c
+    r = 1 / (anti * sym_det)
+    return _Blocks(a, b, c, e, sym_det, sym_det * r, anti * r)
+
+
+def input_map_denominator(model: MKModel, alpha):
+    """``M33 - M13``: ``u1 + u2 = q sym_det / (beta (M33 - M13))``, so the input map is singular
+    where it vanishes (``P M^-1 (e1 + e2) = 2 (M33 - M13) / sym_det``)."""
+    M = model.inertia(alpha)
+    return M[2, 2] - M[0, 2]
 
 
 def _paper_coriolis_split(model: MKModel, alpha, eta):
@@ -130,21 +140,22 @@ def dynamics(model: MKModel, s, u):
 
 @dataclass(frozen=True)
 class StructuredTerms:
-    """Expressions in ``s`` and ``q``: y', y'', g, D (2x2), eta123, and u as ``torque(v2)``."""
+    """Expressions in ``s`` and ``q``: y', y'', g, D (2x2), eta123, u as ``torque(v2)``, and
+    the input map's denominator ``M33 - M13`` (for the wrappers' singularity guard)."""
 
     output_velocity: ca.SX
     output_acceleration: ca.SX
     drift: ca.SX
     decoupling_matrix: ca.SX
     eta123: ca.SX
-    torque_gain_q: ca.SX    #: u = torque_gain_q * q * (1, 1) + torque_gain_v2 * v2 * (-1, 1)
+    torque_common: ca.SX    #: u = torque_common (1, 1) + torque_gain_v2 v2 (-1, 1)
     torque_gain_v2: ca.SX
+    input_map_denominator: ca.SX
 
-    def torque(self, q, v2):
+    def torque(self, v2):
         """``u = input_map (q, v2)`` [N m]."""
-        common = self.torque_gain_q * q
         diff = self.torque_gain_v2 * v2
-        return ca.vertcat(common - diff, common + diff)
+        return ca.vertcat(self.torque_common - diff, self.torque_common + diff)
 
 
 def structured_terms(model: MKModel, s, q) -> StructuredTerms:
@@ -154,7 +165,9 @@ def structured_terms(model: MKModel, s, q) -> StructuredTerms:
     the model's kinematics: ``y'' = a (c, s) + eta123 theta' (-s, c)`` and, differentiating once
     more, ``g = (-pi' - eta123 theta'^2) (c, s) + (2 a theta' + eta123 theta'') (-s, c)``,
     ``D = [(c, s), eta123 (-s, c) - h (c, s)]``, with ``pi' = P M^-1 (N' - M' M^-1 N)`` and
-    ``h = P M^-1 dN/deta omega_v2``: CasADi differentiates only N and M.
+    ``h = P M^-1 dN/deta omega_v2``: CasADi differentiates only N and M. ``q`` enters the
+    acceleration through ``q omega_q`` and the torque through ``q / (M33 - M13)``, which is
+    0 for ``q = 0`` even where the denominator vanishes.
     """
     beta = require_structure(model)
     d = model.params.d
@@ -166,8 +179,10 @@ def structured_terms(model: MKModel, s, q) -> StructuredTerms:
     p_split = ca.vertcat(blocks.e - blocks.c, 0,
                          blocks.a + blocks.b - 2 * blocks.c) * blocks.inv_sym_det
     pi = ca.dot(p_split, split)
-    omega_q = ca.vertcat(0.5 * blocks.e, 0.5 * blocks.e, -blocks.c) * blocks.inv_e_minus_c
-    eta_rate = q * omega_q - inertia_inv_n                      # at v = 0
+    den = input_map_denominator(model, alpha)
+    q_per_den = ca.if_else(q != 0, q / den, 0)
+    q_omega_q = ca.vertcat(0.5 * blocks.e, 0.5 * blocks.e, -blocks.c) * q_per_den
+    eta_rate = q_omega_q - inertia_inv_n                        # at v = 0
     state_rate = ca.vertcat(model.kinematics(s), eta_rate)
     omega_v2 = ca.DM([-0.5 * d, 0.5 * d, 0.0])
     # d/dt (P M^-1 N) = P M^-1 (N' - M' M^-1 N): only N and M are differentiated
@@ -192,7 +207,7 @@ def structured_terms(model: MKModel, s, q) -> StructuredTerms:
              + (2 * along * theta_rate + eta123 * theta_accel) * across_axis)
     decoupling_matrix = ca.horzcat(along_axis, eta123 * across_axis - h * along_axis)
     # q = beta (u1 + u2)/2 * P M^-1 (e1 + e2) and v2 = beta (u1 - u2)/2 * Q M^-1 (e1 - e2)
-    torque_gain_q = (0.5 / beta) * blocks.sym_det * blocks.inv_e_minus_c
+    torque_common = (0.5 / beta) * blocks.sym_det * q_per_den
     torque_gain_v2 = 0.5 * d * (blocks.a - blocks.b) / beta
     return StructuredTerms(output_velocity, output_acceleration, drift, decoupling_matrix,
-                           eta123, torque_gain_q, torque_gain_v2)
+                           eta123, torque_common, torque_gain_v2, den)
