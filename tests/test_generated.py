@@ -307,16 +307,95 @@ def test_only_prefixed_symbols_exported(tmp_path):
         assert not re.search(r"\bmalloc|calloc|free\b", (DEFAULT_GENERATED / name).read_text())
 
 
-def test_sanitizers_report_nothing(tmp_path):
-    exe = tmp_path / "exercise"
-    run_compiler(["gcc", *STRICT, "-O1", "-g", "-fsanitize=address,undefined",
-                  "-fno-sanitize-recover=all", f"-I{DEFAULT_GENERATED}",
-                  str(HERE / "c" / "api_exercise.c"),
-                  *[str(DEFAULT_GENERATED / s) for s in SOURCES], "-o", str(exe), "-lm"])
-    proc = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "runtime error" not in proc.stderr and "AddressSanitizer" not in proc.stderr
-    assert "failures=0" in proc.stdout
+FUZZ_CALLS = 100_000
+
+
+def build_fuzz(folder, generated=DEFAULT_GENERATED, sanitize=False, strict=True):
+    """tests/c/fuzz_api.c linked with ``generated``, plainly (-O2) or with ASan + UBSan."""
+    flags = (["-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
+             if sanitize else ["-O2" if strict else "-O1"])
+    exe = folder / ("fuzz_sanitized" if sanitize else "fuzz")
+    run_compiler(["gcc", *(STRICT if strict else ["-std=c99"]), *flags, "-pthread", f"-I{generated}",
+                  str(HERE / "c" / "fuzz_api.c"), *[str(generated / s) for s in SOURCES],
+                  "-o", str(exe), "-lm"])
+    return exe
+
+
+def run_fuzz(exe, calls=FUZZ_CALLS, threads=4, seed=1, model=MKModel()):
+    """Run the harness with the model's singular angles and guard bands; its report parsed."""
+    tolerances = input_map_tolerances(model)
+    angles = ",".join(repr(a) for a in singular_angles(model))
+    bands = [f"band_{p}={band_half_width(model, tolerances[p])!r}" for p in ("f64", "f32")]
+    proc = subprocess.run([str(exe), f"seed={seed}", f"calls={calls}", f"threads={threads}",
+                           f"alpha={angles}", *bands], capture_output=True, text=True,
+                          timeout=600)
+    report = {"returncode": proc.returncode, "stderr": proc.stderr, "calls": {}, "codes": {}}
+    for line in proc.stdout.splitlines():
+        words = line.split()
+        if words[0] == "calls":
+            report["calls"][words[1]] = int(words[2])
+            report["codes"][words[1]] = {int(c): int(n) for c, n in
+                                         (w.split(":") for w in words[4:])}
+        elif words[0] == "violations":
+            report["violations"] = int(words[1])
+        elif words[0] == "threads":
+            report["identical"] = words[3] == "1"
+    return report
+
+
+@pytest.mark.parametrize("sanitize", [False, True], ids=["plain", "asan-ubsan"])
+def test_fuzz_harness_finds_no_violation(tmp_path, sanitize):
+    """1e5 adversarial calls per function and precision (plus as many with a NULL pointer),
+    the contract checked on every one; four threads give the single-threaded results."""
+    report = run_fuzz(build_fuzz(tmp_path, sanitize=sanitize))
+    assert report["returncode"] == 0, report["stderr"]
+    assert "runtime error" not in report["stderr"] and "Sanitizer" not in report["stderr"]
+    assert report["violations"] == 0 and report["identical"]
+    assert len(report["calls"]) == 6 and min(report["calls"].values()) >= FUZZ_CALLS
+    for name, codes in report["codes"].items():
+        documented = {"decoupling": {0, 1, 4, 6}, "control": {0, 1, 2, 3, 4, 6},
+                      "dynamics": {0, 1, 4}}[name.split("_")[1]]
+        assert {c for c, n in codes.items() if n} == documented, (name, codes)   # all reached
+        assert codes[0] > 0.3 * FUZZ_CALLS, (name, codes)
+
+
+#: Breakages of the generated C (source, old text, new text) and the report each must cause.
+BREAKAGES = {
+    "guard removed": ("f64", "mk_input_map_singular_f64(q, den)", "0",
+                      "not refused inside the guard band"),
+    "error path leaves outputs": ("f32", "  mk_zero_f32(u, 2);\n  mk_zero_f32(qdot, 1);\n"
+                                  "  return code;", "  return code;",
+                                  "an error left a nonzero output"),
+    "non-finite input misclassified": ("f64", "return inputs_nonfinite >= 0.0 ? code : "
+                                       "MK_ERR_NONFINITE_INPUT;", "return code;",
+                                       "non-finite input misreported"),
+    "an input written": ("f32", "  mk_kernel_dynamics_f32(s, u, rate);",
+                         "  mk_kernel_dynamics_f32(s, u, rate);\n  ((float *)s)[0] = rate[0];",
+                         "an input was written"),
+    "NULL misreported": ("f64", "if (!s || !g || !D) {\n    return MK_ERR_NULL;",
+                         "if (!s || !g || !D) {\n    return MK_ERR_NONFINITE_INPUT;",
+                         "a NULL pointer not reported"),
+    "global state": ("f64", "  u[0] = uv[0];\n", "  u[0] = (++mk_state % 2) ? nextafter(uv[0], "
+                     "1e300) : uv[0];\n", "differs from the single-threaded run"),
+}
+
+
+@pytest.mark.parametrize("breakage", BREAKAGES)
+def test_fuzz_harness_catches_a_broken_api(tmp_path, breakage):
+    precision, old, new, message = BREAKAGES[breakage]
+    shutil.copytree(DEFAULT_GENERATED, tmp_path / "g")
+    path = tmp_path / "g" / f"mk_controller_{precision}.c"
+    text = path.read_text()
+    assert old in text
+    text = text.replace(old, new)
+    if breakage == "global state":
+        text = text.replace("int mk_control_f64(", "static unsigned long mk_state;\n"
+                            "int mk_control_f64(")
+    path.write_text(text)
+    report = run_fuzz(build_fuzz(tmp_path, tmp_path / "g", strict=False), calls=20000,
+                      threads=4 if breakage == "global state" else 0)
+    assert report["returncode"] == 1, report
+    assert message in report["stderr"], report["stderr"][:500]
 
 
 FORBIDDEN = re.compile(r"\b(__aeabi_d\w+|__aeabi_f2d|__aeabi_l2d|__aeabi_i2d|"
