@@ -60,7 +60,7 @@ def rounding_bound(kernel, ref_fn, args, precision):
     emitted = error_bound(kernel, args, UNIT_ROUNDOFF[precision], RoundingModel())
     reference = error_bound(ref_fn, args, U_LONG,
                             RoundingModel(constant=UNIT_ROUNDOFF["f64"] / U_LONG),
-                            as_emitted=False, dtype=np.longdouble)
+                            as_emitted=False)
     return [e + r for e, r in zip(emitted, reference)]
 
 

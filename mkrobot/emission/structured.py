@@ -2,7 +2,7 @@
 ``decoupling``, computed with the structure of the MK robot's model.
 
 * ``M`` has ``M11 = M22`` and ``M13 = M23``: in the basis ``(e1 + e2, e1 - e2, e3)`` it splits
-  into a 2x2 block and a scalar, so ``M^-1`` costs one shared reciprocal, not a 3x3 solve.
+  into a 2x2 block and a scalar, so ``M^-1`` costs two reciprocals, not a 3x3 solve.
 * ``P M^-1 B input_map = [1, 0]`` and ``Q M^-1 B input_map = [0, 1]`` fix the columns
   ``M^-1 B input_map = [omega_q, omega_v2]``: ``omega_q = (e, e, -2c) / (2 (e - c))`` and
   ``omega_v2 = d/2 (-1, 1, 0)``. ``e - c = M33 - M13`` is the input map's denominator: it
@@ -72,12 +72,11 @@ def require_structure(model: MKModel) -> float:
 
 def _blocks(model: MKModel, alpha) -> _Blocks:
     """The blocks of ``M(alpha)``; ``a - b`` and ``sym_det`` are positive for a positive
-    definite M, so their one shared reciprocal is never a removable 0/0."""
+    definite M, so their reciprocals are never a removable 0/0."""
     M = model.inertia(alpha)
     a, b, c, e = M[0, 0], M[0, 1], M[0, 2], M[2, 2]
-    anti, sym_det = a - b, (a + b) * e - 2 * c * c
-    r = 1 / (anti * sym_det)
-    return _Blocks(a, b, c, e, sym_det, sym_det * r, anti * r)
+    sym_det = (a + b) * e - 2 * c * c
+    return _Blocks(a, b, c, e, sym_det, 1 / (a - b), 1 / sym_det)
 
 
 def input_map_denominator(model: MKModel, alpha):
