@@ -554,3 +554,26 @@ def test_from_json_overrides_and_bad_files(tmp_path):
     assert c.returncode == 2 and "no 'run' record" in c.stderr
     d = run_cli("simulate", "--law", "robust")
     assert d.returncode == 2 and "--trajectory" in d.stderr
+
+
+def test_reference_loop_refuses_the_input_map_singularity_as_the_c_api_does():
+    """Near alpha* (M33 = M13) both backends' controllers answer MK_ERR_INPUT_MAP_SINGULAR.
+
+    (Exactly at alpha* with q = 0 the plain derivation of the reference has the removable
+    0 * inf that the emitted C avoids; a run never lands there.)"""
+    from mkrobot.emission.singularity import singular_angles
+    from mkrobot.runtime.compiled import load_controller
+    from mkrobot.simulation.reference_loop import _Loop
+
+    model = MKModel()
+    loop = _Loop(SimulationOptions("narrow_ellipse", "robust"), model)
+    c = load_controller("f64")
+    ref = np.zeros(8)
+    gains = np.array(loop.gains)
+    for alpha_star in singular_angles(model):
+        for offset, q in ((0.0, 0.3), (1e-9, -0.2), (0.05, 0.3), (0.05, 0.0)):
+            s = np.array([0.1, 0.2, -1, 1, alpha_star + offset, 0.05, 0.07, 0.02])
+            _, _, code = loop.control(s, q, ref)
+            c_code, _ = c.control(s, q, ref, gains, loop.eps)
+            assert code == c_code, (alpha_star, offset, q, code, c_code)
+            assert (code == 6) == (offset < 1e-3)

@@ -11,6 +11,7 @@ import casadi as ca
 import numpy as np
 
 from mkrobot.emission import capi
+from mkrobot.emission.singularity import denominator_function
 from mkrobot.emission.exports import reference_functions
 from mkrobot.model import MKModel
 from mkrobot.progress import bar
@@ -87,6 +88,8 @@ class _Loop:
     def __init__(self, options, model):
         self.o, self.c = options, options.conditions
         fns = reference_functions(model)
+        self.input_map_denominator = denominator_function(model)
+        self.input_map_tol = capi.input_map_tolerances(model)["f64"]
         self.law = fns["control_original" if options.law == "original" else "control_robust"]
         self.gains, self.eps = np.array(options.gains.as_tuple()), np.array(options.damping)
         s, u, w = ca.SX.sym("s", 8), ca.SX.sym("u", 2), ca.SX.sym("w", 3)
@@ -109,6 +112,8 @@ class _Loop:
         """``(u, qdot, code)`` as the C API's mk_control_f64."""
         if self.o.law == "original" and abs(meas[5:8].sum()) <= capi.SINGULAR_TOL["f64"]:
             return np.zeros(2), 0.0, 2
+        if q != 0 and abs(float(self.input_map_denominator(meas[4]))) < self.input_map_tol:
+            return np.zeros(2), 0.0, 6
         args = (meas, q, ref, self.gains) + ((self.eps,) if self.o.law == "robust" else ())
         u, qdot = self.law(*args)
         u, qdot = np.array(u).ravel(), float(qdot)
