@@ -6,7 +6,7 @@ from pathlib import Path
 
 from codegen.emit import emit_kernels
 from codegen.options import EmitOptions
-from mkrobot.emission.exports import exported_kernels
+from mkrobot.emission.exports import exported_kernels, reference_functions
 from mkrobot.model import MKModel
 from mkrobot.reports.peers import ALL_FUNCTIONS, PRECISIONS, Sources, entries, wrapper_head
 
@@ -29,15 +29,20 @@ def _source(model: MKModel, precision: str) -> str:
              "#include <math.h>", '#include "mk_controller.h"', "",
              f"static const {T} ZERO[2] = {{0, 0}};", "",
              emit_kernels(kernels, EmitOptions(precision, prefix=prefix, static=False))]
+    reference = reference_functions(model)
     for k in kernels:
         fn = k.function
-        args = [f"x[{i}]" for i in range(fn.n_in())] + [f"y[{i}]" for i in range(fn.n_out())]
+        # outputs past the reference's (the input-map guard's denominator) go to a scratch
+        shared = reference[k.name].n_out()
+        extra = "".join(f"  {T} extra{i}[{fn.nnz_out(i)}];\n" for i in range(shared, fn.n_out()))
+        args = ([f"x[{i}]" for i in range(fn.n_in())] + [f"y[{i}]" for i in range(shared)]
+                + [f"extra{i}" for i in range(shared, fn.n_out())])
         parts += [f"void bench_{API}_{k.name}_{precision}(const void *const *in, void *const *out);",
                   f"void bench_{KERNEL}_{k.name}_{precision}(const void *const *in, void *const *out);",
                   wrapper_head(f"bench_{API}_{k.name}_{precision}", precision)
                   + f"  (void){_API_CALLS[k.name].format(p=precision)};\n}}\n",
                   wrapper_head(f"bench_{KERNEL}_{k.name}_{precision}", precision)
-                  + f"  {prefix}{k.name}({', '.join(args)});\n}}\n"]
+                  + extra + f"  {prefix}{k.name}({', '.join(args)});\n}}\n"]
     return "\n".join(parts) + "\n"
 
 
