@@ -13,6 +13,7 @@ from mkrobot.cli import main
 from mkrobot.emission.capi import generated_files
 from mkrobot.emission.generate import generate
 from mkrobot.model import MKModel
+from mkrobot.runtime.compiled import DEFAULT_GENERATED
 
 
 def run(*args):
@@ -385,3 +386,19 @@ def test_compare_lists_public_functions_that_are_not_terms(tmp_path, capsys):
     assert captured.err.strip().splitlines() == [
         f"mkrobot: warning: {tmp_path / 'hand.py'}: theta is not a term, not compared"]
     assert "inertia" in captured.out and "h " in captured.out
+
+
+def test_all_runs_its_three_steps(tmp_path, monkeypatch, capsys):
+    """The main job wires check, generate and figures together (the figures' runs replaced
+    by a stand-in: they are the slow part, tested in test_simulation and test_reports)."""
+    import mkrobot.reports.figures as figs
+
+    monkeypatch.setattr(figs, "paper_figures", lambda progress=None: (
+        [], {f"{s.stem}.png": b"\x89PNG\r\n\x1a\nstand-in" for s in figs.PAPER_SCENARIOS}))
+    monkeypatch.setattr(figs, "conditions_study", lambda progress=None: "study\n")
+    out, gen = tmp_path / "figs", tmp_path / "gen"
+    assert main(["all", "--out", str(out), "--generated", str(gen)]) == 0, capsys.readouterr().err
+    assert (gen / "mk_controller.h").is_file() and (gen / ".mkrobot-generated").is_file()
+    assert (gen / "mk_controller_f32.c").read_bytes() == (
+        DEFAULT_GENERATED / "mk_controller_f32.c").read_bytes()
+    assert (out / "results.md").is_file() and (out / "conditions.md").read_text().endswith("study\n")
