@@ -1,0 +1,767 @@
+"""Algebraic simplification of CasADi SX expressions, independent of what they describe.
+
+The passes work on a canonical form, not on SX directly: every value of an expression is a
+*polynomial over atoms* with exact rational coefficients (:class:`fractions.Fraction`, the
+exact value of each float constant).
+
+* An **atom** is an input element, a call that is not a polynomial operation (``sin``,
+  ``sqrt``, ``fmax``, comparisons, ... of canonical arguments), or a **sum factor**: a
+  primitive polynomial (content removed, leading coefficient 1) that is kept whole, because it
+  is a divisor or because expanding it would cost more than it can save.
+* A **monomial** is a product of atoms with nonzero integer exponents (negative: a divisor).
+* Sums and products of canonical values are expanded and like terms collected, with two
+  limits that keep shared subexpressions shared: a product is expanded only while it has at
+  most ``max_terms`` terms, and a value with more than ``share_terms`` terms that is read more
+  than once becomes a sum factor.
+
+Passes, all exact in real arithmetic:
+
+1. *constant folding and collection*: coefficients are combined exactly, so ``a + b - a``,
+   ``(x y) / y`` or ``n1 + n2`` of two sums with opposite terms lose those terms;
+2. *common-factor extraction*: dividing by a sum divides by its content (the common monomial
+   and the leading coefficient) and by its primitive part, so equal primitive parts cancel;
+3. *Pythagorean collection*: ``c m sin(t)^2 + c' m cos(t)^2`` becomes ``c' m + (c - c') m
+   sin(t)^2`` (or ``c m`` when ``c = c'``), never more terms;
+4. *factorization*: each sum is rebuilt by greedy multivariate Horner steps (the atom or
+   coefficient shared by most terms is factored out, recursively), with signs folded into
+   subtractions and divisions grouped into one denominator per term.
+
+Rounding: the rebuilt expression evaluates the same real function with another order of
+operations. Coefficients are exact rationals rounded once to float; each reassociation or
+distribution changes the result by a few units in the last place of the largest term it
+touches, so the difference from the original is bounded by a small multiple of the unit
+roundoff times the sum of absolute values of the expanded terms (not of the result: a sum
+that cancels keeps its absolute error, not its relative one).
+
+:func:`simplify` never returns more operations than it was given (``count_operations`` of the
+emitted program): when a rewrite would cost more, the input is returned unchanged.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import Sequence
+
+import casadi as ca
+
+from codegen.emit import count_operations
+
+Monomial = tuple  #: ((atom id, exponent), ...) sorted by atom id, exponents nonzero
+Poly = dict       #: {Monomial: Fraction}, no zero coefficients
+
+_ONE: Monomial = ()
+_POLYNOMIAL_OPS = {ca.OP_ASSIGN, ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_DIV, ca.OP_NEG,
+                   ca.OP_SQ, ca.OP_TWICE, ca.OP_INV, ca.OP_CONSTPOW}
+
+
+class SimplifyError(ValueError):
+    """An expression that the passes cannot represent (e.g. a non-finite constant)."""
+
+
+@dataclass(frozen=True)
+class SimplifyOptions:
+    """Limits of the canonical form.
+
+    Attributes
+    ----------
+    max_terms : a product of sums is expanded only if the result has at most this many terms.
+    share_terms : a value read more than once with more terms than this becomes a sum factor
+        (computed once), instead of being expanded into each reader.
+    pythagorean : apply pass 3 before factorization.
+    max_power : integer powers ``x**k`` with ``|k| <= max_power`` are products; others atoms.
+    snap_ulps : a coefficient within this many units in the last place of +-1 is written as
+        +-1 (a product of rounded constants that is 1 in exact arithmetic, such as
+        ``(R / 2d) (2 / R) d``); a relative change of at most ``snap_ulps * 2**-52``.
+    """
+
+    max_terms: int = 48
+    share_terms: int = 12
+    pythagorean: bool = True
+    max_power: int = 4
+    snap_ulps: int = 4
+
+    def __post_init__(self) -> None:
+        if self.snap_ulps < 0:
+            raise ValueError(f"snap_ulps: must be at least 0, got {self.snap_ulps}")
+        for name in ("max_terms", "share_terms", "max_power"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: must be at least 1, got {getattr(self, name)}")
+
+
+# --------------------------------------------------------------------------- polynomials
+
+
+def _mono_mul(a: Monomial, b: Monomial, power: int = 1) -> Monomial:
+    """``a * b**power``."""
+    if not b:
+        return a
+    exps = dict(a)
+    for atom, e in b:
+        v = exps.get(atom, 0) + power * e
+        if v:
+            exps[atom] = v
+        else:
+            exps.pop(atom, None)
+    return tuple(sorted(exps.items()))
+
+
+def _add(p: Poly, q: Poly, scale: Fraction = Fraction(1)) -> Poly:
+    """``p + scale q``."""
+    out = dict(p)
+    for m, c in q.items():
+        v = out.get(m, 0) + scale * c
+        if v:
+            out[m] = v
+        else:
+            out.pop(m, None)
+    return out
+
+
+def _scale(p: Poly, c: Fraction) -> Poly:
+    return {m: v * c for m, v in p.items()} if c else {}
+
+
+def _mul(p: Poly, q: Poly) -> Poly:
+    out: Poly = {}
+    for m1, c1 in p.items():
+        for m2, c2 in q.items():
+            m = _mono_mul(m1, m2)
+            v = out.get(m, 0) + c1 * c2
+            if v:
+                out[m] = v
+            else:
+                out.pop(m, None)
+    return out
+
+
+def _constant(value: float | Fraction) -> Poly:
+    value = Fraction(value)
+    return {_ONE: value} if value else {}
+
+
+def _key(p: Poly) -> tuple:
+    """A hashable canonical key of ``p`` (coefficients as integer pairs: fast to hash)."""
+    return tuple(sorted((m, c.numerator, c.denominator) for m, c in p.items()))
+
+
+def _from_key(key: tuple) -> Poly:
+    return {m: Fraction(n, d) for m, n, d in key}
+
+
+def content(p: Poly) -> tuple[Fraction, Monomial, Poly]:
+    """``p = c * m * primitive``: ``m`` the Laurent gcd of the monomials (smallest exponent
+    of each atom, absent counting as 0), ``c`` the leading coefficient of ``p / m``, so that
+    the primitive part has leading coefficient 1 and no common monomial factor."""
+    if not p:
+        return Fraction(0), _ONE, {}
+    atoms = sorted(set(a for m in p for a, _ in m))
+    gcd = []
+    for atom in atoms:
+        e = min(dict(m).get(atom, 0) for m in p)  # > 0 only if every term has the atom
+        if e:
+            gcd.append((atom, e))
+    gcd = tuple(gcd)
+    reduced = {_mono_mul(m, gcd, -1): c for m, c in p.items()}
+    lead = reduced[min(reduced)]
+    return lead, gcd, {m: c / lead for m, c in reduced.items()}
+
+
+# --------------------------------------------------------------------------- the algebra
+
+
+class Algebra:
+    """Atoms and canonical values of one set of input symbols.
+
+    One algebra can convert many expressions: an input atom is an SX symbol element (by
+    identity), so values converted at different times share atoms and normal forms.
+
+    Parameters
+    ----------
+    options : :class:`SimplifyOptions`.
+    """
+
+    #: sums of at most this many terms that the input multiplies by are divisors to try
+    DIVISOR_TERMS = 6
+
+    def __init__(self, options: SimplifyOptions = SimplifyOptions()):
+        self.options = options
+        self.inputs: dict[int, ca.SX] = {}  # atom id -> the SX symbol element
+        self.atoms: list[tuple] = []        # ("input", hash) | ("call", op, arg keys) | ("sum", key)
+        self.sums: dict[int, Poly] = {}     # atom id of a sum factor -> its primitive polynomial
+        self._index: dict[tuple, int] = {}
+        self._call_args: dict[int, tuple[Poly, ...]] = {}
+        self.divisors: dict[tuple, Poly] = {}  # primitive sums the input multiplied or divided by
+
+    def _note_divisor(self, p: Poly) -> None:
+        if 2 <= len(p) <= self.DIVISOR_TERMS:
+            prim = content(p)[2]
+            self.divisors.setdefault(_key(prim), prim)
+
+    # atoms ------------------------------------------------------------------
+    def atom(self, key: tuple, args: tuple[Poly, ...] = ()) -> int:
+        """The id of the atom ``key`` (created on first use)."""
+        if key not in self._index:
+            self._index[key] = len(self.atoms)
+            self.atoms.append(key)
+            if key[0] == "call":
+                self._call_args[self._index[key]] = args
+        return self._index[key]
+
+    def input(self, element: ca.SX) -> Poly:
+        """A scalar SX symbol as a canonical value."""
+        atom = self.atom(("input", element.element_hash()))
+        self.inputs.setdefault(atom, element)   # keeps the node (and its hash) alive
+        return {((atom, 1),): Fraction(1)}
+
+    def call(self, op: int, args: tuple[Poly, ...]) -> Poly:
+        """A non-polynomial operation ``op`` of canonical ``args``, as an atom."""
+        return {((self.atom(("call", op, tuple(_key(a) for a in args)), args), 1),): Fraction(1)}
+
+    def call_args(self, atom_id: int) -> tuple[Poly, ...]:
+        return self._call_args[atom_id]
+
+    def as_factor(self, p: Poly) -> Poly:
+        """``p`` as a single term ``c m S`` (``S`` a sum factor), for products and divisors."""
+        if len(p) <= 1:
+            return p
+        c, m, prim = content(p)
+        if len(prim) == 1:  # p was c m times one monomial
+            (pm,) = prim
+            return {_mono_mul(m, pm): c}
+        s = self.atom(("sum", _key(prim)))
+        self.sums.setdefault(s, prim)
+        return {_mono_mul(m, ((s, 1),)): c}
+
+    # arithmetic ---------------------------------------------------------------
+    def mul(self, p: Poly, q: Poly) -> Poly:
+        """``p q``, expanded within ``max_terms``, else as a product of sum factors."""
+        if not p or not q:
+            return {}
+        self._note_divisor(p)
+        self._note_divisor(q)
+        if set(p) == {_ONE} or set(q) == {_ONE}:
+            return _mul(p, q)
+        if len(p) * len(q) > self.options.max_terms and len(p) > 1 and len(q) > 1:
+            p, q = self.as_factor(p), self.as_factor(q)
+        elif len(p) * len(q) > self.options.max_terms:
+            big = p if len(p) > 1 else q
+            small = q if big is p else p
+            big = self.as_factor(big)
+            p, q = big, small
+        return _mul(p, q)
+
+    def reciprocal(self, p: Poly) -> Poly:
+        """``1 / p``: the inverse of the content times the inverse of the primitive part."""
+        if not p:
+            raise SimplifyError("division by a value that is identically zero")
+        self._note_divisor(p)
+        single = self.as_factor(p)
+        ((m, c),) = single.items()
+        return {_mono_mul(_ONE, m, -1): 1 / c}
+
+    def power(self, p: Poly, k: int) -> Poly:
+        result = _constant(1)
+        base = p if k > 0 else self.reciprocal(p)
+        for _ in range(abs(k)):
+            result = self.mul(result, base)
+        return result
+
+    def is_zero(self, p: Poly) -> bool:
+        """Whether ``p`` is zero in the canonical form (after the Pythagorean pass)."""
+        return not self.pythagorean(p) if self.options.pythagorean else not p
+
+    # Pythagorean collection ----------------------------------------------------
+    def _trig_pairs(self) -> list[tuple[int, int]]:
+        by_arg: dict[tuple, dict[int, int]] = {}
+        for i, key in enumerate(self.atoms):
+            if key[0] == "call" and key[1] in (ca.OP_SIN, ca.OP_COS):
+                by_arg.setdefault(key[2], {})[key[1]] = i
+        return [(d[ca.OP_SIN], d[ca.OP_COS]) for d in by_arg.values() if len(d) == 2]
+
+    def pythagorean(self, p: Poly) -> Poly:
+        """Pass 3 on ``p``: pairs ``sin(t)^2 m``, ``cos(t)^2 m`` collected (repeatedly)."""
+        pairs = self._trig_pairs()
+        changed = bool(pairs)
+        while changed:
+            changed = False
+            for sin_id, cos_id in pairs:
+                for m in sorted(p):
+                    exps = dict(m)
+                    if exps.get(sin_id, 0) < 2 or m not in p:
+                        continue
+                    exps[sin_id] -= 2
+                    rest = tuple(sorted((a, e) for a, e in exps.items() if e))
+                    partner = _mono_mul(rest, ((cos_id, 2),))
+                    if partner not in p:
+                        continue
+                    c_sin, c_cos = p[m], p[partner]
+                    p = _add(p, {m: c_sin, partner: c_cos}, Fraction(-1))
+                    p = _add(p, {rest: c_cos})
+                    if c_sin != c_cos:
+                        p = _add(p, {m: c_sin - c_cos})
+                    changed = True
+        return p
+
+    # conversion from SX ---------------------------------------------------------
+    def convert(self, exprs: Sequence[ca.SX], symbols: Sequence[ca.SX]) -> list[list[Poly]]:
+        """Canonical values of the nonzeros (column-major) of each of ``exprs``, whose free
+        symbols are among ``symbols``."""
+        symbols = [ca.SX(s) for s in symbols]
+        fn = ca.Function("canonical", symbols, [ca.densify(ca.SX(e)) for e in exprs])
+        elements = [[ca.vec(s)[k] for k in range(s.numel())] for s in symbols]
+        return self._from_function(fn, elements)
+
+    def _from_function(self, fn: ca.Function, elements) -> list[list[Poly]]:
+        version: dict[int, int] = {}
+        reads: Counter = Counter()
+        for k in range(fn.n_instructions()):
+            op = fn.instruction_id(k)
+            if op not in (ca.OP_INPUT, ca.OP_CONST):
+                for slot in fn.instruction_input(k):
+                    reads[(slot, version.get(slot, 0))] += 1
+            if op != ca.OP_OUTPUT:
+                slot = fn.instruction_output(k)[0]
+                version[slot] = version.get(slot, 0) + 1
+        work: dict[int, Poly] = {}
+        version.clear()
+        outputs = [[{} for _ in range(fn.nnz_out(i))] for i in range(fn.n_out())]
+        for k in range(fn.n_instructions()):
+            op = fn.instruction_id(k)
+            ins, outs = fn.instruction_input(k), fn.instruction_output(k)
+            if op == ca.OP_OUTPUT:
+                outputs[outs[0]][outs[1]] = work[ins[0]]
+                continue
+            value = (self.input(elements[ins[0]][ins[1]]) if op == ca.OP_INPUT
+                     else self._instruction(fn, k, op, ins, work))
+            slot = outs[0]
+            version[slot] = version.get(slot, 0) + 1
+            if len(value) > self.options.share_terms and reads[(slot, version[slot])] > 1:
+                value = self.as_factor(value)
+            work[slot] = value
+        return outputs
+
+    def _instruction(self, fn, k, op, ins, work) -> Poly:
+        if op == ca.OP_CONST:
+            value = fn.instruction_constant(k)
+            if value != value or value in (float("inf"), float("-inf")):
+                raise SimplifyError(f"non-finite constant {value!r}")
+            return _constant(value)
+        a = work[ins[0]]
+        b = work[ins[1]] if len(ins) > 1 else None
+        if op == ca.OP_ASSIGN:
+            return a
+        if op == ca.OP_ADD:
+            return _add(a, b)
+        if op == ca.OP_SUB:
+            return _add(a, b, Fraction(-1))
+        if op == ca.OP_NEG:
+            return _scale(a, Fraction(-1))
+        if op == ca.OP_TWICE:
+            return _scale(a, Fraction(2))
+        if op == ca.OP_MUL:
+            return self.mul(a, b)
+        if op == ca.OP_SQ:
+            return self.mul(a, a)
+        if op == ca.OP_DIV:
+            return self.mul(a, self.reciprocal(b))
+        if op == ca.OP_INV:
+            return self.reciprocal(a)
+        if op == ca.OP_CONSTPOW and set(b) <= {_ONE}:
+            exponent = b.get(_ONE, Fraction(0))
+            if exponent.denominator == 1 and abs(exponent) <= self.options.max_power:
+                return self.power(a, int(exponent)) if exponent else _constant(1)
+        args = (a,) if b is None else (a, b)
+        return self.call(op, args)
+
+
+# --------------------------------------------------------------------------- factorization
+
+
+def _snap(c: Fraction, ulps: int) -> Fraction:
+    """``c``, or ``+-1`` when ``c`` is within ``ulps`` units in the last place of it."""
+    if ulps and abs(abs(c) - 1) <= ulps * Fraction(2) ** -52:
+        return Fraction(1 if c > 0 else -1)
+    return c
+
+
+# Trees: ("term", coef, mono, cost) | ("mul", coef, mono, child, cost) | ("add", children, cost)
+# | ("prod", [tree, tree], cost);
+# the cost is the number of operations that _Builder spends on the tree (atoms not counted).
+
+
+def _product_cost(coef: Fraction, mono: Monomial, factors: int) -> int:
+    num = sum(e for _, e in mono if e > 0) + (abs(coef) != 1) + factors
+    den = sum(-e for _, e in mono if e < 0)
+    return max(num - 1, 0) + den  # den - 1 products and one division
+
+
+def _term(coef: Fraction, mono: Monomial):
+    return ("term", coef, mono, _product_cost(coef, mono, 0))
+
+
+def _mul_node(coef: Fraction, mono: Monomial, child):
+    """``coef mono child``, flattened when ``child`` is itself a product."""
+    if child[0] == "term":
+        return _term(coef * child[1], _mono_mul(mono, child[2]))
+    if child[0] == "mul":
+        coef, mono, child = coef * child[1], _mono_mul(mono, child[2]), child[3]
+    return ("mul", coef, mono, child, _product_cost(coef, mono, 1) + child[-1])
+
+
+def _add_node(children: list):
+    flat = []
+    for c in children:
+        flat.extend(c[1] if c[0] == "add" else [c])
+    return ("add", flat, sum(c[-1] for c in flat) + len(flat) - 1)
+
+
+def _without(node, factor: Monomial):
+    """``node / factor`` for a product node whose monomial contains ``factor``."""
+    mono = _mono_mul(node[2], factor, -1)
+    if node[0] == "term":
+        return _term(node[1], mono)
+    if not mono and node[1] == 1:
+        return node[3]
+    return _mul_node(node[1], mono, node[3])
+
+
+def _regroup(tree):
+    """Common-factor extraction on a tree: children of a sum that share an atom power in
+    their monomials (also sum factors that divisions introduced), or the same factored
+    sub-sum, are grouped under it, repeatedly; grouping ``k`` children saves ``k - 1``
+    products."""
+    if tree[0] != "add":
+        return tree
+    children = list(tree[1])
+    counts: Counter = Counter()
+    subtrees = {}
+    for c in children:
+        if c[0] in ("term", "mul"):
+            for a, e in c[2]:
+                counts[("atom", a, 1 if e > 0 else -1)] += 1
+        if c[0] == "mul":
+            counts[("tree", id(c[3]))] += 1
+            subtrees[id(c[3])] = c[3]
+    shared = [k for k, n in counts.items() if n >= 2]
+    if not shared:
+        return tree
+    best = max(shared, key=lambda k: (counts[k], k[0] == "atom", k[1:] if k[0] == "atom" else ()))
+    if best[0] == "atom":
+        factor = ((best[1], best[2]),)
+        has = lambda c: c[0] in ("term", "mul") and any(
+            a == best[1] and (e > 0) == (best[2] > 0) for a, e in c[2])
+        inside = _regroup(_add_node([_without(c, factor) for c in children if has(c)]))
+        grouped = _mul_node(Fraction(1), factor, inside)
+    else:
+        has = lambda c: c[0] == "mul" and id(c[3]) == best[1]
+        inside = _regroup(_add_node([_term(c[1], c[2]) for c in children if has(c)]))
+        sub = subtrees[best[1]]
+        grouped = ("prod", [inside, sub], inside[-1] + sub[-1] + 1)
+    rest = [c for c in children if not has(c)]
+    return _regroup(_add_node([grouped] + rest)) if rest else grouped
+
+
+def divide(p: Poly, d: Poly, first: int | None = None) -> tuple[Poly, Poly]:
+    """Multivariate division ``p = d q + r`` (polynomials, nonnegative exponents) in the lex
+    order of the atom ids, with atom ``first`` moved to the front; no term of ``r`` is
+    divisible by the leading term of ``d``. ``r`` is empty when ``d`` divides ``p``."""
+    order = sorted(set(a for m in list(p) + list(d) for a, _ in m))
+    if first is not None:
+        order.remove(first)
+        order.insert(0, first)
+    rank = {a: k for k, a in enumerate(order)}
+    keys: dict[Monomial, tuple] = {}
+
+    def key(m):  # smallest key: lex-largest
+        if m not in keys:
+            vec = [0] * len(order)
+            for a, e in m:
+                vec[rank[a]] = -e
+            keys[m] = tuple(vec)
+        return keys[m]
+
+    lead = min(d, key=key)
+    lead_c = d[lead]
+    rem, q, r = dict(p), {}, {}
+    while rem:
+        top = min(rem, key=key)
+        m = _mono_mul(top, lead, -1)
+        if any(e < 0 for _, e in m):
+            r[top] = rem.pop(top)
+            continue
+        c = rem[top] / lead_c
+        q[m] = q.get(m, 0) + c
+        for dm, dc in d.items():
+            t = _mono_mul(m, dm)
+            v = rem.get(t, 0) - c * dc
+            if v:
+                rem[t] = v
+            else:
+                rem.pop(t, None)
+    return q, r
+
+
+def _divides(a: Monomial, b: Monomial) -> bool:
+    """Whether monomial ``a`` divides ``b`` (nonnegative exponents)."""
+    eb = dict(b)
+    return all(eb.get(x, 0) >= e for x, e in a)
+
+
+class _Factorizer:
+    """Pass 4: each sum as a tree of Horner steps and known divisors, the cheapest found.
+
+    A sum of at most ``SEARCH_TERMS`` terms tries its ``SEARCH_WIDTH`` most shared factors and
+    every known divisor; a larger one its most shared factor and the divisors; after
+    ``BUDGET`` sums the search is greedy (deterministic in all cases).
+    """
+
+    SEARCH_TERMS = 8
+    SEARCH_WIDTH = 3
+    DIVISION_TERMS = 32
+    BUDGET = 20000
+
+    def __init__(self, algebra: Algebra):
+        self.algebra = algebra
+        self._memo: dict[tuple, tuple] = {}
+        #: sum factors that the values being rebuilt compute anyway (free as divisors)
+        self.materialized: set[int] = set()
+        self.built = 0   #: sums factored since the last reset (the search budget)
+
+    def tree(self, p: Poly):
+        """The factored tree of the nonempty sum ``p``."""
+        key = _key(p)
+        if key not in self._memo:
+            self._memo[key] = _regroup(self._build(p))
+        return self._memo[key]
+
+    def _build(self, p: Poly):
+        if len(p) == 1:
+            ((m, c),) = p.items()
+            return _term(c, m)
+        lead, gcd, prim = content(p)
+        if len({abs(c) for c in p.values()}) > 1:  # keep coefficients; only gcd and sign
+            lead = Fraction(1) if lead > 0 else Fraction(-1)
+            prim = {_mono_mul(m, gcd, -1): c / lead for m, c in p.items()}
+        if gcd or abs(lead) != 1 or lead < 0:
+            return _mul_node(lead, gcd, self.tree(prim))
+        self.built += 1
+        greedy = self.built > self.BUDGET
+        options = [(self._split(p, choice), None) for choice in self._choices(p, greedy)]
+        if not greedy:
+            options += self._divisions(p)
+        if not options:
+            return _add_node([_term(c, m) for m, c in sorted(p.items())])
+        tree, divisor = min(options, key=lambda o: o[0][-1] + o[1][2] if o[1] else o[0][-1])
+        if divisor is not None:   # the divisor is now computed once, as a sum factor
+            self.algebra.sums.setdefault(divisor[0], divisor[1])
+            self.materialized.add(divisor[0])
+        return tree
+
+    def _choices(self, p: Poly, greedy: bool) -> list[tuple]:
+        """Factors shared by two or more terms, most shared first: ``("atom", id, sign)``
+        (an atom with exponents of that sign) or ``("coef", value)``."""
+        counts: Counter = Counter()
+        for m, c in p.items():
+            for a, e in m:
+                counts[("atom", a, 1 if e > 0 else -1)] += 1
+            if abs(c) != 1:
+                counts[("coef", abs(c))] += 1
+        shared = sorted((k for k, n in counts.items() if n >= 2),
+                        key=lambda k: (-counts[k], k[0] == "coef", k[1:]))
+        width = self.SEARCH_WIDTH if len(p) <= self.SEARCH_TERMS and not greedy else 1
+        return shared[:width]
+
+    def _split(self, p: Poly, choice):
+        """``p = factor * inside + rest`` for one shared factor."""
+        if choice[0] == "atom":
+            _, atom, sign = choice
+            has = lambda m: any(a == atom and (e > 0) == (sign > 0) for a, e in m)
+            factor = ((atom, sign),)
+            inside = {_mono_mul(m, factor, -1): c for m, c in p.items() if has(m)}
+            node = _mul_node(Fraction(1), factor, self.tree(inside))
+            rest = {m: c for m, c in p.items() if not has(m)}
+        else:
+            value = choice[1]
+            inside = {m: c / value for m, c in p.items() if abs(c) == value}
+            node = _mul_node(value, _ONE, self.tree(inside))
+            rest = {m: c for m, c in p.items() if abs(c) != value}
+        return _add_node([node, self.tree(rest)]) if rest else node
+
+    def _divisions(self, p: Poly) -> list[tuple]:
+        """``p = D q + r`` for known sums ``D`` (sum factors, and the sums that the input
+        multiplied or divided by) that absorb at least two terms of ``p``, one lex order per
+        atom of ``D``; ``D`` costs its own operations unless it is already a sum factor."""
+        if len(p) > self.DIVISION_TERMS or any(e < 0 for m in p for _, e in m):
+            return []
+        atoms = set(a for m in p for a, _ in m)
+        out = []
+        for d_key, d in list(self.algebra.divisors.items()):
+            d_atoms = sorted(set(a for m in d for a, _ in m))
+            if len(d) > len(p) or not set(d_atoms) <= atoms:
+                continue
+            seen = set()
+            for first in d_atoms:
+                top = max(d, key=lambda m: (dict(m).get(first, 0), m))
+                if sum(_divides(top, t) for t in p) < 2:
+                    continue  # the division would absorb at most one term
+                q, r = divide(p, d, first)
+                if not q or set(q) == {_ONE} or len(r) >= len(p) - 1 or _key(q) in seen:
+                    continue  # not a divisor of enough terms, or p itself
+                seen.add(_key(q))
+                atom = self.algebra.atom(("sum", d_key))
+                extra = 0 if atom in self.materialized else self.tree(d)[-1]
+                node = _mul_node(Fraction(1), ((atom, 1),), self.tree(q))
+                tree = _add_node([node, self.tree(r)]) if r else node
+                out.append((tree, (atom, d, extra)))
+        return out
+
+
+class _Builder:
+    """SX of canonical values, each atom built once."""
+
+    def __init__(self, algebra: Algebra):
+        self.algebra = algebra
+        self.factorizer = _Factorizer(algebra)
+        self._atoms: dict[int, ca.SX] = {}
+
+    def atom(self, i: int) -> ca.SX:
+        if i not in self._atoms:
+            key = self.algebra.atoms[i]
+            if key[0] == "input":
+                self._atoms[i] = self.algebra.inputs[i]
+            elif key[0] == "sum":
+                self._atoms[i] = self.poly(self.algebra.sums.get(i) or _from_key(key[1]))
+            else:
+                args = [self.poly(a) for a in self.algebra.call_args(i)]
+                self._atoms[i] = (ca.SX.unary(key[1], args[0]) if len(args) == 1
+                                  else ca.SX.binary(key[1], args[0], args[1]))
+        return self._atoms[i]
+
+    def poly(self, p: Poly) -> ca.SX:
+        if self.algebra.options.pythagorean:
+            p = self.algebra.pythagorean(p)
+        p = {m: _snap(c, self.algebra.options.snap_ulps) for m, c in p.items()}
+        if not p:
+            return ca.SX(0)
+        value, negative = self._tree(self.factorizer.tree(p))
+        if not negative:
+            return value
+        if value.op() == ca.OP_TWICE:
+            return value.dep(0) * ca.SX(-2.0)
+        if value.op() == ca.OP_MUL:  # fold the sign into a literal factor
+            for i in (0, 1):
+                if value.dep(i).is_constant():
+                    return value.dep(1 - i) * ca.SX(-float(value.dep(i)))
+        return -value
+
+    def _mono(self, mono: Monomial) -> tuple[ca.SX | None, ca.SX | None]:
+        """Numerator and denominator products of ``mono`` (None when empty)."""
+        num = den = None
+        for atom, e in mono:
+            x = self.atom(atom)
+            for _ in range(abs(e)):
+                if e > 0:
+                    num = x if num is None else num * x
+                else:
+                    den = x if den is None else den * x
+        return num, den
+
+    def _tree(self, tree) -> tuple[ca.SX, bool]:
+        """``(sx, negative)``: the value is ``-sx`` when ``negative``."""
+        if tree[0] == "prod":
+            (a, na), (b, nb) = (self._tree(child) for child in tree[1])
+            return a * b, na ^ nb
+        if tree[0] == "add":
+            parts = [self._tree(child) for child in tree[1]]
+            positive = [x for x, neg in parts if not neg]
+            negative = [x for x, neg in parts if neg]
+            total = (positive or negative)[0]
+            for x in (positive or negative)[1:]:
+                total = total + x
+            for x in (negative if positive else []):
+                total = total - x
+            return total, not positive
+        coef, mono = tree[1], tree[2]
+        num, den = self._mono(mono)
+        negative = coef < 0
+        if tree[0] == "mul":
+            child, child_negative = self._tree(tree[3])
+            num = child if num is None else num * child
+            negative ^= child_negative
+        if abs(coef) != 1:
+            literal = ca.SX(float(abs(coef)))
+            num = literal if num is None else num * literal
+        if num is None:
+            num = ca.SX(1)
+        return (num if den is None else num / den), negative
+
+
+# --------------------------------------------------------------------------- entry points
+
+
+def canonical(exprs: Sequence[ca.SX], symbols: Sequence[ca.SX],
+              options: SimplifyOptions = SimplifyOptions()) -> tuple[Algebra, list[list[Poly]]]:
+    """A new algebra and the canonical values of every nonzero of ``exprs``."""
+    algebra = Algebra(options)
+    return algebra, algebra.convert(exprs, symbols)
+
+
+def rebuild(algebra: Algebra, values: Sequence[Sequence[Poly]], shapes,
+            builder: "_Builder | None" = None) -> list[ca.SX]:
+    """SX matrices (of ``shapes``, column-major nonzeros) of canonical values, sharing atoms."""
+    builder = _Builder(algebra) if builder is None else builder
+    builder.factorizer.built = 0
+    builder.factorizer.materialized = {a for vals in values for v in vals for m in v
+                                       for a, _ in m if algebra.atoms[a][0] == "sum"}
+    out = []
+    for vals, shape in zip(values, shapes):
+        entries = [builder.poly(v) for v in vals]
+        out.append(ca.reshape(ca.vertcat(*entries), *shape) if entries else ca.SX(*shape))
+    return list(ca.cse(out)) if out else out
+
+
+def operations(exprs: Sequence[ca.SX], symbols: Sequence[ca.SX]) -> int:
+    """Arithmetic operations of ``exprs`` as emitted (``codegen.emit.count_operations``)."""
+    fn = ca.Function("count", list(symbols), [ca.densify(e) for e in exprs])
+    return sum(count_operations(fn).values())
+
+
+class Simplifier:
+    """Passes 1-4 with one algebra and one builder for many calls: values simplified in
+    different calls share atoms, sum factors and their SX (one computation each)."""
+
+    def __init__(self, options: SimplifyOptions = SimplifyOptions()):
+        self.algebra = Algebra(options)
+        self.builder = _Builder(self.algebra)
+
+    def __call__(self, exprs: Sequence[ca.SX] | ca.SX, symbols: Sequence[ca.SX]):
+        """``exprs`` rewritten in terms of ``symbols``, or unchanged (cse'd) if the rewrite
+        would not have fewer operations; the same type and shapes as ``exprs``, densified."""
+        single = isinstance(exprs, (ca.SX, ca.DM)) or not isinstance(exprs, Sequence)
+        items = [ca.densify(ca.SX(exprs))] if single else [ca.densify(ca.SX(e)) for e in exprs]
+        symbols = list(symbols)
+        values = self.algebra.convert(items, symbols)
+        result = rebuild(self.algebra, values, [e.shape for e in items], self.builder)
+        before = list(ca.cse(items))
+        if operations(result, symbols) > operations(before, symbols):
+            result = before
+        return result[0] if single else result
+
+
+def simplify(exprs: Sequence[ca.SX] | ca.SX, symbols: Sequence[ca.SX],
+             options: SimplifyOptions = SimplifyOptions()) -> list[ca.SX] | ca.SX:
+    """``exprs`` rewritten by passes 1-4 in terms of ``symbols``, or unchanged if the rewrite
+    would not have fewer operations.
+
+    Parameters
+    ----------
+    exprs : one SX matrix or a sequence of them.
+    symbols : every free symbol of ``exprs`` (purely symbolic SX).
+    options : limits of the canonical form.
+
+    Returns
+    -------
+    The same type and shapes as ``exprs``, densified.
+    """
+    return Simplifier(options)(exprs, symbols)

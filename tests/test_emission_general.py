@@ -1,0 +1,200 @@
+"""The general emission path (mkrobot/emission/general.py): kernels of any model from the plain
+derivation and codegen's passes, against the plain derivation in long double, compiled."""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from codegen.build import BuildOptions, build_shared_library
+from codegen.emit import emit_function
+from codegen.interpret import evaluate
+from codegen.load import Arg, CFunction, load_library
+from codegen.options import EmitOptions
+from codegen.structure import analyze
+from mkrobot.control import laws as control
+from mkrobot.emission.exports import KERNEL_NAMES, reference_functions
+from mkrobot.emission.general import general_kernels
+from mkrobot.model import MKModel
+
+GAINS = np.array([7.0, 20, 20, 7, 20, 20])
+
+
+@dataclass(frozen=True)
+class LateralOffsetModel(MKModel):
+    """The paper's model with a mass ``mass`` [kg] carried at a sideways offset ``offset`` [m]
+    from the body's midplane (a battery box off-centre, say).
+
+    Its kinetic energy gains the cross term of the yaw rate with the mass's forward speed,
+    ``-mass offset theta' (eta123 + l/R cos(alpha) eta3)``; in the model's scaling that is
+    ``1/2 eta^T dM eta`` with ``dM = -e (w a^T + a w^T)``, ``e = mass offset d``, ``w = (-1, 1,
+    0)``, ``a = (1, 1, 1 + l/R cos alpha)``: ``M11 - M22 = 4 e``, ``M13 - M23 = 2 e a3``. N
+    gains the Christoffel terms of ``dM`` (with ``alpha = q3 / R``), ``dN = (dM' eta) eta3 / R
+    - 1/2 e3 (eta^T dM' eta) / R``, which keeps ``eta^T N_v = 1/2 eta^T Mdot eta`` (energy
+    consistency). A test model for emission, not a derivation of a real build.
+    """
+
+    mass: float = 0.5
+    offset: float = 0.03
+
+    def _extra_inertia(self, alpha):
+        p = self.params
+        e = self.mass * self.offset * p.d
+        w = ca.DM([-1.0, 1.0, 0.0])
+        a = ca.vertcat(1.0, 1.0, 1.0 + p.l / p.R * ca.cos(alpha))
+        return -e * (ca.mtimes(w, a.T) + ca.mtimes(a, w.T))
+
+    def inertia(self, alpha):
+        return super().inertia(alpha) + self._extra_inertia(alpha)
+
+    def coriolis(self, alpha, eta):
+        a = ca.SX.sym("a")
+        rate = ca.Function("dM", [a], [ca.jacobian(ca.vec(self._extra_inertia(a)), a)])
+        dM = ca.reshape(rate(alpha), 3, 3)
+        dm_eta = ca.mtimes(dM, eta)
+        extra = dm_eta * eta[2] / self.params.R
+        extra[2] -= 0.5 * ca.dot(eta, dm_eta) / self.params.R
+        return super().coriolis(alpha, eta) + extra
+
+
+MODELS = {"paper": MKModel(), "lateral_offset": LateralOffsetModel()}
+
+
+def sample_arguments(kernel: str, n: int, seed: int, min_speed: float = 0.05):
+    """Seeded random arguments of ``kernel`` at ``n`` states with ``|eta123| >= min_speed``:
+    positions in [-5, 5], alpha in [-pi, pi], eta in [-1.5, 1.5], q in [-5, 5], ref in
+    [-1, 1], gains 0.5-1.5 times the paper's, eps in [1e-3, 0.1], u in [-1, 1]."""
+    rng = np.random.default_rng(seed)
+    s = np.empty((0, 8))
+    while len(s) < n:
+        batch = np.c_[rng.uniform(-5, 5, (n, 4)), rng.uniform(-np.pi, np.pi, n),
+                      rng.uniform(-1.5, 1.5, (n, 3))]
+        s = np.r_[s, batch[np.abs(batch[:, 5:8].sum(axis=1)) >= min_speed]]
+    s = s[:n]
+    q = rng.uniform(-5, 5, n)
+    ref = rng.uniform(-1, 1, (n, control.REF_SIZE))
+    gains = GAINS * rng.uniform(0.5, 1.5, (n, control.GAINS_SIZE))
+    eps = rng.uniform(1e-3, 0.1, (n, 2))
+    u = rng.uniform(-1, 1, (n, 2))
+    return {"decoupling": [s, q], "control_original": [s, q, ref, gains],
+            "control_robust": [s, q, ref, gains, eps], "dynamics": [s, u]}[kernel]
+
+
+# ------------------------------------------------------------------ the broken-symmetry model
+
+
+def test_lateral_offset_model_is_spd_energy_consistent_and_asymmetric():
+    model = LateralOffsetModel()
+    alpha = ca.SX.sym("alpha")
+    eta = ca.SX.sym("eta", 3)
+    M = model.inertia(alpha)
+    inertia = ca.Function("M", [alpha], [M])
+    grid = np.linspace(-np.pi, np.pi, 361)
+    for a in grid:
+        m = np.array(inertia(a))
+        assert np.allclose(m, m.T, rtol=0, atol=1e-15)
+        assert np.linalg.eigvalsh(m).min() > 0
+    m0 = np.array(inertia(0.4))
+    assert abs(m0[0, 0] - m0[1, 1]) > 1e-3 and abs(m0[0, 2] - m0[1, 2]) > 1e-3
+    # energy consistency of the velocity terms (friction off): eta^T N_v = 1/2 eta^T Mdot eta
+    frictionless = LateralOffsetModel(params=dataclasses.replace(model.params, k1=0.0, k2=0.0))
+    n_v = frictionless.coriolis(alpha, eta) - frictionless.coriolis(alpha, ca.DM.zeros(3))
+    m_dot = ca.jacobian(ca.vec(M), alpha).reshape((3, 3)) * eta[2] / model.params.R
+    gap = ca.Function("gap", [alpha, eta], [ca.dot(eta, n_v) - 0.5 * ca.dot(eta, ca.mtimes(
+        m_dot, eta))])
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        assert abs(float(gap(rng.uniform(-np.pi, np.pi), rng.uniform(-2, 2, 3)))) < 1e-13
+
+
+def test_structure_of_the_two_models():
+    alpha = ca.SX.sym("alpha")
+    paper = analyze(MODELS["paper"].inertia(alpha), [alpha])
+    assert paper.symmetric and paper.permutations == ((1, 0, 2),)
+    assert sorted(map(len, paper.blocks)) == [1, 2]
+    lateral = analyze(MODELS["lateral_offset"].inertia(alpha), [alpha])
+    assert lateral.symmetric and lateral.permutations == ()
+    assert lateral.relation((0, 0), (1, 1)) == "different"
+    assert lateral.blocks == ((0, 1, 2),)
+
+
+# ------------------------------------------------------------------ kernels against the reference
+
+
+@pytest.fixture(scope="module", params=sorted(MODELS))
+def built(request, tmp_path_factory):
+    """(model, general kernels, compiled f64/f32 library) of each model."""
+    model = MODELS[request.param]
+    kernels = {k.name: k.function for k in general_kernels(model)}
+    folder = tmp_path_factory.mktemp(f"general_{request.param}")
+    parts = ["#include <math.h>\n"]
+    for precision in ("f64", "f32"):
+        for name, fn in kernels.items():
+            parts.append(emit_function(fn, f"{name}_{precision}",
+                                       EmitOptions(precision, "g_", static=False)))
+    src = folder / "general.c"
+    src.write_text("\n".join(parts))
+    flags = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2")
+    library = load_library(build_shared_library([src], folder / "general.so",
+                                                BuildOptions(flags=flags)))
+    return model, kernels, library
+
+
+def _compiled(library, fn: ca.Function, name: str, precision: str):
+    dtype = "float64" if precision == "f64" else "float32"
+    args = [Arg(fn.name_in(i), "in", (fn.nnz_in(i),), dtype) for i in range(fn.n_in())]
+    args += [Arg(fn.name_out(i), "out", (fn.nnz_out(i),), dtype) for i in range(fn.n_out())]
+    return CFunction(library, f"g_{name}_{precision}", args, restype=None)
+
+
+@pytest.mark.parametrize("name", KERNEL_NAMES)
+def test_compiled_general_kernels_match_the_long_double_reference(built, name):
+    """f64: within 1e-12 (relative, and of the output's scale) of the plain derivation in long
+    double. f32: within 1e-3 of each output's scale, or within 4 times the error of the plain
+    derivation itself evaluated in float where the model's conditioning allows no better (the
+    off-centre model's input map is larger near its singular swing angles)."""
+    model, kernels, library = built
+    reference = reference_functions(model)[name]
+    args = sample_arguments(name, 1000, seed=11)
+    want = [np.asarray(w, float) for w in evaluate(reference, args, np.longdouble)]
+    plain_f32 = [np.asarray(w, float) for w in evaluate(reference, args, np.float32)]
+    fn = kernels[name]
+    for precision in ("f64", "f32"):
+        c_fn = _compiled(library, fn, name, precision)
+        got = [[] for _ in range(fn.n_out())]
+        for row in zip(*args):
+            _, out = c_fn(*[np.atleast_1d(a) for a in row])
+            for k in range(fn.n_out()):
+                got[k].append(out[fn.name_out(k)])
+        for k in range(fn.n_out()):
+            g, w = np.array(got[k]).reshape(want[k].shape), want[k]
+            scale = np.abs(w).max()
+            if precision == "f64":
+                np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12 * scale,
+                                           err_msg=f"{name} {fn.name_out(k)}")
+            else:
+                bound = max(1e-3 * scale, 4 * np.abs(plain_f32[k] - w).max())
+                assert np.abs(g - w).max() <= bound, (name, fn.name_out(k))
+
+
+def test_general_kernels_are_deterministic():
+    a = [emit_function(k.function, k.name, EmitOptions()) for k in general_kernels(MKModel())]
+    b = [emit_function(k.function, k.name, EmitOptions()) for k in general_kernels(MKModel())]
+    assert a == b
+
+
+def test_the_comparison_separates_different_models():
+    """The reference comparison is not vacuous: the off-centre model's kernels differ from the
+    paper's reference far beyond the f64 tolerance."""
+    lateral = {k.name: k.function for k in general_kernels(MODELS["lateral_offset"])}
+    reference = reference_functions(MODELS["paper"])
+    for name in KERNEL_NAMES:
+        args = sample_arguments(name, 200, seed=3)
+        got = evaluate(lateral[name], args, np.float64)
+        want = evaluate(reference[name], args, np.longdouble)
+        gap = max(float(np.abs(np.asarray(g, float) - np.asarray(w, float)).max()
+                        / np.abs(np.asarray(w, float)).max()) for g, w in zip(got, want))
+        assert gap > 1e-6, name
