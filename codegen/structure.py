@@ -368,7 +368,9 @@ class BlockSolve:
 
 def _reciprocals(dets, shared: bool, define) -> list:
     """``1 / det`` of each block: one division each, or with ``shared`` one for all,
-    ``r = 1 / prod(det)`` and ``1 / det_k = r prod_(j != k) det_j``."""
+    ``r = 1 / prod(det)`` and ``1 / det_k = r prod_(j != k) det_j`` (CasADi rewrites
+    ``(1 / (a b)) b`` into ``1 / a`` on construction: with exactly two blocks the emitted
+    code keeps two divisions)."""
     if not shared:
         return [define(f"r{k}", 1 / det) for k, det in enumerate(dets)]
     r = define("r", 1 / _product(dets))

@@ -3,6 +3,7 @@
 Knows nothing of robots: every Function here is a toy.
 """
 import ctypes
+from fractions import Fraction
 import re
 
 import casadi as ca
@@ -152,3 +153,200 @@ def test_propagation_claim_holds_numerically(index, bad, values):
     x_val[index] = bad
     if flags[index]:
         assert not np.all(np.isfinite(np.array(TOY(x_val)).ravel()))
+
+
+# ---------------------------------------------------------------- simplification passes (simplify.py)
+
+from codegen import simplify as simp  # noqa: E402
+from codegen import structure  # noqa: E402
+from codegen.interpret import evaluate  # noqa: E402
+
+v = ca.SX.sym("v", 4)
+A, B, C, D_ = v[0], v[1], v[2], v[3]
+SIMPLE_POINTS = np.random.default_rng(7).uniform(-2, 2, (200, 4))
+
+
+def _agree(expr, other, symbols=(v,), points=SIMPLE_POINTS, tol=1e-12):
+    """Same values at ``points`` (long double), relative to 1 + |value|."""
+    f = ca.Function("f", list(symbols), [ca.densify(ca.SX(expr))])
+    g = ca.Function("g", list(symbols), [ca.densify(ca.SX(other))])
+    (x,), (y,) = evaluate(f, [points]), evaluate(g, [points])
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    return bool(np.all(np.abs(x - y) <= tol * (1 + np.abs(x))))
+
+
+@pytest.mark.parametrize("expr,known,ops", [
+    (A * B + A * C, A * (B + C), 2),                                # common factor
+    ((A + B) * (A - B) + B * B, A * A, 1),                          # collection cancels
+    (A * B * C + A * B * D_ + A * C, A * (B * (C + D_) + C), 4),    # Horner steps
+    (ca.sin(A) ** 2 * B + ca.cos(A) ** 2 * B, B, 0),                # Pythagorean collection
+    ((A * B) / (B * C), A / C, 1),                                  # monomial cancellation
+    ((2 * A + 2 * B) / (A + B), ca.SX(2), 0),                       # content of a divisor
+    ((A - B) * (2 * B + C) - (A - B) * (2 * A + C), -2 * (A - B) ** 2, 3),  # known divisor
+    (-(A * 3) - B * 3, -3 * (A + B), 2),                            # sign into the literal
+    (0.5 * (A * B) + 0.5 * (A * C) + 0.5 * D_, 0.5 * (A * (B + C) + D_), 4),
+    (A / (1 + B * B) + C / (1 + B * B), (A + C) / (1 + B * B), 4),  # one shared division
+])
+def test_simplify_reaches_the_known_form(expr, known, ops):
+    result = simp.simplify(expr, [v])
+    assert simp.operations([result], [v]) == ops == simp.operations([ca.cse(known)], [v])
+    assert _agree(result, expr)
+
+
+def test_comparison_of_values_detects_a_wrong_rewrite():
+    assert not _agree(A * B + A * C, A * (B + C) + 1e-9 * D_)
+
+
+_ATOMS = [A, B, C, D_, ca.sin(A), ca.cos(A), ca.SX(0.75), ca.SX(-3.0)]
+
+
+def _expression(draw_tree):
+    """An SX expression from a nested tuple drawn by hypothesis."""
+    kind = draw_tree[0]
+    if kind == "leaf":
+        return _ATOMS[draw_tree[1]]
+    a, b = _expression(draw_tree[1]), _expression(draw_tree[2])
+    if kind == "+":
+        return a + b
+    if kind == "-":
+        return a - b
+    if kind == "*":
+        return a * b
+    return a / (1.5 + b * b)  # denominators bounded away from zero
+
+
+_trees = st.recursive(
+    st.tuples(st.just("leaf"), st.integers(0, len(_ATOMS) - 1)),
+    lambda inner: st.tuples(st.sampled_from(["+", "-", "*", "/"]), inner, inner),
+    max_leaves=14)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(_trees, min_size=1, max_size=3))
+def test_simplify_preserves_values_and_never_adds_operations(trees):
+    exprs = ca.vertcat(*[_expression(t) for t in trees])
+    result = simp.simplify(exprs, [v])
+    assert simp.operations([result], [v]) <= simp.operations([ca.cse(exprs)], [v])
+    assert _agree(result, exprs, tol=1e-11)
+
+
+def test_simplify_is_deterministic():
+    e = ca.vertcat((A - B) * (2 * B + C) - (A - B) * (2 * A + C), ca.sin(C) * (A + B) ** 2)
+    assert str(simp.simplify(e, [v])) == str(simp.simplify(e, [v]))
+
+
+def test_canonical_form_is_exact_in_rationals():
+    """0.1 + 0.2 - 0.3 is not 0 in floats but the constants are exact binary fractions: the
+    canonical form keeps their exact sum (5.55e-17), and x (0.1 + 0.2) - 0.3 x keeps it too."""
+    x = ca.SX.sym("x")
+    _, (values,) = simp.canonical([x * 0.1 + x * 0.2 - x * 0.3], [x])
+    (coef,) = values[0].values()
+    assert coef == Fraction(0.1) + Fraction(0.2) - Fraction(0.3) != 0
+
+
+def test_coefficients_within_a_few_ulps_of_one_are_snapped():
+    x = ca.SX.sym("x")
+    near_one = np.nextafter(np.nextafter(1.0, 2.0), 2.0)   # 1 + 2 ulp
+    assert simp.operations([simp.simplify(x * near_one, [x])], [x]) == 0
+    far = 1.0 + 2.0 ** -40
+    assert simp.operations([simp.simplify(x * far, [x])], [x]) == 1
+
+
+def test_simplify_options_are_validated():
+    with pytest.raises(ValueError, match="max_terms"):
+        simp.SimplifyOptions(max_terms=0)
+    with pytest.raises(ValueError, match="snap_ulps"):
+        simp.SimplifyOptions(snap_ulps=-1)
+
+
+# ---------------------------------------------------------------- structure of matrices (structure.py)
+
+t = ca.SX.sym("t")
+
+
+def _pair_symmetric(a, b, c, e):
+    return ca.blockcat([[a, b, c], [b, a, c], [c, c, e]])
+
+
+PAIR = _pair_symmetric(2 + ca.sin(t) ** 2, 0.5 - ca.sin(t) ** 2, 0.3 * ca.cos(t), 1.5 + 0.2 * ca.cos(t))
+
+
+def test_pair_symmetry_found_with_its_blocks():
+    s = structure.analyze(PAIR, [t])
+    assert s.symmetric and s.permutations == ((1, 0, 2),)
+    assert sorted(map(len, s.blocks)) == [1, 2]
+    basis = s.basis
+    K = np.array(ca.Function("K", [t], [ca.mtimes(ca.mtimes(basis.T.astype(float), PAIR),
+                                                  basis.astype(float))])(0.7))
+    off = [(i, j) for bi in s.blocks for bj in s.blocks if bi != bj for i in bi for j in bj]
+    assert all(K[i, j] == 0 for i, j in off)
+
+
+def test_broken_symmetry_is_not_detected():
+    broken = PAIR + ca.blockcat([[1e-3, 0, 0], [0, 0, 0], [0, 0, 0]])
+    s = structure.analyze(broken, [t])
+    assert s.symmetric and s.permutations == ()
+    assert s.relation((0, 0), (1, 1)) == structure.DIFFERENT
+    assert s.blocks == ((0, 1, 2),)
+
+
+def test_equal_entries_written_differently_are_proven_equal():
+    m = ca.blockcat([[1 + ca.sin(t) ** 2, 0.2], [0.2, 2 - ca.cos(t) ** 2]])
+    s = structure.analyze(m, [t])
+    assert s.relation((0, 0), (1, 1)) == structure.EQUAL
+    assert s.permutations == ((1, 0),)
+
+
+def test_numerically_equal_but_unproven_entries_are_undecided():
+    m = ca.blockcat([[ca.tan(t) + 2, 0.1], [0.1, ca.sin(t) / ca.cos(t) + 2]])
+    s = structure.analyze(m, [t])
+    assert s.relation((0, 0), (1, 1)) == structure.UNDECIDED
+    assert s.permutations == ()
+
+
+def test_two_commuting_symmetries_diagonalize():
+    a, b, c, d = 3 + ca.cos(t), 0.4 * ca.sin(t), 0.2, 0.1 * ca.cos(t)
+    m = ca.blockcat([[a, b, c, d], [b, a, d, c], [c, d, a, b], [d, c, b, a]])
+    s = structure.analyze(m, [t])
+    assert {(1, 0, 3, 2), (2, 3, 0, 1)} <= set(s.permutations)
+    assert s.blocks == ((0,), (1,), (2,), (3,))
+
+
+def test_zero_pattern_splits_blocks():
+    m = ca.blockcat([[2 + ca.sin(t) ** 2, 0, 0.3], [0, 1 + ca.cos(t) ** 2, 0],
+                     [0.3, 0, 2.0]])
+    s = structure.analyze(m, [t])
+    assert sorted(map(len, s.blocks)) == [1, 2]
+
+
+@pytest.mark.parametrize("shared", [False, True])
+@pytest.mark.parametrize("matrix", ["pair", "broken", "four"])
+def test_block_solve_matches_a_dense_solve(matrix, shared):
+    a, b, c, d = 3 + ca.cos(t), 0.4 * ca.sin(t), 0.2, 0.1 * ca.cos(t)
+    m = {"pair": PAIR, "broken": PAIR + ca.blockcat([[0.1, 0, 0.05], [0, 0, 0], [0.05, 0, 0]]),
+         "four": ca.blockcat([[a, b, c, d], [b, a, d, c], [c, d, a, b], [d, c, b, a]])}[matrix]
+    n = m.shape[0]
+    rhs = ca.SX.sym("b", n)
+    s = structure.analyze(m, [t])
+    solver = structure.BlockSolve.build(m, s, [t], shared=shared)
+    fn = ca.Function("x", [t, rhs], [solver.solve(rhs), ca.solve(m, rhs)])
+    divisions = count_operations(ca.Function("x", [t, rhs], [solver.solve(rhs)]))["div"]
+    # shared: one division, except that CasADi rewrites (1 / (a b)) b into 1 / a on
+    # construction, so two blocks keep two
+    assert divisions == (1 if shared and len(s.blocks) != 2 else len(s.blocks))
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        mine, dense = fn(rng.uniform(-3, 3), rng.uniform(-2, 2, n))
+        np.testing.assert_allclose(np.array(mine), np.array(dense), rtol=1e-12, atol=1e-12)
+
+
+def test_factor_through_a_constant_row_space():
+    x = ca.SX.sym("x", 3)
+    T = ca.DM([[1, 1, 1], [-4.0, 4.0, 0]])
+    J = ca.vertcat(ca.horzcat(ca.cos(x[0]), ca.cos(x[0]), ca.cos(x[0])),
+                   ca.horzcat(x[1] - 1, x[1] + 1, x[1]))
+    L = structure.factor_through(J, T, [x])
+    assert L is not None and L.shape == (2, 2)
+    gap = ca.Function("gap", [x], [J - ca.mtimes(L, T)])
+    assert np.abs(np.array(gap([0.3, -1.2, 2.0]))).max() < 1e-15
+    assert structure.factor_through(ca.horzcat(x[0], 0, 0), T, [x]) is None
