@@ -509,24 +509,21 @@ def _divides(a: Monomial, b: Monomial) -> bool:
 
 
 class _Factorizer:
-    """Pass 4: each sum as a tree of Horner steps and known divisors, the cheapest found.
+    """Pass 4: each sum as a tree of Horner steps and known divisors.
 
-    A sum of at most ``SEARCH_TERMS`` terms tries its ``SEARCH_WIDTH`` most shared factors and
-    every known divisor; a larger one its most shared factor and the divisors; after
-    ``BUDGET`` sums the search is greedy (deterministic in all cases).
+    A Horner step factors out the atom power (or coefficient) shared by most terms — one
+    choice, the same for similar sums, which keeps the factored forms of different sums
+    alike and their pieces shared; a known divisor ``D`` (a sum that the input multiplied or
+    divided by) replaces the step when ``D q + r`` costs less. Deterministic.
     """
 
-    SEARCH_TERMS = 8
-    SEARCH_WIDTH = 3
-    DIVISION_TERMS = 32
-    BUDGET = 20000
+    DIVISION_TERMS = 32   #: sums with more terms are not tried against the known divisors
 
     def __init__(self, algebra: Algebra):
         self.algebra = algebra
         self._memo: dict[tuple, tuple] = {}
         #: sum factors that the values being rebuilt compute anyway (free as divisors)
         self.materialized: set[int] = set()
-        self.built = 0   #: sums factored since the last reset (the search budget)
 
     def tree(self, p: Poly):
         """The factored tree of the nonempty sum ``p``."""
@@ -545,11 +542,8 @@ class _Factorizer:
             prim = {_mono_mul(m, gcd, -1): c / lead for m, c in p.items()}
         if gcd or abs(lead) != 1 or lead < 0:
             return _mul_node(lead, gcd, self.tree(prim))
-        self.built += 1
-        greedy = self.built > self.BUDGET
-        options = [(self._split(p, choice), None) for choice in self._choices(p, greedy)]
-        if not greedy:
-            options += self._divisions(p)
+        options = [(self._split(p, choice), None) for choice in self._choices(p)]
+        options += self._divisions(p)
         if not options:
             return _add_node([_term(c, m) for m, c in sorted(p.items())])
         tree, divisor = min(options, key=lambda o: o[0][-1] + o[1][2] if o[1] else o[0][-1])
@@ -558,9 +552,9 @@ class _Factorizer:
             self.materialized.add(divisor[0])
         return tree
 
-    def _choices(self, p: Poly, greedy: bool) -> list[tuple]:
-        """Factors shared by two or more terms, most shared first: ``("atom", id, sign)``
-        (an atom with exponents of that sign) or ``("coef", value)``."""
+    def _choices(self, p: Poly) -> list[tuple]:
+        """The factor shared by most terms (at least two), if any: ``("atom", id, sign)`` (an
+        atom with exponents of that sign) or ``("coef", value)``; ties to atoms, then ids."""
         counts: Counter = Counter()
         for m, c in p.items():
             for a, e in m:
@@ -569,8 +563,7 @@ class _Factorizer:
                 counts[("coef", abs(c))] += 1
         shared = sorted((k for k, n in counts.items() if n >= 2),
                         key=lambda k: (-counts[k], k[0] == "coef", k[1:]))
-        width = self.SEARCH_WIDTH if len(p) <= self.SEARCH_TERMS and not greedy else 1
-        return shared[:width]
+        return shared[:1]
 
     def _split(self, p: Poly, choice):
         """``p = factor * inside + rest`` for one shared factor."""
@@ -711,7 +704,6 @@ def rebuild(algebra: Algebra, values: Sequence[Sequence[Poly]], shapes,
             builder: "_Builder | None" = None) -> list[ca.SX]:
     """SX matrices (of ``shapes``, column-major nonzeros) of canonical values, sharing atoms."""
     builder = _Builder(algebra) if builder is None else builder
-    builder.factorizer.built = 0
     builder.factorizer.materialized = {a for vals in values for v in vals for m in v
                                        for a, _ in m if algebra.atoms[a][0] == "sum"}
     out = []
