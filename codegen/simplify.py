@@ -73,6 +73,10 @@ class SimplifyOptions:
     snap_ulps : a coefficient within this many units in the last place of +-1 is written as
         +-1 (a product of rounded constants that is 1 in exact arithmetic, such as
         ``(R / 2d) (2 / R) d``); a relative change of at most ``snap_ulps * 2**-52``.
+    max_operations : larger inputs are returned as they are (cse'd): the canonical form of a
+        big expression can take long to build, for little gain.
+    known_divisors : pass 4 tries the sums that the input multiplied or divided by.
+    regroup : pass 4 groups the terms of a factored sum that share a factor.
     """
 
     max_terms: int = 48
@@ -80,6 +84,9 @@ class SimplifyOptions:
     pythagorean: bool = True
     max_power: int = 4
     snap_ulps: int = 4
+    max_operations: int = 2000
+    known_divisors: bool = True
+    regroup: bool = True
 
     def __post_init__(self) -> None:
         if self.snap_ulps < 0:
@@ -518,18 +525,21 @@ class _Factorizer:
     """
 
     DIVISION_TERMS = 32   #: sums with more terms are not tried against the known divisors
+    DIVISION_BUDGET = 4000  #: divisions tried per rebuild; then Horner steps only
 
     def __init__(self, algebra: Algebra):
         self.algebra = algebra
         self._memo: dict[tuple, tuple] = {}
         #: sum factors that the values being rebuilt compute anyway (free as divisors)
         self.materialized: set[int] = set()
+        self.divisions_tried = 0
 
     def tree(self, p: Poly):
         """The factored tree of the nonempty sum ``p``."""
         key = _key(p)
         if key not in self._memo:
-            self._memo[key] = _regroup(self._build(p))
+            tree = self._build(p)
+            self._memo[key] = _regroup(tree) if self.algebra.options.regroup else tree
         return self._memo[key]
 
     def _build(self, p: Poly):
@@ -585,7 +595,9 @@ class _Factorizer:
         """``p = D q + r`` for known sums ``D`` (sum factors, and the sums that the input
         multiplied or divided by) that absorb at least two terms of ``p``, one lex order per
         atom of ``D``; ``D`` costs its own operations unless it is already a sum factor."""
-        if len(p) > self.DIVISION_TERMS or any(e < 0 for m in p for _, e in m):
+        if (not self.algebra.options.known_divisors or len(p) > self.DIVISION_TERMS
+                or self.divisions_tried > self.DIVISION_BUDGET
+                or any(e < 0 for m in p for _, e in m)):
             return []
         atoms = set(a for m in p for a, _ in m)
         out = []
@@ -598,6 +610,7 @@ class _Factorizer:
                 top = max(d, key=lambda m: (dict(m).get(first, 0), m))
                 if sum(_divides(top, t) for t in p) < 2:
                     continue  # the division would absorb at most one term
+                self.divisions_tried += 1
                 q, r = divide(p, d, first)
                 if not q or set(q) == {_ONE} or len(r) >= len(p) - 1 or _key(q) in seen:
                     continue  # not a divisor of enough terms, or p itself
@@ -704,6 +717,7 @@ def rebuild(algebra: Algebra, values: Sequence[Sequence[Poly]], shapes,
             builder: "_Builder | None" = None) -> list[ca.SX]:
     """SX matrices (of ``shapes``, column-major nonzeros) of canonical values, sharing atoms."""
     builder = _Builder(algebra) if builder is None else builder
+    builder.factorizer.divisions_tried = 0
     builder.factorizer.materialized = {a for vals in values for v in vals for m in v
                                        for a, _ in m if algebra.atoms[a][0] == "sum"}
     out = []
@@ -733,9 +747,11 @@ class Simplifier:
         single = isinstance(exprs, (ca.SX, ca.DM)) or not isinstance(exprs, Sequence)
         items = [ca.densify(ca.SX(exprs))] if single else [ca.densify(ca.SX(e)) for e in exprs]
         symbols = list(symbols)
+        before = list(ca.cse(items))
+        if operations(before, symbols) > self.algebra.options.max_operations:
+            return before[0] if single else before
         values = self.algebra.convert(items, symbols)
         result = rebuild(self.algebra, values, [e.shape for e in items], self.builder)
-        before = list(ca.cse(items))
         if operations(result, symbols) > operations(before, symbols):
             result = before
         return result[0] if single else result

@@ -30,7 +30,8 @@ from codegen.emit import count_operations, emit_function  # noqa: E402
 from codegen.interpret import evaluate  # noqa: E402
 from codegen.options import EmitOptions  # noqa: E402
 from mkrobot.emission.exports import KERNEL_NAMES, exported_kernels, reference_functions  # noqa: E402
-from mkrobot.emission.general import general_kernels  # noqa: E402
+from codegen.simplify import SimplifyOptions  # noqa: E402
+from mkrobot.emission.general import GeneralOptions, general_kernels  # noqa: E402
 from mkrobot.model import MKModel  # noqa: E402
 from tests.test_emission_general import LateralOffsetModel, sample_arguments  # noqa: E402
 
@@ -126,6 +127,25 @@ def instructions(kernel_sets: dict[str, dict], folder: Path) -> dict[str, dict[s
     return result
 
 
+def api_instructions(model: MKModel, kernels: list | None) -> dict[str, float | None]:
+    """Callgrind instructions per call of the C API (``mk_*``, checks included) in the
+    harness of ``mkrobot bench``, with ``generated/`` written from ``kernels`` (None: today's
+    structured kernels)."""
+    from mkrobot.emission.capi import HEADER, header, source
+    from mkrobot.reports.bench import build_harness, callgrind_instructions
+    names = ("mk_control_f64", "mk_control_f64_original", "mk_control_f32",
+             "mk_decoupling_f64", "mk_dynamics_f64")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / "generated"
+        folder.mkdir()
+        (folder / HEADER).write_text(header(model))
+        for precision in ("f32", "f64"):
+            (folder / f"mk_controller_{precision}.c").write_text(
+                source(model, precision, kernels))
+        harness = build_harness(Path(tmp), model, generated=folder)
+        return {name: callgrind_instructions(harness, name) for name in names}
+
+
 def agreement(kernels: dict, model: MKModel, n: int = 1000) -> dict[str, float]:
     """Per kernel: max |kernel - reference| / (1 + max |reference|) over outputs, the kernel
     evaluated by CasADi in double, the reference (plain derivation) in long double."""
@@ -157,7 +177,55 @@ def report() -> dict:
         result["operations"][tag] = {n: count_operations(f) for n, f in kernels.items()}
     with tempfile.TemporaryDirectory() as tmp:
         result["instructions"] = instructions(sets, Path(tmp))
+    result["api"] = {
+        "structured_paper": api_instructions(models["paper"], None),
+        "general_paper": api_instructions(models["paper"], general_kernels(models["paper"])),
+        "general_lateral_offset": api_instructions(
+            models["lateral_offset"], general_kernels(models["lateral_offset"])),
+    }
     return result
+
+
+#: variants of the general path, each without one pass (what the pass buys)
+ABLATIONS = {
+    "all passes": GeneralOptions(),
+    "no Pythagorean collection": GeneralOptions(simplify=SimplifyOptions(pythagorean=False)),
+    "no known divisors": GeneralOptions(simplify=SimplifyOptions(known_divisors=False)),
+    "no regrouping": GeneralOptions(simplify=SimplifyOptions(regroup=False)),
+    "no passes (stages cse'd only)": GeneralOptions(passes=False),
+    "no adapted basis (one 3x3 block)": GeneralOptions(adapted_basis=False),
+    "no dF/deta = L T (y3 in full)": GeneralOptions(through_t=False),
+    "one shared division": GeneralOptions(shared_division=True),
+}
+
+
+def ablation() -> dict:
+    """Per variant and model: ops and instructions of control_robust, and its agreement."""
+    models = {"paper": MKModel(), "lateral_offset": LateralOffsetModel()}
+    sets, out = {}, {}
+    for k, (label, options) in enumerate(ABLATIONS.items()):
+        for mlabel, model in models.items():
+            fn = {x.name: x.function for x in general_kernels(model, options)}["control_robust"]
+            sets[f"v{k}_{mlabel}"] = {"control_robust": fn}
+            out[(label, mlabel)] = {
+                "ops": count_operations(fn),
+                "agreement": agreement({"control_robust": fn}, model, n=200)["control_robust"]}
+    with tempfile.TemporaryDirectory() as tmp:
+        counts = instructions(sets, Path(tmp))
+    for k, label in enumerate(ABLATIONS):
+        for mlabel in models:
+            out[(label, mlabel)]["instructions"] = counts[f"v{k}_{mlabel}"]["control_robust"]
+    return out
+
+
+def format_ablation(result: dict) -> str:
+    lines = [f"{'control_robust, general path':<36}{'model':<16}{'add/mul/div':>14}"
+             f"{'instr f64':>11}{'instr f32':>11}{'max rel err':>13}"]
+    for (label, mlabel), r in result.items():
+        c, ins = r["ops"], r["instructions"]
+        lines.append(f"{label:<36}{mlabel:<16}{c['add']:>6}/{c['mul']}/{c['div']:<3}"
+                     f"{ins['f64'] or 0:>11.0f}{ins['f32'] or 0:>11.0f}{r['agreement']:>13.1e}")
+    return "\n".join(lines)
 
 
 def format_report(result: dict) -> str:
@@ -180,6 +248,11 @@ def format_report(result: dict) -> str:
     for tag, errs in result["agreement"].items():
         lines.append(f"agreement {tag} (1000 states, vs long double reference): "
                      + ", ".join(f"{k} {v:.2e}" for k, v in errs.items()))
+    lines += ["", f"{'C API (bench harness, checks included)':<40}"
+                  + "".join(f"{k:>24}" for k in result["api"])]
+    for name in next(iter(result["api"].values())):
+        lines.append(f"{name:<40}" + "".join(
+            f"{(v[name] or 0):>24.0f}" for v in result["api"].values()))
     for tag, secs in result["build_s"].items():
         lines.append(f"build time {tag}: {secs:.1f} s CPU")
     return "\n".join(lines)
@@ -188,7 +261,16 @@ def format_report(result: dict) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", help="also write the numbers to this file")
+    parser.add_argument("--ablation", action="store_true",
+                        help="instead: the robust control kernel without each pass in turn")
     args = parser.parse_args()
+    if args.ablation:
+        result = ablation()
+        print(format_ablation(result))
+        if args.json:
+            Path(args.json).write_text(json.dumps({f"{a} | {b}": r for (a, b), r in
+                                                   result.items()}, indent=2))
+        return
     result = report()
     print(format_report(result))
     if args.json:

@@ -25,9 +25,11 @@ whose outputs do not factor through ``T`` gets ``dF/deta eta'`` in full.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import casadi as ca
+import numpy as np
 
 from codegen.emit import Kernel
 from codegen.simplify import Simplifier, SimplifyOptions
@@ -47,9 +49,15 @@ class GeneralOptions:
     shared_division : one division for all blocks of ``M`` (else one per block).
     simplify : limits of the canonical form used by every stage.
     structure : how ``M``'s entries are compared.
+    passes : apply ``codegen.simplify`` to the stages (else each stage is only cse'd).
+    adapted_basis : use M's symmetry-adapted basis and blocks (else one block, ``V = I``).
+    through_t : use ``dF/deta = L T`` where it is proven (else ``dF/deta eta'`` in full).
     """
 
     shared_division: bool = False
+    passes: bool = True
+    adapted_basis: bool = True
+    through_t: bool = True
     simplify: SimplifyOptions = field(default_factory=SimplifyOptions)
     structure: StructureOptions = field(default_factory=StructureOptions)
 
@@ -58,8 +66,9 @@ class _Stages:
     """Intermediate values as fresh symbols, each simplified in the symbols it uses (one
     algebra per value: the canonical forms stay small)."""
 
-    def __init__(self, options: SimplifyOptions):
+    def __init__(self, options: SimplifyOptions, passes: bool = True):
         self.options = options
+        self.passes = passes
         self._symbols: list[ca.SX] = []
         self._values: list[ca.SX] = []
 
@@ -87,7 +96,9 @@ class _Stages:
         """``value`` simplified in its own free symbols (stage symbols included)."""
         value = ca.densify(ca.SX(value))
         free = ca.symvar(value)
-        return Simplifier(self.options)(value, free) if free else value
+        if not free:
+            return value
+        return Simplifier(self.options)(value, free) if self.passes else ca.cse(value)
 
     def expand(self, exprs: list[ca.SX]) -> list[ca.SX]:
         """``exprs`` with every stage symbol replaced by its value (latest stage first)."""
@@ -112,25 +123,57 @@ class GeneralTerms:
 
 
 def _along_eta(stages, F, s, T, lead, Z, eta_rate, options):
-    """``dF/deta eta'``: ``L (lead - Z)`` when ``dF/deta = L T`` is proven, else in full."""
+    """``(dF/deta eta', proven)``: ``L (lead - Z)`` when ``dF/deta = L T`` is proven (exact,
+    because ``T Omega = I``), else ``dF/deta eta'`` in full."""
     J = ca.jacobian(F, s[5:8])
-    L = factor_through(J, T, ca.symvar(J) or [s[5]], options.structure) if J.nnz() else None
+    if not J.nnz():
+        return ca.SX.zeros(F.shape), True
+    L = factor_through(J, T, ca.symvar(J), options.structure) if options.through_t else None
     if L is None:
-        return ca.mtimes(J, eta_rate)
-    return ca.mtimes(stages.tidy(L), lead - Z)
+        return ca.mtimes(J, eta_rate), False
+    return ca.mtimes(stages.tidy(L), lead - Z), True
+
+
+def _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N, eta_rate,
+                      kin, options):
+    """The third derivative of the outputs from ``y'' = F2(s, q, Z)``.
+
+    ``Z' = T M^-1 (N' - M' X) = gamma eta' + (rows of R) (dn~/dalpha - K' y_N) alpha'`` with
+    ``gamma = d(R n~)/deta``: one gradient for both parts of ``eta' = eta'_0 + eta'_v v2``.
+    """
+    alpha, eta, position = s[4], s[5:8], s[0:5]
+    dF2_dZ = ca.jacobian(F2, Z)
+    needed = [k for k in range(Z.numel()) if dF2_dZ[:, k].nnz() and not Z[k].is_constant()]
+    rows = R[needed, :]
+    projected = ca.mtimes(rows, n_alpha)
+    gamma = stages.define("gam", ca.jacobian(projected, eta))
+    K_prime = ca.jacobian(ca.vec(K_alpha), alpha).reshape(K_alpha.shape)
+    slope = stages.define("slope", ca.jacobian(projected, alpha)
+                          - ca.mtimes(rows, ca.mtimes(K_prime, y_N)))
+    eta_rate0 = stages.define("etad", ca.substitute(eta_rate, v, ca.DM.zeros(2)))
+    eta_rate_v = stages.define("etav", ca.jacobian(eta_rate, v[1]))
+    Z_rate0 = ca.mtimes(gamma, eta_rate0) + slope * kin[4]
+    Z_rate_v = ca.mtimes(gamma, eta_rate_v)
+    along, _ = _along_eta(stages, F2, s, T, lead, Z, eta_rate, options)
+    return (ca.mtimes(ca.jacobian(F2, position), kin) + along + ca.jacobian(F2, q) * v[0]
+            + ca.mtimes(dF2_dZ[:, needed], Z_rate0 + Z_rate_v * v[1]))
 
 
 def general_terms(model: MKModel, s: ca.SX, q: ca.SX, u: ca.SX,
                   options: GeneralOptions = GeneralOptions()) -> GeneralTerms:
     """The decoupling terms and the dynamics of ``model`` at symbols ``s`` (8), ``q``, ``u`` (2)."""
-    stages = _Stages(options.simplify)
-    alpha, eta = s[4], s[5:8]
+    stages = _Stages(options.simplify, options.passes)
+    alpha, eta = s[4], s[5:8]   # the state layout of MKModel, as in decoupling.py
     v = ca.SX.sym("v", 2)
     T = ca.vertcat(ca.DM(P_ROW).T, ca.DM(Q_ROW).T / model.params.d)
 
     # 1-2: the structure of M, the adapted basis; N, B and T in it
     M = model.inertia(alpha)
     structure = analyze(M, [alpha], options.structure)
+    if not options.adapted_basis:
+        n = M.shape[0]
+        structure = dataclasses.replace(structure, basis=np.eye(n, dtype=np.int64),
+                                        blocks=(tuple(range(n)),))
     V = ca.DM(structure.basis.astype(float))
     K_alpha = BlockSolve.build(M, structure, [alpha]).adapted_matrix()
     K = stages.define("K", K_alpha)
@@ -156,28 +199,17 @@ def general_terms(model: MKModel, s: ca.SX, q: ca.SX, u: ca.SX,
 
     # 4: the outputs' derivatives along (sdot, q' = v1)
     F1 = kin[0:2]
-    F2 = stages.tidy(ca.mtimes(ca.jacobian(F1, position), kin)
-                     + _along_eta(stages, F1, s, T, lead, Z, eta_rate, options))
-    if ca.depends_on(F2, v):   # its coefficient must be zero: the construction of G
+    along, proven = _along_eta(stages, F1, s, T, lead, Z, eta_rate, options)
+    F2 = stages.tidy(ca.mtimes(ca.jacobian(F1, position), kin) + along)
+    if ca.depends_on(F2, v):   # its coefficient is zero: the construction of G
         F2 = ca.substitute(F2, v, ca.DM.zeros(2))
-    # Z' = T M^-1 (N' - M' X) = gamma eta' + (rows of R) (dn~/dalpha - K' y_N) alpha', with
-    # gamma = d(R n~)/deta: one gradient serves both parts of eta' = eta'_0 + eta'_v v2
-    dF2_dZ = ca.jacobian(F2, Z)
-    needed = [k for k in range(Z.numel()) if dF2_dZ[:, k].nnz() and not Z[k].is_constant()]
-    rows = R[needed, :]
-    projected = ca.mtimes(rows, n_alpha)
-    gamma = stages.define("gam", ca.jacobian(projected, eta))
-    K_prime = ca.jacobian(ca.vec(K_alpha), alpha).reshape(K_alpha.shape)
-    slope = stages.define("slope", ca.jacobian(projected, alpha)
-                          - ca.mtimes(rows, ca.mtimes(K_prime, y_N)))
-    eta_rate0 = stages.define("etad", ca.substitute(eta_rate, v, ca.DM.zeros(2)))
-    eta_rate_v = stages.define("etav", ca.jacobian(eta_rate, v[1]))
-    Z_rate0 = ca.mtimes(gamma, eta_rate0) + slope * kin[4]
-    Z_rate_v = ca.mtimes(gamma, eta_rate_v)
-    F3 = (ca.mtimes(ca.jacobian(F2, position), kin)
-          + _along_eta(stages, F2, s, T, lead, Z, eta_rate, options)
-          + ca.jacobian(F2, q) * v[0]
-          + ca.mtimes(dF2_dZ[:, needed], Z_rate0 + Z_rate_v * v[1]))
+    if proven:
+        F3 = _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N,
+                               eta_rate, kin, options)
+    else:  # y'' holds eta' (Omega, y_N): differentiate it in full, as the plain derivation
+        (F2,) = stages.expand([F2])
+        (state_rate,) = stages.expand([ca.vertcat(kin, eta_rate)])
+        F3 = ca.jtimes(F2, s, state_rate) + ca.jacobian(F2, q) * v[0]
     D = stages.tidy(ca.jacobian(F3, v))
     g = stages.tidy(ca.substitute(F3, v, ca.DM.zeros(2)))
     det = stages.tidy(D[0, 0] * D[1, 1] - D[0, 1] * D[1, 0])
