@@ -20,8 +20,9 @@ Passes, all exact in real arithmetic:
    ``(x y) / y`` or ``n1 + n2`` of two sums with opposite terms lose those terms;
 2. *common-factor extraction*: dividing by a sum divides by its content (the common monomial
    and the leading coefficient) and by its primitive part, so equal primitive parts cancel;
-3. *Pythagorean collection*: ``c m sin(t)^2 + c' m cos(t)^2`` becomes ``c' m + (c - c') m
-   sin(t)^2`` (or ``c m`` when ``c = c'``), never more terms;
+3. *Pythagorean collection*: ``c m sin(t)^2 + c m cos(t)^2`` becomes ``c m`` (equal
+   coefficients only: with unequal ones a rewrite would keep two terms and can break a
+   factorization shared with other sums);
 4. *factorization*: each sum is rebuilt by greedy multivariate Horner steps (the atom or
    coefficient shared by most terms is factored out, recursively), with signs folded into
    subtractions and divisions grouped into one denominator per term.
@@ -247,6 +248,7 @@ class Algebra:
             return {}
         self._note_divisor(p)
         self._note_divisor(q)
+        p, q = self._as_known_factor(p, q), self._as_known_factor(q, p)
         if set(p) == {_ONE} or set(q) == {_ONE}:
             return _mul(p, q)
         if len(p) * len(q) > self.options.max_terms and len(p) > 1 and len(q) > 1:
@@ -257,6 +259,20 @@ class Algebra:
             big = self.as_factor(big)
             p, q = big, small
         return _mul(p, q)
+
+    def _as_known_factor(self, p: Poly, other: Poly) -> Poly:
+        """``p`` as ``c m S`` when its primitive part is a sum factor ``S`` that ``other``
+        divides by, so that ``S`` cancels (else ``p`` unchanged)."""
+        if len(p) < 2:
+            return p
+        divisors = {a for m in other for a, e in m if e < 0 and self.atoms[a][0] == "sum"}
+        if not divisors:
+            return p
+        c, m, prim = content(p)
+        atom = self._index.get(("sum", _key(prim)))
+        if atom in divisors:
+            return {_mono_mul(m, ((atom, 1),)): c}
+        return p
 
     def reciprocal(self, p: Poly) -> Poly:
         """``1 / p``: the inverse of the content times the inverse of the primitive part."""
@@ -275,8 +291,25 @@ class Algebra:
         return result
 
     def is_zero(self, p: Poly) -> bool:
-        """Whether ``p`` is zero in the canonical form (after the Pythagorean pass)."""
-        return not self.pythagorean(p) if self.options.pythagorean else not p
+        """Whether ``p`` is zero: its canonical form reduced modulo ``sin(t)^2 + cos(t)^2 = 1``
+        (every ``sin(t)^k``, ``k >= 2``, rewritten through ``1 - cos(t)^2``: a normal form,
+        so identities like ``sin^4 = (1 - cos^2)^2`` are found)."""
+        return not self.trig_normal_form(p)
+
+    def trig_normal_form(self, p: Poly) -> Poly:
+        """``p`` with ``sin(t)^k`` (``k >= 2``) replaced by ``sin(t)^(k-2) (1 - cos(t)^2)``
+        until no such power is left, for each argument ``t`` with both calls."""
+        for sin_id, cos_id in self._trig_pairs():
+            while True:
+                high = [m for m in p if dict(m).get(sin_id, 0) >= 2]
+                if not high:
+                    break
+                for m in high:
+                    c = p[m]
+                    lower = _mono_mul(m, ((sin_id, 2),), -1)
+                    p = _add(p, {m: c}, Fraction(-1))
+                    p = _add(p, {lower: c, _mono_mul(lower, ((cos_id, 2),)): -c})
+        return p
 
     # Pythagorean collection ----------------------------------------------------
     def _trig_pairs(self) -> list[tuple[int, int]]:
@@ -287,7 +320,7 @@ class Algebra:
         return [(d[ca.OP_SIN], d[ca.OP_COS]) for d in by_arg.values() if len(d) == 2]
 
     def pythagorean(self, p: Poly) -> Poly:
-        """Pass 3 on ``p``: pairs ``sin(t)^2 m``, ``cos(t)^2 m`` collected (repeatedly)."""
+        """Pass 3 on ``p``: pairs ``c sin(t)^2 m + c cos(t)^2 m`` become ``c m`` (repeatedly)."""
         pairs = self._trig_pairs()
         changed = bool(pairs)
         while changed:
@@ -302,11 +335,11 @@ class Algebra:
                     partner = _mono_mul(rest, ((cos_id, 2),))
                     if partner not in p:
                         continue
-                    c_sin, c_cos = p[m], p[partner]
-                    p = _add(p, {m: c_sin, partner: c_cos}, Fraction(-1))
-                    p = _add(p, {rest: c_cos})
-                    if c_sin != c_cos:
-                        p = _add(p, {m: c_sin - c_cos})
+                    if p[m] != p[partner]:
+                        continue  # c sin^2 + c' cos^2: rewriting keeps two terms, not done
+                    c = p[m]
+                    p = _add(p, {m: c, partner: c}, Fraction(-1))
+                    p = _add(p, {rest: c})
                     changed = True
         return p
 

@@ -3,7 +3,8 @@
 What is decided, and how:
 
 * **equal** (and **zero**) entries: the difference of the two entries has the zero canonical
-  form of :mod:`codegen.simplify` (exact rational coefficients, Pythagorean collection). This
+  form of :mod:`codegen.simplify` (exact rational coefficients, reduced modulo ``sin^2 + cos^2
+  = 1``). This
   is a proof: every step of the canonical form is an identity of real arithmetic, so the
   entries agree wherever both are defined. With ``coefficient_rtol > 0`` entries also count as
   equal when every coefficient of the difference is at most ``coefficient_rtol`` times the
@@ -120,7 +121,7 @@ class _Entries:
             return EQUAL
         rtol = self.options.coefficient_rtol
         if rtol > 0:
-            reduced = self.algebra.pythagorean(diff)
+            reduced = self.algebra.trig_normal_form(diff)
             biggest = max([abs(c) for c in list(p.values()) + list(q.values())] or [0])
             if all(abs(c) <= rtol * biggest for c in reduced.values()):
                 return EQUAL

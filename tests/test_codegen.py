@@ -186,6 +186,7 @@ def _agree(expr, other, symbols=(v,), points=SIMPLE_POINTS, tol=1e-12):
     (-(A * 3) - B * 3, -3 * (A + B), 2),                            # sign into the literal
     (0.5 * (A * B) + 0.5 * (A * C) + 0.5 * D_, 0.5 * (A * (B + C) + D_), 4),
     (A / (1 + B * B) + C / (1 + B * B), (A + C) / (1 + B * B), 4),  # one shared division
+    ((A * C + B * C) * (1 / (A + B)), C, 0),                        # a sum meets its reciprocal
 ])
 def test_simplify_reaches_the_known_form(expr, known, ops):
     result = simp.simplify(expr, [v])
@@ -350,3 +351,8 @@ def test_factor_through_a_constant_row_space():
     gap = ca.Function("gap", [x], [J - ca.mtimes(L, T)])
     assert np.abs(np.array(gap([0.3, -1.2, 2.0]))).max() < 1e-15
     assert structure.factor_through(ca.horzcat(x[0], 0, 0), T, [x]) is None
+
+
+def test_trigonometric_identities_of_higher_powers_are_proven():
+    m = ca.blockcat([[ca.sin(t) ** 4 + 1, 0.2], [0.2, (1 - ca.cos(t) ** 2) ** 2 + 1]])
+    assert structure.analyze(m, [t]).relation((0, 0), (1, 1)) == structure.EQUAL

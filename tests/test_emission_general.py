@@ -110,6 +110,20 @@ def test_lateral_offset_model_is_spd_energy_consistent_and_asymmetric():
         assert abs(float(gap(rng.uniform(-np.pi, np.pi), rng.uniform(-2, 2, 3)))) < 1e-13
 
 
+def test_lateral_offset_model_passes_the_model_checks():
+    """The checks of ``mkrobot check`` that hold for any model (the closed forms are the
+    paper's own and do not)."""
+    from mkrobot.derivation.checks import (CheckOptions, det_d_equals_eta123, energy_balance,
+                                           lie_derivative_identity)
+    from mkrobot.derivation.decoupling import derive
+    model = LateralOffsetModel()
+    terms = derive(model)
+    options = CheckOptions(samples=200, energy_runs=2)
+    for check in (lie_derivative_identity, det_d_equals_eta123, energy_balance):
+        result = check(model, terms, options=options)
+        assert result.passed, result
+
+
 def test_structure_of_the_two_models():
     alpha = ca.SX.sym("alpha")
     paper = analyze(MODELS["paper"].inertia(alpha), [alpha])

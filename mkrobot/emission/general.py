@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from codegen.emit import Kernel
-from codegen.simplify import Simplifier, SimplifyOptions
+from codegen.simplify import Algebra, Simplifier, SimplifyOptions, operations
 from codegen.structure import BlockSolve, StructureOptions, analyze, factor_through
 from mkrobot.control import laws as control
 from mkrobot.derivation.decoupling import P_ROW, Q_ROW
@@ -72,16 +72,18 @@ class _Stages:
         self._symbols: list[ca.SX] = []
         self._values: list[ca.SX] = []
 
-    def define(self, name: str, value) -> ca.SX:
-        """A matrix shaped like ``value``: its constant entries as they are, the others as new
-        symbols standing for the simplified entries (equal entries share one symbol)."""
+    def define(self, name: str, value, inline: bool = False) -> ca.SX:
+        """A matrix shaped like ``value``: its constant entries, and with ``inline`` its single
+        terms (``c x / y``: kept visible, so that later stages can cancel them), as they are;
+        the others as new symbols standing for the simplified entries (equal entries share
+        one symbol)."""
         value = self.tidy(value)
         out = ca.SX(value.shape[0], value.shape[1])
         seen: dict[int, ca.SX] = {}
         for j in range(value.shape[1]):
             for i in range(value.shape[0]):
                 entry = value[i, j]
-                if entry.is_constant() or entry.is_symbolic():
+                if entry.is_constant() or entry.is_symbolic() or (inline and _single_term(entry)):
                     out[i, j] = entry
                 elif entry.element_hash() in seen:
                     out[i, j] = seen[entry.element_hash()]
@@ -100,12 +102,25 @@ class _Stages:
             return value
         return Simplifier(self.options)(value, free) if self.passes else ca.cse(value)
 
+    def cheaper(self, *values) -> ca.SX:
+        """The value, of several equal ones, with the fewest operations once simplified."""
+        tidied = [self.tidy(v) for v in values]
+        cost = [operations([t], ca.symvar(t)) if ca.symvar(t) else 0 for t in tidied]
+        return tidied[cost.index(min(cost))]
+
     def expand(self, exprs: list[ca.SX]) -> list[ca.SX]:
         """``exprs`` with every stage symbol replaced by its value (latest stage first)."""
         exprs = list(exprs)
         for sym, val in zip(reversed(self._symbols), reversed(self._values)):
             exprs = ca.substitute(exprs, [sym], [val])
         return exprs
+
+
+def _single_term(entry: ca.SX) -> bool:
+    """Whether ``entry`` is one term ``c prod(x_i^k_i)`` of its free symbols."""
+    algebra = Algebra()
+    ((value,),) = algebra.convert([entry], ca.symvar(entry))
+    return len(value) == 1 and all(algebra.atoms[a][0] == "input" for m in value for a, _ in m)
 
 
 @dataclass(frozen=True)
@@ -187,9 +202,12 @@ def general_terms(model: MKModel, s: ca.SX, q: ca.SX, u: ca.SX,
     # 3: the solve and the input map, in the symbols of K^-1 and n~
     y_N = stages.define("yN", solver.solve_adapted(n_t))
     W = solver.solve_adapted(B_t)
-    G = stages.define("G", _inverse2(ca.mtimes(T_t, W)))
-    Omega = stages.define("Om", ca.mtimes(W, G))
-    Z = stages.define("Z", ca.mtimes(T_t, y_N))
+    G_value = _inverse2(ca.mtimes(T_t, W))
+    G = stages.define("G", G_value)
+    # from G's value (T Omega = I cancels as far as the rational form sees) or from G's
+    # symbols (fewer operations when little cancels): the cheaper
+    Omega = stages.define("Om", stages.cheaper(ca.mtimes(W, G_value), ca.mtimes(W, G)))
+    Z = stages.define("Z", ca.mtimes(T_t, y_N), inline=False)  # a variable of y
     R = stages.define("R", solver.solve_adapted(T_t.T).T)
 
     lead = ca.vertcat(q, v[1])
