@@ -4,14 +4,14 @@ What is decided, and how:
 
 * **equal** (and **zero**) entries: the difference of the two entries has the zero canonical
   form of :mod:`codegen.simplify` (exact rational coefficients, reduced modulo ``sin^2 + cos^2
-  = 1``). This
-  is a proof: every step of the canonical form is an identity of real arithmetic, so the
-  entries agree wherever both are defined. With ``coefficient_rtol > 0`` entries also count as
+  = 1``). This is a proof: every step of the canonical form is an identity of real
+  arithmetic, so the entries agree wherever both are defined. With ``coefficient_rtol > 0`` entries also count as
   equal when every coefficient of the difference is at most ``coefficient_rtol`` times the
   largest coefficient of the two entries: equal *up to the rounding of their coefficients*
   (for matrices whose coefficients were computed along different paths), stated as such.
-* **different** entries: a random point where the two entries differ by more than rounding
-  (long double, ``witness_rtol``) proves that they are not equal.
+* **different** entries: a random point where the two entries, evaluated in long double,
+  differ by more than ``witness_rtol`` relative (1e-9: far above the rounding of a matrix
+  entry's evaluation) proves that they are not equal.
 * entries that neither test separates are **undecided** and treated as different (a missed
   structure costs operations, never correctness).
 
@@ -20,7 +20,7 @@ M``). From commuting involutions among them, the **symmetry-adapted basis** ``V`
 columns, joint eigenvectors of the permutation matrices) puts ``V^T M V`` in block-diagonal
 form; the off-block zeros are then proven like any zero entry, and blocks split further along
 proven zeros. :class:`BlockSolve` solves ``M x = b`` as ``x = V K^-1 V^T b`` with ``K = V^T M
-V``, each block by its adjugate, and one division for all blocks.
+V``, each block by its adjugate: one division per block, or one for all.
 """
 from __future__ import annotations
 
@@ -46,7 +46,8 @@ class StructureOptions:
     Attributes
     ----------
     coefficient_rtol : 0 for exact equality of canonical forms; else the relative size of the
-        difference's coefficients accepted as rounding of the coefficients.
+        difference's coefficients accepted as rounding of the coefficients (the blocks then
+        drop off-block entries of that size: a change at the level of that rounding).
     witness_points : random points tried to prove two entries different.
     witness_rtol : relative difference (to the entries' magnitude) that counts as different.
     seed : seed of the witness points.
@@ -220,11 +221,18 @@ def _split_blocks(matrix, symbols, basis, groups, options) -> tuple[tuple[int, .
     K = ca.mtimes(ca.mtimes(V.T, matrix), V)
     entries = _Entries(K, symbols, options)
     n = basis.shape[1]
-    nonzero = [[not entries.algebra.is_zero(entries.poly(i, j)) for j in range(n)]
-               for i in range(n)]
+    polys = [[entries.algebra.trig_normal_form(entries.poly(i, j)) for j in range(n)]
+             for i in range(n)]
+    scale = max([abs(c) for row in polys for p in row for c in p.values()] or [0])
+    rtol = options.coefficient_rtol
+
+    def negligible(p):  # zero, or (asked for) zero up to the rounding of coefficients
+        return not p or (rtol > 0 and all(abs(c) <= rtol * scale for c in p.values()))
+
+    nonzero = [[not negligible(polys[i][j]) for j in range(n)] for i in range(n)]
     for g, h in itertools.combinations(groups, 2):
-        if any(nonzero[i][j] for i in g for j in h):
-            raise AssertionError("symmetry-adapted basis: off-block entry not zero")  # a bug
+        if any(nonzero[i][j] for i in g for j in h):  # cannot happen: P M P^T = M was proven
+            raise AssertionError("symmetry-adapted basis: off-block entry not zero")
     seen, blocks = set(), []
     for start in range(n):
         if start in seen:

@@ -356,3 +356,11 @@ def test_factor_through_a_constant_row_space():
 def test_trigonometric_identities_of_higher_powers_are_proven():
     m = ca.blockcat([[ca.sin(t) ** 4 + 1, 0.2], [0.2, (1 - ca.cos(t) ** 2) ** 2 + 1]])
     assert structure.analyze(m, [t]).relation((0, 0), (1, 1)) == structure.EQUAL
+
+
+def test_coefficient_rounding_is_equal_only_when_asked():
+    x = ca.SX.sym("x")
+    m = ca.blockcat([[x * (0.1 + 0.2) + 3, 0.5], [0.5, x * 0.3 + 3]])  # 0.30000000000000004
+    assert structure.analyze(m, [x]).relation((0, 0), (1, 1)) == structure.UNDECIDED
+    loose = structure.StructureOptions(coefficient_rtol=1e-15)
+    assert structure.analyze(m, [x], loose).relation((0, 0), (1, 1)) == structure.EQUAL
