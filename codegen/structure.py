@@ -33,7 +33,8 @@ import casadi as ca
 import numpy as np
 
 from codegen.interpret import evaluate
-from codegen.simplify import Algebra, SimplifyOptions, _add, rebuild, simplify
+from codegen.canonical import Algebra, SimplifyOptions, _add
+from codegen.simplify import rebuild, simplify
 
 #: Verdicts of :meth:`MatrixStructure.relation`.
 EQUAL, DIFFERENT, UNDECIDED = "equal", "different", "undecided"
