@@ -8,16 +8,21 @@ Passes, all exact in real arithmetic:
 1. *constant folding and collection*: coefficients are combined exactly, so ``a + b - a``,
    ``(x y) / y`` or ``n1 + n2`` of two sums with opposite terms lose those terms;
 2. *common-factor extraction*: dividing by a sum divides by its content (the common monomial
-   and the leading coefficient) and by its primitive part, so equal primitive parts cancel;
+   and the leading coefficient) and by its primitive part, so equal primitive parts cancel,
+   also when an expanded sum meets the reciprocal of its own primitive part;
 3. *Pythagorean collection*: ``c m sin(t)^2 + c m cos(t)^2`` becomes ``c m`` (equal
    coefficients only: with unequal ones a rewrite would keep two terms and can break a
    factorization shared with other sums);
 4. *factorization*: each sum is rebuilt by greedy multivariate Horner steps (the atom or
-   coefficient shared by most terms is factored out, recursively), with signs folded into
-   subtractions and divisions grouped into one denominator per term.
+   coefficient shared by most terms is factored out, recursively), by exact division ``D q +
+   r`` by the sums ``D`` that the input multiplied or divided by where that costs less, and
+   terms that share a factor (also a sum factor or a factored sub-sum) are grouped under it;
+   signs are folded into subtractions and divisions grouped into one denominator per term.
 
 Rounding: the rebuilt expression evaluates the same real function with another order of
-operations. Coefficients are exact rationals rounded once to float; each reassociation or
+operations. Coefficients are exact rationals rounded once to float (one within
+``snap_ulps`` ulp of +-1 is written as +-1: a relative change of at most ``snap_ulps``
+ulp); each reassociation or
 distribution changes the result by a few units in the last place of the largest term it
 touches, so the difference from the original is bounded by a small multiple of the unit
 roundoff times the sum of absolute values of the expanded terms (not of the result: a sum
