@@ -174,6 +174,33 @@ def divide(p: Poly, d: Poly, first: int | None = None) -> tuple[Poly, Poly]:
     return q, r
 
 
+def _square_root(p: Poly) -> Poly | None:
+    """``L`` (primitive, linear in atoms) with ``p = c L^2``, when ``p`` is a quadratic form
+    of rank one (exact: its coefficient matrix is ``q_kk v v^T``), else None."""
+    if len(p) < 3 or any(sum(e for _, e in m) != 2 or any(e < 0 for _, e in m) for m in p):
+        return None
+    atoms = sorted(set(a for m in p for a, _ in m))
+    if len(atoms) > 6:
+        return None
+    index = {a: k for k, a in enumerate(atoms)}
+    n = len(atoms)
+    q = [[Fraction(0)] * n for _ in range(n)]
+    for m, c in p.items():
+        if len(m) == 1:
+            k = index[m[0][0]]
+            q[k][k] = c
+        else:
+            i, j = index[m[0][0]], index[m[1][0]]
+            q[i][j] = q[j][i] = c / 2
+    pivot = next((k for k in range(n) if q[k][k]), None)
+    if pivot is None:
+        return None
+    v = [q[pivot][j] / q[pivot][pivot] for j in range(n)]
+    if any(q[i][j] != q[pivot][pivot] * v[i] * v[j] for i in range(n) for j in range(n)):
+        return None
+    return content({((atoms[j], 1),): v[j] for j in range(n) if v[j]})[2]
+
+
 def _divides(a: Monomial, b: Monomial) -> bool:
     """Whether monomial ``a`` divides ``b`` (nonnegative exponents)."""
     eb = dict(b)
@@ -265,6 +292,10 @@ class _Factorizer:
                 or any(e < 0 for m in p for _, e in m)):
             return []
         atoms = set(a for m in p for a, _ in m)
+        quadratic = {m: c for m, c in p.items() if sum(e for _, e in m) == 2}
+        root = _square_root(quadratic)
+        if root is not None:   # c L^2 in p: L is a divisor to try, whether or not it was written
+            self.algebra.divisors.setdefault(_key(root), root)
         out = []
         for d_key, d in list(self.algebra.divisors.items()):
             d_atoms = sorted(set(a for m in d for a, _ in m))

@@ -364,3 +364,9 @@ def test_coefficient_rounding_is_equal_only_when_asked():
     assert structure.analyze(m, [x]).relation((0, 0), (1, 1)) == structure.UNDECIDED
     loose = structure.StructureOptions(coefficient_rtol=1e-15)
     assert structure.analyze(m, [x], loose).relation((0, 0), (1, 1)) == structure.EQUAL
+
+
+def test_a_perfect_square_is_found_without_its_root_written():
+    e = 0.7 * A * A - 1.4 * A * B + 0.7 * B * B + C
+    result = simp.simplify(e, [v])
+    assert simp.operations([result], [v]) == 4 and _agree(result, e)  # 0.7 (A - B)^2 + C
