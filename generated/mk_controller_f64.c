@@ -1113,3 +1113,760 @@ int mk_dynamics_f64(const double s[8], const double u[2], double sdot[8])
   }
   return MK_OK;
 }
+
+/* ext_init: in0 = s[8], in1 = q[1]; out0 = xc[9] */
+static void mk_kernel_ext_init_f64(const double *in0, const double *in1, double *out0)
+{
+  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  double w12, w13, w14, w15, w16, w17, w18, w19;
+  w0 = in1[0];
+  out0[0] = w0;
+  w1 = 0.0;
+  out0[1] = w1;
+  out0[2] = w1;
+  w2 = in0[5];
+  w3 = in0[6];
+  w4 = w2 + w3;
+  w5 = in0[7];
+  w4 = w4 + w5;
+  w6 = 0.5644444444444444;
+  w7 = in0[3];
+  w8 = in0[2];
+  w7 = w7 - w8;
+  w7 = w6 * w7;
+  w8 = cos(w7);
+  w9 = w4 * w8;
+  out0[3] = w9;
+  w7 = sin(w7);
+  w9 = w4 * w7;
+  out0[4] = w9;
+  w9 = 0.050625;
+  w10 = 15.5;
+  w11 = 6.6141732283464565;
+  w12 = in0[4];
+  w13 = cos(w12);
+  w11 = w11 * w13;
+  w11 = w10 + w11;
+  w14 = 1.6288595077190153;
+  w11 = w11 + w14;
+  w11 = w9 * w11;
+  w14 = 3.3070866141732282;
+  w14 = w14 * w13;
+  w10 = w10 + w14;
+  w9 = w9 * w10;
+  w14 = w11 - w9;
+  w15 = 1.3271570000000001;
+  w16 = 7.0;
+  w17 = 0.0144;
+  w12 = sin(w12);
+  w18 = w12 * w12;
+  w17 = w17 * w18;
+  w18 = 0.009075000000000001;
+  w17 = w17 + w18;
+  w18 = 0.0006125000000000001;
+  w17 = w17 + w18;
+  w16 = w16 * w17;
+  w15 = w15 + w16;
+  w17 = 0.24221800000000002;
+  w17 = w17 - w16;
+  w15 = w15 + w17;
+  w11 = w15 * w11;
+  w17 = 0.10125;
+  w17 = w17 * w10;
+  w9 = w17 * w9;
+  w11 = w11 - w9;
+  w19 = 1.0 / w11;
+  w14 = w14 * w19;
+  w9 = (-2.0);
+  w9 = w9 * w12;
+  w10 = 0.84;
+  w16 = w3 - w2;
+  w10 = w10 * w16;
+  w10 = w10 * w16;
+  w16 = 0.6591388182776365;
+  w5 = w5 * w5;
+  w16 = w16 * w5;
+  w5 = w10 + w16;
+  w9 = w9 * w5;
+  w5 = 0.15693781387562777;
+  w18 = w5 * w2;
+  w9 = w9 + w18;
+  w5 = w5 * w3;
+  w9 = w9 + w5;
+  w14 = w14 * w9;
+  w15 = w15 - w17;
+  w15 = w15 * w19;
+  w11 = 1.642402559055118;
+  w11 = w11 - w16;
+  w16 = 1.0;
+  w17 = 0.47244094488188976;
+  w17 = w17 * w13;
+  w16 = w16 + w17;
+  w10 = w10 * w16;
+  w11 = w11 - w10;
+  w12 = w12 * w11;
+  w15 = w15 * w12;
+  w14 = w14 + w15;
+  w0 = w0 - w14;
+  w14 = w0 * w8;
+  w3 = w3 + w3;
+  w3 = w3 * 3.937007874015748;
+  w2 = w2 + w2;
+  w2 = w2 * 3.937007874015748;
+  w3 = w3 - w2;
+  w6 = w6 * w3;
+  w4 = w4 * w6;
+  w6 = w4 * w7;
+  w14 = w14 - w6;
+  out0[5] = w14;
+  w0 = w0 * w7;
+  w4 = w4 * w8;
+  w0 = w0 + w4;
+  out0[6] = w0;
+  out0[7] = w1;
+  out0[8] = w1;
+}
+
+/* ext_control: in0 = s[8], in1 = xc[9], in2 = ref[8], in3 = gains[8], in4 = eps[2], in5 = bandwidth[2], in6 = limits[2], in7 = ts[1]; out0 = u[2], out1 = rate[9], out2 = next[9], out3 = input_map_den[1] */
+static void mk_kernel_ext_control_f64(const double *in0, const double *in1, const double *in2, const double *in3, const double *in4, const double *in5, const double *in6, const double *in7, double *out0, double *out1, double *out2, double *out3)
+{
+  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
+  double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
+  double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
+  double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
+  double w60, w61, w62, w63, w64, w65;
+  w0 = in1[0];
+  w1 = 0.0;
+  w2 = (w0 <= w1 && w0 >= w1) ? 0.0 : 1.0;
+  w3 = 1.2543209876543209;
+  w4 = 1.3271570000000001;
+  w5 = 7.0;
+  w6 = 0.0144;
+  w7 = in0[4];
+  w8 = sin(w7);
+  w9 = w8 * w8;
+  w6 = w6 * w9;
+  w9 = 0.009075000000000001;
+  w6 = w6 + w9;
+  w9 = 0.0006125000000000001;
+  w6 = w6 + w9;
+  w5 = w5 * w6;
+  w4 = w4 + w5;
+  w6 = 0.24221800000000002;
+  w6 = w6 - w5;
+  w5 = w4 + w6;
+  w9 = 0.050625;
+  w10 = 15.5;
+  w11 = 6.6141732283464565;
+  w7 = cos(w7);
+  w11 = w11 * w7;
+  w11 = w10 + w11;
+  w12 = 1.6288595077190153;
+  w11 = w11 + w12;
+  w12 = w9 * w11;
+  w13 = w5 * w12;
+  w14 = 0.10125;
+  w15 = 3.3070866141732282;
+  w15 = w15 * w7;
+  w10 = w10 + w15;
+  w14 = w14 * w10;
+  w9 = w9 * w10;
+  w10 = w14 * w9;
+  w13 = w13 - w10;
+  w3 = w3 * w13;
+  w10 = w12 - w9;
+  w15 = w0 / w10;
+  w3 = w3 * w15;
+  w3 = (w2 <= 0.0 && w2 >= 0.0) ? 0.0 : w3;
+  w16 = 0.1125;
+  w4 = w4 - w6;
+  w16 = w16 * w4;
+  w16 = w16 * 2.5086419753086417;
+  w6 = in4[0];
+  w17 = (w1 < w6) ? 1.0 : 0.0;
+  w18 = in0[5];
+  w19 = in0[6];
+  w20 = w18 + w19;
+  w21 = in0[7];
+  w20 = w20 + w21;
+  w22 = 0.5644444444444444;
+  w23 = in0[3];
+  w24 = in0[2];
+  w23 = w23 - w24;
+  w23 = w22 * w23;
+  w24 = cos(w23);
+  w25 = w20 * w24;
+  w63 = 1.0 / w13;
+  w26 = w10 * w63;
+  w27 = (-2.0);
+  w28 = w27 * w8;
+  w29 = 0.378;
+  w30 = w19 - w18;
+  w29 = w29 * w30;
+  w31 = w28 * w29;
+  w32 = (-0.017655504061008125);
+  w31 = w31 + w32;
+  w32 = 0.017655504061008125;
+  w31 = w31 + w32;
+  w31 = w26 * w31;
+  w32 = w5 - w14;
+  w32 = w32 * w63;
+  w33 = 1.0;
+  w34 = 0.47244094488188976;
+  w35 = w34 * w7;
+  w35 = w33 + w35;
+  w29 = w35 * w29;
+  w29 = w8 * w29;
+  w29 = w32 * w29;
+  w31 = w31 - w29;
+  w23 = sin(w23);
+  w29 = w31 * w23;
+  w29 = w25 - w29;
+  w36 = w24 * w24;
+  w37 = w20 * w23;
+  w31 = w31 * w24;
+  w31 = w37 + w31;
+  w38 = w31 * w31;
+  w36 = w36 + w38;
+  w36 = w36 + w6;
+  w6 = in2[7];
+  w38 = in3[7];
+  w39 = in5[1];
+  w40 = (w1 < w39) ? 1.0 : 0.0;
+  w41 = in1[6];
+  w42 = (w40 <= 0.0 && w40 >= 0.0) ? 0.0 : w41;
+  w43 = (w40 <= 0.0 && w40 >= 0.0) ? 1.0 : 0.0;
+  w44 = 0.84;
+  w45 = w44 * w30;
+  w46 = w45 * w30;
+  w47 = 0.6591388182776365;
+  w48 = w21 * w21;
+  w48 = w47 * w48;
+  w49 = w46 + w48;
+  w50 = w28 * w49;
+  w51 = 0.15693781387562777;
+  w52 = w51 * w18;
+  w50 = w50 + w52;
+  w53 = w51 * w19;
+  w50 = w50 + w53;
+  w54 = w26 * w50;
+  w55 = 1.642402559055118;
+  w55 = w55 - w48;
+  w48 = w46 * w35;
+  w55 = w55 - w48;
+  w48 = w8 * w55;
+  w56 = w32 * w48;
+  w54 = w54 + w56;
+  w54 = w0 - w54;
+  w56 = w54 * w23;
+  w19 = w19 + w19;
+  w19 = w19 * 3.937007874015748;
+  w18 = w18 + w18;
+  w18 = w18 * 3.937007874015748;
+  w19 = w19 - w18;
+  w19 = w22 * w19;
+  w18 = w20 * w19;
+  w58 = w18 * w24;
+  w56 = w56 + w58;
+  w43 = (w43 <= 0.0 && w43 >= 0.0) ? 0.0 : w56;
+  w42 = w42 + w43;
+  w43 = in2[5];
+  w42 = w42 - w43;
+  w38 = w38 * w42;
+  w6 = w6 - w38;
+  w38 = in3[6];
+  w42 = in2[3];
+  w42 = w37 - w42;
+  w38 = w38 * w42;
+  w6 = w6 - w38;
+  w38 = in3[5];
+  w42 = in0[1];
+  w43 = in2[1];
+  w42 = w42 - w43;
+  w38 = w38 * w42;
+  w6 = w6 - w38;
+  w38 = in3[4];
+  w43 = in1[2];
+  w38 = w38 * w43;
+  w6 = w6 - w38;
+  w38 = in1[8];
+  w6 = w6 - w38;
+  w56 = w54 + w54;
+  w56 = w56 * w19;
+  w58 = 7.874015748031496;
+  w59 = 0.0253125;
+  w59 = w59 * w11;
+  w59 = w59 * w15;
+  w59 = (w2 <= 0.0 && w2 >= 0.0) ? 0.0 : w59;
+  w11 = 0.5;
+  w50 = w11 * w50;
+  w12 = w12 * w50;
+  w60 = w9 * w48;
+  w12 = w12 - w60;
+  w12 = w12 * w63;
+  w60 = w28 * w30;
+  w61 = w44 * w20;
+  w62 = 0.7937007874015748;
+  w62 = w62 * w7;
+  w62 = w62 * w21;
+  w61 = w61 + w62;
+  w60 = w60 * w61;
+  w60 = w60 + w52;
+  w60 = w60 - w53;
+  w11 = w11 * w60;
+  w11 = w11 / w4;
+  w4 = w12 - w11;
+  w60 = w59 - w4;
+  w53 = w58 * w60;
+  w12 = w12 + w11;
+  w59 = w59 - w12;
+  w58 = w58 * w59;
+  w53 = w53 - w58;
+  w22 = w22 * w53;
+  w22 = w20 * w22;
+  w56 = w56 + w22;
+  w22 = w56 * w24;
+  w57 = w21 * 3.937007874015748;
+  w53 = w7 * w57;
+  w27 = w27 * w53;
+  w49 = w49 * w27;
+  w27 = w60 - w59;
+  w44 = w44 * w27;
+  w30 = w30 * w44;
+  w45 = w45 * w27;
+  w30 = w30 + w45;
+  w21 = w21 + w21;
+  w9 = w9 * w15;
+  w9 = -w9;
+  w2 = (w2 <= 0.0 && w2 >= 0.0) ? 0.0 : w9;
+  w5 = w5 * w48;
+  w14 = w14 * w50;
+  w5 = w5 - w14;
+  w5 = w5 * w63;
+  w2 = w2 - w5;
+  w21 = w21 * w2;
+  w47 = w47 * w21;
+  w21 = w30 + w47;
+  w28 = w28 * w21;
+  w49 = w49 + w28;
+  w59 = w51 * w59;
+  w49 = w49 + w59;
+  w51 = w51 * w60;
+  w49 = w49 + w51;
+  w51 = 0.1008;
+  w60 = w8 + w8;
+  w60 = w60 * w7;
+  w51 = w51 * w60;
+  w51 = w51 * w57;
+  w60 = w51 * w12;
+  w51 = w51 * w4;
+  w7 = w60 - w51;
+  w59 = 0.16742125984251968;
+  w59 = w59 * w8;
+  w59 = w59 * w57;
+  w28 = w59 * w5;
+  w7 = w7 - w28;
+  w51 = w51 - w60;
+  w51 = w51 - w28;
+  w7 = w7 + w51;
+  w49 = w49 - w7;
+  w26 = w26 * w49;
+  w55 = w55 * w53;
+  w35 = w35 * w30;
+  w30 = w8 * w57;
+  w34 = w34 * w30;
+  w46 = w46 * w34;
+  w35 = w35 - w46;
+  w47 = w47 + w35;
+  w47 = w8 * w47;
+  w55 = w55 - w47;
+  w12 = w59 * w12;
+  w59 = w59 * w4;
+  w12 = w12 + w59;
+  w59 = 0.33484251968503936;
+  w59 = w59 * w8;
+  w59 = w59 * w57;
+  w59 = w59 * w5;
+  w12 = w12 + w59;
+  w55 = w55 + w12;
+  w32 = w32 * w55;
+  w26 = w26 + w32;
+  w19 = w19 * w19;
+  w19 = w20 * w19;
+  w26 = w26 + w19;
+  w19 = w26 * w23;
+  w22 = w22 - w19;
+  w19 = w6 - w22;
+  w32 = w36 * w19;
+  w55 = w24 * w23;
+  w12 = w31 * w29;
+  w55 = w55 - w12;
+  w12 = in2[6];
+  w59 = in3[3];
+  w5 = in5[0];
+  w1 = (w1 < w5) ? 1.0 : 0.0;
+  w57 = in1[5];
+  w8 = (w1 <= 0.0 && w1 >= 0.0) ? 0.0 : w57;
+  w4 = (w1 <= 0.0 && w1 >= 0.0) ? 1.0 : 0.0;
+  w54 = w54 * w24;
+  w18 = w18 * w23;
+  w54 = w54 - w18;
+  w4 = (w4 <= 0.0 && w4 >= 0.0) ? 0.0 : w54;
+  w8 = w8 + w4;
+  w4 = in2[4];
+  w8 = w8 - w4;
+  w59 = w59 * w8;
+  w12 = w12 - w59;
+  w59 = in3[2];
+  w8 = in2[2];
+  w8 = w25 - w8;
+  w59 = w59 * w8;
+  w12 = w12 - w59;
+  w59 = in3[1];
+  w8 = in0[0];
+  w4 = in2[0];
+  w8 = w8 - w4;
+  w59 = w59 * w8;
+  w12 = w12 - w59;
+  w59 = in3[0];
+  w4 = in1[1];
+  w59 = w59 * w4;
+  w12 = w12 - w59;
+  w59 = in1[7];
+  w12 = w12 - w59;
+  w26 = w26 * w24;
+  w56 = w56 * w23;
+  w26 = w26 + w56;
+  w56 = w12 + w26;
+  w54 = w55 * w56;
+  w32 = w32 - w54;
+  w54 = w23 * w23;
+  w18 = w29 * w29;
+  w54 = w54 + w18;
+  w18 = in4[1];
+  w54 = w54 + w18;
+  w36 = w36 * w54;
+  w18 = w55 * w55;
+  w36 = w36 - w18;
+  w64 = 1.0 / w36;
+  w32 = w32 * w64;
+  w18 = w29 * w32;
+  w54 = w54 * w56;
+  w55 = w55 * w19;
+  w54 = w54 - w55;
+  w54 = w54 * w64;
+  w36 = w31 * w54;
+  w18 = w18 - w36;
+  w18 = (w17 <= 0.0 && w17 >= 0.0) ? 0.0 : w18;
+  w36 = (w17 <= 0.0 && w17 >= 0.0) ? 1.0 : 0.0;
+  w55 = w24 * w19;
+  w47 = w23 * w56;
+  w55 = w55 - w47;
+  w65 = 1.0 / w20;
+  w55 = w55 * w65;
+  w55 = (w36 <= 0.0 && w36 >= 0.0) ? 0.0 : w55;
+  w18 = w18 + w55;
+  w16 = w16 * w18;
+  w55 = w3 - w16;
+  out0[0] = w55;
+  w3 = w3 + w16;
+  out0[1] = w3;
+  w54 = w24 * w54;
+  w32 = w23 * w32;
+  w54 = w54 + w32;
+  w17 = (w17 <= 0.0 && w17 >= 0.0) ? 0.0 : w54;
+  w54 = w29 * w56;
+  w32 = w31 * w19;
+  w54 = w54 + w32;
+  w54 = w54 * w65;
+  w36 = (w36 <= 0.0 && w36 >= 0.0) ? 0.0 : w54;
+  w17 = w17 + w36;
+  out1[0] = w17;
+  w24 = w24 * w17;
+  w31 = w31 * w18;
+  w24 = w24 - w31;
+  w24 = w24 - w26;
+  w12 = w24 - w12;
+  w12 = w12 * w12;
+  w23 = w23 * w17;
+  w29 = w29 * w18;
+  w23 = w23 + w29;
+  w22 = w22 + w23;
+  w6 = w22 - w6;
+  w6 = w6 * w6;
+  w12 = w12 + w6;
+  w6 = in6[1];
+  w6 = w6 * w6;
+  w56 = w56 * w56;
+  w19 = w19 * w19;
+  w56 = w56 + w19;
+  w6 = w6 * w56;
+  w12 = (w12 <= w6) ? 1.0 : 0.0;
+  w55 = fabs(w55);
+  w6 = in6[0];
+  w55 = (w55 < w6) ? 1.0 : 0.0;
+  w3 = fabs(w3);
+  w3 = (w3 < w6) ? 1.0 : 0.0;
+  w55 = ((w55 <= 0.0 && w55 >= 0.0) || (w3 <= 0.0 && w3 >= 0.0)) ? 0.0 : 1.0;
+  w12 = ((w12 <= 0.0 && w12 >= 0.0) || (w55 <= 0.0 && w55 >= 0.0)) ? 0.0 : 1.0;
+  w3 = (w12 <= 0.0 && w12 >= 0.0) ? 0.0 : w8;
+  out1[1] = w3;
+  w3 = (w12 <= 0.0 && w12 >= 0.0) ? 0.0 : w42;
+  out1[2] = w3;
+  w3 = 3.0;
+  w6 = w3 * w5;
+  w56 = in1[3];
+  w25 = w25 - w56;
+  w19 = w6 * w25;
+  w19 = w57 + w19;
+  w19 = (w1 <= 0.0 && w1 >= 0.0) ? 0.0 : w19;
+  out1[3] = w19;
+  w3 = w3 * w39;
+  w23 = in1[4];
+  w37 = w37 - w23;
+  w29 = w3 * w37;
+  w29 = w41 + w29;
+  w29 = (w40 <= 0.0 && w40 >= 0.0) ? 0.0 : w29;
+  out1[4] = w29;
+  w24 = w24 + w59;
+  w18 = w6 * w5;
+  w26 = w18 * w25;
+  w24 = w24 + w26;
+  w24 = (w1 <= 0.0 && w1 >= 0.0) ? 0.0 : w24;
+  out1[5] = w24;
+  w22 = w22 + w38;
+  w26 = w3 * w39;
+  w31 = w26 * w37;
+  w22 = w22 + w31;
+  w22 = (w40 <= 0.0 && w40 >= 0.0) ? 0.0 : w22;
+  out1[6] = w22;
+  w1 = ((w1 <= 0.0 && w1 >= 0.0) || (w55 <= 0.0 && w55 >= 0.0)) ? 0.0 : 1.0;
+  w31 = w5 * w5;
+  w31 = w31 * w5;
+  w25 = w31 * w25;
+  w5 = (w1 <= 0.0 && w1 >= 0.0) ? 0.0 : w25;
+  out1[7] = w5;
+  w40 = ((w40 <= 0.0 && w40 >= 0.0) || (w55 <= 0.0 && w55 >= 0.0)) ? 0.0 : 1.0;
+  w36 = w39 * w39;
+  w36 = w36 * w39;
+  w37 = w36 * w37;
+  w39 = (w40 <= 0.0 && w40 >= 0.0) ? 0.0 : w37;
+  out1[8] = w39;
+  w54 = in7[0];
+  w17 = w54 * w17;
+  w0 = w0 + w17;
+  out2[0] = w0;
+  w8 = w54 * w8;
+  w8 = (w12 <= 0.0 && w12 >= 0.0) ? 0.0 : w8;
+  w4 = w4 + w8;
+  out2[1] = w4;
+  w42 = w54 * w42;
+  w12 = (w12 <= 0.0 && w12 >= 0.0) ? 0.0 : w42;
+  w43 = w43 + w12;
+  out2[2] = w43;
+  w25 = w54 * w25;
+  w1 = (w1 <= 0.0 && w1 >= 0.0) ? 0.0 : w25;
+  w24 = w24 + w1;
+  w1 = w54 * w24;
+  w19 = w19 + w1;
+  w31 = w54 * w31;
+  w1 = (w55 <= 0.0 && w55 >= 0.0) ? 0.0 : w31;
+  w18 = w18 + w1;
+  w18 = w54 * w18;
+  w6 = w6 + w18;
+  w6 = w54 * w6;
+  w6 = w33 + w6;
+  w19 = w19 / w6;
+  w6 = w54 * w19;
+  w56 = w56 + w6;
+  out2[3] = w56;
+  w37 = w54 * w37;
+  w40 = (w40 <= 0.0 && w40 >= 0.0) ? 0.0 : w37;
+  w22 = w22 + w40;
+  w40 = w54 * w22;
+  w29 = w29 + w40;
+  w36 = w54 * w36;
+  w40 = (w55 <= 0.0 && w55 >= 0.0) ? 0.0 : w36;
+  w26 = w26 + w40;
+  w26 = w54 * w26;
+  w3 = w3 + w26;
+  w3 = w54 * w3;
+  w33 = w33 + w3;
+  w29 = w29 / w33;
+  w33 = w54 * w29;
+  w23 = w23 + w33;
+  out2[4] = w23;
+  w18 = w18 * w19;
+  w24 = w24 - w18;
+  w24 = w54 * w24;
+  w57 = w57 + w24;
+  out2[5] = w57;
+  w26 = w26 * w29;
+  w22 = w22 - w26;
+  w22 = w54 * w22;
+  w41 = w41 + w22;
+  out2[6] = w41;
+  w31 = w31 * w19;
+  w31 = (w55 <= 0.0 && w55 >= 0.0) ? 0.0 : w31;
+  w5 = w5 - w31;
+  w5 = w54 * w5;
+  w59 = w59 + w5;
+  out2[7] = w59;
+  w36 = w36 * w29;
+  w55 = (w55 <= 0.0 && w55 >= 0.0) ? 0.0 : w36;
+  w39 = w39 - w55;
+  w54 = w54 * w39;
+  w38 = w38 + w54;
+  out2[8] = w38;
+  out3[0] = w10;
+}
+
+/* ---- the extended law ---- */
+
+/* +0 for finite x[0..n-1], NaN otherwise. */
+static double mk_ext_nonfinite_f64(const double *x, int n)
+{
+  double acc = 0.0;
+  int i;
+  for (i = 0; i < n; ++i) {
+    acc += x[i] - x[i];
+  }
+  return acc;
+}
+
+static void mk_ext_pack_f64(const mk_ext_state_f64 *state, double x[9])
+{
+  x[0] = state->q;
+  x[1] = state->integral[0];
+  x[2] = state->integral[1];
+  x[3] = state->velocity[0];
+  x[4] = state->velocity[1];
+  x[5] = state->acceleration[0];
+  x[6] = state->acceleration[1];
+  x[7] = state->disturbance[0];
+  x[8] = state->disturbance[1];
+}
+
+static void mk_ext_unpack_f64(const double x[9], mk_ext_state_f64 *state)
+{
+  state->q = x[0];
+  state->integral[0] = x[1];
+  state->integral[1] = x[2];
+  state->velocity[0] = x[3];
+  state->velocity[1] = x[4];
+  state->acceleration[0] = x[5];
+  state->acceleration[1] = x[6];
+  state->disturbance[0] = x[7];
+  state->disturbance[1] = x[8];
+}
+
+int mk_ext_init_f64(mk_ext_state_f64 *state, const double s[8], double q0)
+{
+  double x[9];
+  int i;
+  if (!state) {
+    return MK_ERR_NULL;
+  }
+  for (i = 0; i < 9; ++i) {
+    x[i] = 0.0;
+  }
+  mk_ext_unpack_f64(x, state);
+  if (!s) {
+    return MK_ERR_NULL;
+  }
+  if (!(mk_ext_nonfinite_f64(s, 8) + (q0 - q0) >= 0.0)) {
+    return MK_ERR_NONFINITE_INPUT;
+  }
+  mk_kernel_ext_init_f64(s, &q0, x);
+  if (!(mk_ext_nonfinite_f64(x, 9) >= 0.0)) {
+    return MK_ERR_NONFINITE_OUTPUT;
+  }
+  mk_ext_unpack_f64(x, state);
+  return MK_OK;
+}
+
+/* u, the rate and the state after ts, or an error code (then nothing is written). */
+static int mk_ext_evaluate_f64(const mk_ext_state_f64 *state, const double s[8], const double ref[8],
+                             const mk_ext_config_f64 *config, double ts, double u[2], double rate[9],
+                             double next[9])
+{
+  double x[9], limits[2], uv[2], rv[9], nv[9], den, eta123;
+  const double *eps = config->eps;
+  int i;
+  mk_ext_pack_f64(state, x);
+  limits[0] = config->torque_limit;
+  limits[1] = config->antiwindup_residual;
+  if (!(mk_ext_nonfinite_f64(s, 8) + mk_ext_nonfinite_f64(x, 9) + mk_ext_nonfinite_f64(ref, 8)
+        + mk_ext_nonfinite_f64(config->gains, 8) + mk_ext_nonfinite_f64(eps, 2)
+        + mk_ext_nonfinite_f64(config->observer_bandwidth, 2) + mk_ext_nonfinite_f64(limits, 2)
+        + (ts - ts) >= 0.0)) {
+    return MK_ERR_NONFINITE_INPUT;
+  }
+  if (eps[0] <= 0.0 && eps[0] >= 0.0 && eps[1] <= 0.0 && eps[1] >= 0.0) {
+    eta123 = s[5] + s[6] + s[7];
+    if (eta123 <= MK_SINGULAR_TOL_F64 && eta123 >= -MK_SINGULAR_TOL_F64) {
+      return MK_ERR_SINGULAR;
+    }
+  } else if (!(eps[0] > 0.0 && eps[1] > 0.0)) {
+    return MK_ERR_INVALID_EPS;
+  }
+  mk_kernel_ext_control_f64(s, x, ref, config->gains, eps, config->observer_bandwidth, limits,
+                          &ts, uv, rv, nv, &den);
+  if ((x[0] < 0.0 || x[0] > 0.0) && !(fabs(den) >= MK_INPUT_MAP_TOL_F64)) {
+    return MK_ERR_INPUT_MAP_SINGULAR;
+  }
+  if (!(mk_ext_nonfinite_f64(uv, 2) + mk_ext_nonfinite_f64(rv, 9) + mk_ext_nonfinite_f64(nv, 9)
+        >= 0.0)) {
+    return MK_ERR_NONFINITE_OUTPUT;
+  }
+  u[0] = uv[0];
+  u[1] = uv[1];
+  for (i = 0; i < 9; ++i) {
+    rate[i] = rv[i];
+    next[i] = nv[i];
+  }
+  return MK_OK;
+}
+
+int mk_ext_step_f64(mk_ext_state_f64 *state, const double s[8], const double ref[8],
+                    const mk_ext_config_f64 *config, double ts, double u[2])
+{
+  double rate[9], next[9];
+  int code;
+  if (u) {
+    u[0] = u[1] = 0.0;
+  }
+  if (!state || !s || !ref || !config || !u) {
+    return MK_ERR_NULL;
+  }
+  code = mk_ext_evaluate_f64(state, s, ref, config, ts, u, rate, next);
+  if (code == MK_OK) {
+    mk_ext_unpack_f64(next, state);
+  }
+  return code;
+}
+
+int mk_ext_rate_f64(const mk_ext_state_f64 *state, const double s[8], const double ref[8],
+                    const mk_ext_config_f64 *config, double u[2], mk_ext_state_f64 *rate)
+{
+  double rv[9], next[9];
+  int code, i;
+  if (u) {
+    u[0] = u[1] = 0.0;
+  }
+  if (rate) {
+    for (i = 0; i < 9; ++i) {
+      rv[i] = 0.0;
+    }
+    mk_ext_unpack_f64(rv, rate);
+  }
+  if (!state || !s || !ref || !config || !u || !rate) {
+    return MK_ERR_NULL;
+  }
+  code = mk_ext_evaluate_f64(state, s, ref, config, 0.0, u, rv, next);
+  if (code == MK_OK) {
+    mk_ext_unpack_f64(rv, rate);
+  }
+  return code;
+}

@@ -43,6 +43,14 @@ class Given(argparse.Action):
         namespace.given = set(getattr(namespace, "given", ())) | {self.dest}
 
 
+class GivenSwitch(argparse.BooleanOptionalAction):
+    """``--NAME`` / ``--no-NAME``, remembered as given like :class:`Given`."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        super().__call__(parser, namespace, values, option_string)
+        namespace.given = set(getattr(namespace, "given", ())) | {self.dest}
+
+
 def add_run_options(p) -> None:
     """The options that define one closed-loop run (shared by simulate and animate)."""
     p.add_argument("--trajectory", action=Given, choices=["wide_ellipse", "narrow_ellipse", "line"],
@@ -68,6 +76,20 @@ def add_run_options(p) -> None:
     p.add_argument("--t-end", action=Given, type=finite, default=25.0,
                    help="duration [s] (default 25)")
     add_model_options(p, "; other values generate and build their own C in the cache")
+    e = p.add_argument_group("the extended law (docs/extended-law.md): either or both augment "
+                             "--law original or robust")
+    e.add_argument("--integral", action=GivenSwitch, default=None,
+                   help="integral action on the tracking error, with anti-windup")
+    e.add_argument("--integral-pole", action=Given, type=finite, metavar="P",
+                   help="its pole [1/s]: the error polynomial is the --gains cubic times (s + P) "
+                        "(default: the cubic's slowest decay rate, 0.5176 for the paper's)")
+    e.add_argument("--antiwindup-residual", action=Given, type=finite, metavar="R",
+                   help="freeze the integral while |D v - (w - g)| > R |w - g| (default 0.5)")
+    e.add_argument("--observer", action=GivenSwitch, default=None,
+                   help="disturbance observer on y''' = g + D v + delta, driven by the measured y'")
+    e.add_argument("--observer-bandwidth", action=Given, type=finite, metavar="W",
+                   help="its triple pole [rad/s] (default: 4 x the fastest error pole, 75.86 "
+                        "for the paper's gains)")
     g = p.add_argument_group("the plant and the conditions of a real robot")
     g.add_argument("--plant-params", metavar="F.toml",
                    help="parameters of the plant (keys as --params; missing keys are the "
@@ -107,7 +129,8 @@ def add_run_options(p) -> None:
 _KEYS = ("trajectory", "law", "eps", "initial_state", "gains", "backend", "precision",
          "sample_time", "step", "t_end", "torque_limit", "torque_rate_limit", "noise_std",
          "noise_seed", "encoder_counts", "delay_samples", "disturbance", "disturbance_start",
-         "error_limit", "divergence_limit", "metrics_after", "record_every")
+         "error_limit", "divergence_limit", "metrics_after", "record_every", "integral",
+         "integral_pole", "observer", "observer_bandwidth", "antiwindup_residual")
 
 
 def _flag(key: str) -> str:

@@ -39,6 +39,8 @@ class SimConfig(ctypes.Structure):
         ("disturbance", ctypes.c_double * 3), ("disturbance_start", ctypes.c_double),
         ("q0", ctypes.c_double), ("s0", ctypes.c_double * 8), ("gains", ctypes.c_double * 6),
         ("eps", ctypes.c_double * 2), ("plant_params", ctypes.c_double * MAX_PLANT_PARAMS),
+        ("extended", ctypes.c_int32), ("pad", ctypes.c_int32), ("ext_gains", ctypes.c_double * 8),
+        ("ext_bandwidth", ctypes.c_double * 2), ("antiwindup_residual", ctypes.c_double),
     ]
 
 

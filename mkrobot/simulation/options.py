@@ -15,6 +15,7 @@ from typing import Mapping
 import casadi as ca
 import numpy as np
 
+from mkrobot.control import extended
 from mkrobot.control.trajectories import OMEGA, TRAJECTORIES, Trajectory, get_trajectory, initial_state
 from mkrobot.model import STATE_NAMES
 from mkrobot.params import ORIGINAL, Damping, Gains, ParamsError, RobotParams, params_from_mapping
@@ -100,6 +101,15 @@ class SimulationOptions:
     error_limit : a run fails when the tracking error exceeds it [m] (it has lost the path).
     metrics_after : the ``*_after`` metrics use the rows with t > this [s].
     record_every : keep every k-th row (and the last); the metrics use every row.
+    integral : the extended law's integral action (docs/extended-law.md).
+    integral_pole : its pole [1/s]: the error polynomial is the cubic of ``gains`` times
+        ``(s + pole)``; None: by rule, the slowest decay rate of the cubic's roots (0.5176
+        for the paper's gains). Needs ``integral``.
+    observer : the extended law's disturbance observer (docs/extended-law.md).
+    observer_bandwidth : its triple pole [rad/s]; None: by rule, 4 x the fastest root of the
+        error polynomial (75.86 for the paper's gains). Needs ``observer``.
+    antiwindup_residual : the integral is frozen while ``|D v - (w - g)| > r |w - g|`` (and
+        while a torque is at ``torque_limit``). Needs ``integral`` when not the default.
     conditions : the real robot's :class:`Conditions` (or a mapping of them).
     plant : parameters of the plant; None: the controller's model is the plant.
     """
@@ -119,6 +129,11 @@ class SimulationOptions:
     error_limit: float = 10.0
     metrics_after: float = 10.0
     record_every: int = 1
+    integral: bool = False
+    integral_pole: float | None = None
+    observer: bool = False
+    observer_bandwidth: float | None = None
+    antiwindup_residual: float = extended.ANTIWINDUP_RESIDUAL
     conditions: Conditions = field(default_factory=Conditions)
     plant: RobotParams | None = None
 
@@ -154,6 +169,7 @@ class SimulationOptions:
             put("sample_time", positive("sample_time", self.sample_time))
         put("metrics_after", non_negative("metrics_after", self.metrics_after))
         put("record_every", integer("record_every", self.record_every, 1))
+        self._check_extended(put)
         if isinstance(self.conditions, Mapping):
             put("conditions", Conditions(**self.conditions))
         elif not isinstance(self.conditions, Conditions):
@@ -162,6 +178,54 @@ class SimulationOptions:
         if self.plant is not None and not isinstance(self.plant, RobotParams):
             raise OptionError("plant_params", self.plant, "must be RobotParams")
         self.grid()
+
+    def _check_extended(self, put) -> None:
+        for name in ("integral", "observer"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise OptionError(name, getattr(self, name), "must be true or false")
+            put(name, bool(getattr(self, name)))
+        for name, switch in (("integral_pole", "integral"), ("observer_bandwidth", "observer")):
+            if getattr(self, name) is not None:
+                put(name, positive(name, getattr(self, name)))
+                if not getattr(self, switch):
+                    raise OptionError(name, getattr(self, name), f"needs {switch}")
+        put("antiwindup_residual", non_negative("antiwindup_residual", self.antiwindup_residual))
+        if self.antiwindup_residual != extended.ANTIWINDUP_RESIDUAL and not self.integral:
+            raise OptionError("antiwindup_residual", self.antiwindup_residual, "needs integral")
+
+    @property
+    def extended(self) -> bool:
+        """Whether the extended law runs (integral action or observer)."""
+        return self.integral or self.observer
+
+    def _cubic(self, axis: int) -> tuple[float, float, float]:
+        return self.gains.as_tuple()[3 * axis: 3 * axis + 3]
+
+    @property
+    def integral_poles(self) -> tuple[float, float]:
+        """The integral's pole of each axis [1/s] (0 without integral action)."""
+        if not self.integral:
+            return (0.0, 0.0)
+        return tuple(self.integral_pole if self.integral_pole is not None
+                     else extended.default_integral_pole(self._cubic(i)) for i in range(2))
+
+    @property
+    def extended_gains(self) -> tuple[float, ...]:
+        """``(k10, k11, k12, k13, k20, ...)`` of the extended law (``k_i0 = 0`` without
+        integral action)."""
+        poles = self.integral_poles
+        return tuple(k for i in range(2) for k in extended.integral_gains(self._cubic(i),
+                                                                          poles[i]))
+
+    @property
+    def observer_bandwidths(self) -> tuple[float, float]:
+        """The observer's bandwidth of each axis [rad/s] (0 without the observer)."""
+        if not self.observer:
+            return (0.0, 0.0)
+        gains = self.extended_gains
+        return tuple(self.observer_bandwidth if self.observer_bandwidth is not None
+                     else extended.default_bandwidth(gains[4 * i + (0 if self.integral else 1):
+                                                          4 * i + 4]) for i in range(2))
 
     @property
     def damping(self) -> tuple[float, float]:

@@ -5,12 +5,14 @@ and its conditions are tested against. Slow (tens of microseconds per stage); sh
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 import casadi as ca
 import numpy as np
 
 from mkrobot.emission import capi
+from mkrobot.emission import extended
 from mkrobot.emission.singularity import denominator_function
 from mkrobot.emission.exports import reference_functions
 from mkrobot.model import MKModel
@@ -92,6 +94,13 @@ class _Loop:
         self.input_map_tol = capi.input_map_tolerances(model)["f64"]
         self.law = fns["control_original" if options.law == "original" else "control_robust"]
         self.gains, self.eps = np.array(options.gains.as_tuple()), np.array(options.damping)
+        if options.extended:
+            ext = extended.reference_functions(model)
+            self.ext_init, self.ext_control = ext["ext_init"], ext["ext_control"]
+            limit = sys.float_info.max if self.c.torque_limit is None else self.c.torque_limit
+            self.ext_args = (np.array(options.extended_gains), self.eps,
+                             np.array(options.observer_bandwidths),
+                             np.array([limit, options.antiwindup_residual]))
         s, u, w = ca.SX.sym("s", 8), ca.SX.sym("u", 2), ca.SX.sym("w", 3)
         if options.plant is None and not self.c.disturbed:
             self.plant = lambda z, u_, t: np.array(fns["dynamics"](z[:8], u_)).ravel()
@@ -108,12 +117,42 @@ class _Loop:
         self.fifo = [np.zeros(2) for _ in range(self.c.delay_samples)]
         self.u_prev = np.zeros(2)
 
+    def initial_controller_state(self, s0, q0) -> np.ndarray:
+        """q0, or the extended law's state from mk_ext_init_f64."""
+        if not self.o.extended:
+            return np.array([q0])
+        return np.array(self.ext_init(s0, q0)).ravel()
+
+    def controller(self, meas, xc, ref, ts=0.0):
+        """``(u, rate of xc, xc after ts, code)`` as mk_control_f64, or mk_ext_rate_f64 and
+        mk_ext_step_f64 for the extended law."""
+        if not self.o.extended:
+            u, qdot, code = self.control(meas, xc[0], ref)
+            return u, np.array([qdot]), xc + ts * qdot, code
+        zero = np.zeros(len(xc))
+        code = self.refusal(meas, xc[0])
+        if code:
+            return np.zeros(2), zero, xc, code
+        u, rate, nxt = (np.array(x).ravel() for x in self.ext_control(meas, xc, ref,
+                                                                        *self.ext_args, ts))
+        if not all(np.all(np.isfinite(x)) for x in (u, rate, nxt)):
+            return np.zeros(2), zero, xc, 4
+        return u, rate, nxt, 0
+
+    def refusal(self, meas, q) -> int:
+        """The code with which the C API refuses before computing (D or the input map
+        singular), else 0."""
+        if self.o.law == "original" and abs(meas[5:8].sum()) <= capi.SINGULAR_TOL["f64"]:
+            return 2
+        if q != 0 and abs(float(self.input_map_denominator(meas[4]))) < self.input_map_tol:
+            return 6
+        return 0
+
     def control(self, meas, q, ref):
         """``(u, qdot, code)`` as the C API's mk_control_f64."""
-        if self.o.law == "original" and abs(meas[5:8].sum()) <= capi.SINGULAR_TOL["f64"]:
-            return np.zeros(2), 0.0, 2
-        if q != 0 and abs(float(self.input_map_denominator(meas[4]))) < self.input_map_tol:
-            return np.zeros(2), 0.0, 6
+        code = self.refusal(meas, q)
+        if code:
+            return np.zeros(2), 0.0, code
         args = (meas, q, ref, self.gains) + ((self.eps,) if self.o.law == "robust" else ())
         u, qdot = self.law(*args)
         u, qdot = np.array(u).ravel(), float(qdot)
@@ -148,10 +187,10 @@ class _Loop:
         return out
 
     def rate(self, z, t, ref, u_held=None):
-        """``(dz, u applied, code)``."""
-        qdot = 0.0
+        """``(dz, u applied, code)``; z is s and the controller's state."""
+        dxc = np.zeros(len(z) - 8)
         if u_held is None:
-            u, qdot, code = self.control(z[:8], z[8], ref)
+            u, dxc, _, code = self.controller(z[:8], z[8:], ref)
             if code:
                 return None, u, code
             u = self.clip(u)
@@ -160,7 +199,7 @@ class _Loop:
         sdot = self.plant(z, u, t)
         if not np.all(np.isfinite(sdot)):
             return None, u, PLANT_NONFINITE
-        return np.r_[sdot, qdot], u, 0
+        return np.r_[sdot, dxc], u, 0
 
     def rk4(self, z, t, h, refs, u_held=None):
         """One RK4 step: ``(z_next, u of the first stage, code)``."""
@@ -176,10 +215,11 @@ class _Loop:
         return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), u0, 0
 
     def sample_torque(self, z, ref, sample_time):
-        cmd, qdot, code = self.control(self.measure(z[:8]), z[8], ref)
+        """``(u applied, controller state after the sample, code)``."""
+        cmd, _, nxt, code = self.controller(self.measure(z[:8]), z[8:], ref, sample_time)
         if code:
-            return np.zeros(2), 0.0, code
-        return self.actuate(cmd, sample_time), qdot, 0
+            return np.zeros(2), z[8:], code
+        return self.actuate(cmd, sample_time), nxt, 0
 
 
 def run_reference(options, model, table: np.ndarray):
@@ -188,7 +228,7 @@ def run_reference(options, model, table: np.ndarray):
     loop = _Loop(options, model)
     n, h, substeps = options.grid()
     sampled, ts = options.sample_time is not None, h * substeps
-    z = np.r_[options.start, options.q0]
+    z = np.r_[options.start, loop.initial_controller_state(options.start, options.q0)]
     S, Q, U = np.zeros((n + 1, 8)), np.zeros(n + 1), np.zeros((n + 1, 2))
     refs = table if sampled else table[::2]
     start = time.perf_counter()
@@ -197,14 +237,14 @@ def run_reference(options, model, table: np.ndarray):
         S[k], Q[k] = z[:8], z[8]
         t = k * h * substeps
         if sampled:
-            U[k], qdot, code = loop.sample_torque(z, table[k], ts)
+            U[k], xc_next, code = loop.sample_torque(z, table[k], ts)
             z_next = z
             for j in range(substeps if not code else 0):
                 z_next, _, code = loop.rk4(z_next, t + j * h, h, (table[k],) * 4, U[k])
                 if code:
                     break
             if not code:
-                z_next = z_next + np.r_[np.zeros(8), ts * qdot]
+                z_next = np.r_[z_next[:8], xc_next]
         else:
             refs4 = (table[2 * k], table[2 * k + 1], table[2 * k + 1], table[2 * k + 2])
             z_next, U[k], code = loop.rk4(z, t, h, refs4)
@@ -222,7 +262,7 @@ def run_reference(options, model, table: np.ndarray):
         if sampled:
             U[n], _, code = loop.sample_torque(z, table[n], ts)
         else:
-            u, _, code = loop.control(z[:8], z[8], table[2 * n])
+            u, _, _, code = loop.controller(z[:8], z[8:], table[2 * n])
             U[n] = loop.clip(u)
         if not code and not math.hypot(z[0] - refs[n][0], z[1] - refs[n][1]) <= options.error_limit:
             code = LOST_TRACK

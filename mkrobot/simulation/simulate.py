@@ -91,9 +91,20 @@ class SimulationResult:
         o = self.options
         return {"trajectory": o.trajectory.name, "law": o.law, "eps": list(o.damping),
                 "backend": o.backend, "precision": o.precision, "step": o.step,
-                "sample_time": o.sample_time, **self.outcome.metrics(),
+                "sample_time": o.sample_time, "extended": self.extended_summary(),
+                **self.outcome.metrics(),
                 "max_abs_u": self.outcome.peak_torque, "metrics_after": o.metrics_after,
                 "mkrobot_version": mkrobot.__version__, "run": self.record()}
+
+    def extended_summary(self) -> dict | None:
+        """The extended law's resolved settings (gains, poles, bandwidths), or None."""
+        o = self.options
+        if not o.extended:
+            return None
+        return {"integral": o.integral, "observer": o.observer,
+                "gains": list(o.extended_gains), "integral_pole": list(o.integral_poles),
+                "observer_bandwidth": list(o.observer_bandwidths),
+                "antiwindup_residual": o.antiwindup_residual}
 
     def csv(self) -> str:
         """Rows as CSV: a header of :data:`CSV_COLUMNS`, a row of their units, then the rows."""
@@ -165,6 +176,10 @@ def loop_config(options: SimulationOptions, model: RobotModel):
         divergence_limit=options.divergence_limit, error_limit=options.error_limit,
         metrics_after=options.metrics_after, q0=options.q0, s0=options.start,
         gains=options.gains.as_tuple(), eps=options.damping, **conditions.c_values())
+    if options.extended:
+        values.update(extended=1, ext_gains=options.extended_gains,
+                      ext_bandwidth=options.observer_bandwidths,
+                      antiwindup_residual=options.antiwindup_residual)
     if options.plant is not None or conditions.disturbed:
         _require_plant_family(options, model)
         plant = options.plant or model.params

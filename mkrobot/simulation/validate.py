@@ -29,7 +29,7 @@ class OptionError(ValueError):
         ``--sample-time``)."""
         rule = self.rule
         if rename is not None:
-            rule = re.sub(r"\b[a-z][a-z0-9]*(?:_[a-z0-9]+)+\b|\bstep\b",
+            rule = re.sub(r"\b[a-z][a-z0-9]*(?:_[a-z0-9]+)+\b|\bstep\b|(?<=needs )(?:integral|observer)\b",
                           lambda m: rename(m.group(0)), rule)
         return f"{label} {show(self.value)}: {rule}"
 

@@ -7,6 +7,7 @@
  * saturation applies. Sampled mode, at each sample time t_k: measure, compute the command,
  * pass it through the actuator, hold it for `substeps` RK4 steps of the plant, advance q by
  * Euler. With no condition set, both modes are exactly the loop of the paper's figures. */
+#include <float.h>
 #include <math.h>
 #include <string.h>
 
@@ -54,6 +55,185 @@ static int controller_step(const mk_sim_config *c, const double meas[8], double 
     return code;
   }
   return mk_control_f64(meas, q, ref, c->gains, c->eps, u, qdot);
+}
+
+/* ---- the extended law (mk_ext_*): its state is z[8 .. 16] ------------------------------ */
+
+static void ext_state_f64(const double x[9], mk_ext_state_f64 *st)
+{
+  st->q = x[0];
+  st->integral[0] = x[1];
+  st->integral[1] = x[2];
+  st->velocity[0] = x[3];
+  st->velocity[1] = x[4];
+  st->acceleration[0] = x[5];
+  st->acceleration[1] = x[6];
+  st->disturbance[0] = x[7];
+  st->disturbance[1] = x[8];
+}
+
+static void ext_values_f64(const mk_ext_state_f64 *st, double x[9])
+{
+  x[0] = st->q;
+  x[1] = st->integral[0];
+  x[2] = st->integral[1];
+  x[3] = st->velocity[0];
+  x[4] = st->velocity[1];
+  x[5] = st->acceleration[0];
+  x[6] = st->acceleration[1];
+  x[7] = st->disturbance[0];
+  x[8] = st->disturbance[1];
+}
+
+static void ext_state_f32(const double x[9], mk_ext_state_f32 *st)
+{
+  st->q = (float)x[0];
+  st->integral[0] = (float)x[1];
+  st->integral[1] = (float)x[2];
+  st->velocity[0] = (float)x[3];
+  st->velocity[1] = (float)x[4];
+  st->acceleration[0] = (float)x[5];
+  st->acceleration[1] = (float)x[6];
+  st->disturbance[0] = (float)x[7];
+  st->disturbance[1] = (float)x[8];
+}
+
+static void ext_values_f32(const mk_ext_state_f32 *st, double x[9])
+{
+  x[0] = st->q;
+  x[1] = st->integral[0];
+  x[2] = st->integral[1];
+  x[3] = st->velocity[0];
+  x[4] = st->velocity[1];
+  x[5] = st->acceleration[0];
+  x[6] = st->acceleration[1];
+  x[7] = st->disturbance[0];
+  x[8] = st->disturbance[1];
+}
+
+/* The law's config from the loop's: no torque limit is the precision's largest number. */
+static void ext_config_f64(const mk_sim_config *c, mk_ext_config_f64 *e)
+{
+  int i;
+  for (i = 0; i < 8; ++i) {
+    e->gains[i] = c->ext_gains[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    e->eps[i] = c->eps[i];
+    e->observer_bandwidth[i] = c->ext_bandwidth[i];
+  }
+  e->torque_limit = c->torque_limit < DBL_MAX ? c->torque_limit : DBL_MAX;
+  e->antiwindup_residual = c->antiwindup_residual;
+}
+
+static void ext_config_f32(const mk_sim_config *c, mk_ext_config_f32 *e)
+{
+  int i;
+  for (i = 0; i < 8; ++i) {
+    e->gains[i] = (float)c->ext_gains[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    e->eps[i] = (float)c->eps[i];
+    e->observer_bandwidth[i] = (float)c->ext_bandwidth[i];
+  }
+  e->torque_limit = c->torque_limit < FLT_MAX ? (float)c->torque_limit : FLT_MAX;
+  e->antiwindup_residual = (float)c->antiwindup_residual;
+}
+
+/* u and the rate of the law's state x (mk_ext_rate). */
+static int ext_rate(const mk_sim_config *c, const double meas[8], const double x[9],
+                    const double ref[8], double u[2], double rate[9])
+{
+  int i, code;
+  if (c->use_f32) {
+    mk_ext_state_f32 st, dst;
+    mk_ext_config_f32 e;
+    float sf[8], reff[8], uf[2];
+    for (i = 0; i < 8; ++i) {
+      sf[i] = (float)meas[i];
+      reff[i] = (float)ref[i];
+    }
+    ext_state_f32(x, &st);
+    ext_config_f32(c, &e);
+    code = mk_ext_rate_f32(&st, sf, reff, &e, uf, &dst);
+    u[0] = uf[0];
+    u[1] = uf[1];
+    ext_values_f32(&dst, rate);
+  } else {
+    mk_ext_state_f64 st, dst;
+    mk_ext_config_f64 e;
+    ext_state_f64(x, &st);
+    ext_config_f64(c, &e);
+    code = mk_ext_rate_f64(&st, meas, ref, &e, u, &dst);
+    ext_values_f64(&dst, rate);
+  }
+  return code;
+}
+
+/* u from the measurement, and x advanced by the sample time ts (mk_ext_step). */
+static int ext_step(const mk_sim_config *c, const double meas[8], double x[9],
+                    const double ref[8], double ts, double u[2])
+{
+  int i, code;
+  if (c->use_f32) {
+    mk_ext_state_f32 st;
+    mk_ext_config_f32 e;
+    float sf[8], reff[8], uf[2];
+    for (i = 0; i < 8; ++i) {
+      sf[i] = (float)meas[i];
+      reff[i] = (float)ref[i];
+    }
+    ext_state_f32(x, &st);
+    ext_config_f32(c, &e);
+    code = mk_ext_step_f32(&st, sf, reff, &e, (float)ts, uf);
+    u[0] = uf[0];
+    u[1] = uf[1];
+    ext_values_f32(&st, x);
+  } else {
+    mk_ext_state_f64 st;
+    mk_ext_config_f64 e;
+    ext_state_f64(x, &st);
+    ext_config_f64(c, &e);
+    code = mk_ext_step_f64(&st, meas, ref, &e, ts, u);
+    ext_values_f64(&st, x);
+  }
+  return code;
+}
+
+/* The law's state at the start (mk_ext_init on s0, q0). */
+static int ext_init(const mk_sim_config *c, double x[9])
+{
+  int i, code;
+  if (c->use_f32) {
+    mk_ext_state_f32 st;
+    float sf[8];
+    for (i = 0; i < 8; ++i) {
+      sf[i] = (float)c->s0[i];
+    }
+    code = mk_ext_init_f32(&st, sf, (float)c->q0);
+    ext_values_f32(&st, x);
+  } else {
+    mk_ext_state_f64 st;
+    code = mk_ext_init_f64(&st, c->s0, c->q0);
+    ext_values_f64(&st, x);
+  }
+  return code;
+}
+
+/* The controller in continuous time: u and the rate of its state xc (z[8 ..]). */
+static int controller_rate(const mk_sim_config *c, const double meas[8], const double *xc,
+                           const double ref[8], double u[2], double *dxc)
+{
+  if (c->extended) {
+    return ext_rate(c, meas, xc, ref, u, dxc);
+  }
+  return controller_step(c, meas, xc[0], ref, u, dxc);
+}
+
+/* Entries of z: s and the controller's state. */
+static int z_size(const mk_sim_config *c)
+{
+  return c->extended ? MK_SIM_Z : 9;
 }
 
 /* ---- plant ---------------------------------------------------------------------------- */
@@ -132,18 +312,21 @@ static void measure(const mk_sim_config *c, mk_sim_state *st, const double s[8],
 
 /* ---- integration ---------------------------------------------------------------------- */
 
-/* Rate of z = (s, q): with the controller (on the true state) when u_held is NULL, else with
- * u_held and q frozen. u: the torque applied. */
-static int rate(const mk_sim_config *c, const double z[9], double t, const double ref[8],
-                const double *u_held, double dz[9], double u[2])
+/* Rate of z = (s, controller state): with the controller (on the true state) when u_held is
+ * NULL, else with u_held and the controller's state frozen. u: the torque applied. */
+static int rate(const mk_sim_config *c, const double z[MK_SIM_Z], double t, const double ref[8],
+                const double *u_held, double dz[MK_SIM_Z], double u[2])
 {
-  int code;
-  double qdot = 0.0;
+  int code, i;
+  double dxc[MK_SIM_Z - 8];
+  for (i = 0; i < z_size(c) - 8; ++i) {
+    dxc[i] = 0.0;
+  }
   if (u_held) {
     u[0] = u_held[0];
     u[1] = u_held[1];
   } else {
-    code = controller_step(c, z, z[8], ref, u, &qdot);
+    code = controller_rate(c, z, z + 8, ref, u, dxc);
     if (code != MK_OK) {
       return code;
     }
@@ -151,47 +334,49 @@ static int rate(const mk_sim_config *c, const double z[9], double t, const doubl
     u[1] = clip(u[1], c->torque_limit);
   }
   code = plant_rate(c, z, u, t, dz);
-  dz[8] = qdot;
+  for (i = 0; i < z_size(c) - 8; ++i) {
+    dz[8 + i] = dxc[i];
+  }
   return code;
 }
 
-static int rk4(const mk_sim_config *c, double z[9], double t, const double *ref0,
+static int rk4(const mk_sim_config *c, double z[MK_SIM_Z], double t, const double *ref0,
                const double *ref_mid, const double *ref1, const double *u_held, double u0[2])
 {
-  double k1[9], k2[9], k3[9], k4[9], tmp[9], u[2], h = c->h;
-  int i, code;
+  double k1[MK_SIM_Z], k2[MK_SIM_Z], k3[MK_SIM_Z], k4[MK_SIM_Z], tmp[MK_SIM_Z], u[2], h = c->h;
+  int i, code, n = z_size(c);
   code = rate(c, z, t, ref0, u_held, k1, u0);
   if (code != MK_OK) {
     return code;
   }
-  for (i = 0; i < 9; ++i) {
+  for (i = 0; i < n; ++i) {
     tmp[i] = z[i] + 0.5 * h * k1[i];
   }
   if ((code = rate(c, tmp, t + 0.5 * h, ref_mid, u_held, k2, u)) != MK_OK) {
     return code;
   }
-  for (i = 0; i < 9; ++i) {
+  for (i = 0; i < n; ++i) {
     tmp[i] = z[i] + 0.5 * h * k2[i];
   }
   if ((code = rate(c, tmp, t + 0.5 * h, ref_mid, u_held, k3, u)) != MK_OK) {
     return code;
   }
-  for (i = 0; i < 9; ++i) {
+  for (i = 0; i < n; ++i) {
     tmp[i] = z[i] + h * k3[i];
   }
   if ((code = rate(c, tmp, t + h, ref1, u_held, k4, u)) != MK_OK) {
     return code;
   }
-  for (i = 0; i < 9; ++i) {
+  for (i = 0; i < n; ++i) {
     z[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
   }
   return MK_OK;
 }
 
-static int bounded(const double z[9], double limit)
+static int bounded(const mk_sim_config *c, const double z[MK_SIM_Z], double limit)
 {
   int i;
-  for (i = 0; i < 9; ++i) {
+  for (i = 0; i < z_size(c); ++i) {
     if (!(fabs(z[i]) <= limit)) {
       return 0;
     }
@@ -208,7 +393,7 @@ static double row_time(const mk_sim_config *c, int64_t k)
 
 /* Metrics of row k (true state z, applied u, reference ref); 1 when the error is past the
  * error limit. */
-static int account(const mk_sim_config *c, mk_sim_metrics *m, int64_t k, const double z[9],
+static int account(const mk_sim_config *c, mk_sim_metrics *m, int64_t k, const double z[MK_SIM_Z],
                    const double u[2], const double ref[8])
 {
   double t = row_time(c, k);
@@ -246,7 +431,7 @@ typedef struct {
   int64_t capacity, written;
 } rows_out;
 
-static void record(rows_out *out, int64_t k, const double z[9], const double u[2])
+static void record(rows_out *out, int64_t k, const double z[MK_SIM_Z], const double u[2])
 {
   int64_t r = out->written;
   int i;
@@ -294,10 +479,15 @@ int mk_sim_start(const mk_sim_config *c, mk_sim_state *st)
                         || c->disturbance[2] != 0.0)) {
     return MK_SIM_BAD_CONFIG;
   }
+  if (c->extended < 0 || c->extended > 1 || (c->extended && ext_init(c, st->z + 8) != MK_OK)) {
+    return MK_SIM_BAD_CONFIG;
+  }
   for (i = 0; i < 8; ++i) {
     st->z[i] = c->s0[i];
   }
-  st->z[8] = c->q0;
+  if (!c->extended) {
+    st->z[8] = c->q0;
+  }
   mk_rng_seed(&st->rng, c->noise_seed);
   st->m.min_abs_eta123 = INFINITY;
   st->m.finished = 0;
@@ -305,14 +495,21 @@ int mk_sim_start(const mk_sim_config *c, mk_sim_state *st)
   return MK_OK;
 }
 
-/* The torque of sample k from the true state z: measurement, controller, actuator. */
-static int sample_torque(const mk_sim_config *c, mk_sim_state *st, const double z[9],
-                         const double ref[8], double u[2], double *qdot)
+/* The torque of sample k from the true state z: measurement, controller, actuator. The
+ * extended law's state xc is advanced here by one sample; q is advanced by the caller with
+ * *qdot (0 for the extended law). */
+static int sample_torque(const mk_sim_config *c, mk_sim_state *st, const double z[MK_SIM_Z],
+                         double *xc, const double ref[8], double u[2], double *qdot)
 {
   double meas[8], cmd[2];
   int code;
   measure(c, st, z, meas);
-  code = controller_step(c, meas, z[8], ref, cmd, qdot);
+  if (c->extended) {
+    *qdot = 0.0;
+    code = ext_step(c, meas, xc, ref, c->h * c->substeps, cmd);
+  } else {
+    code = controller_step(c, meas, z[8], ref, cmd, qdot);
+  }
   if (code != MK_OK) {
     u[0] = u[1] = 0.0;
     *qdot = 0.0;
@@ -334,7 +531,7 @@ int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *r
 {
   rows_out out;
   int64_t k0 = st->k, end = st->k + count;
-  double zk[9], u[2], qdot;
+  double zk[MK_SIM_Z], u[2], qdot;
   int code, j;
   out.k = k_out;
   out.s = s_out;
@@ -354,7 +551,7 @@ int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *r
     const double *r = ref + (c->sampled ? 8 : 16) * (k - k0);
     memcpy(zk, st->z, sizeof zk);
     if (c->sampled) {
-      code = sample_torque(c, st, zk, r, u, &qdot);
+      code = sample_torque(c, st, zk, st->z + 8, r, u, &qdot);
       for (j = 0; j < c->substeps && code == MK_OK; ++j) {
         double unused[2];
         code = rk4(c, st->z, t + j * c->h, r, r, r, u, unused);
@@ -366,7 +563,7 @@ int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *r
     if (account(c, &st->m, k, zk, u, r) && code == MK_OK) {
       code = MK_SIM_LOST_TRACK;
     }
-    if (code == MK_OK && !bounded(st->z, c->divergence_limit)) {
+    if (code == MK_OK && !bounded(c, st->z, c->divergence_limit)) {
       code = MK_SIM_DIVERGED;
     }
     if (code != MK_OK || k % c->record_every == 0) {
@@ -381,10 +578,12 @@ int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *r
   if (st->k == c->n_steps) {
     int64_t k = st->k;
     const double *r = ref + (c->sampled ? 8 : 16) * (k - k0);
+    memcpy(zk, st->z, sizeof zk);
     if (c->sampled) {
-      code = sample_torque(c, st, st->z, r, u, &qdot);
+      code = sample_torque(c, st, st->z, zk + 8, r, u, &qdot);
     } else {
-      code = controller_step(c, st->z, st->z[8], r, u, &qdot);
+      double dxc[MK_SIM_Z - 8];
+      code = controller_rate(c, st->z, st->z + 8, r, u, dxc);
       u[0] = clip(u[0], c->torque_limit);
       u[1] = clip(u[1], c->torque_limit);
     }

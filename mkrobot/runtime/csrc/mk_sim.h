@@ -21,6 +21,7 @@
 #define MK_SIM_BAD_CONFIG 103      /* a configuration the loop cannot run (see mk_sim_start) */
 #define MK_SIM_MAX_DELAY 64        /* samples */
 #define MK_SIM_MAX_PLANT_PARAMS 32
+#define MK_SIM_Z 17                /* s (8), then the controller's state: q, or the extended law's 9 */
 
 typedef struct mk_sim_config {
   int64_t n_steps;          /* continuous: RK4 steps of h; sampled: samples of h * substeps */
@@ -46,6 +47,11 @@ typedef struct mk_sim_config {
   double gains[6];
   double eps[2];
   double plant_params[MK_SIM_MAX_PLANT_PARAMS];
+  int32_t extended;         /* 0: mk_control; 1: the extended law (mk_ext_rate / mk_ext_step) */
+  int32_t pad;
+  double ext_gains[8];      /* the extended law's config (mk_ext_config): gains, bandwidths, */
+  double ext_bandwidth[2];  /* residual; eps and torque_limit as above */
+  double antiwindup_residual;
 } mk_sim_config;
 
 typedef struct mk_sim_metrics {
@@ -65,7 +71,7 @@ typedef struct mk_sim_metrics {
 } mk_sim_metrics;
 
 typedef struct mk_sim_state {
-  double z[9];              /* s and the controller state q */
+  double z[MK_SIM_Z];       /* s and the controller's state (q, or mk_ext_state's 9) */
   double u_prev[2];         /* actuator output of the last sample */
   double fifo[MK_SIM_MAX_DELAY][2];
   int32_t fifo_head;

@@ -1,0 +1,322 @@
+"""The extended law in the C API (docs/extended-law.md): its kernels, their reference from the
+plain derivation, and the header text and checked wrappers of ``mk_ext_*``.
+
+Kernels (``mkrobot.control.extended`` on the structured terms of ``structured``):
+
+* ``ext_init(s[8], q) -> xc[9]``;
+* ``ext_control(s, xc, ref[8], gains[8], eps[2], bandwidth[2], limits[2], ts) -> (u[2],
+  rate[9], next[9], input_map_den)``: the original law for ``eps = (0, 0)``, else the robust
+  law (one kernel: the decoupling terms, most of the work, are shared; the law not chosen is
+  discarded by a selection, so its division by a zero ``det D`` never reaches an output).
+
+:func:`reference_functions` builds the same mappings from ``derivation.decoupling`` (without
+the guard's ``input_map_den``), the reference that the emitted C is checked against.
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+from codegen.emit import Kernel, emit_kernels, format_literal
+from codegen.options import EmitOptions
+from mkrobot.control import extended as law
+from mkrobot.control.laws import REF_SIZE
+from mkrobot.derivation.decoupling import derive_expressions
+from mkrobot.emission import structured
+from mkrobot.model import STATE_SIZE, MKModel
+
+KERNEL_NAMES = ("ext_init", "ext_control")
+#: Fields of ``mk_ext_state_*`` in the order of ``xc``: name, length, meaning.
+STATE_FIELDS = (("q", 1, "extra state of dynamic linearization, q' = v1 [m/s^2]"),
+                ("integral", 2, "z_i = integral of (y_i - y_id) dt [m s]"),
+                ("velocity", 2, "observer's estimate of y_i' [m/s]"),
+                ("acceleration", 2, "observer's estimate of y_i'' [m/s^2]"),
+                ("disturbance", 2, "observer's estimate of the unmodelled jerk delta_i [m/s^3]"))
+
+
+def _symbols():
+    return {"s": ca.SX.sym("s", STATE_SIZE), "q": ca.SX.sym("q"),
+            "xc": ca.SX.sym("xc", law.STATE_SIZE), "ref": ca.SX.sym("ref", REF_SIZE),
+            "gains": ca.SX.sym("gains", law.GAINS_SIZE), "eps": ca.SX.sym("eps", 2),
+            "bandwidth": ca.SX.sym("bandwidth", law.BANDWIDTH_SIZE),
+            "limits": ca.SX.sym("limits", law.LIMITS_SIZE), "ts": ca.SX.sym("ts")}
+
+
+def _functions(x: dict, init_terms, terms, det=None, guard=None,
+               simplify: bool = False) -> dict:
+    """The Functions at the symbols ``x``: ``init_terms`` at ``q``, ``terms`` at ``xc[0]``
+    (:class:`~mkrobot.control.extended.ChainTerms`); ``det`` of D for the original law."""
+    extra, extra_names = ([guard], ["input_map_den"]) if guard is not None else ([], [])
+    result = {"ext_init": ([x["s"], x["q"]], ["s", "q"],
+                           [law.initial_state(init_terms, x["q"])], ["xc"])}
+    u, rate, free = law.extended_law(terms, x["xc"], x["ref"], x["gains"], x["bandwidth"],
+                                     x["limits"], law.selected(x["eps"], det))
+    nxt = law.advance(x["xc"], rate, x["bandwidth"], free, x["ts"])
+    result["ext_control"] = ([x[n] for n in _INPUTS], list(_INPUTS), [u, rate, nxt, *extra],
+                             ["u", "rate", "next", *extra_names])
+    functions = {}
+    for name, (args, names_in, outs, names_out) in result.items():
+        outs = [ca.densify(o) for o in outs]
+        if simplify:
+            outs = list(ca.cse(outs))
+        functions[name] = ca.Function(name, args, outs, names_in, names_out)
+    return functions
+
+
+_INPUTS = ("s", "xc", "ref", "gains", "eps", "bandwidth", "limits", "ts")
+
+
+def _structured_chain(s, t: structured.StructuredTerms) -> law.ChainTerms:
+    return law.ChainTerms(s[0:2], t.output_velocity, t.output_acceleration, t.drift,
+                          t.decoupling_matrix, t.torque)
+
+
+def kernels(model: MKModel) -> list[Kernel]:
+    """The extended law's kernels, in :data:`KERNEL_NAMES` order."""
+    x = _symbols()
+    s = x["s"]
+    at_q = structured.structured_terms(model, s, x["q"])
+    t = structured.structured_terms(model, s, x["xc"][0])
+    fns = _functions(x, _structured_chain(s, at_q), _structured_chain(s, t), det=t.eta123,
+                     guard=t.input_map_denominator, simplify=True)
+    return [Kernel(name, fns[name]) for name in KERNEL_NAMES]
+
+
+def reference_functions(model: MKModel) -> dict[str, ca.Function]:
+    """The same mappings from the plain derivation (no guard output)."""
+    expr = derive_expressions(model)
+    terms = ca.Function("terms", [expr.s, expr.q],
+                        [expr.output_velocity, expr.output_acceleration, expr.drift,
+                         expr.decoupling_matrix, expr.input_map])
+    x = _symbols()
+    s = x["s"]
+
+    def chain(q):
+        velocity, acceleration, drift, D, input_map = terms(s, q)
+        return law.ChainTerms(s[0:2], velocity, acceleration, drift, D,
+                              lambda v2: ca.mtimes(input_map, ca.vertcat(q, v2)))
+
+    return _functions(x, chain(x["q"]), chain(x["xc"][0]))
+
+
+# ---- header ------------------------------------------------------------------------------
+
+def _struct(name: str, fields, real: str) -> str:
+    lines = [f"typedef struct {name} {{"]
+    for field, size, doc in fields:
+        dims = f"[{size}]" if size > 1 else ""
+        lines.append(f"  {real} {field}{dims}; /* {doc} */")
+    return "\n".join(lines) + f"\n}} {name};\n"
+
+
+CONFIG_FIELDS = (
+    ("gains", 8, "(k10, k11, k12, k13, k20, k21, k22, k23) of e'''' + k_i3 e''' + k_i2 e'' "
+                 "+ k_i1 e' + k_i0 e = 0; k_i0 = 0: no integral action"),
+    ("eps", 2, "(0, 0): the original law; both > 0: the robust law's damping"),
+    ("observer_bandwidth", 2, "b_i [rad/s]: each observer's triple pole -b_i; 0: no observer"),
+    ("torque_limit", 1, "|u_i| at or above which the integral and the disturbance estimate "
+                        "are frozen [N m]; the actuator's limit, or FLT_MAX / DBL_MAX"),
+    ("antiwindup_residual", 1, "r: the integral is frozen while |D v - (w - g)| > r |w - g| "
+                               "(0.5: half the demanded jerk undelivered)"),
+)
+
+
+def header_text() -> str:
+    """The extended law's part of ``mk_controller.h``: documentation, structs, prototypes."""
+    structs = []
+    for precision, real in (("f64", "double"), ("f32", "float")):
+        structs.append(_struct(f"mk_ext_state_{precision}", STATE_FIELDS, real))
+        structs.append(_struct(f"mk_ext_config_{precision}", CONFIG_FIELDS, real))
+    protos = []
+    for precision, real in (("f64", "double"), ("f32", "float")):
+        st, cf = f"mk_ext_state_{precision}", f"mk_ext_config_{precision}"
+        protos.append(
+            f"int mk_ext_init_{precision}({st} *state, const {real} s[8], {real} q0);\n"
+            f"int mk_ext_step_{precision}({st} *state, const {real} s[8], const {real} ref[8],\n"
+            f"                    const {cf} *config, {real} ts, {real} u[2]);\n"
+            f"int mk_ext_rate_{precision}(const {st} *state, const {real} s[8], "
+            f"const {real} ref[8],\n"
+            f"                    const {cf} *config, {real} u[2], {st} *rate);\n")
+    return f"""
+/*
+ * The extended law: dynamic linearization with integral action and a disturbance observer
+ * (docs/extended-law.md). The controller's state beyond q lives in a caller-owned
+ * mk_ext_state_*; mk_ext_init_* starts it from a measurement (q = q0, no integral, each
+ * observer at the measured y' and the model's y'', no disturbance); mk_ext_step_* computes the
+ * torque u from the measurement s and advances the state by the sample time ts [s] (q and
+ * the integral by Euler, the observers by a linearly implicit Euler step, stable for any
+ * b ts); mk_ext_rate_* gives u and the state's time derivative instead (to integrate the
+ * controller with a continuous-time plant). With k_i0 = 0 and both bandwidths 0 the law is
+ * mk_control's: u equal to rounding.
+ *
+ *   w_i = y_id''' - k_i3 (A_i - y_id'') - k_i2 (y_i' - y_id') - k_i1 (y_i - y_id)
+ *         - k_i0 z_i - d_i,     v = D^-1 (w - g) or D^T (D D^T + diag(eps))^-1 (w - g)
+ *   A_i = the observer's y_i'' when b_i > 0, else the model's
+ *   z_i' = y_i - y_id, or 0 while a |u_k| >= torque_limit or |D v - (w - g)| > r |w - g|
+ *   observer i (b = b_i, innovation e = y_i' - p_i, jerk j = g + D v):
+ *     p_i' = a_i + 3 b e,  a_i' = j_i + d_i + 3 b^2 e,  d_i' = b^3 e (0 while a torque is at
+ *     the limit)
+ *
+ * Errors as for mk_control (precedence NULL, non-finite input, eps, D singular, input map,
+ * overflow): on any error u (and *rate) are zero and *state is unchanged (mk_ext_init: zero).
+ * Every member of *state and *config is an input that must be finite. No function keeps
+ * state of its own; all are reentrant.
+ */
+{"".join(structs)}
+{"".join(protos)}"""
+
+
+# ---- source ------------------------------------------------------------------------------
+
+_WRAPPERS = """
+/* ---- the extended law ---- */
+
+/* +0 for finite x[0..n-1], NaN otherwise. */
+static {T} mk_ext_nonfinite_{S}(const {T} *x, int n)
+{{
+  {T} acc = {ZERO};
+  int i;
+  for (i = 0; i < n; ++i) {{
+    acc += x[i] - x[i];
+  }}
+  return acc;
+}}
+
+static void mk_ext_pack_{S}(const mk_ext_state_{S} *state, {T} x[9])
+{{
+{PACK}}}
+
+static void mk_ext_unpack_{S}(const {T} x[9], mk_ext_state_{S} *state)
+{{
+{UNPACK}}}
+
+int mk_ext_init_{S}(mk_ext_state_{S} *state, const {T} s[8], {T} q0)
+{{
+  {T} x[9];
+  int i;
+  if (!state) {{
+    return MK_ERR_NULL;
+  }}
+  for (i = 0; i < 9; ++i) {{
+    x[i] = {ZERO};
+  }}
+  mk_ext_unpack_{S}(x, state);
+  if (!s) {{
+    return MK_ERR_NULL;
+  }}
+  if (!(mk_ext_nonfinite_{S}(s, 8) + (q0 - q0) >= {ZERO})) {{
+    return MK_ERR_NONFINITE_INPUT;
+  }}
+  mk_kernel_ext_init_{S}(s, &q0, x);
+  if (!(mk_ext_nonfinite_{S}(x, 9) >= {ZERO})) {{
+    return MK_ERR_NONFINITE_OUTPUT;
+  }}
+  mk_ext_unpack_{S}(x, state);
+  return MK_OK;
+}}
+
+/* u, the rate and the state after ts, or an error code (then nothing is written). */
+static int mk_ext_evaluate_{S}(const mk_ext_state_{S} *state, const {T} s[8], const {T} ref[8],
+                             const mk_ext_config_{S} *config, {T} ts, {T} u[2], {T} rate[9],
+                             {T} next[9])
+{{
+  {T} x[9], limits[2], uv[2], rv[9], nv[9], den, eta123;
+  const {T} *eps = config->eps;
+  int i;
+  mk_ext_pack_{S}(state, x);
+  limits[0] = config->torque_limit;
+  limits[1] = config->antiwindup_residual;
+  if (!(mk_ext_nonfinite_{S}(s, 8) + mk_ext_nonfinite_{S}(x, 9) + mk_ext_nonfinite_{S}(ref, 8)
+        + mk_ext_nonfinite_{S}(config->gains, 8) + mk_ext_nonfinite_{S}(eps, 2)
+        + mk_ext_nonfinite_{S}(config->observer_bandwidth, 2) + mk_ext_nonfinite_{S}(limits, 2)
+        + (ts - ts) >= {ZERO})) {{
+    return MK_ERR_NONFINITE_INPUT;
+  }}
+  if (eps[0] <= {ZERO} && eps[0] >= {ZERO} && eps[1] <= {ZERO} && eps[1] >= {ZERO}) {{
+    eta123 = s[5] + s[6] + s[7];
+    if (eta123 <= MK_SINGULAR_TOL_{U} && eta123 >= -MK_SINGULAR_TOL_{U}) {{
+      return MK_ERR_SINGULAR;
+    }}
+  }} else if (!(eps[0] > {ZERO} && eps[1] > {ZERO})) {{
+    return MK_ERR_INVALID_EPS;
+  }}
+  mk_kernel_ext_control_{S}(s, x, ref, config->gains, eps, config->observer_bandwidth, limits,
+                          &ts, uv, rv, nv, &den);
+  if ((x[0] < {ZERO} || x[0] > {ZERO}) && !(fabs{F}(den) >= MK_INPUT_MAP_TOL_{U})) {{
+    return MK_ERR_INPUT_MAP_SINGULAR;
+  }}
+  if (!(mk_ext_nonfinite_{S}(uv, 2) + mk_ext_nonfinite_{S}(rv, 9) + mk_ext_nonfinite_{S}(nv, 9)
+        >= {ZERO})) {{
+    return MK_ERR_NONFINITE_OUTPUT;
+  }}
+  u[0] = uv[0];
+  u[1] = uv[1];
+  for (i = 0; i < 9; ++i) {{
+    rate[i] = rv[i];
+    next[i] = nv[i];
+  }}
+  return MK_OK;
+}}
+
+int mk_ext_step_{S}(mk_ext_state_{S} *state, const {T} s[8], const {T} ref[8],
+                    const mk_ext_config_{S} *config, {T} ts, {T} u[2])
+{{
+  {T} rate[9], next[9];
+  int code;
+  if (u) {{
+    u[0] = u[1] = {ZERO};
+  }}
+  if (!state || !s || !ref || !config || !u) {{
+    return MK_ERR_NULL;
+  }}
+  code = mk_ext_evaluate_{S}(state, s, ref, config, ts, u, rate, next);
+  if (code == MK_OK) {{
+    mk_ext_unpack_{S}(next, state);
+  }}
+  return code;
+}}
+
+int mk_ext_rate_{S}(const mk_ext_state_{S} *state, const {T} s[8], const {T} ref[8],
+                    const mk_ext_config_{S} *config, {T} u[2], mk_ext_state_{S} *rate)
+{{
+  {T} rv[9], next[9];
+  int code, i;
+  if (u) {{
+    u[0] = u[1] = {ZERO};
+  }}
+  if (rate) {{
+    for (i = 0; i < 9; ++i) {{
+      rv[i] = {ZERO};
+    }}
+    mk_ext_unpack_{S}(rv, rate);
+  }}
+  if (!state || !s || !ref || !config || !u || !rate) {{
+    return MK_ERR_NULL;
+  }}
+  code = mk_ext_evaluate_{S}(state, s, ref, config, {ZERO}, u, rv, next);
+  if (code == MK_OK) {{
+    mk_ext_unpack_{S}(rv, rate);
+  }}
+  return code;
+}}
+"""
+
+
+def _field_slots():
+    slot = 0
+    for name, size, _ in STATE_FIELDS:
+        for k in range(size):
+            yield slot, name if size == 1 else f"{name}[{k}]"
+            slot += 1
+
+
+def source_text(model: MKModel, precision: str) -> str:
+    """The extended law's part of ``mk_controller_<precision>.c``: static kernels and the
+    ``mk_ext_*`` wrappers (after the file's other kernels and wrappers)."""
+    options = EmitOptions(precision=precision, prefix="mk_kernel_", static=True)
+    real = options.real
+    suffixed = [Kernel(f"{k.name}_{precision}", k.function) for k in kernels(model)]
+    pack = "".join(f"  x[{i}] = state->{field};\n" for i, field in _field_slots())
+    unpack = "".join(f"  state->{field} = x[{i}];\n" for i, field in _field_slots())
+    return "\n" + emit_kernels(suffixed, options) + _WRAPPERS.format(
+        S=precision, U=precision.upper(), T=real.c_type, F=real.math_suffix,
+        ZERO=format_literal(0.0, real), PACK=pack, UNPACK=unpack)
