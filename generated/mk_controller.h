@@ -81,27 +81,30 @@ int mk_dynamics_f32(const float s[8], const float u[2], float sdot[8]);
 
 /*
  * The extended law: dynamic linearization with integral action and a disturbance observer
- * (docs/extended-law.md). The controller's state beyond q lives in a caller-owned
- * mk_ext_state_*; mk_ext_init_* starts it from a measurement (q = q0, no integral, each
- * observer at the measured y' and the model's y'', no disturbance); mk_ext_step_* computes the
- * torque u from the measurement s and advances the state by the sample time ts [s] (q and
- * the integral by Euler, the observers by a linearly implicit Euler step, stable for any
- * b ts); mk_ext_rate_* gives u and the state's time derivative instead (to integrate the
- * controller with a continuous-time plant). With k_i0 = 0 and both bandwidths 0 the law is
- * mk_control's: u equal to rounding.
- *
+ * (docs/extended-law.md). Its state lives in a caller-owned mk_ext_state_*:
+ *   mk_ext_init_*  starts it from a measurement s: q = q0, no integral, each observer at the
+ *                  measured y' and the model's y'', no disturbance, no last command;
+ *   mk_ext_step_*  gives the torque u for the measurement s and advances the state by the
+ *                  sample time ts [s] as a sampled controller actuates (u held until the
+ *                  next step, or from the next step on with config->one_sample_delay): q and
+ *                  the integral by Euler, each observer by its exact sampled form with the
+ *                  error's poles at exp(-b ts); ts <= 0 leaves it as it is;
+ *   mk_ext_rate_*  gives u and the state's time derivative instead, for a controller
+ *                  integrated with a continuous-time plant.
+ * The law (i = 1, 2; the regulator's error polynomial s^4 + k_i3 s^3 + ... + k_i0):
  *   w_i = y_id''' - k_i3 (A_i - y_id'') - k_i2 (y_i' - y_id') - k_i1 (y_i - y_id)
- *         - k_i0 z_i - d_i,     v = D^-1 (w - g) or D^T (D D^T + diag(eps))^-1 (w - g)
+ *         - k_i0 z_i - d_i,   v = D^-1 (w - g) (eps = 0) or D^T (D D^T + diag(eps))^-1 (w - g)
  *   A_i = the observer's y_i'' when b_i > 0, else the model's
- *   z_i' = y_i - y_id, or 0 while a |u_k| >= torque_limit or |D v - (w - g)| > r |w - g|
- *   observer i (b = b_i, innovation e = y_i' - p_i, jerk j = g + D v):
+ *   z_i' = y_i - y_id; 0 while a |u_k| >= torque_limit or |D v - (w - g)| > r |w - g|
+ *   observer i (b = b_i, e = y_i' - p_i, jerk j = g + D v):
  *     p_i' = a_i + 3 b e,  a_i' = j_i + d_i + 3 b^2 e,  d_i' = b^3 e (0 while a torque is at
  *     the limit)
+ * With k_i0 = 0 and both b_i = 0 it is mk_control's law.
  *
  * Errors as for mk_control (precedence NULL, non-finite input, eps, D singular, input map,
- * overflow): on any error u (and *rate) are zero and *state is unchanged (mk_ext_init: zero).
- * Every member of *state and *config is an input that must be finite. No function keeps
- * state of its own; all are reentrant.
+ * overflow; every member of *state and *config but one_sample_delay is an input that must be
+ * finite): on any error u (and *rate) are zero and *state is unchanged (mk_ext_init: zeroed).
+ * No function keeps state of its own; all are reentrant.
  */
 typedef struct mk_ext_state_f64 {
   double q; /* extra state of dynamic linearization, q' = v1 [m/s^2] */
@@ -109,13 +112,16 @@ typedef struct mk_ext_state_f64 {
   double velocity[2]; /* observer's estimate of y_i' [m/s] */
   double acceleration[2]; /* observer's estimate of y_i'' [m/s^2] */
   double disturbance[2]; /* observer's estimate of the unmodelled jerk delta_i [m/s^3] */
+  double last_jerk[2]; /* model-predicted jerk g + D v of the last step's command [m/s^3] */
+  double last_held_jerk[2]; /* its part that acts during a sample, g + D[:, 2] v2 [m/s^3] */
 } mk_ext_state_f64;
 typedef struct mk_ext_config_f64 {
-  double gains[8]; /* (k10, k11, k12, k13, k20, k21, k22, k23) of e'''' + k_i3 e''' + k_i2 e'' + k_i1 e' + k_i0 e = 0; k_i0 = 0: no integral action */
+  double gains[8]; /* (k10, k11, k12, k13, k20, ..., k23) of e'''' + k_i3 e''' + k_i2 e'' + k_i1 e' + k_i0 e = 0; k_i0 = 0: no integral action */
   double eps[2]; /* (0, 0): the original law; both > 0: the robust law's damping */
-  double observer_bandwidth[2]; /* b_i [rad/s]: each observer's triple pole -b_i; 0: no observer */
-  double torque_limit; /* |u_i| at or above which the integral and the disturbance estimate are frozen [N m]; the actuator's limit, or FLT_MAX / DBL_MAX */
-  double antiwindup_residual; /* r: the integral is frozen while |D v - (w - g)| > r |w - g| (0.5: half the demanded jerk undelivered) */
+  double observer_bandwidth[2]; /* b_i [rad/s]: each observer's triple pole -b_i; 0: none */
+  double torque_limit; /* |u_i| at or above which the integral and the disturbance estimate freeze [N m] (FLT_MAX / DBL_MAX: none) */
+  double antiwindup_residual; /* r: the integral freezes while |D v - (w - g)| > r |w - g| */
+  int one_sample_delay; /* nonzero: the torque of a step is applied from the next step on (mk_ext_step's observer predicts with the last command) */
 } mk_ext_config_f64;
 typedef struct mk_ext_state_f32 {
   float q; /* extra state of dynamic linearization, q' = v1 [m/s^2] */
@@ -123,13 +129,16 @@ typedef struct mk_ext_state_f32 {
   float velocity[2]; /* observer's estimate of y_i' [m/s] */
   float acceleration[2]; /* observer's estimate of y_i'' [m/s^2] */
   float disturbance[2]; /* observer's estimate of the unmodelled jerk delta_i [m/s^3] */
+  float last_jerk[2]; /* model-predicted jerk g + D v of the last step's command [m/s^3] */
+  float last_held_jerk[2]; /* its part that acts during a sample, g + D[:, 2] v2 [m/s^3] */
 } mk_ext_state_f32;
 typedef struct mk_ext_config_f32 {
-  float gains[8]; /* (k10, k11, k12, k13, k20, k21, k22, k23) of e'''' + k_i3 e''' + k_i2 e'' + k_i1 e' + k_i0 e = 0; k_i0 = 0: no integral action */
+  float gains[8]; /* (k10, k11, k12, k13, k20, ..., k23) of e'''' + k_i3 e''' + k_i2 e'' + k_i1 e' + k_i0 e = 0; k_i0 = 0: no integral action */
   float eps[2]; /* (0, 0): the original law; both > 0: the robust law's damping */
-  float observer_bandwidth[2]; /* b_i [rad/s]: each observer's triple pole -b_i; 0: no observer */
-  float torque_limit; /* |u_i| at or above which the integral and the disturbance estimate are frozen [N m]; the actuator's limit, or FLT_MAX / DBL_MAX */
-  float antiwindup_residual; /* r: the integral is frozen while |D v - (w - g)| > r |w - g| (0.5: half the demanded jerk undelivered) */
+  float observer_bandwidth[2]; /* b_i [rad/s]: each observer's triple pole -b_i; 0: none */
+  float torque_limit; /* |u_i| at or above which the integral and the disturbance estimate freeze [N m] (FLT_MAX / DBL_MAX: none) */
+  float antiwindup_residual; /* r: the integral freezes while |D v - (w - g)| > r |w - g| */
+  int one_sample_delay; /* nonzero: the torque of a step is applied from the next step on (mk_ext_step's observer predicts with the last command) */
 } mk_ext_config_f32;
 
 int mk_ext_init_f64(mk_ext_state_f64 *state, const double s[8], double q0);

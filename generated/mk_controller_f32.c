@@ -1114,7 +1114,7 @@ int mk_dynamics_f32(const float s[8], const float u[2], float sdot[8])
   return MK_OK;
 }
 
-/* ext_init: in0 = s[8], in1 = q[1]; out0 = xc[9] */
+/* ext_init: in0 = s[8], in1 = q[1]; out0 = xc[13] */
 static void mk_kernel_ext_init_f32(const float *in0, const float *in1, float *out0)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -1225,9 +1225,13 @@ static void mk_kernel_ext_init_f32(const float *in0, const float *in1, float *ou
   out0[6] = w0;
   out0[7] = w1;
   out0[8] = w1;
+  out0[9] = w1;
+  out0[10] = w1;
+  out0[11] = w1;
+  out0[12] = w1;
 }
 
-/* ext_control: in0 = s[8], in1 = xc[9], in2 = ref[8], in3 = gains[8], in4 = eps[2], in5 = bandwidth[2], in6 = limits[2], in7 = ts[1]; out0 = u[2], out1 = rate[9], out2 = next[9], out3 = input_map_den[1] */
+/* ext_control: in0 = s[8], in1 = xc[13], in2 = ref[8], in3 = gains[8], in4 = eps[2], in5 = bandwidth[2], in6 = settings[3], in7 = ts[1]; out0 = u[2], out1 = rate[13], out2 = next[13], out3 = input_map_den[1] */
 static void mk_kernel_ext_control_f32(const float *in0, const float *in1, const float *in2, const float *in3, const float *in4, const float *in5, const float *in6, const float *in7, float *out0, float *out1, float *out2, float *out3)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -1235,7 +1239,7 @@ static void mk_kernel_ext_control_f32(const float *in0, const float *in1, const 
   float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
   float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
-  float w60, w61, w62, w63, w64, w65;
+  float w60, w61, w62, w63, w64, w65, w66, w67, w68;
   w0 = in1[0];
   w1 = 0.0f;
   w2 = (w0 <= w1 && w0 >= w1) ? 0.0f : 1.0f;
@@ -1297,8 +1301,8 @@ static void mk_kernel_ext_control_f32(const float *in0, const float *in1, const 
   w23 = w22 * w23;
   w24 = cosf(w23);
   w25 = w20 * w24;
-  w63 = 1.0f / w13;
-  w26 = w10 * w63;
+  w64 = 1.0f / w13;
+  w26 = w10 * w64;
   w27 = (-2.0f);
   w28 = w27 * w8;
   w29 = 0.378f;
@@ -1311,7 +1315,7 @@ static void mk_kernel_ext_control_f32(const float *in0, const float *in1, const 
   w31 = w31 + w32;
   w31 = w26 * w31;
   w32 = w5 - w14;
-  w32 = w32 * w63;
+  w32 = w32 * w64;
   w33 = 1.0f;
   w34 = 0.47244096f;
   w35 = w34 * w7;
@@ -1369,10 +1373,10 @@ static void mk_kernel_ext_control_f32(const float *in0, const float *in1, const 
   w18 = w20 * w19;
   w58 = w18 * w24;
   w56 = w56 + w58;
-  w43 = (w43 <= 0.0f && w43 >= 0.0f) ? 0.0f : w56;
-  w42 = w42 + w43;
-  w43 = in2[5];
-  w42 = w42 - w43;
+  w56 = (w43 <= 0.0f && w43 >= 0.0f) ? 0.0f : w56;
+  w42 = w42 + w56;
+  w56 = in2[5];
+  w42 = w42 - w56;
   w38 = w38 * w42;
   w6 = w6 - w38;
   w38 = in3[6];
@@ -1382,56 +1386,56 @@ static void mk_kernel_ext_control_f32(const float *in0, const float *in1, const 
   w6 = w6 - w38;
   w38 = in3[5];
   w42 = in0[1];
-  w43 = in2[1];
-  w42 = w42 - w43;
+  w56 = in2[1];
+  w42 = w42 - w56;
   w38 = w38 * w42;
   w6 = w6 - w38;
   w38 = in3[4];
-  w43 = in1[2];
-  w38 = w38 * w43;
+  w56 = in1[2];
+  w38 = w38 * w56;
   w6 = w6 - w38;
   w38 = in1[8];
   w6 = w6 - w38;
-  w56 = w54 + w54;
-  w56 = w56 * w19;
-  w58 = 7.874016f;
-  w59 = 0.0253125f;
-  w59 = w59 * w11;
-  w59 = w59 * w15;
-  w59 = (w2 <= 0.0f && w2 >= 0.0f) ? 0.0f : w59;
+  w58 = w54 + w54;
+  w58 = w58 * w19;
+  w59 = 7.874016f;
+  w60 = 0.0253125f;
+  w60 = w60 * w11;
+  w60 = w60 * w15;
+  w60 = (w2 <= 0.0f && w2 >= 0.0f) ? 0.0f : w60;
   w11 = 0.5f;
   w50 = w11 * w50;
   w12 = w12 * w50;
-  w60 = w9 * w48;
-  w12 = w12 - w60;
-  w12 = w12 * w63;
-  w60 = w28 * w30;
-  w61 = w44 * w20;
-  w62 = 0.7937008f;
-  w62 = w62 * w7;
-  w62 = w62 * w21;
-  w61 = w61 + w62;
-  w60 = w60 * w61;
-  w60 = w60 + w52;
-  w60 = w60 - w53;
-  w11 = w11 * w60;
-  w11 = w11 / w4;
-  w4 = w12 - w11;
-  w60 = w59 - w4;
-  w53 = w58 * w60;
-  w12 = w12 + w11;
-  w59 = w59 - w12;
-  w58 = w58 * w59;
-  w53 = w53 - w58;
-  w22 = w22 * w53;
+  w61 = w9 * w48;
+  w12 = w12 - w61;
+  w12 = w12 * w64;
+  w61 = w28 * w30;
+  w62 = w44 * w20;
+  w63 = 0.7937008f;
+  w63 = w63 * w7;
+  w63 = w63 * w21;
+  w62 = w62 + w63;
+  w61 = w61 * w62;
+  w61 = w61 + w52;
+  w61 = w61 - w53;
+  w61 = w11 * w61;
+  w61 = w61 / w4;
+  w4 = w12 - w61;
+  w53 = w60 - w4;
+  w52 = w59 * w53;
+  w12 = w12 + w61;
+  w60 = w60 - w12;
+  w59 = w59 * w60;
+  w52 = w52 - w59;
+  w22 = w22 * w52;
   w22 = w20 * w22;
-  w56 = w56 + w22;
-  w22 = w56 * w24;
+  w58 = w58 + w22;
+  w22 = w58 * w24;
   w57 = w21 * 3.937008f;
-  w53 = w7 * w57;
-  w27 = w27 * w53;
+  w52 = w7 * w57;
+  w27 = w27 * w52;
   w49 = w49 * w27;
-  w27 = w60 - w59;
+  w27 = w53 - w60;
   w44 = w44 * w27;
   w30 = w30 * w44;
   w45 = w45 * w27;
@@ -1443,36 +1447,36 @@ static void mk_kernel_ext_control_f32(const float *in0, const float *in1, const 
   w5 = w5 * w48;
   w14 = w14 * w50;
   w5 = w5 - w14;
-  w5 = w5 * w63;
+  w5 = w5 * w64;
   w2 = w2 - w5;
   w21 = w21 * w2;
   w47 = w47 * w21;
   w21 = w30 + w47;
   w28 = w28 * w21;
   w49 = w49 + w28;
-  w59 = w51 * w59;
-  w49 = w49 + w59;
-  w51 = w51 * w60;
+  w60 = w51 * w60;
+  w49 = w49 + w60;
+  w51 = w51 * w53;
   w49 = w49 + w51;
   w51 = 0.1008f;
-  w60 = w8 + w8;
-  w60 = w60 * w7;
-  w51 = w51 * w60;
+  w53 = w8 + w8;
+  w53 = w53 * w7;
+  w51 = w51 * w53;
   w51 = w51 * w57;
-  w60 = w51 * w12;
+  w53 = w51 * w12;
   w51 = w51 * w4;
-  w7 = w60 - w51;
-  w59 = 0.16742127f;
-  w59 = w59 * w8;
-  w59 = w59 * w57;
-  w28 = w59 * w5;
+  w7 = w53 - w51;
+  w60 = 0.16742127f;
+  w60 = w60 * w8;
+  w60 = w60 * w57;
+  w28 = w60 * w5;
   w7 = w7 - w28;
-  w51 = w51 - w60;
+  w51 = w51 - w53;
   w51 = w51 - w28;
   w7 = w7 + w51;
   w49 = w49 - w7;
   w26 = w26 * w49;
-  w55 = w55 * w53;
+  w55 = w55 * w52;
   w35 = w35 * w30;
   w30 = w8 * w57;
   w34 = w34 * w30;
@@ -1481,14 +1485,14 @@ static void mk_kernel_ext_control_f32(const float *in0, const float *in1, const 
   w47 = w47 + w35;
   w47 = w8 * w47;
   w55 = w55 - w47;
-  w12 = w59 * w12;
-  w59 = w59 * w4;
-  w12 = w12 + w59;
-  w59 = 0.33484253f;
-  w59 = w59 * w8;
-  w59 = w59 * w57;
-  w59 = w59 * w5;
-  w12 = w12 + w59;
+  w12 = w60 * w12;
+  w60 = w60 * w4;
+  w12 = w12 + w60;
+  w60 = 0.33484253f;
+  w60 = w60 * w8;
+  w60 = w60 * w57;
+  w60 = w60 * w5;
+  w12 = w12 + w60;
   w55 = w55 + w12;
   w32 = w32 * w55;
   w26 = w26 + w32;
@@ -1503,222 +1507,287 @@ static void mk_kernel_ext_control_f32(const float *in0, const float *in1, const 
   w12 = w31 * w29;
   w55 = w55 - w12;
   w12 = in2[6];
-  w59 = in3[3];
+  w60 = in3[3];
   w5 = in5[0];
-  w1 = (w1 < w5) ? 1.0f : 0.0f;
-  w57 = in1[5];
-  w8 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w57;
-  w4 = (w1 <= 0.0f && w1 >= 0.0f) ? 1.0f : 0.0f;
+  w57 = (w1 < w5) ? 1.0f : 0.0f;
+  w8 = in1[5];
+  w4 = (w57 <= 0.0f && w57 >= 0.0f) ? 0.0f : w8;
+  w47 = (w57 <= 0.0f && w57 >= 0.0f) ? 1.0f : 0.0f;
   w54 = w54 * w24;
   w18 = w18 * w23;
   w54 = w54 - w18;
-  w4 = (w4 <= 0.0f && w4 >= 0.0f) ? 0.0f : w54;
-  w8 = w8 + w4;
-  w4 = in2[4];
-  w8 = w8 - w4;
-  w59 = w59 * w8;
-  w12 = w12 - w59;
-  w59 = in3[2];
-  w8 = in2[2];
-  w8 = w25 - w8;
-  w59 = w59 * w8;
-  w12 = w12 - w59;
-  w59 = in3[1];
-  w8 = in0[0];
-  w4 = in2[0];
-  w8 = w8 - w4;
-  w59 = w59 * w8;
-  w12 = w12 - w59;
-  w59 = in3[0];
-  w4 = in1[1];
-  w59 = w59 * w4;
-  w12 = w12 - w59;
-  w59 = in1[7];
-  w12 = w12 - w59;
+  w54 = (w47 <= 0.0f && w47 >= 0.0f) ? 0.0f : w54;
+  w4 = w4 + w54;
+  w54 = in2[4];
+  w4 = w4 - w54;
+  w60 = w60 * w4;
+  w12 = w12 - w60;
+  w60 = in3[2];
+  w4 = in2[2];
+  w4 = w25 - w4;
+  w60 = w60 * w4;
+  w12 = w12 - w60;
+  w60 = in3[1];
+  w4 = in0[0];
+  w54 = in2[0];
+  w4 = w4 - w54;
+  w60 = w60 * w4;
+  w12 = w12 - w60;
+  w60 = in3[0];
+  w54 = in1[1];
+  w60 = w60 * w54;
+  w12 = w12 - w60;
+  w60 = in1[7];
+  w12 = w12 - w60;
   w26 = w26 * w24;
-  w56 = w56 * w23;
-  w26 = w26 + w56;
-  w56 = w12 + w26;
-  w54 = w55 * w56;
-  w32 = w32 - w54;
-  w54 = w23 * w23;
-  w18 = w29 * w29;
-  w54 = w54 + w18;
-  w18 = in4[1];
-  w54 = w54 + w18;
-  w36 = w36 * w54;
-  w18 = w55 * w55;
-  w36 = w36 - w18;
-  w64 = 1.0f / w36;
-  w32 = w32 * w64;
-  w18 = w29 * w32;
-  w54 = w54 * w56;
+  w58 = w58 * w23;
+  w26 = w26 + w58;
+  w58 = w12 + w26;
+  w18 = w55 * w58;
+  w32 = w32 - w18;
+  w18 = w23 * w23;
+  w35 = w29 * w29;
+  w18 = w18 + w35;
+  w35 = in4[1];
+  w18 = w18 + w35;
+  w36 = w36 * w18;
+  w35 = w55 * w55;
+  w36 = w36 - w35;
+  w65 = 1.0f / w36;
+  w32 = w32 * w65;
+  w35 = w29 * w32;
+  w18 = w18 * w58;
   w55 = w55 * w19;
-  w54 = w54 - w55;
-  w54 = w54 * w64;
-  w36 = w31 * w54;
-  w18 = w18 - w36;
-  w18 = (w17 <= 0.0f && w17 >= 0.0f) ? 0.0f : w18;
+  w18 = w18 - w55;
+  w18 = w18 * w65;
+  w36 = w31 * w18;
+  w35 = w35 - w36;
+  w35 = (w17 <= 0.0f && w17 >= 0.0f) ? 0.0f : w35;
   w36 = (w17 <= 0.0f && w17 >= 0.0f) ? 1.0f : 0.0f;
   w55 = w24 * w19;
-  w47 = w23 * w56;
-  w55 = w55 - w47;
-  w65 = 1.0f / w20;
-  w55 = w55 * w65;
+  w46 = w23 * w58;
+  w55 = w55 - w46;
+  w66 = 1.0f / w20;
+  w55 = w55 * w66;
   w55 = (w36 <= 0.0f && w36 >= 0.0f) ? 0.0f : w55;
-  w18 = w18 + w55;
-  w16 = w16 * w18;
+  w35 = w35 + w55;
+  w16 = w16 * w35;
   w55 = w3 - w16;
   out0[0] = w55;
   w3 = w3 + w16;
   out0[1] = w3;
-  w54 = w24 * w54;
+  w18 = w24 * w18;
   w32 = w23 * w32;
-  w54 = w54 + w32;
-  w17 = (w17 <= 0.0f && w17 >= 0.0f) ? 0.0f : w54;
-  w54 = w29 * w56;
+  w18 = w18 + w32;
+  w17 = (w17 <= 0.0f && w17 >= 0.0f) ? 0.0f : w18;
+  w18 = w29 * w58;
   w32 = w31 * w19;
-  w54 = w54 + w32;
-  w54 = w54 * w65;
-  w36 = (w36 <= 0.0f && w36 >= 0.0f) ? 0.0f : w54;
+  w18 = w18 + w32;
+  w18 = w18 * w66;
+  w36 = (w36 <= 0.0f && w36 >= 0.0f) ? 0.0f : w18;
   w17 = w17 + w36;
   out1[0] = w17;
   w24 = w24 * w17;
-  w31 = w31 * w18;
+  w31 = w31 * w35;
   w24 = w24 - w31;
   w24 = w24 - w26;
   w12 = w24 - w12;
   w12 = w12 * w12;
   w23 = w23 * w17;
-  w29 = w29 * w18;
+  w29 = w29 * w35;
   w23 = w23 + w29;
-  w22 = w22 + w23;
-  w6 = w22 - w6;
+  w23 = w22 + w23;
+  w6 = w23 - w6;
   w6 = w6 * w6;
   w12 = w12 + w6;
   w6 = in6[1];
   w6 = w6 * w6;
-  w56 = w56 * w56;
+  w58 = w58 * w58;
   w19 = w19 * w19;
-  w56 = w56 + w19;
-  w6 = w6 * w56;
+  w58 = w58 + w19;
+  w6 = w6 * w58;
   w12 = (w12 <= w6) ? 1.0f : 0.0f;
   w55 = fabsf(w55);
   w6 = in6[0];
   w55 = (w55 < w6) ? 1.0f : 0.0f;
   w3 = fabsf(w3);
   w3 = (w3 < w6) ? 1.0f : 0.0f;
-  w55 = ((w55 <= 0.0f && w55 >= 0.0f) || (w3 <= 0.0f && w3 >= 0.0f)) ? 0.0f : 1.0f;
-  w12 = ((w12 <= 0.0f && w12 >= 0.0f) || (w55 <= 0.0f && w55 >= 0.0f)) ? 0.0f : 1.0f;
-  w3 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w8;
+  w55 = w55 * w3;
+  w12 = w12 * w55;
+  w3 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w4;
   out1[1] = w3;
   w3 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w42;
   out1[2] = w3;
   w3 = 3.0f;
   w6 = w3 * w5;
-  w56 = in1[3];
-  w25 = w25 - w56;
+  w58 = in1[3];
+  w25 = w25 - w58;
   w19 = w6 * w25;
-  w19 = w57 + w19;
-  w19 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w19;
+  w19 = w8 + w19;
+  w19 = (w57 <= 0.0f && w57 >= 0.0f) ? 0.0f : w19;
   out1[3] = w19;
-  w3 = w3 * w39;
-  w23 = in1[4];
-  w37 = w37 - w23;
-  w29 = w3 * w37;
-  w29 = w41 + w29;
-  w29 = (w40 <= 0.0f && w40 >= 0.0f) ? 0.0f : w29;
-  out1[4] = w29;
-  w24 = w24 + w59;
-  w18 = w6 * w5;
-  w26 = w18 * w25;
-  w24 = w24 + w26;
-  w24 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w24;
-  out1[5] = w24;
-  w22 = w22 + w38;
-  w26 = w3 * w39;
-  w31 = w26 * w37;
-  w22 = w22 + w31;
-  w22 = (w40 <= 0.0f && w40 >= 0.0f) ? 0.0f : w22;
-  out1[6] = w22;
-  w1 = ((w1 <= 0.0f && w1 >= 0.0f) || (w55 <= 0.0f && w55 >= 0.0f)) ? 0.0f : 1.0f;
-  w31 = w5 * w5;
-  w31 = w31 * w5;
-  w25 = w31 * w25;
-  w5 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w25;
-  out1[7] = w5;
-  w40 = ((w40 <= 0.0f && w40 >= 0.0f) || (w55 <= 0.0f && w55 >= 0.0f)) ? 0.0f : 1.0f;
-  w36 = w39 * w39;
-  w36 = w36 * w39;
-  w37 = w36 * w37;
-  w39 = (w40 <= 0.0f && w40 >= 0.0f) ? 0.0f : w37;
-  out1[8] = w39;
-  w54 = in7[0];
-  w17 = w54 * w17;
+  w19 = w3 * w39;
+  w35 = in1[4];
+  w37 = w37 - w35;
+  w36 = w19 * w37;
+  w36 = w41 + w36;
+  w36 = (w40 <= 0.0f && w40 >= 0.0f) ? 0.0f : w36;
+  out1[4] = w36;
+  w36 = w24 + w60;
+  w6 = w6 * w5;
+  w6 = w6 * w25;
+  w36 = w36 + w6;
+  w36 = (w57 <= 0.0f && w57 >= 0.0f) ? 0.0f : w36;
+  out1[5] = w36;
+  w36 = w23 + w38;
+  w19 = w19 * w39;
+  w19 = w19 * w37;
+  w36 = w36 + w19;
+  w36 = (w40 <= 0.0f && w40 >= 0.0f) ? 0.0f : w36;
+  out1[6] = w36;
+  w36 = w57 * w55;
+  w19 = w5 * w5;
+  w19 = w19 * w5;
+  w19 = w19 * w25;
+  w19 = (w36 <= 0.0f && w36 >= 0.0f) ? 0.0f : w19;
+  out1[7] = w19;
+  w55 = w40 * w55;
+  w19 = w39 * w39;
+  w19 = w19 * w39;
+  w19 = w19 * w37;
+  w19 = (w55 <= 0.0f && w55 >= 0.0f) ? 0.0f : w19;
+  out1[8] = w19;
+  out1[9] = w1;
+  out1[10] = w1;
+  out1[11] = w1;
+  out1[12] = w1;
+  w19 = in7[0];
+  w19 = fmaxf(w19, w1);
+  w17 = w19 * w17;
   w0 = w0 + w17;
   out2[0] = w0;
-  w8 = w54 * w8;
-  w8 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w8;
-  w4 = w4 + w8;
-  out2[1] = w4;
-  w42 = w54 * w42;
+  w4 = w19 * w4;
+  w4 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w4;
+  w54 = w54 + w4;
+  out2[1] = w54;
+  w42 = w19 * w42;
   w12 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w42;
-  w43 = w43 + w12;
-  out2[2] = w43;
-  w25 = w54 * w25;
-  w1 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w25;
-  w24 = w24 + w1;
-  w1 = w54 * w24;
-  w19 = w19 + w1;
-  w31 = w54 * w31;
-  w1 = (w55 <= 0.0f && w55 >= 0.0f) ? 0.0f : w31;
-  w18 = w18 + w1;
-  w18 = w54 * w18;
-  w6 = w6 + w18;
-  w6 = w54 * w6;
-  w6 = w33 + w6;
-  w19 = w19 / w6;
-  w6 = w54 * w19;
-  w56 = w56 + w6;
+  w56 = w56 + w12;
+  out2[2] = w56;
+  w56 = w19 * w8;
+  w56 = w58 + w56;
+  w11 = w11 * w19;
+  w11 = w11 * w19;
+  w12 = in6[2];
+  w12 = (w1 < w12) ? 1.0f : 0.0f;
+  w42 = in1[11];
+  w42 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w42;
+  w54 = (w12 <= 0.0f && w12 >= 0.0f) ? 1.0f : 0.0f;
+  w26 = w26 + w31;
+  w26 = -w26;
+  w31 = (w54 <= 0.0f && w54 >= 0.0f) ? 0.0f : w26;
+  w42 = w42 + w31;
+  w42 = w42 + w60;
+  w42 = w11 * w42;
+  w56 = w56 + w42;
+  w5 = w5 * w19;
+  w5 = -w5;
+  w5 = expf(w5);
+  w5 = w33 - w5;
+  w42 = w3 * w5;
+  w31 = w42 * w25;
+  w56 = w56 + w31;
+  w56 = (w57 <= 0.0f && w57 >= 0.0f) ? 0.0f : w56;
+  w58 = (w47 <= 0.0f && w47 >= 0.0f) ? 0.0f : w58;
+  w56 = w56 + w58;
   out2[3] = w56;
-  w37 = w54 * w37;
-  w40 = (w40 <= 0.0f && w40 >= 0.0f) ? 0.0f : w37;
-  w22 = w22 + w40;
-  w40 = w54 * w22;
-  w29 = w29 + w40;
-  w36 = w54 * w36;
-  w40 = (w55 <= 0.0f && w55 >= 0.0f) ? 0.0f : w36;
-  w26 = w26 + w40;
-  w26 = w54 * w26;
-  w3 = w3 + w26;
-  w3 = w54 * w3;
-  w33 = w33 + w3;
-  w29 = w29 / w33;
-  w33 = w54 * w29;
-  w23 = w23 + w33;
-  out2[4] = w23;
-  w18 = w18 * w19;
-  w24 = w24 - w18;
-  w24 = w54 * w24;
-  w57 = w57 + w24;
+  w56 = w19 * w41;
+  w56 = w35 + w56;
+  w58 = in1[12];
+  w58 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w58;
+  w22 = w22 + w29;
+  w29 = (w54 <= 0.0f && w54 >= 0.0f) ? 0.0f : w22;
+  w58 = w58 + w29;
+  w58 = w58 + w38;
+  w11 = w11 * w58;
+  w56 = w56 + w11;
+  w39 = w39 * w19;
+  w39 = -w39;
+  w39 = expf(w39);
+  w33 = w33 - w39;
+  w3 = w3 * w33;
+  w39 = w3 * w37;
+  w56 = w56 + w39;
+  w56 = (w40 <= 0.0f && w40 >= 0.0f) ? 0.0f : w56;
+  w35 = (w43 <= 0.0f && w43 >= 0.0f) ? 0.0f : w35;
+  w56 = w56 + w35;
+  out2[4] = w56;
+  w56 = in1[9];
+  w56 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w56;
+  w35 = (w54 <= 0.0f && w54 >= 0.0f) ? 0.0f : w24;
+  w56 = w56 + w35;
+  w56 = w56 + w60;
+  w56 = w19 * w56;
+  w56 = w8 + w56;
+  w1 = (w1 < w19) ? 1.0f : 0.0f;
+  w42 = w42 * w5;
+  w35 = w5 * w5;
+  w35 = w35 * w5;
+  w39 = w35 * 0.5f;
+  w42 = w42 - w39;
+  w67 = 1.0f / w19;
+  w42 = w42 * w67;
+  w42 = w42 * w25;
+  w42 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w42;
+  w56 = w56 + w42;
+  w57 = (w57 <= 0.0f && w57 >= 0.0f) ? 0.0f : w56;
+  w47 = (w47 <= 0.0f && w47 >= 0.0f) ? 0.0f : w8;
+  w57 = w57 + w47;
   out2[5] = w57;
-  w26 = w26 * w29;
-  w22 = w22 - w26;
-  w22 = w54 * w22;
-  w41 = w41 + w22;
-  out2[6] = w41;
-  w31 = w31 * w19;
-  w31 = (w55 <= 0.0f && w55 >= 0.0f) ? 0.0f : w31;
-  w5 = w5 - w31;
-  w5 = w54 * w5;
-  w59 = w59 + w5;
-  out2[7] = w59;
-  w36 = w36 * w29;
-  w55 = (w55 <= 0.0f && w55 >= 0.0f) ? 0.0f : w36;
-  w39 = w39 - w55;
-  w54 = w54 * w39;
-  w38 = w38 + w54;
-  out2[8] = w38;
+  w57 = in1[10];
+  w12 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w57;
+  w54 = (w54 <= 0.0f && w54 >= 0.0f) ? 0.0f : w23;
+  w12 = w12 + w54;
+  w12 = w12 + w38;
+  w12 = w19 * w12;
+  w12 = w41 + w12;
+  w3 = w3 * w33;
+  w54 = w33 * w33;
+  w54 = w54 * w33;
+  w5 = w54 * 0.5f;
+  w3 = w3 - w5;
+  w3 = w3 * w67;
+  w3 = w3 * w37;
+  w3 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w3;
+  w12 = w12 + w3;
+  w40 = (w40 <= 0.0f && w40 >= 0.0f) ? 0.0f : w12;
+  w43 = (w43 <= 0.0f && w43 >= 0.0f) ? 0.0f : w41;
+  w40 = w40 + w43;
+  out2[6] = w40;
+  w19 = w19 * w19;
+  w68 = 1.0f / w19;
+  w35 = w35 * w68;
+  w35 = w35 * w25;
+  w35 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w35;
+  w35 = w60 + w35;
+  w35 = (w36 <= 0.0f && w36 >= 0.0f) ? 0.0f : w35;
+  w36 = (w36 <= 0.0f && w36 >= 0.0f) ? 1.0f : 0.0f;
+  w36 = (w36 <= 0.0f && w36 >= 0.0f) ? 0.0f : w60;
+  w35 = w35 + w36;
+  out2[7] = w35;
+  w54 = w54 * w68;
+  w54 = w54 * w37;
+  w1 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w54;
+  w1 = w38 + w1;
+  w1 = (w55 <= 0.0f && w55 >= 0.0f) ? 0.0f : w1;
+  w55 = (w55 <= 0.0f && w55 >= 0.0f) ? 1.0f : 0.0f;
+  w55 = (w55 <= 0.0f && w55 >= 0.0f) ? 0.0f : w38;
+  w1 = w1 + w55;
+  out2[8] = w1;
+  out2[9] = w24;
+  out2[10] = w23;
+  out2[11] = w26;
+  out2[12] = w22;
   out3[0] = w10;
 }
 
@@ -1735,7 +1804,7 @@ static float mk_ext_nonfinite_f32(const float *x, int n)
   return acc;
 }
 
-static void mk_ext_pack_f32(const mk_ext_state_f32 *state, float x[9])
+static void mk_ext_pack_f32(const mk_ext_state_f32 *state, float x[13])
 {
   x[0] = state->q;
   x[1] = state->integral[0];
@@ -1746,9 +1815,13 @@ static void mk_ext_pack_f32(const mk_ext_state_f32 *state, float x[9])
   x[6] = state->acceleration[1];
   x[7] = state->disturbance[0];
   x[8] = state->disturbance[1];
+  x[9] = state->last_jerk[0];
+  x[10] = state->last_jerk[1];
+  x[11] = state->last_held_jerk[0];
+  x[12] = state->last_held_jerk[1];
 }
 
-static void mk_ext_unpack_f32(const float x[9], mk_ext_state_f32 *state)
+static void mk_ext_unpack_f32(const float x[13], mk_ext_state_f32 *state)
 {
   state->q = x[0];
   state->integral[0] = x[1];
@@ -1759,16 +1832,20 @@ static void mk_ext_unpack_f32(const float x[9], mk_ext_state_f32 *state)
   state->acceleration[1] = x[6];
   state->disturbance[0] = x[7];
   state->disturbance[1] = x[8];
+  state->last_jerk[0] = x[9];
+  state->last_jerk[1] = x[10];
+  state->last_held_jerk[0] = x[11];
+  state->last_held_jerk[1] = x[12];
 }
 
 int mk_ext_init_f32(mk_ext_state_f32 *state, const float s[8], float q0)
 {
-  float x[9];
+  float x[13];
   int i;
   if (!state) {
     return MK_ERR_NULL;
   }
-  for (i = 0; i < 9; ++i) {
+  for (i = 0; i < 13; ++i) {
     x[i] = 0.0f;
   }
   mk_ext_unpack_f32(x, state);
@@ -1779,28 +1856,28 @@ int mk_ext_init_f32(mk_ext_state_f32 *state, const float s[8], float q0)
     return MK_ERR_NONFINITE_INPUT;
   }
   mk_kernel_ext_init_f32(s, &q0, x);
-  if (!(mk_ext_nonfinite_f32(x, 9) >= 0.0f)) {
+  if (!(mk_ext_nonfinite_f32(x, 13) >= 0.0f)) {
     return MK_ERR_NONFINITE_OUTPUT;
   }
   mk_ext_unpack_f32(x, state);
   return MK_OK;
 }
 
-/* u, the rate and the state after ts, or an error code (then nothing is written). */
+/* Into scratch buffers: u, the rate and the state after ts; or an error code. */
 static int mk_ext_evaluate_f32(const mk_ext_state_f32 *state, const float s[8], const float ref[8],
-                             const mk_ext_config_f32 *config, float ts, float u[2], float rate[9],
-                             float next[9])
+                             const mk_ext_config_f32 *config, float ts, float u[2], float rate[13],
+                             float next[13])
 {
-  float x[9], limits[2], uv[2], rv[9], nv[9], den, eta123;
+  float x[13], settings[3], den, eta123;
   const float *eps = config->eps;
-  int i;
   mk_ext_pack_f32(state, x);
-  limits[0] = config->torque_limit;
-  limits[1] = config->antiwindup_residual;
-  if (!(mk_ext_nonfinite_f32(s, 8) + mk_ext_nonfinite_f32(x, 9) + mk_ext_nonfinite_f32(ref, 8)
+  settings[0] = config->torque_limit;
+  settings[1] = config->antiwindup_residual;
+  settings[2] = config->one_sample_delay ? 1.0f : 0.0f;
+  if (!(mk_ext_nonfinite_f32(s, 8) + mk_ext_nonfinite_f32(x, 13) + mk_ext_nonfinite_f32(ref, 8)
         + mk_ext_nonfinite_f32(config->gains, 8) + mk_ext_nonfinite_f32(eps, 2)
-        + mk_ext_nonfinite_f32(config->observer_bandwidth, 2) + mk_ext_nonfinite_f32(limits, 2)
-        + (ts - ts) >= 0.0f)) {
+        + mk_ext_nonfinite_f32(config->observer_bandwidth, 2)
+        + mk_ext_nonfinite_f32(settings, 2) + (ts - ts) >= 0.0f)) {
     return MK_ERR_NONFINITE_INPUT;
   }
   if (eps[0] <= 0.0f && eps[0] >= 0.0f && eps[1] <= 0.0f && eps[1] >= 0.0f) {
@@ -1811,20 +1888,14 @@ static int mk_ext_evaluate_f32(const mk_ext_state_f32 *state, const float s[8], 
   } else if (!(eps[0] > 0.0f && eps[1] > 0.0f)) {
     return MK_ERR_INVALID_EPS;
   }
-  mk_kernel_ext_control_f32(s, x, ref, config->gains, eps, config->observer_bandwidth, limits,
-                          &ts, uv, rv, nv, &den);
+  mk_kernel_ext_control_f32(s, x, ref, config->gains, eps, config->observer_bandwidth, settings,
+                          &ts, u, rate, next, &den);
   if ((x[0] < 0.0f || x[0] > 0.0f) && !(fabsf(den) >= MK_INPUT_MAP_TOL_F32)) {
     return MK_ERR_INPUT_MAP_SINGULAR;
   }
-  if (!(mk_ext_nonfinite_f32(uv, 2) + mk_ext_nonfinite_f32(rv, 9) + mk_ext_nonfinite_f32(nv, 9)
-        >= 0.0f)) {
+  if (!(mk_ext_nonfinite_f32(u, 2) + mk_ext_nonfinite_f32(rate, 13)
+        + mk_ext_nonfinite_f32(next, 13) >= 0.0f)) {
     return MK_ERR_NONFINITE_OUTPUT;
-  }
-  u[0] = uv[0];
-  u[1] = uv[1];
-  for (i = 0; i < 9; ++i) {
-    rate[i] = rv[i];
-    next[i] = nv[i];
   }
   return MK_OK;
 }
@@ -1832,7 +1903,7 @@ static int mk_ext_evaluate_f32(const mk_ext_state_f32 *state, const float s[8], 
 int mk_ext_step_f32(mk_ext_state_f32 *state, const float s[8], const float ref[8],
                     const mk_ext_config_f32 *config, float ts, float u[2])
 {
-  float rate[9], next[9];
+  float uv[2], rate[13], next[13];
   int code;
   if (u) {
     u[0] = u[1] = 0.0f;
@@ -1840,8 +1911,10 @@ int mk_ext_step_f32(mk_ext_state_f32 *state, const float s[8], const float ref[8
   if (!state || !s || !ref || !config || !u) {
     return MK_ERR_NULL;
   }
-  code = mk_ext_evaluate_f32(state, s, ref, config, ts, u, rate, next);
+  code = mk_ext_evaluate_f32(state, s, ref, config, ts, uv, rate, next);
   if (code == MK_OK) {
+    u[0] = uv[0];
+    u[1] = uv[1];
     mk_ext_unpack_f32(next, state);
   }
   return code;
@@ -1850,13 +1923,13 @@ int mk_ext_step_f32(mk_ext_state_f32 *state, const float s[8], const float ref[8
 int mk_ext_rate_f32(const mk_ext_state_f32 *state, const float s[8], const float ref[8],
                     const mk_ext_config_f32 *config, float u[2], mk_ext_state_f32 *rate)
 {
-  float rv[9], next[9];
+  float uv[2], rv[13], next[13];
   int code, i;
   if (u) {
     u[0] = u[1] = 0.0f;
   }
   if (rate) {
-    for (i = 0; i < 9; ++i) {
+    for (i = 0; i < 13; ++i) {
       rv[i] = 0.0f;
     }
     mk_ext_unpack_f32(rv, rate);
@@ -1864,8 +1937,10 @@ int mk_ext_rate_f32(const mk_ext_state_f32 *state, const float s[8], const float
   if (!state || !s || !ref || !config || !u || !rate) {
     return MK_ERR_NULL;
   }
-  code = mk_ext_evaluate_f32(state, s, ref, config, 0.0f, u, rv, next);
+  code = mk_ext_evaluate_f32(state, s, ref, config, 0.0f, uv, rv, next);
   if (code == MK_OK) {
+    u[0] = uv[0];
+    u[1] = uv[1];
     mk_ext_unpack_f32(rv, rate);
   }
   return code;

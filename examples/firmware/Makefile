@@ -3,10 +3,21 @@
 #                 instructions per mk_control_f32 call
 #   make host     build and run main.c natively
 #   make report   footprint (.text/.data/.bss at -O2 and -Os), stack per API function,
-#                 instructions per control call
+#                 instructions per control call, controller code linked into the image
+# LAW=robust (default): mk_control_f32, the paper's robust law; LAW=extended: mk_ext_step_f32,
+# the extended law (docs/extended-law.md), built into build-extended/ by default.
 GENERATED ?= ../../generated
 include $(GENERATED)/mk_controller.mk
 
+LAW     ?= robust
+ifeq ($(LAW),extended)
+LAW_FLAGS := -DMK_LAW_EXTENDED
+BUILD   ?= build-extended
+else ifeq ($(LAW),robust)
+LAW_FLAGS :=
+else
+$(error LAW=$(LAW): must be robust or extended)
+endif
 BUILD   ?= build
 CC      := arm-none-eabi-gcc
 SIZE    := arm-none-eabi-size
@@ -28,14 +39,15 @@ all: $(BUILD)/firmware.elf $(BUILD)/count.elf
 $(BUILD):
 	mkdir -p $(BUILD)
 
+# -ffunction-sections: the image links only the API functions it calls (--gc-sections).
 $(BUILD)/controller.o: $(MK_CONTROLLER_SRCS_F32) $(GENERATED)/mk_controller.h | $(BUILD)
-	$(CC) $(CFLAGS) $(MK_CONTROLLER_OWN_CFLAGS) -fstack-usage -c $< -o $@
+	$(CC) $(CFLAGS) $(MK_CONTROLLER_OWN_CFLAGS) -ffunction-sections -fstack-usage -c $< -o $@
 
 $(BUILD)/firmware.o: main.c $(GENERATED)/mk_controller.h | $(BUILD)
-	$(CC) $(CFLAGS) -c $< -o $@
+	$(CC) $(CFLAGS) $(LAW_FLAGS) -c $< -o $@
 
 $(BUILD)/count.o: main.c $(GENERATED)/mk_controller.h | $(BUILD)
-	$(CC) $(CFLAGS) -DMK_COUNT_STEPS=20 -c $< -o $@
+	$(CC) $(CFLAGS) $(LAW_FLAGS) -DMK_COUNT_STEPS=20 -c $< -o $@
 
 $(BUILD)/startup.o: startup.c | $(BUILD)
 	$(CC) $(CPU) -O2 -Wall -Wextra -Werror -c $< -o $@
@@ -65,13 +77,13 @@ qemu: $(BUILD)/firmware.elf $(BUILD)/instructions.txt
 	cat $(BUILD)/instructions.txt
 
 $(BUILD)/host_main: main.c $(MK_CONTROLLER_SRCS_F32) $(GENERATED)/mk_controller.h | $(BUILD)
-	gcc -std=c99 -O2 -Wall -Wextra -Werror $(MK_CONTROLLER_CPPFLAGS) main.c \
+	gcc -std=c99 -O2 -Wall -Wextra -Werror $(LAW_FLAGS) $(MK_CONTROLLER_CPPFLAGS) main.c \
 	  $(MK_CONTROLLER_SRCS_F32) -o $@ -lm
 
 host: $(BUILD)/host_main
 	$(BUILD)/host_main
 
-report: $(BUILD)/controller.o $(BUILD)/instructions.txt
+report: $(BUILD)/controller.o $(BUILD)/instructions.txt $(BUILD)/firmware.elf
 	@for opt in -O2 -Os; do \
 	  $(CC) $(CPU) $$opt $(WARN) $(MK_CONTROLLER_CPPFLAGS) $(MK_CONTROLLER_OWN_CFLAGS) \
 	    -c $(MK_CONTROLLER_SRCS_F32) \
@@ -80,6 +92,9 @@ report: $(BUILD)/controller.o $(BUILD)/instructions.txt
 	done
 	@echo "worst stack per function at -O2 (bytes), from -fstack-usage:"
 	@cat $(BUILD)/controller.su
+	@$(NM) -S -t d $(BUILD)/firmware.elf | awk '$$3 ~ /^[tT]$$/ && $$4 ~ /^mk_/ \
+	  && $$4 !~ /^mk_(marker|dynamics|kernel_dynamics)/ { n += $$2; names = names " " $$4 } \
+	  END { printf "controller_text_linked=%d bytes (LAW=$(LAW), the plant mk_dynamics_f32 not counted:%s)\n", n, names }'
 	@cat $(BUILD)/instructions.txt
 
 clean:

@@ -6,9 +6,15 @@
  * Prints one line: final_error=<m> max_error=<m> steps=<n>. Exit status 0, or 2 when a
  * control step or the plant reports an error. Builds for the Cortex-M4F and for the host.
  *
+ * With -DMK_LAW_EXTENDED (make LAW=extended) the controller is the extended law instead
+ * (docs/extended-law.md): mk_ext_step_f32 with integral action and the disturbance observer
+ * at their default settings (integral pole 0.5176 1/s, observer bandwidth 75.86 rad/s, no
+ * torque limit), its state initialized by mk_ext_init_f32 and advanced by the step itself.
+ *
  * With -DMK_COUNT_STEPS=N it runs N steps only, each control call between the markers
  * mk_marker_begin and mk_marker_end, for counting instructions under QEMU.
  */
+#include <float.h>
 #include <stdio.h>
 
 #include "mk_controller.h"
@@ -113,16 +119,40 @@ static void format_sci(float x, char *out)
   out[12] = '\0';
 }
 
+#ifdef MK_LAW_EXTENDED
+/* The paper's cubic s^3 + 20 s^2 + 20 s + 7 times (s + 0.5176), and the observer's triple
+ * pole at 4 x 18.96 rad/s (mkrobot simulate --integral --observer; the defaults). */
+static const mk_ext_config_f32 EXTENDED = {
+    {3.622914f, 17.351183f, 30.351183f, 20.51756f, 3.622914f, 17.351183f, 30.351183f,
+     20.51756f},
+    {0.01f, 0.01f},
+    {75.85953f, 75.85953f},
+    FLT_MAX,
+    0.5f};
+#endif
+
 int main(void)
 {
   float s[8] = {0.0f, 0.0f, -1.0f, 1.0f, 0.0f, 0.05f, 0.05f, 0.0f};
+#ifdef MK_LAW_EXTENDED
+  mk_ext_state_f32 state;
+#else
   const float gains[6] = {7.0f, 20.0f, 20.0f, 7.0f, 20.0f, 20.0f};
   const float eps[2] = {0.01f, 0.01f};
-  float q = 0.0f, ref[8], u[2], qdot, error, max_error = 0.0f;
+  float q = 0.0f, qdot;
+#endif
+  float ref[8], u[2], error, max_error = 0.0f;
   char final_text[16], max_text[16];
   int k, code;
 #ifdef MK_FORCE_FAULT
   __builtin_trap(); /* undefined instruction: exercises the fault handler */
+#endif
+#ifdef MK_LAW_EXTENDED
+  code = mk_ext_init_f32(&state, s, 0.0f);
+  if (code != MK_OK) {
+    printf("init failed with code %d\n", code);
+    return 2;
+  }
 #endif
   for (k = 0; k < STEPS; ++k) {
     reference((float)k * SAMPLE_TIME, ref);
@@ -131,7 +161,11 @@ int main(void)
       max_error = error;
     }
     mk_marker_begin();
+#ifdef MK_LAW_EXTENDED
+    code = mk_ext_step_f32(&state, s, ref, &EXTENDED, SAMPLE_TIME, u);
+#else
     code = mk_control_f32(s, q, ref, gains, eps, u, &qdot);
+#endif
     mk_marker_end();
     if (code != MK_OK) {
       printf("control step %d failed with code %d\n", k, code);
@@ -141,7 +175,9 @@ int main(void)
       printf("plant step %d failed\n", k);
       return 2;
     }
+#ifndef MK_LAW_EXTENDED
     q += SAMPLE_TIME * qdot;
+#endif
   }
   reference((float)STEPS * SAMPLE_TIME, ref);
   error = tracking_error(s, ref);

@@ -1,33 +1,37 @@
 """The extended law (docs/extended-law.md): dynamic linearization with integral action and an
 extended-state observer, as CasADi expressions generic in the decoupling terms.
 
-The controller's state is ``xc = (q, z1, z2, p1, p2, a1, a2, d1, d2)``:
+The controller's state is ``xc = (q, z1, z2, p1, p2, a1, a2, d1, d2, j1, j2, h1, h2)``:
 
 * ``q`` [m/s^2], the extra state of dynamic linearization (``q' = v1``);
 * ``z_i`` [m s], the integral of the tracking error ``y_i - y_id``;
 * per axis an observer of the chain ``y_i''' = j_i + delta_i``, driven by the model-predicted
   jerk ``j = g + D v`` and corrected by the measured output velocity ``y_i'``:
   ``p_i`` [m/s] estimates ``y_i'``, ``a_i`` [m/s^2] ``y_i''`` and ``d_i`` [m/s^3] the
-  unmodelled jerk ``delta_i``.
+  unmodelled jerk ``delta_i``;
+* ``j_i``, ``h_i`` [m/s^3]: the model-predicted jerk of the last sample's command and its
+  part that acts during a sample (``g + D[:, 2] v2``), for a sampled controller whose torque
+  is applied one sample late.
 
 The regulator, with the gains of ``e'''' + k_i3 e''' + k_i2 e'' + k_i1 e' + k_i0 e = 0``,
 
     w_i = y_id''' - k_i3 (A_i - y_id'') - k_i2 (y_i' - y_id') - k_i1 (y_i - y_id) - k_i0 z_i - d_i
 
 uses ``A_i = a_i`` when the observer runs (bandwidth ``b_i > 0``), else the model's ``y_i''``
-(computed from s and q, it does not see a plant that differs from the model). The observer
-(triple pole ``-b_i``):
+(computed from s and q, it does not see a plant that differs from the model). The observer in
+continuous time (triple pole ``-b_i``, :func:`extended_law`):
 
-    p_i' = a_i + 3 b_i (y_i' - p_i)
-    a_i' = j_i + d_i + 3 b_i^2 (y_i' - p_i)
-    d_i' = b_i^3 (y_i' - p_i)              (frozen while a torque is at the limit)
+    p_i' = a_i + 3 b_i e_i,   a_i' = j_i + d_i + 3 b_i^2 e_i,   d_i' = b_i^3 e_i,   e_i = y_i' - p_i
 
-Anti-windup: ``z_i' = y_i - y_id`` only while both ``|u_k| < torque_limit`` and the law is
-near exact, ``|D v - (w - g)| <= r |w - g|`` (``r = antiwindup_residual``); else 0.
+(``d_i`` frozen while a torque is at the limit). Anti-windup: ``z_i' = y_i - y_id`` only while
+both ``|u_k| < torque_limit`` and the law is near exact, ``|D v - (w - g)| <= r |w - g|``
+(``r = antiwindup_residual``); else 0.
 
-One sample of ``ts`` (:func:`advance`): q and z by Euler, each observer by the linearly
-implicit Euler step ``x + ts (I - ts F)^-1 x'`` with F its own error matrix (stable for any
-``b ts``).
+One sample of ``T`` (:func:`advance`), as a sampled controller actuates: q and z by Euler;
+each observer by the exact discretization of its chain under that actuation (the torque held
+over the sample holds ``v2``, so the drift and ``D[:, 2] v2`` act as a held jerk, while q and
+with it the ``D[:, 1] v1`` part of the acceleration change only at the sample instants), its
+gains placing the error's triple pole at ``exp(-b T)``, the image of ``-b`` under sampling.
 """
 from __future__ import annotations
 
@@ -39,15 +43,21 @@ import numpy as np
 
 from mkrobot.control import laws
 
-#: ``xc = (q, z1, z2, p1, p2, a1, a2, d1, d2)``.
-STATE_SIZE = 9
-STATE_NAMES = ("q", "z1", "z2", "p1", "p2", "a1", "a2", "d1", "d2")
+#: ``xc = (q, z1, z2, p1, p2, a1, a2, d1, d2, j1, j2, h1, h2)``.
+STATE_SIZE = 13
+STATE_NAMES = ("q", "z1", "z2", "p1", "p2", "a1", "a2", "d1", "d2", "j1", "j2", "h1", "h2")
 #: ``gains = (k10, k11, k12, k13, k20, k21, k22, k23)``; ``k_i0`` multiplies the integral.
 GAINS_SIZE = 8
 #: ``bandwidth = (b1, b2)`` [rad/s] of the two observers; 0: no observer on that axis.
 BANDWIDTH_SIZE = 2
-#: ``limits = (torque_limit [N m], antiwindup_residual [-])``.
-LIMITS_SIZE = 2
+#: ``settings = (torque_limit [N m], antiwindup_residual [-], one_sample_delay [0 or 1])``.
+SETTINGS_SIZE = 3
+#: The observer's bandwidth as a multiple of the fastest pole of the error dynamics: the
+#: middle of the 2 to 6 times that textbooks give for observer poles.
+BANDWIDTH_FACTOR = 4.0
+#: Default ``r``: freeze the integral while the law delivers less than half the demanded jerk
+#: (for one singular direction of D, ``sigma^2 <= eps``: the paper's ``sigma`` against ``sqrt(eps)``).
+ANTIWINDUP_RESIDUAL = 0.5
 
 
 def integral_gains(cubic: tuple[float, float, float], pole: float) -> tuple[float, ...]:
@@ -55,14 +65,6 @@ def integral_gains(cubic: tuple[float, float, float], pole: float) -> tuple[floa
     ``(c0, c1, c2)``; ``pole = 0`` gives the cubic's gains and no integral (``k0 = 0``)."""
     c0, c1, c2 = cubic
     return (pole * c0, c0 + pole * c1, c1 + pole * c2, c2 + pole)
-
-
-#: The observer's bandwidth as a multiple of the fastest pole of the error dynamics: the
-#: middle of the 2 to 6 times that textbooks give for observer poles.
-BANDWIDTH_FACTOR = 4.0
-#: Default ``r``: freeze the integral while the law delivers less than half the demanded jerk
-#: (for one singular direction of D, ``sigma^2 <= eps``: the paper's ``sigma`` against ``sqrt(eps)``).
-ANTIWINDUP_RESIDUAL = 0.5
 
 
 def default_integral_pole(cubic: tuple[float, float, float]) -> float:
@@ -75,8 +77,8 @@ def default_integral_pole(cubic: tuple[float, float, float]) -> float:
 
 def default_bandwidth(gains: tuple[float, ...]) -> float:
     """The observer's bandwidth by rule [rad/s]: :data:`BANDWIDTH_FACTOR` times the largest
-    root magnitude of ``s^n + ... `` with coefficients ``gains`` (lowest order first), the
-    error polynomial of the regulator (for the paper's cubic, 4 x 18.96 = 75.9 rad/s)."""
+    root magnitude of the monic polynomial with lower coefficients ``gains`` (lowest order
+    first), the regulator's error polynomial (paper's cubic: 4 x 18.96 = 75.86 rad/s)."""
     return float(BANDWIDTH_FACTOR * np.abs(np.roots([1.0, *gains[::-1]])).max())
 
 
@@ -98,13 +100,28 @@ class ChainTerms:
 Law = Callable[[ca.SX, ca.SX, ca.SX], ca.SX]
 
 
+@dataclass(frozen=True)
+class Evaluation:
+    """What one evaluation of the extended law gives: the torque ``u`` [N m], the state's
+    time derivative ``rate`` (13), and for :func:`advance` the model-predicted ``jerk`` and
+    its ``held`` part (2 each), the ``innovation`` y' - p (2) and ``free`` (1 while no
+    torque is at the limit, else 0)."""
+
+    u: ca.SX
+    rate: ca.SX
+    jerk: ca.SX
+    held: ca.SX
+    innovation: ca.SX
+    free: ca.SX
+
+
 def _split(xc):
-    return xc[0], xc[1:3], xc[3:5], xc[5:7], xc[7:9]
+    return xc[0], xc[1:3], xc[3:5], xc[5:7], xc[7:9], xc[9:11], xc[11:13]
 
 
-def extended_law(terms: ChainTerms, xc, ref, gains, bandwidth, limits, law: Law):
-    """``(u [2], xc' [9])``: the torque and the rate of the controller's state."""
-    q, z, p, a, d = _split(xc)
+def extended_law(terms: ChainTerms, xc, ref, gains, bandwidth, settings, law: Law) -> Evaluation:
+    """The extended law at the controller's state ``xc`` (see the module's docstring)."""
+    _, z, p, a, d, _, _ = _split(xc)
     on = [bandwidth[i] > 0 for i in range(2)]
     w = []
     for i in range(2):
@@ -117,48 +134,68 @@ def extended_law(terms: ChainTerms, xc, ref, gains, bandwidth, limits, law: Law)
     v = law(D, g, w)
     u = terms.torque(v[1])
     jerk = g + ca.mtimes(D, v)                   # the model's y''' under this v
+    held = g + D[:, 1] * v[1]                    # its part that a held torque holds
     demand, residual = w - g, jerk - w           # residual = D v - (w - g)
-    exact = ca.dot(residual, residual) <= limits[1] * limits[1] * ca.dot(demand, demand)
-    free = ca.logic_and(ca.fabs(u[0]) < limits[0], ca.fabs(u[1]) < limits[0])
-    integrate = ca.logic_and(exact, free)
+    # 0/1 indicators; their products are the logical and (exact in floating point)
+    exact = ca.dot(residual, residual) <= settings[1] * settings[1] * ca.dot(demand, demand)
+    free = (ca.fabs(u[0]) < settings[0]) * (ca.fabs(u[1]) < settings[0])
+    integrate = exact * free
+    innovation = terms.velocity - p
     z_rate = [ca.if_else(integrate, terms.position[i] - ref[i], 0) for i in range(2)]
     p_rate, a_rate, d_rate = [], [], []
     for i in range(2):
         b = bandwidth[i]
-        innovation = terms.velocity[i] - p[i]
-        p_rate.append(ca.if_else(on[i], a[i] + 3 * b * innovation, 0))
-        a_rate.append(ca.if_else(on[i], jerk[i] + d[i] + 3 * b * b * innovation, 0))
-        d_rate.append(ca.if_else(ca.logic_and(on[i], free), b * b * b * innovation, 0))
-    return u, ca.vertcat(v[0], *z_rate, *p_rate, *a_rate, *d_rate), free
+        p_rate.append(ca.if_else(on[i], a[i] + 3 * b * innovation[i], 0))
+        a_rate.append(ca.if_else(on[i], jerk[i] + d[i] + 3 * b * b * innovation[i], 0))
+        d_rate.append(ca.if_else(on[i] * free, b * b * b * innovation[i], 0))
+    rate = ca.vertcat(v[0], *z_rate, *p_rate, *a_rate, *d_rate, ca.DM.zeros(4))
+    return Evaluation(u, rate, jerk, held, innovation, free)
 
 
-def advance(xc, rate, bandwidth, free, ts):
-    """``xc`` after one sample of ``ts`` [s]: q and z by Euler; each observer ``x`` by
-    ``x + ts (I - ts F)^-1 x'`` with ``F = [[-3b, 1, 0], [-3b^2, 0, 1], [-f b^3, 0, 0]]`` (f: 1,
-    or 0 while the disturbance estimate is frozen), whose determinant ``det(I - ts F) =
-    1 + 3 b ts + 3 (b ts)^2 + f (b ts)^3 >= 1``."""
-    _, _, p_rate, a_rate, d_rate = _split(rate)
-    nxt = [xc[0] + ts * rate[0], xc[1] + ts * rate[1], xc[2] + ts * rate[2]]
-    solved = []
+def observer_gains_sampled(bandwidth, ts):
+    """``(L1, L2, L3)`` of the sampled observer: with ``beta = 1 - exp(-b T)``, ``L1 = 3 beta``,
+    ``L2 = (3 beta^2 - beta^3 / 2) / T``, ``L3 = beta^3 / T^2``, which make the error matrix
+    ``[[1, T, T^2/2], [0, 1, T], [0, 0, 1]] - L [1, 0, 0]`` have the triple eigenvalue
+    ``exp(-b T)``: its characteristic polynomial in ``m = z - 1`` is ``m^3 + L1 m^2 +
+    (T L2 + T^2 L3 / 2) m + T^2 L3 = (m + beta)^3``."""
+    beta = 1 - ca.exp(-bandwidth * ts)
+    return (3 * beta, ca.if_else(ts > 0, (3 * beta * beta - beta * beta * beta / 2) / ts, 0),
+            ca.if_else(ts > 0, beta * beta * beta / (ts * ts), 0))
+
+
+def advance(xc, ev: Evaluation, bandwidth, settings, ts):
+    """``xc`` after one sample of ``ts`` [s] (``ts <= 0``: ``xc`` itself, up to the last
+    command's jerk; see the module's docstring): q and z by
+    Euler; each observer ``x+ = A x + B (h, j) + L e`` with ``A = [[1, T, T^2/2], [0, 1, T],
+    [0, 0, 1]]``, the held jerk ``h`` entering p by ``T^2/2`` and the whole jerk ``j`` entering
+    a by ``T``: this sample's, or with ``one_sample_delay`` the last sample's (the command
+    that acts now); ``d`` frozen while a torque is at the limit."""
+    _, _, p, a, d, last_jerk, last_held = _split(xc)
+    ts = ca.fmax(ts, 0)
+    delayed = settings[2] > 0
+    nxt_p, nxt_a, nxt_d = [], [], []
     for i in range(2):
         b = bandwidth[i]
-        l1, l2, l3 = 3 * b, 3 * b * b, ca.if_else(free, b * b * b, 0)
-        r1, r2, r3 = p_rate[i], a_rate[i], d_rate[i]
-        x1 = (r1 + ts * (r2 + ts * r3)) / (1 + ts * (l1 + ts * (l2 + ts * l3)))
-        x2 = r2 + ts * r3 - ts * (l2 + ts * l3) * x1
-        x3 = r3 - ts * l3 * x1
-        solved.append((x1, x2, x3))
-    nxt += [xc[3 + i] + ts * solved[i][0] for i in range(2)]
-    nxt += [xc[5 + i] + ts * solved[i][1] for i in range(2)]
-    nxt += [xc[7 + i] + ts * solved[i][2] for i in range(2)]
-    return ca.vertcat(*nxt)
+        on = b > 0
+        l1, l2, l3 = observer_gains_sampled(b, ts)
+        e = ev.innovation[i]
+        jerk = ca.if_else(delayed, last_jerk[i], ev.jerk[i])
+        held = ca.if_else(delayed, last_held[i], ev.held[i])
+        nxt_p.append(ca.if_else(on, p[i] + ts * a[i] + 0.5 * ts * ts * (held + d[i]) + l1 * e,
+                                p[i]))
+        nxt_a.append(ca.if_else(on, a[i] + ts * (jerk + d[i]) + l2 * e, a[i]))
+        nxt_d.append(ca.if_else(on * ev.free, d[i] + l3 * e, d[i]))
+    rate = ev.rate
+    return ca.vertcat(xc[0] + ts * rate[0], xc[1] + ts * rate[1], xc[2] + ts * rate[2],
+                      *nxt_p, *nxt_a, *nxt_d, ev.jerk, ev.held)
 
 
 def initial_state(terms: ChainTerms, q) -> ca.SX:
     """``xc(0)``: ``q``, no integral, each observer at the measured ``y'`` and the model's
-    ``y''`` with no disturbance (a plant equal to the model gives no observer transient)."""
+    ``y''`` with no disturbance (a plant equal to the model gives no observer transient), no
+    last command."""
     v, a = terms.velocity, terms.acceleration
-    return ca.vertcat(q, 0, 0, v[0], v[1], a[0], a[1], 0, 0)
+    return ca.vertcat(q, 0, 0, v[0], v[1], a[0], a[1], 0, 0, 0, 0, 0, 0)
 
 
 def selected(eps, det=None) -> Law:
@@ -167,13 +204,3 @@ def selected(eps, det=None) -> Law:
     the other (``1 / det D`` at ``det D = 0``) is discarded."""
     return lambda D, g, w: ca.if_else(eps[0] > 0, laws.robust_law(D, g, w, eps),
                                       laws.original_law(D, g, w, det=det))
-
-
-def robust(eps) -> Law:
-    """The singularity-robust law with damping ``eps`` (2) bound in."""
-    return lambda D, g, w: laws.robust_law(D, g, w, eps)
-
-
-def original(det=None) -> Law:
-    """The original law (``det`` defaults to ``det D``)."""
-    return lambda D, g, w: laws.original_law(D, g, w, det=det)

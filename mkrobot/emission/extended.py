@@ -3,9 +3,9 @@ plain derivation, and the header text and checked wrappers of ``mk_ext_*``.
 
 Kernels (``mkrobot.control.extended`` on the structured terms of ``structured``):
 
-* ``ext_init(s[8], q) -> xc[9]``;
-* ``ext_control(s, xc, ref[8], gains[8], eps[2], bandwidth[2], limits[2], ts) -> (u[2],
-  rate[9], next[9], input_map_den)``: the original law for ``eps = (0, 0)``, else the robust
+* ``ext_init(s[8], q) -> xc[13]``;
+* ``ext_control(s, xc, ref[8], gains[8], eps[2], bandwidth[2], settings[3], ts) -> (u[2],
+  rate[13], next[13], input_map_den)``: the original law for ``eps = (0, 0)``, else the robust
   law (one kernel: the decoupling terms, most of the work, are shared; the law not chosen is
   discarded by a selection, so its division by a zero ``det D`` never reaches an output).
 
@@ -30,7 +30,10 @@ STATE_FIELDS = (("q", 1, "extra state of dynamic linearization, q' = v1 [m/s^2]"
                 ("integral", 2, "z_i = integral of (y_i - y_id) dt [m s]"),
                 ("velocity", 2, "observer's estimate of y_i' [m/s]"),
                 ("acceleration", 2, "observer's estimate of y_i'' [m/s^2]"),
-                ("disturbance", 2, "observer's estimate of the unmodelled jerk delta_i [m/s^3]"))
+                ("disturbance", 2, "observer's estimate of the unmodelled jerk delta_i [m/s^3]"),
+                ("last_jerk", 2, "model-predicted jerk g + D v of the last step's command [m/s^3]"),
+                ("last_held_jerk", 2, "its part that acts during a sample, g + D[:, 2] v2 "
+                                      "[m/s^3]"))
 
 
 def _symbols():
@@ -38,7 +41,7 @@ def _symbols():
             "xc": ca.SX.sym("xc", law.STATE_SIZE), "ref": ca.SX.sym("ref", REF_SIZE),
             "gains": ca.SX.sym("gains", law.GAINS_SIZE), "eps": ca.SX.sym("eps", 2),
             "bandwidth": ca.SX.sym("bandwidth", law.BANDWIDTH_SIZE),
-            "limits": ca.SX.sym("limits", law.LIMITS_SIZE), "ts": ca.SX.sym("ts")}
+            "settings": ca.SX.sym("settings", law.SETTINGS_SIZE), "ts": ca.SX.sym("ts")}
 
 
 def _functions(x: dict, init_terms, terms, det=None, guard=None,
@@ -48,11 +51,11 @@ def _functions(x: dict, init_terms, terms, det=None, guard=None,
     extra, extra_names = ([guard], ["input_map_den"]) if guard is not None else ([], [])
     result = {"ext_init": ([x["s"], x["q"]], ["s", "q"],
                            [law.initial_state(init_terms, x["q"])], ["xc"])}
-    u, rate, free = law.extended_law(terms, x["xc"], x["ref"], x["gains"], x["bandwidth"],
-                                     x["limits"], law.selected(x["eps"], det))
-    nxt = law.advance(x["xc"], rate, x["bandwidth"], free, x["ts"])
-    result["ext_control"] = ([x[n] for n in _INPUTS], list(_INPUTS), [u, rate, nxt, *extra],
-                             ["u", "rate", "next", *extra_names])
+    ev = law.extended_law(terms, x["xc"], x["ref"], x["gains"], x["bandwidth"], x["settings"],
+                          law.selected(x["eps"], det))
+    nxt = law.advance(x["xc"], ev, x["bandwidth"], x["settings"], x["ts"])
+    result["ext_control"] = ([x[n] for n in _INPUTS], list(_INPUTS),
+                             [ev.u, ev.rate, nxt, *extra], ["u", "rate", "next", *extra_names])
     functions = {}
     for name, (args, names_in, outs, names_out) in result.items():
         outs = [ca.densify(o) for o in outs]
@@ -62,7 +65,7 @@ def _functions(x: dict, init_terms, terms, det=None, guard=None,
     return functions
 
 
-_INPUTS = ("s", "xc", "ref", "gains", "eps", "bandwidth", "limits", "ts")
+_INPUTS = ("s", "xc", "ref", "gains", "eps", "bandwidth", "settings", "ts")
 
 
 def _structured_chain(s, t: structured.StructuredTerms) -> law.ChainTerms:
@@ -102,21 +105,23 @@ def reference_functions(model: MKModel) -> dict[str, ca.Function]:
 
 def _struct(name: str, fields, real: str) -> str:
     lines = [f"typedef struct {name} {{"]
-    for field, size, doc in fields:
+    for field, size, doc, *kind in fields:
         dims = f"[{size}]" if size > 1 else ""
-        lines.append(f"  {real} {field}{dims}; /* {doc} */")
+        lines.append(f"  {kind[0] if kind else real} {field}{dims}; /* {doc} */")
     return "\n".join(lines) + f"\n}} {name};\n"
 
 
+#: Fields of ``mk_ext_config_*``: name, length, meaning (and a C type other than the real).
 CONFIG_FIELDS = (
-    ("gains", 8, "(k10, k11, k12, k13, k20, k21, k22, k23) of e'''' + k_i3 e''' + k_i2 e'' "
+    ("gains", 8, "(k10, k11, k12, k13, k20, ..., k23) of e'''' + k_i3 e''' + k_i2 e'' "
                  "+ k_i1 e' + k_i0 e = 0; k_i0 = 0: no integral action"),
     ("eps", 2, "(0, 0): the original law; both > 0: the robust law's damping"),
-    ("observer_bandwidth", 2, "b_i [rad/s]: each observer's triple pole -b_i; 0: no observer"),
+    ("observer_bandwidth", 2, "b_i [rad/s]: each observer's triple pole -b_i; 0: none"),
     ("torque_limit", 1, "|u_i| at or above which the integral and the disturbance estimate "
-                        "are frozen [N m]; the actuator's limit, or FLT_MAX / DBL_MAX"),
-    ("antiwindup_residual", 1, "r: the integral is frozen while |D v - (w - g)| > r |w - g| "
-                               "(0.5: half the demanded jerk undelivered)"),
+                        "freeze [N m] (FLT_MAX / DBL_MAX: none)"),
+    ("antiwindup_residual", 1, "r: the integral freezes while |D v - (w - g)| > r |w - g|"),
+    ("one_sample_delay", 1, "nonzero: the torque of a step is applied from the next step on "
+                            "(mk_ext_step's observer predicts with the last command)", "int"),
 )
 
 
@@ -136,33 +141,38 @@ def header_text() -> str:
             f"int mk_ext_rate_{precision}(const {st} *state, const {real} s[8], "
             f"const {real} ref[8],\n"
             f"                    const {cf} *config, {real} u[2], {st} *rate);\n")
-    return f"""
+    return HEADER_DOC + "".join(structs) + "\n" + "".join(protos)
+
+
+HEADER_DOC = """
 /*
  * The extended law: dynamic linearization with integral action and a disturbance observer
- * (docs/extended-law.md). The controller's state beyond q lives in a caller-owned
- * mk_ext_state_*; mk_ext_init_* starts it from a measurement (q = q0, no integral, each
- * observer at the measured y' and the model's y'', no disturbance); mk_ext_step_* computes the
- * torque u from the measurement s and advances the state by the sample time ts [s] (q and
- * the integral by Euler, the observers by a linearly implicit Euler step, stable for any
- * b ts); mk_ext_rate_* gives u and the state's time derivative instead (to integrate the
- * controller with a continuous-time plant). With k_i0 = 0 and both bandwidths 0 the law is
- * mk_control's: u equal to rounding.
- *
+ * (docs/extended-law.md). Its state lives in a caller-owned mk_ext_state_*:
+ *   mk_ext_init_*  starts it from a measurement s: q = q0, no integral, each observer at the
+ *                  measured y' and the model's y'', no disturbance, no last command;
+ *   mk_ext_step_*  gives the torque u for the measurement s and advances the state by the
+ *                  sample time ts [s] as a sampled controller actuates (u held until the
+ *                  next step, or from the next step on with config->one_sample_delay): q and
+ *                  the integral by Euler, each observer by its exact sampled form with the
+ *                  error's poles at exp(-b ts); ts <= 0 leaves it as it is;
+ *   mk_ext_rate_*  gives u and the state's time derivative instead, for a controller
+ *                  integrated with a continuous-time plant.
+ * The law (i = 1, 2; the regulator's error polynomial s^4 + k_i3 s^3 + ... + k_i0):
  *   w_i = y_id''' - k_i3 (A_i - y_id'') - k_i2 (y_i' - y_id') - k_i1 (y_i - y_id)
- *         - k_i0 z_i - d_i,     v = D^-1 (w - g) or D^T (D D^T + diag(eps))^-1 (w - g)
+ *         - k_i0 z_i - d_i,   v = D^-1 (w - g) (eps = 0) or D^T (D D^T + diag(eps))^-1 (w - g)
  *   A_i = the observer's y_i'' when b_i > 0, else the model's
- *   z_i' = y_i - y_id, or 0 while a |u_k| >= torque_limit or |D v - (w - g)| > r |w - g|
- *   observer i (b = b_i, innovation e = y_i' - p_i, jerk j = g + D v):
+ *   z_i' = y_i - y_id; 0 while a |u_k| >= torque_limit or |D v - (w - g)| > r |w - g|
+ *   observer i (b = b_i, e = y_i' - p_i, jerk j = g + D v):
  *     p_i' = a_i + 3 b e,  a_i' = j_i + d_i + 3 b^2 e,  d_i' = b^3 e (0 while a torque is at
  *     the limit)
+ * With k_i0 = 0 and both b_i = 0 it is mk_control's law.
  *
  * Errors as for mk_control (precedence NULL, non-finite input, eps, D singular, input map,
- * overflow): on any error u (and *rate) are zero and *state is unchanged (mk_ext_init: zero).
- * Every member of *state and *config is an input that must be finite. No function keeps
- * state of its own; all are reentrant.
+ * overflow; every member of *state and *config but one_sample_delay is an input that must be
+ * finite): on any error u (and *rate) are zero and *state is unchanged (mk_ext_init: zeroed).
+ * No function keeps state of its own; all are reentrant.
  */
-{"".join(structs)}
-{"".join(protos)}"""
+"""
 
 
 # ---- source ------------------------------------------------------------------------------
@@ -181,22 +191,22 @@ static {T} mk_ext_nonfinite_{S}(const {T} *x, int n)
   return acc;
 }}
 
-static void mk_ext_pack_{S}(const mk_ext_state_{S} *state, {T} x[9])
+static void mk_ext_pack_{S}(const mk_ext_state_{S} *state, {T} x[{N}])
 {{
 {PACK}}}
 
-static void mk_ext_unpack_{S}(const {T} x[9], mk_ext_state_{S} *state)
+static void mk_ext_unpack_{S}(const {T} x[{N}], mk_ext_state_{S} *state)
 {{
 {UNPACK}}}
 
 int mk_ext_init_{S}(mk_ext_state_{S} *state, const {T} s[8], {T} q0)
 {{
-  {T} x[9];
+  {T} x[{N}];
   int i;
   if (!state) {{
     return MK_ERR_NULL;
   }}
-  for (i = 0; i < 9; ++i) {{
+  for (i = 0; i < {N}; ++i) {{
     x[i] = {ZERO};
   }}
   mk_ext_unpack_{S}(x, state);
@@ -207,28 +217,28 @@ int mk_ext_init_{S}(mk_ext_state_{S} *state, const {T} s[8], {T} q0)
     return MK_ERR_NONFINITE_INPUT;
   }}
   mk_kernel_ext_init_{S}(s, &q0, x);
-  if (!(mk_ext_nonfinite_{S}(x, 9) >= {ZERO})) {{
+  if (!(mk_ext_nonfinite_{S}(x, {N}) >= {ZERO})) {{
     return MK_ERR_NONFINITE_OUTPUT;
   }}
   mk_ext_unpack_{S}(x, state);
   return MK_OK;
 }}
 
-/* u, the rate and the state after ts, or an error code (then nothing is written). */
+/* Into scratch buffers: u, the rate and the state after ts; or an error code. */
 static int mk_ext_evaluate_{S}(const mk_ext_state_{S} *state, const {T} s[8], const {T} ref[8],
-                             const mk_ext_config_{S} *config, {T} ts, {T} u[2], {T} rate[9],
-                             {T} next[9])
+                             const mk_ext_config_{S} *config, {T} ts, {T} u[2], {T} rate[{N}],
+                             {T} next[{N}])
 {{
-  {T} x[9], limits[2], uv[2], rv[9], nv[9], den, eta123;
+  {T} x[{N}], settings[3], den, eta123;
   const {T} *eps = config->eps;
-  int i;
   mk_ext_pack_{S}(state, x);
-  limits[0] = config->torque_limit;
-  limits[1] = config->antiwindup_residual;
-  if (!(mk_ext_nonfinite_{S}(s, 8) + mk_ext_nonfinite_{S}(x, 9) + mk_ext_nonfinite_{S}(ref, 8)
+  settings[0] = config->torque_limit;
+  settings[1] = config->antiwindup_residual;
+  settings[2] = config->one_sample_delay ? {ONE} : {ZERO};
+  if (!(mk_ext_nonfinite_{S}(s, 8) + mk_ext_nonfinite_{S}(x, {N}) + mk_ext_nonfinite_{S}(ref, 8)
         + mk_ext_nonfinite_{S}(config->gains, 8) + mk_ext_nonfinite_{S}(eps, 2)
-        + mk_ext_nonfinite_{S}(config->observer_bandwidth, 2) + mk_ext_nonfinite_{S}(limits, 2)
-        + (ts - ts) >= {ZERO})) {{
+        + mk_ext_nonfinite_{S}(config->observer_bandwidth, 2)
+        + mk_ext_nonfinite_{S}(settings, 2) + (ts - ts) >= {ZERO})) {{
     return MK_ERR_NONFINITE_INPUT;
   }}
   if (eps[0] <= {ZERO} && eps[0] >= {ZERO} && eps[1] <= {ZERO} && eps[1] >= {ZERO}) {{
@@ -239,20 +249,14 @@ static int mk_ext_evaluate_{S}(const mk_ext_state_{S} *state, const {T} s[8], co
   }} else if (!(eps[0] > {ZERO} && eps[1] > {ZERO})) {{
     return MK_ERR_INVALID_EPS;
   }}
-  mk_kernel_ext_control_{S}(s, x, ref, config->gains, eps, config->observer_bandwidth, limits,
-                          &ts, uv, rv, nv, &den);
+  mk_kernel_ext_control_{S}(s, x, ref, config->gains, eps, config->observer_bandwidth, settings,
+                          &ts, u, rate, next, &den);
   if ((x[0] < {ZERO} || x[0] > {ZERO}) && !(fabs{F}(den) >= MK_INPUT_MAP_TOL_{U})) {{
     return MK_ERR_INPUT_MAP_SINGULAR;
   }}
-  if (!(mk_ext_nonfinite_{S}(uv, 2) + mk_ext_nonfinite_{S}(rv, 9) + mk_ext_nonfinite_{S}(nv, 9)
-        >= {ZERO})) {{
+  if (!(mk_ext_nonfinite_{S}(u, 2) + mk_ext_nonfinite_{S}(rate, {N})
+        + mk_ext_nonfinite_{S}(next, {N}) >= {ZERO})) {{
     return MK_ERR_NONFINITE_OUTPUT;
-  }}
-  u[0] = uv[0];
-  u[1] = uv[1];
-  for (i = 0; i < 9; ++i) {{
-    rate[i] = rv[i];
-    next[i] = nv[i];
   }}
   return MK_OK;
 }}
@@ -260,7 +264,7 @@ static int mk_ext_evaluate_{S}(const mk_ext_state_{S} *state, const {T} s[8], co
 int mk_ext_step_{S}(mk_ext_state_{S} *state, const {T} s[8], const {T} ref[8],
                     const mk_ext_config_{S} *config, {T} ts, {T} u[2])
 {{
-  {T} rate[9], next[9];
+  {T} uv[2], rate[{N}], next[{N}];
   int code;
   if (u) {{
     u[0] = u[1] = {ZERO};
@@ -268,8 +272,10 @@ int mk_ext_step_{S}(mk_ext_state_{S} *state, const {T} s[8], const {T} ref[8],
   if (!state || !s || !ref || !config || !u) {{
     return MK_ERR_NULL;
   }}
-  code = mk_ext_evaluate_{S}(state, s, ref, config, ts, u, rate, next);
+  code = mk_ext_evaluate_{S}(state, s, ref, config, ts, uv, rate, next);
   if (code == MK_OK) {{
+    u[0] = uv[0];
+    u[1] = uv[1];
     mk_ext_unpack_{S}(next, state);
   }}
   return code;
@@ -278,13 +284,13 @@ int mk_ext_step_{S}(mk_ext_state_{S} *state, const {T} s[8], const {T} ref[8],
 int mk_ext_rate_{S}(const mk_ext_state_{S} *state, const {T} s[8], const {T} ref[8],
                     const mk_ext_config_{S} *config, {T} u[2], mk_ext_state_{S} *rate)
 {{
-  {T} rv[9], next[9];
+  {T} uv[2], rv[{N}], next[{N}];
   int code, i;
   if (u) {{
     u[0] = u[1] = {ZERO};
   }}
   if (rate) {{
-    for (i = 0; i < 9; ++i) {{
+    for (i = 0; i < {N}; ++i) {{
       rv[i] = {ZERO};
     }}
     mk_ext_unpack_{S}(rv, rate);
@@ -292,8 +298,10 @@ int mk_ext_rate_{S}(const mk_ext_state_{S} *state, const {T} s[8], const {T} ref
   if (!state || !s || !ref || !config || !u || !rate) {{
     return MK_ERR_NULL;
   }}
-  code = mk_ext_evaluate_{S}(state, s, ref, config, {ZERO}, u, rv, next);
+  code = mk_ext_evaluate_{S}(state, s, ref, config, {ZERO}, uv, rv, next);
   if (code == MK_OK) {{
+    u[0] = uv[0];
+    u[1] = uv[1];
     mk_ext_unpack_{S}(rv, rate);
   }}
   return code;
@@ -318,5 +326,6 @@ def source_text(model: MKModel, precision: str) -> str:
     pack = "".join(f"  x[{i}] = state->{field};\n" for i, field in _field_slots())
     unpack = "".join(f"  state->{field} = x[{i}];\n" for i, field in _field_slots())
     return "\n" + emit_kernels(suffixed, options) + _WRAPPERS.format(
-        S=precision, U=precision.upper(), T=real.c_type, F=real.math_suffix,
-        ZERO=format_literal(0.0, real), PACK=pack, UNPACK=unpack)
+        S=precision, U=precision.upper(), T=real.c_type, F=real.math_suffix, N=law.STATE_SIZE,
+        ZERO=format_literal(0.0, real), ONE=format_literal(1.0, real), PACK=pack,
+        UNPACK=unpack)

@@ -175,6 +175,9 @@ class SimulationOptions:
         elif not isinstance(self.conditions, Conditions):
             raise OptionError("conditions", self.conditions, "must be Conditions")
         require_sampling(self.conditions, self.sample_time)
+        if self.observer and self.conditions.delay_samples > 1:
+            raise OptionError("delay_samples", self.conditions.delay_samples,
+                              "the observer compensates at most 1 sample of delay")
         if self.plant is not None and not isinstance(self.plant, RobotParams):
             raise OptionError("plant_params", self.plant, "must be RobotParams")
         self.grid()

@@ -100,7 +100,8 @@ class _Loop:
             limit = sys.float_info.max if self.c.torque_limit is None else self.c.torque_limit
             self.ext_args = (np.array(options.extended_gains), self.eps,
                              np.array(options.observer_bandwidths),
-                             np.array([limit, options.antiwindup_residual]))
+                             np.array([limit, options.antiwindup_residual,
+                                       float(self.c.delay_samples > 0)]))
         s, u, w = ca.SX.sym("s", 8), ca.SX.sym("u", 2), ca.SX.sym("w", 3)
         if options.plant is None and not self.c.disturbed:
             self.plant = lambda z, u_, t: np.array(fns["dynamics"](z[:8], u_)).ravel()

@@ -57,9 +57,9 @@ static int controller_step(const mk_sim_config *c, const double meas[8], double 
   return mk_control_f64(meas, q, ref, c->gains, c->eps, u, qdot);
 }
 
-/* ---- the extended law (mk_ext_*): its state is z[8 .. 16] ------------------------------ */
+/* ---- the extended law (mk_ext_*): its state is z[8 ..] --------------------------------- */
 
-static void ext_state_f64(const double x[9], mk_ext_state_f64 *st)
+static void ext_state_f64(const double x[MK_SIM_EXT], mk_ext_state_f64 *st)
 {
   st->q = x[0];
   st->integral[0] = x[1];
@@ -70,9 +70,13 @@ static void ext_state_f64(const double x[9], mk_ext_state_f64 *st)
   st->acceleration[1] = x[6];
   st->disturbance[0] = x[7];
   st->disturbance[1] = x[8];
+  st->last_jerk[0] = x[9];
+  st->last_jerk[1] = x[10];
+  st->last_held_jerk[0] = x[11];
+  st->last_held_jerk[1] = x[12];
 }
 
-static void ext_values_f64(const mk_ext_state_f64 *st, double x[9])
+static void ext_values_f64(const mk_ext_state_f64 *st, double x[MK_SIM_EXT])
 {
   x[0] = st->q;
   x[1] = st->integral[0];
@@ -83,9 +87,13 @@ static void ext_values_f64(const mk_ext_state_f64 *st, double x[9])
   x[6] = st->acceleration[1];
   x[7] = st->disturbance[0];
   x[8] = st->disturbance[1];
+  x[9] = st->last_jerk[0];
+  x[10] = st->last_jerk[1];
+  x[11] = st->last_held_jerk[0];
+  x[12] = st->last_held_jerk[1];
 }
 
-static void ext_state_f32(const double x[9], mk_ext_state_f32 *st)
+static void ext_state_f32(const double x[MK_SIM_EXT], mk_ext_state_f32 *st)
 {
   st->q = (float)x[0];
   st->integral[0] = (float)x[1];
@@ -96,9 +104,13 @@ static void ext_state_f32(const double x[9], mk_ext_state_f32 *st)
   st->acceleration[1] = (float)x[6];
   st->disturbance[0] = (float)x[7];
   st->disturbance[1] = (float)x[8];
+  st->last_jerk[0] = (float)x[9];
+  st->last_jerk[1] = (float)x[10];
+  st->last_held_jerk[0] = (float)x[11];
+  st->last_held_jerk[1] = (float)x[12];
 }
 
-static void ext_values_f32(const mk_ext_state_f32 *st, double x[9])
+static void ext_values_f32(const mk_ext_state_f32 *st, double x[MK_SIM_EXT])
 {
   x[0] = st->q;
   x[1] = st->integral[0];
@@ -109,6 +121,10 @@ static void ext_values_f32(const mk_ext_state_f32 *st, double x[9])
   x[6] = st->acceleration[1];
   x[7] = st->disturbance[0];
   x[8] = st->disturbance[1];
+  x[9] = st->last_jerk[0];
+  x[10] = st->last_jerk[1];
+  x[11] = st->last_held_jerk[0];
+  x[12] = st->last_held_jerk[1];
 }
 
 /* The law's config from the loop's: no torque limit is the precision's largest number. */
@@ -124,6 +140,7 @@ static void ext_config_f64(const mk_sim_config *c, mk_ext_config_f64 *e)
   }
   e->torque_limit = c->torque_limit < DBL_MAX ? c->torque_limit : DBL_MAX;
   e->antiwindup_residual = c->antiwindup_residual;
+  e->one_sample_delay = c->delay_samples > 0;
 }
 
 static void ext_config_f32(const mk_sim_config *c, mk_ext_config_f32 *e)
@@ -138,11 +155,12 @@ static void ext_config_f32(const mk_sim_config *c, mk_ext_config_f32 *e)
   }
   e->torque_limit = c->torque_limit < FLT_MAX ? (float)c->torque_limit : FLT_MAX;
   e->antiwindup_residual = (float)c->antiwindup_residual;
+  e->one_sample_delay = c->delay_samples > 0;
 }
 
 /* u and the rate of the law's state x (mk_ext_rate). */
-static int ext_rate(const mk_sim_config *c, const double meas[8], const double x[9],
-                    const double ref[8], double u[2], double rate[9])
+static int ext_rate(const mk_sim_config *c, const double meas[8], const double x[MK_SIM_EXT],
+                    const double ref[8], double u[2], double rate[MK_SIM_EXT])
 {
   int i, code;
   if (c->use_f32) {
@@ -171,7 +189,7 @@ static int ext_rate(const mk_sim_config *c, const double meas[8], const double x
 }
 
 /* u from the measurement, and x advanced by the sample time ts (mk_ext_step). */
-static int ext_step(const mk_sim_config *c, const double meas[8], double x[9],
+static int ext_step(const mk_sim_config *c, const double meas[8], double x[MK_SIM_EXT],
                     const double ref[8], double ts, double u[2])
 {
   int i, code;
@@ -201,7 +219,7 @@ static int ext_step(const mk_sim_config *c, const double meas[8], double x[9],
 }
 
 /* The law's state at the start (mk_ext_init on s0, q0). */
-static int ext_init(const mk_sim_config *c, double x[9])
+static int ext_init(const mk_sim_config *c, double x[MK_SIM_EXT])
 {
   int i, code;
   if (c->use_f32) {

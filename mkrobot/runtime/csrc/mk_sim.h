@@ -21,7 +21,8 @@
 #define MK_SIM_BAD_CONFIG 103      /* a configuration the loop cannot run (see mk_sim_start) */
 #define MK_SIM_MAX_DELAY 64        /* samples */
 #define MK_SIM_MAX_PLANT_PARAMS 32
-#define MK_SIM_Z 17                /* s (8), then the controller's state: q, or the extended law's 9 */
+#define MK_SIM_EXT 13              /* the extended law's state (mk_ext_state) */
+#define MK_SIM_Z (8 + MK_SIM_EXT)  /* s, then the controller's state: q, or the extended law's */
 
 typedef struct mk_sim_config {
   int64_t n_steps;          /* continuous: RK4 steps of h; sampled: samples of h * substeps */
@@ -71,7 +72,7 @@ typedef struct mk_sim_metrics {
 } mk_sim_metrics;
 
 typedef struct mk_sim_state {
-  double z[MK_SIM_Z];       /* s and the controller's state (q, or mk_ext_state's 9) */
+  double z[MK_SIM_Z];       /* s and the controller's state (q, or mk_ext_state's) */
   double u_prev[2];         /* actuator output of the last sample */
   double fifo[MK_SIM_MAX_DELAY][2];
   int32_t fifo_head;
