@@ -128,7 +128,8 @@ static const mk_ext_config_f32 EXTENDED = {
     {0.01f, 0.01f},
     {75.85953f, 75.85953f},
     FLT_MAX,
-    0.5f};
+    0.5f,
+    0}; /* the torque is applied at once: no sample of delay */
 #endif
 
 int main(void)
