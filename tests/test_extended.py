@@ -699,6 +699,8 @@ def test_firmware_runs_the_extended_law_and_agrees_with_the_host(firmware, tmp_p
     values = dict(kv.split("=") for kv in sim.stdout.split() if "=" in kv)
     simulated = (float(values["final_error"]), float(values["max_error"]))
     assert steps == 25000 and 0 < final < worst < 0.2
+    # the stack of a step, painted and measured on the M4F, libm's frames included
+    assert 0 < int(re.search(r"stack_bytes_per_control_step=(\d+)", out).group(1)) <= 512
     for other in (host, simulated):
         for a, b in zip((final, worst), other):
             assert abs(a - b) <= max(1e-4, 0.01 * abs(b)), ((final, worst), other)

@@ -13,8 +13,13 @@
  *
  * With -DMK_COUNT_STEPS=N it runs N steps only, each control call between the markers
  * mk_marker_begin and mk_marker_end, for counting instructions under QEMU.
+ *
+ * On the Cortex-M4F (and not counting) it also measures the stack of a control call, libm's
+ * frames included: the 4 KiB below the stack pointer are painted before each call and the
+ * deepest overwritten word found after it; it prints stack_bytes_per_control_step=<worst>.
  */
 #include <float.h>
+#include <stdint.h>
 #include <stdio.h>
 
 #include "mk_controller.h"
@@ -31,6 +36,39 @@ void mk_marker_begin(void);
 void mk_marker_end(void);
 __attribute__((noinline)) void mk_marker_begin(void) { __asm__ volatile("" ::: "memory"); }
 __attribute__((noinline)) void mk_marker_end(void) { __asm__ volatile("" ::: "memory"); }
+
+#if defined(__arm__) && !defined(MK_COUNT_STEPS)
+#define MK_PAINT_WORDS 1024u
+#define MK_PAINT 0xA5C3E187u
+
+static uintptr_t stack_pointer(void)
+{
+  uintptr_t sp;
+  __asm__ volatile("mov %0, sp" : "=r"(sp));
+  return sp;
+}
+
+/* Fill MK_PAINT_WORDS words below this function's frame (unused stack) with MK_PAINT. */
+static __attribute__((noinline)) uint32_t *stack_paint(void)
+{
+  volatile uint32_t *bottom = (volatile uint32_t *)(stack_pointer() - 64u) - MK_PAINT_WORDS;
+  uint32_t i;
+  for (i = 0; i < MK_PAINT_WORDS; ++i) {
+    bottom[i] = MK_PAINT;
+  }
+  return (uint32_t *)bottom;
+}
+
+/* Bytes below top that a call overwrote (the lowest word no longer MK_PAINT). */
+static uint32_t stack_used(const uint32_t *bottom, uintptr_t top)
+{
+  const volatile uint32_t *p = bottom;
+  while ((uintptr_t)p < top && *p == MK_PAINT) {
+    ++p;
+  }
+  return (uint32_t)(top - (uintptr_t)p);
+}
+#endif
 
 float sinf(float);
 float cosf(float);
@@ -145,6 +183,10 @@ int main(void)
   float ref[8], u[2], error, max_error = 0.0f;
   char final_text[16], max_text[16];
   int k, code;
+#if defined(__arm__) && !defined(MK_COUNT_STEPS)
+  uint32_t *painted, stack = 0u, used;
+  uintptr_t top;
+#endif
 #ifdef MK_FORCE_FAULT
   __builtin_trap(); /* undefined instruction: exercises the fault handler */
 #endif
@@ -161,6 +203,10 @@ int main(void)
     if (error > max_error) {
       max_error = error;
     }
+#if defined(__arm__) && !defined(MK_COUNT_STEPS)
+    painted = stack_paint();
+    top = stack_pointer();
+#endif
     mk_marker_begin();
 #ifdef MK_LAW_EXTENDED
     code = mk_ext_step_f32(&state, s, ref, &EXTENDED, SAMPLE_TIME, u);
@@ -168,6 +214,10 @@ int main(void)
     code = mk_control_f32(s, q, ref, gains, eps, u, &qdot);
 #endif
     mk_marker_end();
+#if defined(__arm__) && !defined(MK_COUNT_STEPS)
+    used = stack_used(painted, top);
+    stack = used > stack ? used : stack;
+#endif
     if (code != MK_OK) {
       printf("control step %d failed with code %d\n", k, code);
       return 2;
@@ -188,5 +238,8 @@ int main(void)
   format_sci(error, final_text);
   format_sci(max_error, max_text);
   printf("final_error=%s max_error=%s steps=%d\n", final_text, max_text, STEPS);
+#if defined(__arm__) && !defined(MK_COUNT_STEPS)
+  printf("stack_bytes_per_control_step=%lu (painted; libm included)\n", (unsigned long)stack);
+#endif
   return 0;
 }
