@@ -86,7 +86,7 @@ int mk_dynamics_f32(const float s[8], const float u[2], float sdot[8]);
  *                  measured y' and the model's y'', no disturbance, no last command;
  *   mk_ext_step_*  gives the torque u for the measurement s and advances the state by the
  *                  sample time ts [s] as a sampled controller actuates (u held until the
- *                  next step, or from the next step on with config->one_sample_delay): q and
+ *                  next step, or from the next one on with config->one_sample_delay = 1): q and
  *                  the integral by Euler, each observer by its exact sampled form with the
  *                  error's poles at exp(-b ts); ts <= 0 leaves it as it is;
  *   mk_ext_rate_*  gives u and the state's time derivative instead, for a controller
@@ -102,8 +102,8 @@ int mk_dynamics_f32(const float s[8], const float u[2], float sdot[8]);
  * With k_i0 = 0 and both b_i = 0 it is mk_control's law.
  *
  * Errors as for mk_control (precedence NULL, non-finite input, eps, D singular, input map,
- * overflow; every member of *state and *config but one_sample_delay is an input that must be
- * finite): on any error u (and *rate) are zero and *state is unchanged (mk_ext_init: zeroed).
+ * overflow; every member of *state and *config is an input that must be finite): on any
+ * error u (and *rate) are zero and *state is unchanged (mk_ext_init: zeroed).
  * No function keeps state of its own; all are reentrant.
  */
 typedef struct mk_ext_state_f64 {
@@ -121,7 +121,7 @@ typedef struct mk_ext_config_f64 {
   double observer_bandwidth[2]; /* b_i [rad/s]: each observer's triple pole -b_i; 0: none */
   double torque_limit; /* |u_i| at or above which the integral and the disturbance estimate freeze [N m] (FLT_MAX / DBL_MAX: none) */
   double antiwindup_residual; /* r: the integral freezes while |D v - (w - g)| > r |w - g| */
-  int one_sample_delay; /* nonzero: the torque of a step is applied from the next step on (mk_ext_step's observer predicts with the last command) */
+  double one_sample_delay; /* 1: the torque of a step is applied from the next step on (mk_ext_step's observer predicts with the last command); 0: at once (a value > 0 counts as 1) */
 } mk_ext_config_f64;
 typedef struct mk_ext_state_f32 {
   float q; /* extra state of dynamic linearization, q' = v1 [m/s^2] */
@@ -138,7 +138,7 @@ typedef struct mk_ext_config_f32 {
   float observer_bandwidth[2]; /* b_i [rad/s]: each observer's triple pole -b_i; 0: none */
   float torque_limit; /* |u_i| at or above which the integral and the disturbance estimate freeze [N m] (FLT_MAX / DBL_MAX: none) */
   float antiwindup_residual; /* r: the integral freezes while |D v - (w - g)| > r |w - g| */
-  int one_sample_delay; /* nonzero: the torque of a step is applied from the next step on (mk_ext_step's observer predicts with the last command) */
+  float one_sample_delay; /* 1: the torque of a step is applied from the next step on (mk_ext_step's observer predicts with the last command); 0: at once (a value > 0 counts as 1) */
 } mk_ext_config_f32;
 
 int mk_ext_init_f64(mk_ext_state_f64 *state, const double s[8], double q0);

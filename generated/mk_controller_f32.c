@@ -1873,11 +1873,11 @@ static int mk_ext_evaluate_f32(const mk_ext_state_f32 *state, const float s[8], 
   mk_ext_pack_f32(state, x);
   settings[0] = config->torque_limit;
   settings[1] = config->antiwindup_residual;
-  settings[2] = config->one_sample_delay ? 1.0f : 0.0f;
+  settings[2] = config->one_sample_delay;
   if (!(mk_ext_nonfinite_f32(s, 8) + mk_ext_nonfinite_f32(x, 13) + mk_ext_nonfinite_f32(ref, 8)
         + mk_ext_nonfinite_f32(config->gains, 8) + mk_ext_nonfinite_f32(eps, 2)
         + mk_ext_nonfinite_f32(config->observer_bandwidth, 2)
-        + mk_ext_nonfinite_f32(settings, 2) + (ts - ts) >= 0.0f)) {
+        + mk_ext_nonfinite_f32(settings, 3) + (ts - ts) >= 0.0f)) {
     return MK_ERR_NONFINITE_INPUT;
   }
   if (eps[0] <= 0.0f && eps[0] >= 0.0f && eps[1] <= 0.0f && eps[1] >= 0.0f) {

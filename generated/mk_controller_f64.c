@@ -1873,11 +1873,11 @@ static int mk_ext_evaluate_f64(const mk_ext_state_f64 *state, const double s[8],
   mk_ext_pack_f64(state, x);
   settings[0] = config->torque_limit;
   settings[1] = config->antiwindup_residual;
-  settings[2] = config->one_sample_delay ? 1.0 : 0.0;
+  settings[2] = config->one_sample_delay;
   if (!(mk_ext_nonfinite_f64(s, 8) + mk_ext_nonfinite_f64(x, 13) + mk_ext_nonfinite_f64(ref, 8)
         + mk_ext_nonfinite_f64(config->gains, 8) + mk_ext_nonfinite_f64(eps, 2)
         + mk_ext_nonfinite_f64(config->observer_bandwidth, 2)
-        + mk_ext_nonfinite_f64(settings, 2) + (ts - ts) >= 0.0)) {
+        + mk_ext_nonfinite_f64(settings, 3) + (ts - ts) >= 0.0)) {
     return MK_ERR_NONFINITE_INPUT;
   }
   if (eps[0] <= 0.0 && eps[0] >= 0.0 && eps[1] <= 0.0 && eps[1] >= 0.0) {

@@ -53,8 +53,8 @@ class ExtAPI:
                         for name, size, _ in extended.STATE_FIELDS]
 
         class Config(ctypes.Structure):
-            _fields_ = [(name, (T * size if size > 1 else T) if not kind else ctypes.c_int)
-                        for name, size, _, *kind in extended.CONFIG_FIELDS]
+            _fields_ = [(name, T * size if size > 1 else T)
+                        for name, size, _ in extended.CONFIG_FIELDS]
 
         self.State, self.Config = State, Config
         P, arr = ctypes.POINTER, ctypes.POINTER(T)
@@ -81,7 +81,7 @@ class ExtAPI:
         c.gains[:], c.eps[:] = list(map(float, gains)), list(map(float, eps))
         c.observer_bandwidth[:] = list(map(float, bandwidth))
         c.torque_limit, c.antiwindup_residual = float(torque_limit), float(residual)
-        c.one_sample_delay = int(delay)
+        c.one_sample_delay = float(delay)
         return c
 
     def vec(self, x, n):

@@ -167,7 +167,7 @@ static const mk_ext_config_f32 EXTENDED = {
     {75.85953f, 75.85953f},
     FLT_MAX,
     0.5f,
-    0}; /* the torque is applied at once: no sample of delay */
+    0.0f}; /* the torque is applied at once: no sample of delay */
 #endif
 
 int main(void)

@@ -120,8 +120,9 @@ CONFIG_FIELDS = (
     ("torque_limit", 1, "|u_i| at or above which the integral and the disturbance estimate "
                         "freeze [N m] (FLT_MAX / DBL_MAX: none)"),
     ("antiwindup_residual", 1, "r: the integral freezes while |D v - (w - g)| > r |w - g|"),
-    ("one_sample_delay", 1, "nonzero: the torque of a step is applied from the next step on "
-                            "(mk_ext_step's observer predicts with the last command)", "int"),
+    ("one_sample_delay", 1, "1: the torque of a step is applied from the next step on "
+                            "(mk_ext_step's observer predicts with the last command); 0: at "
+                            "once (a value > 0 counts as 1)"),
 )
 
 
@@ -152,7 +153,7 @@ HEADER_DOC = """
  *                  measured y' and the model's y'', no disturbance, no last command;
  *   mk_ext_step_*  gives the torque u for the measurement s and advances the state by the
  *                  sample time ts [s] as a sampled controller actuates (u held until the
- *                  next step, or from the next step on with config->one_sample_delay): q and
+ *                  next step, or from the next one on with config->one_sample_delay = 1): q and
  *                  the integral by Euler, each observer by its exact sampled form with the
  *                  error's poles at exp(-b ts); ts <= 0 leaves it as it is;
  *   mk_ext_rate_*  gives u and the state's time derivative instead, for a controller
@@ -168,8 +169,8 @@ HEADER_DOC = """
  * With k_i0 = 0 and both b_i = 0 it is mk_control's law.
  *
  * Errors as for mk_control (precedence NULL, non-finite input, eps, D singular, input map,
- * overflow; every member of *state and *config but one_sample_delay is an input that must be
- * finite): on any error u (and *rate) are zero and *state is unchanged (mk_ext_init: zeroed).
+ * overflow; every member of *state and *config is an input that must be finite): on any
+ * error u (and *rate) are zero and *state is unchanged (mk_ext_init: zeroed).
  * No function keeps state of its own; all are reentrant.
  */
 """
@@ -234,11 +235,11 @@ static int mk_ext_evaluate_{S}(const mk_ext_state_{S} *state, const {T} s[8], co
   mk_ext_pack_{S}(state, x);
   settings[0] = config->torque_limit;
   settings[1] = config->antiwindup_residual;
-  settings[2] = config->one_sample_delay ? {ONE} : {ZERO};
+  settings[2] = config->one_sample_delay;
   if (!(mk_ext_nonfinite_{S}(s, 8) + mk_ext_nonfinite_{S}(x, {N}) + mk_ext_nonfinite_{S}(ref, 8)
         + mk_ext_nonfinite_{S}(config->gains, 8) + mk_ext_nonfinite_{S}(eps, 2)
         + mk_ext_nonfinite_{S}(config->observer_bandwidth, 2)
-        + mk_ext_nonfinite_{S}(settings, 2) + (ts - ts) >= {ZERO})) {{
+        + mk_ext_nonfinite_{S}(settings, 3) + (ts - ts) >= {ZERO})) {{
     return MK_ERR_NONFINITE_INPUT;
   }}
   if (eps[0] <= {ZERO} && eps[0] >= {ZERO} && eps[1] <= {ZERO} && eps[1] >= {ZERO}) {{

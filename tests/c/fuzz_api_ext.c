@@ -12,7 +12,7 @@
  * every call:
  *   - the code is one the function documents; MK_ERR_NULL exactly for a NULL pointer;
  *   - MK_ERR_NONFINITE_INPUT exactly when an input (any member of the state and of the
- *     config but one_sample_delay) is NaN or infinite;
+ *     config included) is NaN or infinite;
  *   - MK_ERR_INVALID_EPS exactly when the inputs are finite and eps is neither (0, 0) nor > 0;
  *   - MK_ERR_SINGULAR exactly for finite inputs, eps = (0, 0) and |eta123| <= MK_SINGULAR_TOL;
  *   - MK_ERR_INPUT_MAP_SINGULAR only for state q != 0 within 1.1 W of a singular angle, and

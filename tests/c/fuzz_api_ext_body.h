@@ -118,7 +118,8 @@ static void FN(draw)(const struct config *c, struct rng *r, struct FN(inputs) *i
                                                         : FN(adversarial)(r, 0, 100);
   in->config.antiwindup_residual = chance(r, 0.85) ? (T)uniform(r, 0, 1)
                                                    : FN(adversarial)(r, 0, 10);
-  in->config.one_sample_delay = (int)(next_u64(r) % 4) - 1;
+  p = uniform(r, 0, 1);
+  in->config.one_sample_delay = p < 0.4 ? (T)0 : p < 0.8 ? (T)1 : FN(adversarial)(r, -1, 2);
   p = uniform(r, 0, 1);
   in->ts = p < 0.5 ? (T)uniform(r, 0, 0.05) : p < 0.6 ? (T)0 : p < 0.7 ? (T)-uniform(r, 0, 1)
                                                                       : FN(adversarial)(r, 0, 1);
@@ -187,7 +188,7 @@ static int FN(inputs_finite)(const struct FN(inputs) *in)
   return FN(finite)(in->s, 8) && FN(state_finite)(&in->state) && FN(finite)(in->ref, 8)
          && FN(finite)(c->gains, 8) && FN(finite)(c->eps, 2)
          && FN(finite)(c->observer_bandwidth, 2) && isfinite(c->torque_limit)
-         && isfinite(c->antiwindup_residual);
+         && isfinite(c->antiwindup_residual) && isfinite(c->one_sample_delay);
 }
 
 static void FN(violation)(struct run *run, int f, long k, int code, const char *what)

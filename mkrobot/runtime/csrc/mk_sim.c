@@ -140,7 +140,7 @@ static void ext_config_f64(const mk_sim_config *c, mk_ext_config_f64 *e)
   }
   e->torque_limit = c->torque_limit < DBL_MAX ? c->torque_limit : DBL_MAX;
   e->antiwindup_residual = c->antiwindup_residual;
-  e->one_sample_delay = c->delay_samples > 0;
+  e->one_sample_delay = c->delay_samples > 0 ? 1.0 : 0.0;
 }
 
 static void ext_config_f32(const mk_sim_config *c, mk_ext_config_f32 *e)
@@ -155,7 +155,7 @@ static void ext_config_f32(const mk_sim_config *c, mk_ext_config_f32 *e)
   }
   e->torque_limit = c->torque_limit < FLT_MAX ? (float)c->torque_limit : FLT_MAX;
   e->antiwindup_residual = (float)c->antiwindup_residual;
-  e->one_sample_delay = c->delay_samples > 0;
+  e->one_sample_delay = c->delay_samples > 0 ? 1.0f : 0.0f;
 }
 
 /* u and the rate of the law's state x (mk_ext_rate). */
