@@ -2,6 +2,7 @@
 CasADi reference and its error contract, the closed loop in C and in its Python twin,
 disturbance rejection, the nominal model, the CLI and study keys, the firmware build."""
 import ctypes
+import dataclasses
 import json
 import re
 import shutil
@@ -24,6 +25,7 @@ from mkrobot.emission.capi import SOURCES, UNIT_ROUNDOFF, input_map_tolerances
 from mkrobot.emission.singularity import band_half_width, denominator_function, singular_angles
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
+from mkrobot.reports.figures import PAPER_SCENARIOS
 from mkrobot.runtime.compiled import DEFAULT_GENERATED, load_controller
 from mkrobot.simulation.options import OptionError, SimulationOptions
 from mkrobot.simulation.simulate import simulate
@@ -587,14 +589,15 @@ def test_the_observer_holds_the_mass_targets(plant, trajectory):
     assert r.completed and r.outcome.max_error_after < 0.1
 
 
-def test_nominal_model_no_regression():
-    """On each paper scenario: the observer's final error no worse than the robust law's
-    (to 1e-9 m) and its peak torque at most 1.5 times it."""
-    for trajectory in ("wide_ellipse", "narrow_ellipse", "line"):
-        robust = simulate(SimulationOptions(trajectory)).outcome
-        ext = simulate(SimulationOptions(trajectory, observer=True)).outcome
-        assert ext.final_error <= robust.final_error + 1e-9
-        assert ext.peak_torque <= 1.5 * robust.peak_torque
+@pytest.mark.parametrize("scenario", PAPER_SCENARIOS, ids=lambda s: s.stem)
+def test_nominal_model_no_regression(scenario):
+    """On each paper scenario (both laws): with the observer the run ends as the paper's law
+    does, its final error no worse (to 1e-9 m) and its peak torque at most 1.5 times."""
+    base = simulate(scenario.options).outcome
+    ext = simulate(dataclasses.replace(scenario.options, observer=True)).outcome
+    assert ext.failure_kind == base.failure_kind
+    assert ext.final_error <= base.final_error + 1e-9
+    assert ext.peak_torque <= 1.5 * base.peak_torque
 
 
 # ---- options, CLI and study keys ---------------------------------------------------------
