@@ -12,6 +12,9 @@
 The exported decoupling and control kernels have one more output, ``input_map_den``: the
 input map's denominator ``M33 - M13``, which the C wrappers compare with a tolerance
 (``capi.input_map_tolerance``) to refuse where the input map is singular.
+
+The extended law's kernels (``ext_init``, ``ext_control``) are listed by
+:func:`extended_kernels`; their signatures and reference are in :mod:`mkrobot.emission.extended`.
 """
 from __future__ import annotations
 
@@ -19,7 +22,7 @@ import casadi as ca
 
 from codegen.emit import Kernel
 from mkrobot.control import laws as control
-from mkrobot.emission import structured
+from mkrobot.emission import extended, structured
 from mkrobot.derivation.decoupling import derive_expressions
 from mkrobot.model import STATE_SIZE, MKModel
 
@@ -73,6 +76,11 @@ def exported_kernels(model: MKModel) -> list[Kernel]:
         (lambda D, g, w: control.original_law(D, g, w, det=t.eta123), control.robust_law),
         structured.dynamics(model, s, u), simplify=True, guard=t.input_map_denominator)
     return [Kernel(name, fns[name]) for name in KERNEL_NAMES]
+
+
+def extended_kernels(model: MKModel) -> list[Kernel]:
+    """The extended law's kernels, emitted after :func:`exported_kernels`."""
+    return extended.kernels(model)
 
 
 def reference_functions(model: MKModel) -> dict[str, ca.Function]:

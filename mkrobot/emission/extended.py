@@ -318,12 +318,14 @@ def _field_slots():
             slot += 1
 
 
-def source_text(model: MKModel, precision: str) -> str:
-    """The extended law's part of ``mk_controller_<precision>.c``: static kernels and the
-    ``mk_ext_*`` wrappers (after the file's other kernels and wrappers)."""
+def source_text(model: MKModel, precision: str, emitted: list[Kernel] | None = None) -> str:
+    """The extended law's part of ``mk_controller_<precision>.c``: the static kernels
+    (``emitted``, default :func:`kernels`) and the ``mk_ext_*`` wrappers (after the file's
+    other kernels and wrappers)."""
     options = EmitOptions(precision=precision, prefix="mk_kernel_", static=True)
     real = options.real
-    suffixed = [Kernel(f"{k.name}_{precision}", k.function) for k in kernels(model)]
+    emitted = kernels(model) if emitted is None else emitted
+    suffixed = [Kernel(f"{k.name}_{precision}", k.function) for k in emitted]
     pack = "".join(f"  x[{i}] = state->{field};\n" for i, field in _field_slots())
     unpack = "".join(f"  state->{field} = x[{i}];\n" for i, field in _field_slots())
     return "\n" + emit_kernels(suffixed, options) + _WRAPPERS.format(
