@@ -1,6 +1,8 @@
 /* The closed loop without Python, for instruction counts (mkrobot bench, callgrind):
- *   bench_loop PLANT STEPS   (PLANT 0: the controller's mk_dynamics_f64; 1: mk_plant_paper
- * with mc 10 % off). Narrow ellipse, robust law, continuous mode, 1 ms RK4 steps. */
+ *   bench_loop PLANT STEPS [EXTENDED]   (PLANT 0: the controller's mk_dynamics_f64; 1:
+ * mk_plant_paper with mc 10 % off; EXTENDED 1: the robust law with the extended law's observer,
+ * 2: with integral action too, at their default settings). Narrow ellipse, robust law,
+ * continuous mode, 1 ms RK4 steps. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -17,8 +19,8 @@ int main(int argc, char **argv)
   const double w = 3.14159265358979323846 / 12.0;
   double *ref;
   long steps, i;
-  if (argc != 3) {
-    fprintf(stderr, "usage: bench_loop PLANT STEPS\n");
+  if (argc != 3 && argc != 4) {
+    fprintf(stderr, "usage: bench_loop PLANT STEPS [EXTENDED]\n");
     return 2;
   }
   steps = atol(argv[2]);
@@ -55,6 +57,18 @@ int main(int argc, char **argv)
     c.gains[i] = gains[i];
   }
   c.eps[0] = c.eps[1] = 0.01;
+  if (argc == 4 && atoi(argv[3]) > 0) {
+    /* the paper's cubic, times (s + 0.5176) with integral action; bandwidth 4 x 18.96 rad/s */
+    const double quartic[4] = {3.622914170334787, 17.351183343813677, 30.351183343813677,
+                               20.517559167190683};
+    const double cubic[4] = {0.0, 7.0, 20.0, 20.0};
+    c.extended = 1;
+    for (i = 0; i < 8; ++i) {
+      c.ext_gains[i] = atoi(argv[3]) == 2 ? quartic[i % 4] : cubic[i % 4];
+    }
+    c.ext_bandwidth[0] = c.ext_bandwidth[1] = 75.85952666247451;
+    c.antiwindup_residual = 0.5;
+  }
   for (i = 0; i < 11; ++i) {
     c.plant_params[i] = params[i];
   }

@@ -330,21 +330,18 @@ static void measure(const mk_sim_config *c, mk_sim_state *st, const double s[8],
 
 /* ---- integration ---------------------------------------------------------------------- */
 
-/* Rate of z = (s, controller state): with the controller (on the true state) when u_held is
- * NULL, else with u_held and the controller's state frozen. u: the torque applied. */
+/* Rate of z = (s, q): with the controller (on the true state) when u_held is NULL, else with
+ * u_held and q frozen. u: the torque applied. (The extended law: rate_extended.) */
 static int rate(const mk_sim_config *c, const double z[MK_SIM_Z], double t, const double ref[8],
                 const double *u_held, double dz[MK_SIM_Z], double u[2])
 {
-  int code, i;
-  double dxc[MK_SIM_Z - 8];
-  for (i = 0; i < z_size(c) - 8; ++i) {
-    dxc[i] = 0.0;
-  }
+  int code;
+  double qdot = 0.0;
   if (u_held) {
     u[0] = u_held[0];
     u[1] = u_held[1];
   } else {
-    code = controller_rate(c, z, z + 8, ref, u, dxc);
+    code = controller_step(c, z, z[8], ref, u, &qdot);
     if (code != MK_OK) {
       return code;
     }
@@ -352,37 +349,72 @@ static int rate(const mk_sim_config *c, const double z[MK_SIM_Z], double t, cons
     u[1] = clip(u[1], c->torque_limit);
   }
   code = plant_rate(c, z, u, t, dz);
-  for (i = 0; i < z_size(c) - 8; ++i) {
+  dz[8] = qdot;
+  return code;
+}
+
+/* The same with the extended law's state z[8 ..] (frozen while u is held): the plant's part
+ * through rate with the torque held. */
+static int rate_extended(const mk_sim_config *c, const double z[MK_SIM_Z], double t,
+                         const double ref[8], const double *u_held, double dz[MK_SIM_Z],
+                         double u[2])
+{
+  int code, i;
+  double dxc[MK_SIM_EXT];
+  for (i = 0; i < MK_SIM_EXT; ++i) {
+    dxc[i] = 0.0;
+  }
+  if (!u_held) {
+    code = ext_rate(c, z, z + 8, ref, u, dxc);
+    if (code != MK_OK) {
+      return code;
+    }
+    u[0] = clip(u[0], c->torque_limit);
+    u[1] = clip(u[1], c->torque_limit);
+    u_held = u;
+  }
+  code = rate(c, z, t, ref, u_held, dz, u);
+  for (i = 0; i < MK_SIM_EXT; ++i) {
     dz[8 + i] = dxc[i];
   }
   return code;
 }
 
-static int rk4(const mk_sim_config *c, double z[MK_SIM_Z], double t, const double *ref0,
-               const double *ref_mid, const double *ref1, const double *u_held, double u0[2])
+/* The rate of the first n entries of z: rate (n = 9) or rate_extended (n = MK_SIM_Z). */
+static inline int stage_rate(const mk_sim_config *c, int n, const double z[MK_SIM_Z], double t,
+                             const double ref[8], const double *u_held, double dz[MK_SIM_Z],
+                             double u[2])
+{
+  return n == 9 ? rate(c, z, t, ref, u_held, dz, u) : rate_extended(c, z, t, ref, u_held, dz, u);
+}
+
+/* One RK4 step of the first n entries of z (n a constant at each call: 9, or MK_SIM_Z). */
+static inline int rk4_n(const mk_sim_config *c, double z[MK_SIM_Z], double t,
+                        const double *ref0, const double *ref_mid, const double *ref1,
+                        const double *u_held, double u0[2], int n)
 {
   double k1[MK_SIM_Z], k2[MK_SIM_Z], k3[MK_SIM_Z], k4[MK_SIM_Z], tmp[MK_SIM_Z], u[2], h = c->h;
-  int i, code, n = z_size(c);
-  code = rate(c, z, t, ref0, u_held, k1, u0);
+  int i, code;
+  code = stage_rate(c, n, z, t, ref0, u_held, k1, u0);
   if (code != MK_OK) {
     return code;
   }
   for (i = 0; i < n; ++i) {
     tmp[i] = z[i] + 0.5 * h * k1[i];
   }
-  if ((code = rate(c, tmp, t + 0.5 * h, ref_mid, u_held, k2, u)) != MK_OK) {
+  if ((code = stage_rate(c, n, tmp, t + 0.5 * h, ref_mid, u_held, k2, u)) != MK_OK) {
     return code;
   }
   for (i = 0; i < n; ++i) {
     tmp[i] = z[i] + 0.5 * h * k2[i];
   }
-  if ((code = rate(c, tmp, t + 0.5 * h, ref_mid, u_held, k3, u)) != MK_OK) {
+  if ((code = stage_rate(c, n, tmp, t + 0.5 * h, ref_mid, u_held, k3, u)) != MK_OK) {
     return code;
   }
   for (i = 0; i < n; ++i) {
     tmp[i] = z[i] + h * k3[i];
   }
-  if ((code = rate(c, tmp, t + h, ref1, u_held, k4, u)) != MK_OK) {
+  if ((code = stage_rate(c, n, tmp, t + h, ref1, u_held, k4, u)) != MK_OK) {
     return code;
   }
   for (i = 0; i < n; ++i) {
@@ -391,10 +423,19 @@ static int rk4(const mk_sim_config *c, double z[MK_SIM_Z], double t, const doubl
   return MK_OK;
 }
 
+static int rk4(const mk_sim_config *c, double z[MK_SIM_Z], double t, const double *ref0,
+               const double *ref_mid, const double *ref1, const double *u_held, double u0[2])
+{
+  if (c->extended) {
+    return rk4_n(c, z, t, ref0, ref_mid, ref1, u_held, u0, MK_SIM_Z);
+  }
+  return rk4_n(c, z, t, ref0, ref_mid, ref1, u_held, u0, 9);
+}
+
 static int bounded(const mk_sim_config *c, const double z[MK_SIM_Z], double limit)
 {
-  int i;
-  for (i = 0; i < z_size(c); ++i) {
+  int i, n = z_size(c);
+  for (i = 0; i < n; ++i) {
     if (!(fabs(z[i]) <= limit)) {
       return 0;
     }
@@ -567,7 +608,7 @@ int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *r
     int64_t k = st->k;
     double t = row_time(c, k);
     const double *r = ref + (c->sampled ? 8 : 16) * (k - k0);
-    memcpy(zk, st->z, sizeof zk);
+    memcpy(zk, st->z, sizeof(double) * (size_t)z_size(c));
     if (c->sampled) {
       code = sample_torque(c, st, zk, st->z + 8, r, u, &qdot);
       for (j = 0; j < c->substeps && code == MK_OK; ++j) {
