@@ -26,22 +26,27 @@
  * files refuse to compile with -ffast-math or -ffinite-math-only (#error): the NaN checks
  * rely on IEEE arithmetic.
  *
- * MK_ERR_INPUT_MAP_SINGULAR, derived. With B = beta [e1 e2], the common torque is
- *   u1 + u2 = q ((M11 + M12) M33 - 2 M13^2) / (beta (M33 - M13)),
- * and M33 - M13 vanishes at alpha* = -2.0858, +2.0858 rad for this robot:
- * there a common torque no longer accelerates eta123, and the input map is singular. The
- * computed M33 - M13 carries an absolute rounding error of at most u E(alpha) to first
+ * MK_ERR_INPUT_MAP_SINGULAR, derived. The torque is u = G (q, v2) with the input map
+ * G = (T M^-1 B)^-1, T = [P; Q] (P eta = eta123, Q eta = theta'). M^-1 B spans the plane
+ * normal to M w_B (w_B = b1 x b2, the force direction the torques cannot produce), so G's
+ * columns are rational in M with the denominator
+ *   den = w_B^T M w_T  [kg m^3],   w_T = P x Q (the velocity direction T does not see),
+ * and den vanishes at alpha* = -2.0858, +2.0858 rad for this robot:
+ * there no finite torque realises every (q, v2), and the input map is singular.
+ * For this robot only G's q column divides by den (its v2 column is proven free
+ * of it): with q = 0 the input map is not used near alpha*, and q / den is
+ * written as exactly 0 for q = 0.
+ * The computed den carries an absolute rounding error of at most u E(alpha) to first
  * order (u the unit roundoff, 2^-53 or 2^-24; E the sum over its operations of
- * |d(M33 - M13)/d op| |op|, one ulp for cos), so every term that q contributes to u, qdot
- * and g has a relative error of up to u E / |M33 - M13|. With q != 0, mk_control_* and
- * mk_decoupling_* return this code where
- *   |M33 - M13| < MK_INPUT_MAP_TOL = sqrt(u) E*,   E* = max E near alpha*,
+ * |d den/d op| |op|, one ulp for cos), so every term divided by den has a relative error of
+ * up to u E / |den|.
+ * With q != 0, mk_control_* and mk_decoupling_* return this code where
+ *   |den| < MK_INPUT_MAP_TOL = sqrt(u) E*,   E* = max E near alpha*,
  * i.e. wherever that error could exceed sqrt(u). Outside, the torque keeps at least half of
  * the precision's significant digits and is returned as it is, however large (limit it in
  * the caller); inside, it may keep none. The band:
- *   f64: |alpha - alpha*| < 3.3e-07 rad about each alpha*.
- *   f32: |alpha - alpha*| < 7.7e-03 rad about each alpha*.
- * With q = 0 the input map is not used and no error is returned.
+ *   f64: |alpha - alpha*| < 3.0e-08 rad about each alpha*.
+ *   f32: |alpha - alpha*| < 7.0e-04 rad about each alpha*.
  *
  * Build: compile mk_controller_f32.c (float, for a single-precision FPU) and/or
  * mk_controller_f64.c (double) with -lm; or add this folder with one line:
@@ -61,13 +66,13 @@ extern "C" {
 #define MK_ERR_INVALID_EPS 3  /* eps negative, or exactly one of eps1, eps2 zero */
 #define MK_ERR_NONFINITE_OUTPUT 4  /* the result overflowed to a non-finite value */
 #define MK_ERR_NULL 5  /* a pointer argument is NULL */
-#define MK_ERR_INPUT_MAP_SINGULAR 6  /* q != 0 and |M33 - M13| < MK_INPUT_MAP_TOL: the input map is too close to singular (alpha near alpha*) for the torque to mean anything */
+#define MK_ERR_INPUT_MAP_SINGULAR 6  /* |den| < MK_INPUT_MAP_TOL (with q != 0 where only G's q column divides by den): the input map is too close to singular (alpha near alpha*) for the torque to mean anything */
 
 #define MK_SINGULAR_TOL_F64 1e-09
 #define MK_SINGULAR_TOL_F32 1e-06f
-/* |M33 - M13| [kg m^2] below which q != 0 gives MK_ERR_INPUT_MAP_SINGULAR (see above). */
-#define MK_INPUT_MAP_TOL_F64 4.75e-08
-#define MK_INPUT_MAP_TOL_F32 0.00112f
+/* |den| [kg m^3] below which the input map is refused: MK_ERR_INPUT_MAP_SINGULAR (above). */
+#define MK_INPUT_MAP_TOL_F64 6.14e-09
+#define MK_INPUT_MAP_TOL_F32 0.000144f
 
 int mk_decoupling_f64(const double s[8], double q, double g[2], double D[4]);
 int mk_control_f64(const double s[8], double q, const double ref[8], const double gains[6],

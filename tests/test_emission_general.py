@@ -3,7 +3,6 @@ derivation and codegen's passes, against the plain derivation in long double, co
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -17,47 +16,11 @@ from codegen.options import EmitOptions
 from codegen.structure import analyze
 from mkrobot.control import laws as control
 from mkrobot.emission.exports import KERNEL_NAMES, reference_functions
-from mkrobot.emission.general import general_kernels
+from mkrobot.emission.exports import exported_kernels
 from mkrobot.model import MKModel
+from mkrobot.model.lateral import LateralOffsetModel
 
 GAINS = np.array([7.0, 20, 20, 7, 20, 20])
-
-
-@dataclass(frozen=True)
-class LateralOffsetModel(MKModel):
-    """The paper's model with a mass ``mass`` [kg] carried at a sideways offset ``offset`` [m]
-    from the body's midplane (a battery box off-centre, say).
-
-    Its kinetic energy gains the cross term of the yaw rate with the mass's forward speed,
-    ``-mass offset theta' (eta123 + l/R cos(alpha) eta3)``; in the model's scaling that is
-    ``1/2 eta^T dM eta`` with ``dM = -e (w a^T + a w^T)``, ``e = mass offset d``, ``w = (-1, 1,
-    0)``, ``a = (1, 1, 1 + l/R cos alpha)``: ``M11 - M22 = 4 e``, ``M13 - M23 = 2 e a3``. N
-    gains the Christoffel terms of ``dM`` (with ``alpha = q3 / R``), ``dN = (dM' eta) eta3 / R
-    - 1/2 e3 (eta^T dM' eta) / R``, which keeps ``eta^T N_v = 1/2 eta^T Mdot eta`` (energy
-    consistency). A test model for emission, not a derivation of a real build.
-    """
-
-    mass: float = 0.5
-    offset: float = 0.03
-
-    def _extra_inertia(self, alpha):
-        p = self.params
-        e = self.mass * self.offset * p.d
-        w = ca.DM([-1.0, 1.0, 0.0])
-        a = ca.vertcat(1.0, 1.0, 1.0 + p.l / p.R * ca.cos(alpha))
-        return -e * (ca.mtimes(w, a.T) + ca.mtimes(a, w.T))
-
-    def inertia(self, alpha):
-        return super().inertia(alpha) + self._extra_inertia(alpha)
-
-    def coriolis(self, alpha, eta):
-        a = ca.SX.sym("a")
-        rate = ca.Function("dM", [a], [ca.jacobian(ca.vec(self._extra_inertia(a)), a)])
-        dM = ca.reshape(rate(alpha), 3, 3)
-        dm_eta = ca.mtimes(dM, eta)
-        extra = dm_eta * eta[2] / self.params.R
-        extra[2] -= 0.5 * ca.dot(eta, dm_eta) / self.params.R
-        return super().coriolis(alpha, eta) + extra
 
 
 MODELS = {"paper": MKModel(), "lateral_offset": LateralOffsetModel()}
@@ -142,7 +105,7 @@ def test_structure_of_the_two_models():
 def built(request, tmp_path_factory):
     """(model, general kernels, compiled f64/f32 library) of each model."""
     model = MODELS[request.param]
-    kernels = {k.name: k.function for k in general_kernels(model)}
+    kernels = {k.name: k.function for k in exported_kernels(model)}
     folder = tmp_path_factory.mktemp(f"general_{request.param}")
     parts = ["#include <math.h>\n"]
     for precision in ("f64", "f32"):
@@ -183,7 +146,7 @@ def test_compiled_general_kernels_match_the_long_double_reference(built, name):
             _, out = c_fn(*[np.atleast_1d(a) for a in row])
             for k in range(fn.n_out()):
                 got[k].append(out[fn.name_out(k)])
-        for k in range(fn.n_out()):
+        for k in range(reference.n_out()):   # the kernels' extra output: tested below
             g, w = np.array(got[k]).reshape(want[k].shape), want[k]
             scale = np.abs(w).max()
             if precision == "f64":
@@ -195,15 +158,15 @@ def test_compiled_general_kernels_match_the_long_double_reference(built, name):
 
 
 def test_general_kernels_are_deterministic():
-    a = [emit_function(k.function, k.name, EmitOptions()) for k in general_kernels(MKModel())]
-    b = [emit_function(k.function, k.name, EmitOptions()) for k in general_kernels(MKModel())]
+    a = [emit_function(k.function, k.name, EmitOptions()) for k in exported_kernels(MKModel())]
+    b = [emit_function(k.function, k.name, EmitOptions()) for k in exported_kernels(MKModel())]
     assert a == b
 
 
 def test_the_comparison_separates_different_models():
     """The reference comparison is not vacuous: the off-centre model's kernels differ from the
     paper's reference far beyond the f64 tolerance."""
-    lateral = {k.name: k.function for k in general_kernels(MODELS["lateral_offset"])}
+    lateral = {k.name: k.function for k in exported_kernels(MODELS["lateral_offset"])}
     reference = reference_functions(MODELS["paper"])
     for name in KERNEL_NAMES:
         args = sample_arguments(name, 200, seed=3)

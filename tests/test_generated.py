@@ -488,31 +488,24 @@ def test_overflow_gives_code_4_and_zeros():
     assert code == 4 and not np.any(out["sdot"])
 
 
-def test_structured_emission_follows_a_changed_model():
-    """A model whose N differs from the paper's: the collected form is not used, and the
-    emitted kernels still match that model's plain derivation."""
+def test_emission_follows_a_changed_model():
+    """A model whose N differs from the paper's by terms of no structure the passes know: the
+    emitted kernels match that model's plain derivation, not the paper's."""
     import casadi as ca
-
-    from mkrobot.emission.exports import exported_kernels
-    from mkrobot.emission.structured import coriolis_split
 
     class ExtraDrag(MKModel):
         def coriolis(self, alpha, eta):
             return super().coriolis(alpha, eta) + ca.vertcat(0.3 * eta[2], 0, 0.1 * eta[0])
 
     model = ExtraDrag()
-    a, e = ca.SX.sym("a"), ca.SX.sym("e", 3)
-    split = ca.Function("f", [a, e], [ca.vertcat(*coriolis_split(model, a, e))])
-    n = model.coriolis(a, e)
-    own = ca.Function("g", [a, e], [ca.vertcat(n[0] + n[1], n[0] - n[1], n[2])])
-    np.testing.assert_allclose(np.array(split(0.4, [0.1, 0.2, 0.3])),
-                               np.array(own(0.4, [0.1, 0.2, 0.3])), rtol=1e-14)
     kernels = {k.name: k.function for k in exported_kernels(model)}
-    ref = reference_functions(model)
+    ref, paper = reference_functions(model), reference_functions(MKModel())
     for s, q, r, gains, eps in sample(30, seed=8):
-        for got, want in zip(kernels["control_robust"](s, q, r, gains, eps),
-                             ref["control_robust"](s, q, r, gains, eps)):
+        for got, want, other in zip(kernels["control_robust"](s, q, r, gains, eps),
+                                    ref["control_robust"](s, q, r, gains, eps),
+                                    paper["control_robust"](s, q, r, gains, eps)):
             np.testing.assert_allclose(np.array(got), np.array(want), rtol=1e-9, atol=1e-9)
+            assert np.max(np.abs(np.array(want) - np.array(other))) > 1e-6
         np.testing.assert_allclose(np.array(kernels["dynamics"](s, [0.1, 0.2])),
                                    np.array(ref["dynamics"](s, [0.1, 0.2])), rtol=1e-12,
                                    atol=1e-12)

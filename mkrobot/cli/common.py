@@ -84,12 +84,13 @@ def model_label(args) -> str:
 
 
 def require_emittable(model, label: str) -> None:
-    """UsageError unless the emission accepts ``model`` (today: M11 = M22, M13 = M23 and
-    B = beta [e1 e2]; a description with broken symmetry waits for the general passes)."""
-    from mkrobot.emission.structured import require_structure
+    """UsageError unless the emission accepts ``model``: every model whose M is proven
+    symmetric, whose B is constant of full rank and whose input map is not singular at every
+    swing angle (``mkrobot.emission.general.check_emittable``)."""
+    from mkrobot.emission.general import check_emittable
 
     try:
-        require_structure(model)
+        check_emittable(model)
     except ValueError as exc:
-        raise UsageError(f"{label}: this robot cannot be emitted as C yet ({exc}); "
+        raise UsageError(f"{label}: this robot cannot be emitted as C ({exc}); "
                          "check and derive accept it") from None

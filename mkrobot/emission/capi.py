@@ -12,7 +12,8 @@ import numpy as np
 from codegen.emit import emit_kernels, format_literal, non_finite_propagation
 from codegen.options import EmitOptions
 from mkrobot.emission.exports import exported_kernels
-from mkrobot.emission.singularity import band_half_width, input_map_tolerance, singular_angles
+from mkrobot.emission.singularity import (band_half_width, divided_columns, input_map_tolerance,
+                                         refuses_q_zero, singular_angles)
 from mkrobot.model import MKModel
 
 REGENERATE = "mkrobot generate [--params F.toml] --out generated"
@@ -27,8 +28,9 @@ ERRORS = (
     ("MK_ERR_INVALID_EPS", 3, "eps negative, or exactly one of eps1, eps2 zero"),
     ("MK_ERR_NONFINITE_OUTPUT", 4, "the result overflowed to a non-finite value"),
     ("MK_ERR_NULL", 5, "a pointer argument is NULL"),
-    ("MK_ERR_INPUT_MAP_SINGULAR", 6, "q != 0 and |M33 - M13| < MK_INPUT_MAP_TOL: the input "
-     "map is too close to singular (alpha near alpha*) for the torque to mean anything"),
+    ("MK_ERR_INPUT_MAP_SINGULAR", 6, "|den| < MK_INPUT_MAP_TOL (with q != 0 where only G's q "
+     "column divides by den): the input map is too close to singular (alpha near alpha*) "
+     "for the torque to mean anything"),
 )
 #: |eta123| at or below which the original law reports MK_ERR_SINGULAR [m/s].
 SINGULAR_TOL = {"f64": 1e-9, "f32": 1e-6}
@@ -47,7 +49,7 @@ def _round_up(value: float, digits: int = 3) -> float:
 
 
 def input_map_tolerances(model: MKModel) -> dict[str, float]:
-    """``MK_INPUT_MAP_TOL`` of each precision [kg m^2] (``singularity.input_map_tolerance``,
+    """``MK_INPUT_MAP_TOL`` of each precision [kg m^3] (``singularity.input_map_tolerance``,
     rounded up to 3 digits)."""
     return {p: _round_up(input_map_tolerance(model, u)) for p, u in UNIT_ROUNDOFF.items()}
 
@@ -71,21 +73,46 @@ def _guard_text(model: MKModel, tolerances: dict[str, float]) -> str:
     else:
         where = "has no root for this robot"
         band = " *   never, for this robot: its input map is regular at every alpha.\n"
-    return f""" * MK_ERR_INPUT_MAP_SINGULAR, derived. With B = beta [e1 e2], the common torque is
- *   u1 + u2 = q ((M11 + M12) M33 - 2 M13^2) / (beta (M33 - M13)),
- * and M33 - M13 {where}:
- * there a common torque no longer accelerates eta123, and the input map is singular. The
- * computed M33 - M13 carries an absolute rounding error of at most u E(alpha) to first
+    columns = divided_columns(model)
+    if refuses_q_zero(model):
+        which = (" * For this robot both columns of G divide by den (M lacks the symmetry M11 = M22,\n"
+                 " * M13 = M23): near alpha* even q = 0 needs unbounded torque for a finite v2, so\n"
+                 " * the guard refuses whatever q is.\n")
+        refuse = " mk_control_* and mk_decoupling_* return this code where"
+    elif columns:
+        which = (" * For this robot only G's q column divides by den (its v2 column is proven free\n"
+                 " * of it): with q = 0 the input map is not used near alpha*, and q / den is\n"
+                 " * written as exactly 0 for q = 0.\n")
+        refuse = " With q != 0, mk_control_* and mk_decoupling_* return this code where"
+    else:
+        which = " * For this robot no column of G divides by den: the guard never refuses.\n"
+        refuse = " mk_control_* and mk_decoupling_* would return this code where"
+    return f""" * MK_ERR_INPUT_MAP_SINGULAR, derived. The torque is u = G (q, v2) with the input map
+ * G = (T M^-1 B)^-1, T = [P; Q] (P eta = eta123, Q eta = theta'). M^-1 B spans the plane
+ * normal to M w_B (w_B = b1 x b2, the force direction the torques cannot produce), so G's
+ * columns are rational in M with the denominator
+ *   den = w_B^T M w_T  [kg m^3],   w_T = P x Q (the velocity direction T does not see),
+ * and den {where}:
+ * there no finite torque realises every (q, v2), and the input map is singular.
+{which} * The computed den carries an absolute rounding error of at most u E(alpha) to first
  * order (u the unit roundoff, 2^-53 or 2^-24; E the sum over its operations of
- * |d(M33 - M13)/d op| |op|, one ulp for cos), so every term that q contributes to u, qdot
- * and g has a relative error of up to u E / |M33 - M13|. With q != 0, mk_control_* and
- * mk_decoupling_* return this code where
- *   |M33 - M13| < MK_INPUT_MAP_TOL = sqrt(u) E*,   E* = max E near alpha*,
+ * |d den/d op| |op|, one ulp for cos), so every term divided by den has a relative error of
+ * up to u E / |den|.
+ *{refuse}
+ *   |den| < MK_INPUT_MAP_TOL = sqrt(u) E*,   E* = max E near alpha*,
  * i.e. wherever that error could exceed sqrt(u). Outside, the torque keeps at least half of
  * the precision's significant digits and is returned as it is, however large (limit it in
  * the caller); inside, it may keep none. The band:
-{band} * With q = 0 the input map is not used and no error is returned.
-"""
+{band}"""
+
+
+def _guard_condition(model: MKModel, real) -> str:
+    """The C condition of ``mk_input_map_singular`` (``q``, ``den`` in scope)."""
+    below = f"!(fabs{real.math_suffix}(den) >= MK_INPUT_MAP_TOL_{{U}})"
+    if refuses_q_zero(model):
+        return f"(void)q;\n  return {below};"
+    zero = format_literal(0.0, real)
+    return f"return (q < {zero} || q > {zero}) && {below};"
 
 
 def header(model: MKModel) -> str:
@@ -133,7 +160,7 @@ extern "C" {{
 
 #define MK_SINGULAR_TOL_F64 {format_literal(SINGULAR_TOL["f64"], f64)}
 #define MK_SINGULAR_TOL_F32 {format_literal(SINGULAR_TOL["f32"], f32)}
-/* |M33 - M13| [kg m^2] below which q != 0 gives MK_ERR_INPUT_MAP_SINGULAR (see above). */
+/* |den| [kg m^3] below which the input map is refused: MK_ERR_INPUT_MAP_SINGULAR (above). */
 #define MK_INPUT_MAP_TOL_F64 {format_literal(tolerances["f64"], f64)}
 #define MK_INPUT_MAP_TOL_F32 {format_literal(tolerances["f32"], f32)}
 
@@ -194,10 +221,11 @@ static int mk_classify_{S}({T} inputs_nonfinite, int code)
   return inputs_nonfinite >= {ZERO} ? code : MK_ERR_NONFINITE_INPUT;
 }}
 
-/* Nonzero for q != 0 with |M33 - M13| < MK_INPUT_MAP_TOL (or NaN): see the header. */
+/* Nonzero where the input map is refused: |den| < MK_INPUT_MAP_TOL (or NaN) with a command
+ * that it divides by den ({GUARD_WHEN}): see the header. */
 static int mk_input_map_singular_{S}({T} q, {T} den)
 {{
-  return (q < {ZERO} || q > {ZERO}) && !(fabs{F}(den) >= MK_INPUT_MAP_TOL_{U});
+  {GUARD}
 }}
 
 int mk_decoupling_{S}(const {T} s[8], {T} q, {T} g[2], {T} D[4])
@@ -339,7 +367,10 @@ def source(model: MKModel, precision: str, kernels=None) -> str:
             + f'\n#include <math.h>\n\n#include "{HEADER}"\n\n'
             + emit_kernels(suffixed, options)
             + _WRAPPERS.format(S=precision, U=precision.upper(), T=real.c_type,
-                               F=real.math_suffix, ZERO=format_literal(0.0, real), **pre))
+                               F=real.math_suffix, ZERO=format_literal(0.0, real),
+                               GUARD=_guard_condition(model, real).format(U=precision.upper()),
+                               GUARD_WHEN="any q" if refuses_q_zero(model) else "q != 0",
+                               **pre))
 
 
 MAKE_FRAGMENT = """# Generated by mkrobot: DO NOT EDIT. Use from a Makefile with one line:

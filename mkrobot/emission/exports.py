@@ -1,8 +1,10 @@
 """The one list of functions that go to C, and their reference counterparts.
 
-``exported_kernels(model)`` are the structured expressions that are emitted;
-``reference_functions(model)`` are the same mappings built from the plain derivation
-(``decoupling`` + ``control``). Both have the same signatures:
+``exported_kernels(model)`` are the kernels emitted to ``generated/``, built from the building
+blocks of :func:`mkrobot.emission.general.general_terms` (y', y'', g, D, the torque map, the
+dynamics' rate; a fused kernel can call the same function); ``reference_functions(model)``
+are the same mappings built from the plain derivation (``decoupling`` + ``control``). Both
+have the same signatures:
 
 * ``decoupling(s[8], q) -> (g[2], D[4] row-major)``
 * ``control_original(s[8], q, ref[8], gains[6]) -> (u[2], qdot)``
@@ -10,8 +12,8 @@
 * ``dynamics(s[8], u[2]) -> sdot[8]``
 
 The exported decoupling and control kernels have one more output, ``input_map_den``: the
-input map's denominator ``M33 - M13``, which the C wrappers compare with a tolerance
-(``capi.input_map_tolerance``) to refuse where the input map is singular.
+input map's denominator ``den = w_B^T M w_T`` (``general.py``), which the C wrappers compare
+with a tolerance (``capi.input_map_tolerances``) to refuse where the input map is singular.
 """
 from __future__ import annotations
 
@@ -19,9 +21,9 @@ import casadi as ca
 
 from codegen.emit import Kernel
 from mkrobot.control import laws as control
-from mkrobot.emission import structured
 from mkrobot.derivation.decoupling import derive_expressions
-from mkrobot.model import STATE_SIZE, MKModel
+from mkrobot.emission.general import GeneralOptions, general_terms
+from mkrobot.model import STATE_SIZE, RobotModel
 
 KERNEL_NAMES = ("decoupling", "control_original", "control_robust", "dynamics")
 
@@ -63,19 +65,26 @@ def _law_outputs(v, torque):
     return [torque(v[1]), v[0]]
 
 
-def exported_kernels(model: MKModel) -> list[Kernel]:
-    """The kernels emitted to ``generated/``, in :data:`KERNEL_NAMES` order."""
+def exported_kernels(model: RobotModel, options: GeneralOptions = GeneralOptions()
+                     ) -> list[Kernel]:
+    """The kernels emitted to ``generated/``, in :data:`KERNEL_NAMES` order.
+
+    Raises
+    ------
+    ValueError
+        When the general path cannot emit ``model`` (``general.general_terms``).
+    """
     s, q, ref, gains, eps, u = _symbols()
-    t = structured.structured_terms(model, s, q)
+    t = general_terms(model, s, q, u, options)
     fns = _functions(
         s, q, ref, gains, eps, u,
         (t.output_velocity, t.output_acceleration, t.drift, t.decoupling_matrix, t.torque),
-        (lambda D, g, w: control.original_law(D, g, w, det=t.eta123), control.robust_law),
-        structured.dynamics(model, s, u), simplify=True, guard=t.input_map_denominator)
+        (lambda D, g, w: control.original_law(D, g, w, det=t.det), control.robust_law),
+        t.state_rate, simplify=True, guard=t.input_map_den)
     return [Kernel(name, fns[name]) for name in KERNEL_NAMES]
 
 
-def reference_functions(model: MKModel) -> dict[str, ca.Function]:
+def reference_functions(model: RobotModel) -> dict[str, ca.Function]:
     """The same mappings from the plain derivation: the reference for the compiled C."""
     expr = derive_expressions(model)
     s, q = expr.s, expr.q

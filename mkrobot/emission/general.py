@@ -1,6 +1,6 @@
-"""The kernels of :data:`exports.KERNEL_NAMES` for any model with the interface of ``MKModel``,
-from the mathematics of the plain derivation and the general passes of ``codegen`` — a
-prototype beside ``structured.py``; no expression of a particular model is typed in here.
+"""The decoupling terms, the input map and the dynamics of any model of the ``RobotModel``
+interface, written for emission: the mathematics of ``decoupling.py`` computed through the
+general passes of ``codegen``. No expression of a particular model is typed in here.
 
 The derivation is that of ``decoupling.py`` (``y = (x, y)``, ``T = [P; Q]`` of its rows,
 ``u = G (q, v2)`` with ``G = (T M^-1 B)^-1``), computed in stages whose values are simplified
@@ -10,34 +10,45 @@ The derivation is that of ``decoupling.py`` (``y = (x, y)``, ``T = [P; Q]`` of i
    adapted basis ``V``, ``K = V^T M V`` is block diagonal and ``M^-1 b = V K^-1 V^T b``.
 2. ``N`` is used as ``n~ = V^T N``, collected and factored (N's basis found by the emitter);
    ``B~ = V^T B`` and ``T~ = T V``.
-3. In the symbols of ``K`` and ``n~``: ``y_N = K^-1 n~`` (``X = M^-1 N = V y_N``), ``W = K^-1
-   B~``, ``G = (T~ W)^-1``, ``Omega~ = W G`` (``eta' = V (Omega~ (q, v2) - y_N)``), ``Z = T~ y_N =
-   T M^-1 N`` and the rows ``R = T~ K^-1``; the passes cancel what the construction makes
-   cancel (``T Omega = I`` holds exactly in the rational form).
-4. Each output derivative ``F`` that depends on ``eta`` through ``T eta`` only (``dF/deta =
-   L T``, proven by ``structure.factor_through``) takes ``eta'`` as ``T eta' = (q, v2) - Z``:
-   exact, because ``T Omega = I``. ``y''' `` then needs ``Z' = R (n~' - K' y_N)`` (the
-   derivative of a solve), with ``n~' `` and ``K'`` by ``jtimes`` of the simplified ``n~`` and
-   ``K``.
+3. The input map through the normal of the torques' reach. ``M^-1 B`` spans the plane normal
+   to ``n = M w_B`` (``w_B = b1 x b2``), so ``Omega = M^-1 B G``, the right inverse of ``T``
+   with that range, is ``[T2 x n, n x T1] / den`` with
 
-Nothing else is special-cased: a model without ``M``'s symmetry gets one 3x3 block, a model
-whose outputs do not factor through ``T`` gets ``dF/deta eta'`` in full.
+       den = n . (T1 x T2) = w_B^T M w_T,     w_T = T1 x T2,
+
+   linear in ``M`` over linear in ``M`` (in the adapted basis the same with ``K``, ``B~``,
+   ``T~`` and ``det(V)^2 den``); the torque is ``u = B~^+ K Omega~ (q, v2)``. ``den`` is the
+   inertia that couples the velocity direction the outputs do not see (``w_T``) with the force
+   direction the torques cannot produce (``w_B``): the input map is singular where it vanishes.
+   A column of ``Omega`` whose numerator is proportional to ``den`` (proven in exact rationals
+   in the symbols of ``K``) is constant: that column of ``G`` never divides by ``den``; the
+   other columns do, and ``q`` enters them as ``q / den``, written as exactly 0 for ``q = 0``.
+   ``T Omega = I`` holds in the construction itself.
+4. ``y_N = K^-1 n~`` (``eta' = V (Omega~ (q, v2) - y_N)``), ``Z = T~ y_N = T M^-1 N`` and the
+   rows ``R = T~ K^-1``. Each output derivative ``F`` that depends on ``eta`` through ``T eta``
+   only (``dF/deta = L T``, proven by ``structure.factor_through``) takes ``eta'`` as ``T eta' =
+   (q, v2) - Z``: exact, because ``T Omega = I``. ``y'''`` then needs ``Z' = R (n~' - K' y_N)``
+   (the derivative of a solve), with ``n~'`` and ``K'`` by ``jtimes`` of the simplified ``n~``
+   and ``K``.
+
+Nothing else is special-cased: a model without ``M``'s symmetry gets one 3x3 block and both
+columns of ``G`` divided by ``den``; a model whose outputs do not factor through ``T`` gets
+``dF/deta eta'`` in full.
 """
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from fractions import Fraction
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
-from codegen.emit import Kernel
-from codegen.simplify import Algebra, Simplifier, SimplifyOptions, operations
+from codegen.simplify import Simplifier, SimplifyOptions
 from codegen.structure import BlockSolve, StructureOptions, analyze, factor_through
-from mkrobot.control import laws as control
 from mkrobot.derivation.decoupling import P_ROW, Q_ROW
-from mkrobot.emission.exports import KERNEL_NAMES, _functions, _symbols
-from mkrobot.model import MKModel
+from mkrobot.model import STATE_SIZE, RobotModel
 
 
 @dataclass(frozen=True)
@@ -88,11 +99,15 @@ class _Stages:
                 elif entry.element_hash() in seen:
                     out[i, j] = seen[entry.element_hash()]
                 else:
-                    sym = ca.SX.sym(f"{name}_{i}_{j}")
-                    self._symbols.append(sym)
-                    self._values.append(entry)
-                    seen[entry.element_hash()] = out[i, j] = sym
+                    seen[entry.element_hash()] = out[i, j] = self.keep(f"{name}_{i}_{j}", entry)
         return out
+
+    def keep(self, name: str, value: ca.SX) -> ca.SX:
+        """A new scalar symbol standing for ``value`` as it is (not simplified again)."""
+        sym = ca.SX.sym(name)
+        self._symbols.append(sym)
+        self._values.append(value)
+        return sym
 
     def tidy(self, value) -> ca.SX:
         """``value`` simplified in its own free symbols (stage symbols included)."""
@@ -101,12 +116,6 @@ class _Stages:
         if not free:
             return value
         return Simplifier(self.options)(value, free) if self.passes else ca.cse(value)
-
-    def cheaper(self, *values) -> ca.SX:
-        """The value, of several equal ones, with the fewest operations once simplified."""
-        tidied = [self.tidy(v) for v in values]
-        cost = [operations([t], ca.symvar(t)) if ca.symvar(t) else 0 for t in tidied]
-        return tidied[cost.index(min(cost))]
 
     def expand(self, exprs: list[ca.SX]) -> list[ca.SX]:
         """``exprs`` with every stage symbol replaced by its value (latest stage first)."""
@@ -118,23 +127,173 @@ class _Stages:
 
 def _single_term(entry: ca.SX) -> bool:
     """Whether ``entry`` is one term ``c prod(x_i^k_i)`` of its free symbols."""
+    from codegen.simplify import Algebra
+
     algebra = Algebra()
     ((value,),) = algebra.convert([entry], ca.symvar(entry))
     return len(value) == 1 and all(algebra.atoms[a][0] == "input" for m in value for a, _ in m)
 
 
+# --------------------------------------------------------------------------- the input map
+# Exact linear algebra on linear forms in the entries of K: {key: Fraction}, key None for
+# the constant term, else the element hash of a symbol standing for an entry of K.
+
+def _constant_matrix(value, name: str) -> list[list[Fraction]]:
+    """A constant matrix as exact rationals (each double as it is)."""
+    sx = ca.SX(value)
+    if ca.symvar(sx):
+        raise ValueError(f"{name}: must be constant, depends on {ca.symvar(sx)}")
+    array = np.array(ca.evalf(sx), dtype=float)
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name}: must be finite")
+    return [[Fraction(float(x)) for x in row] for row in array]
+
+
+def _lin_add(a: dict, b: dict, scale: Fraction = Fraction(1)) -> dict:
+    out = dict(a)
+    for k, c in b.items():
+        v = out.get(k, 0) + scale * c
+        if v:
+            out[k] = v
+        else:
+            out.pop(k, None)
+    return out
+
+
+def _lin_combination(terms) -> dict:
+    """``sum c_k form_k`` of ``(c_k, form_k)`` pairs."""
+    out: dict = {}
+    for c, form in terms:
+        if c:
+            out = _lin_add(out, form, c)
+    return out
+
+
+def _cross_const(a, b) -> list[Fraction]:
+    """``a x b`` of two constant 3-vectors (exact)."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _cross_forms(a, b) -> list[dict]:
+    """``a x b`` of a constant 3-vector and a 3-vector of linear forms (either order)."""
+    def mul(x, y):
+        return _lin_combination([(x, y)]) if isinstance(y, dict) else _lin_combination([(y, x)])
+    return [_lin_add(mul(a[1], b[2]), mul(a[2], b[1]), Fraction(-1)),
+            _lin_add(mul(a[2], b[0]), mul(a[0], b[2]), Fraction(-1)),
+            _lin_add(mul(a[0], b[1]), mul(a[1], b[0]), Fraction(-1))]
+
+
+def _proportional(form: dict, base: dict) -> Fraction | None:
+    """``c`` with ``form = c base`` exactly, else None."""
+    if not form:
+        return Fraction(0)
+    key = next(iter(base))
+    c = form.get(key, Fraction(0)) / base[key]
+    return c if _lin_add(form, base, -c) == {} else None
+
+
+@dataclass(frozen=True)
+class _InputMapForms:
+    """The input map in the adapted basis, exactly: ``Omega~ = [L0, L1] / den~`` with
+    ``den~ = det(V)^2 den``; ``constant[j]`` is ``L_j / den~`` when that is a constant vector
+    (the column never divides by ``den``), else None; ``pseudo_inverse`` is ``B~^+``."""
+
+    numerators: tuple[list[dict], list[dict]]
+    denominator: dict
+    constant: tuple[list[Fraction] | None, list[Fraction] | None]
+    basis_scale: Fraction
+    pseudo_inverse: list[list[Fraction]]
+
+
+def _input_map_forms(K: ca.SX, V: np.ndarray, B, T) -> tuple[_InputMapForms, dict]:
+    """The exact forms of the input map in the entries of ``K`` (constants or symbols), and
+    the symbols by key."""
+    n = K.shape[0]
+    if n != 3 or len(B[0]) != 2 or len(T) != 2:
+        raise ValueError("input map: needs 3 velocity coordinates and 2 inputs")
+    symbols, entries = {}, []
+    K = ca.densify(K)
+    for i in range(n):
+        row = []
+        for j in range(n):
+            e = K[i, j]
+            if e.is_constant():
+                row.append({None: Fraction(float(e))} if float(e) else {})
+            elif e.is_symbolic():
+                symbols[e.element_hash()] = e
+                row.append({e.element_hash(): Fraction(1)})
+            else:
+                raise ValueError("K: entries must be constants or stage symbols")
+        entries.append(row)
+    Vf = [[Fraction(int(x)) for x in r] for r in V]
+    Bt = [[sum(Vf[k][i] * B[k][c] for k in range(n)) for c in range(2)] for i in range(n)]
+    Tt = [[sum(T[r][k] * Vf[k][j] for k in range(n)) for j in range(n)] for r in range(2)]
+    w_b = _cross_const([row[0] for row in Bt], [row[1] for row in Bt])
+    normal = [_lin_combination((w_b[j], entries[i][j]) for j in range(n)) for i in range(n)]
+    t1, t2 = Tt
+    w_t = _cross_const(t1, t2)
+    den = _lin_combination((w_t[i], normal[i]) for i in range(n))
+    l0, l1 = _cross_forms(t2, normal), _cross_forms(normal, t1)
+    constant = []
+    for column in (l0, l1):
+        ratios = [_proportional(f, den) if den else None for f in column]
+        constant.append(ratios if all(r is not None for r in ratios) else None)
+    det_v = Fraction(int(round(np.linalg.det(V.astype(float)))))
+    gram = [[sum(Bt[k][a] * Bt[k][b] for k in range(n)) for b in range(2)] for a in range(2)]
+    g_det = gram[0][0] * gram[1][1] - gram[0][1] * gram[1][0]
+    if not g_det:
+        raise ValueError("input_matrix: must have full column rank")
+    g_inv = [[gram[1][1] / g_det, -gram[0][1] / g_det], [-gram[1][0] / g_det, gram[0][0] / g_det]]
+    pinv = [[sum(g_inv[a][b] * Bt[k][b] for b in range(2)) for k in range(n)] for a in range(2)]
+    return _InputMapForms((l0, l1), den, tuple(constant), det_v * det_v, pinv), symbols
+
+
+def _form_sx(form: dict, symbols: dict, scale: Fraction = Fraction(1)) -> ca.SX:
+    """A linear form as SX, each coefficient rounded once from its exact value."""
+    out = ca.SX(0)
+    for key in sorted(form, key=lambda k: (k is not None, k or 0)):
+        c = float(form[key] / scale)
+        out = out + (c if key is None else c * symbols[key])
+    return out
+
+
+# --------------------------------------------------------------------------- the terms
+
+
 @dataclass(frozen=True)
 class GeneralTerms:
-    """Expressions in the base symbols: y', y'', g, D (2x2), det D and the input map G (in
-    ``s``, ``q``), and ``sdot`` (in ``s``, ``u``)."""
+    """The building blocks of the kernels, expressions in the symbols ``s`` (8), ``q`` and
+    ``u`` (2) of :attr:`symbols`.
+
+    Attributes
+    ----------
+    output_velocity, output_acceleration : y' [m/s] and y'' [m/s^2] (in ``s``, ``q``).
+    drift, decoupling_matrix : g (2) [m/s^3] and D (2x2) of ``y''' = g + D v`` (in ``s``, ``q``).
+    det : ``det D`` as simplified (in ``s``).
+    torque_q : ``G[:, 0] q`` [N m], the torque's part from ``q`` (exactly 0 for ``q = 0``).
+    torque_gain_v2 : ``G[:, 1]`` [N m per rad/s^2]: ``u = torque_q + torque_gain_v2 v2``.
+    state_rate : ``sdot = f(s, u)`` (in ``s``, ``u``).
+    input_map_den : ``den = w_B^T M w_T`` [kg m^3] (in ``s[4]``): the columns of ``G`` marked
+        in :attr:`singular` divide by it.
+    singular : whether the ``q`` and the ``v2`` column of ``G`` divide by ``den``.
+    symbols : ``(s, q, u)``.
+    """
 
     output_velocity: ca.SX
     output_acceleration: ca.SX
     drift: ca.SX
     decoupling_matrix: ca.SX
     det: ca.SX
-    input_map: ca.SX
+    torque_q: ca.SX
+    torque_gain_v2: ca.SX
     state_rate: ca.SX
+    input_map_den: ca.SX
+    singular: tuple[bool, bool]
+    symbols: tuple[ca.SX, ca.SX, ca.SX]
+
+    def torque(self, v2) -> ca.SX:
+        """``u = G (q, v2)`` [N m]."""
+        return self.torque_q + self.torque_gain_v2 * v2
 
 
 def _along_eta(stages, F, s, T, lead, Z, eta_rate, options):
@@ -174,9 +333,9 @@ def _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N,
             + ca.mtimes(dF2_dZ[:, needed], Z_rate0 + Z_rate_v * v[1]))
 
 
-def general_terms(model: MKModel, s: ca.SX, q: ca.SX, u: ca.SX,
-                  options: GeneralOptions = GeneralOptions()) -> GeneralTerms:
-    """The decoupling terms and the dynamics of ``model`` at symbols ``s`` (8), ``q``, ``u`` (2)."""
+def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
+    """:class:`GeneralTerms` of ``model`` in fresh symbols."""
+    s, q, u = ca.SX.sym("s", STATE_SIZE), ca.SX.sym("q"), ca.SX.sym("u", 2)
     stages = _Stages(options.simplify, options.passes)
     alpha, eta = s[4], s[5:8]   # the state layout of MKModel, as in decoupling.py
     v = ca.SX.sym("v", 2)
@@ -185,6 +344,8 @@ def general_terms(model: MKModel, s: ca.SX, q: ca.SX, u: ca.SX,
     # 1-2: the structure of M, the adapted basis; N, B and T in it
     M = model.inertia(alpha)
     structure = analyze(M, [alpha], options.structure)
+    if not structure.symmetric:
+        raise ValueError("inertia: M(alpha) is not proven symmetric")
     if not options.adapted_basis:
         n = M.shape[0]
         structure = dataclasses.replace(structure, basis=np.eye(n, dtype=np.int64),
@@ -196,61 +357,112 @@ def general_terms(model: MKModel, s: ca.SX, q: ca.SX, u: ca.SX,
     solver = solver.staged(stages.define)
     n_alpha = stages.tidy(ca.mtimes(V.T, model.coriolis(alpha, eta)))
     n_t = stages.define("n", n_alpha)
-    B_t = stages.define("B", ca.mtimes(V.T, ca.SX(model.input_matrix())))
+    B = _constant_matrix(model.input_matrix(), "input_matrix")
+    B_t = ca.mtimes(V.T, ca.DM([[float(x) for x in row] for row in B]))
     T_t = ca.mtimes(T, V)
 
-    # 3: the solve and the input map, in the symbols of K^-1 and n~
+    # 3: the input map, through den = w_B^T M w_T
+    forms, k_symbols = _input_map_forms(K, structure.basis, B, _constant_matrix(T, "T"))
+    if not forms.denominator:
+        raise ValueError("input map: singular at every swing angle (w_B^T M w_T = 0)")
+    w_b = _cross_const([row[0] for row in B], [row[1] for row in B])
+    w_t = _cross_const(*_constant_matrix(T, "T"))
+    den_value = stages.tidy(sum((float(w_b[i] * w_t[j]) * M[i, j] for i in range(3)
+                                 for j in range(3) if w_b[i] * w_t[j]), ca.SX(0)))
+    den = stages.keep("den", den_value)
+    q_per_den = ca.SX.sym("q_per_den")
+    singular = tuple(c is None for c in forms.constant)
+    columns, scaled = [], []
+    for j, lead_j in enumerate((q, v[1])):
+        if not singular[j]:
+            columns.append(ca.DM([float(c) for c in forms.constant[j]]))
+            scaled.append(lead_j)
+        else:
+            columns.append(ca.vertcat(*(_form_sx(f, k_symbols, forms.basis_scale)
+                                        for f in forms.numerators[j])))
+            scaled.append(q_per_den if j == 0 else v[1] / den)
+    omega_value = ca.horzcat(*columns)         # Omega~ with den taken out of its columns
+    omega = stages.define("Om", omega_value)
+    E = ca.DM([[float(x) for x in row] for row in forms.pseudo_inverse])
+    gains = stages.define("Gu", ca.mtimes(E, ca.mtimes(K, omega_value)))
+    lead = ca.vertcat(q, v[1])
+    lead_scaled = ca.vertcat(*scaled)
+
+    # 4: the solve of N, the outputs' derivatives along (sdot, q' = v1)
     y_N = stages.define("yN", solver.solve_adapted(n_t))
-    W = solver.solve_adapted(B_t)
-    G_value = _inverse2(ca.mtimes(T_t, W))
-    G = stages.define("G", G_value)
-    # from G's value (T Omega = I cancels as far as the rational form sees) or from G's
-    # symbols (fewer operations when little cancels): the cheaper
-    Omega = stages.define("Om", stages.cheaper(ca.mtimes(W, G_value), ca.mtimes(W, G)))
     Z = stages.define("Z", ca.mtimes(T_t, y_N), inline=False)  # a variable of y
     R = stages.define("R", solver.solve_adapted(T_t.T).T)
-
-    lead = ca.vertcat(q, v[1])
-    eta_rate = ca.mtimes(V, ca.mtimes(Omega, lead) - y_N)   # v stays visible: not a stage
+    eta_rate = ca.mtimes(V, ca.mtimes(omega, lead_scaled) - y_N)  # v stays visible
     kin = model.kinematics(s)
     position = s[0:5]
-
-    # 4: the outputs' derivatives along (sdot, q' = v1)
     F1 = kin[0:2]
     along, proven = _along_eta(stages, F1, s, T, lead, Z, eta_rate, options)
     F2 = stages.tidy(ca.mtimes(ca.jacobian(F1, position), kin) + along)
-    if ca.depends_on(F2, v):   # its coefficient is zero: the construction of G
+    if ca.depends_on(F2, v):   # its coefficient is zero: T Omega = I
         F2 = ca.substitute(F2, v, ca.DM.zeros(2))
+    q_part = ca.if_else(q != 0, q / den_value, 0)   # den_value is in alpha: no stage symbol
     if proven:
         F3 = _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N,
                                eta_rate, kin, options)
     else:  # y'' holds eta' (Omega, y_N): differentiate it in full, as the plain derivation
-        (F2,) = stages.expand([F2])
-        (state_rate,) = stages.expand([ca.vertcat(kin, eta_rate)])
+        F2, state_rate = (ca.substitute(x, q_per_den, q_part) for x in
+                          stages.expand([F2, ca.vertcat(kin, eta_rate)]))
         F3 = ca.jtimes(F2, s, state_rate) + ca.jacobian(F2, q) * v[0]
     D = stages.tidy(ca.jacobian(F3, v))
     g = stages.tidy(ca.substitute(F3, v, ca.DM.zeros(2)))
     det = stages.tidy(D[0, 0] * D[1, 1] - D[0, 1] * D[1, 0])
+    torque_q = gains[:, 0] * lead_scaled[0]
+    torque_gain_v2 = gains[:, 1] / den if singular[1] else gains[:, 1]
 
     rate = ca.vertcat(kin, ca.mtimes(V, solver.solve_adapted(ca.mtimes(B_t, u) - n_t)))
-    return GeneralTerms(*stages.expand([F1, F2, g, D, det, G, rate]))
+    expanded = [ca.substitute(x, q_per_den, q_part) for x in
+                stages.expand([F1, F2, g, D, det, torque_q, torque_gain_v2, rate, den])]
+    return GeneralTerms(*expanded, singular=singular, symbols=(s, q, u))
 
 
-def _inverse2(C):
-    det = C[0, 0] * C[1, 1] - C[0, 1] * C[1, 0]
-    return ca.vertcat(ca.horzcat(C[1, 1], -C[0, 1]), ca.horzcat(-C[1, 0], C[0, 0])) / det
+@lru_cache(maxsize=32)
+def _cached(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
+    return _derive(model, options)
 
 
-def general_kernels(model: MKModel, options: GeneralOptions = GeneralOptions()) -> list[Kernel]:
-    """The four kernels of ``model`` from the general path, in ``KERNEL_NAMES`` order, with
-    the signatures of ``exports.exported_kernels``."""
-    s, q, ref, gains, eps, u = _symbols()
-    t = general_terms(model, s, q, u, options)
-    input_map = t.input_map
-    fns = _functions(
-        s, q, ref, gains, eps, u,
-        (t.output_velocity, t.output_acceleration, t.drift, t.decoupling_matrix,
-         lambda v2: ca.mtimes(input_map, ca.vertcat(q, v2))),
-        (lambda D, g, w: control.original_law(D, g, w, det=t.det), control.robust_law),
-        t.state_rate, simplify=True)
-    return [Kernel(name, fns[name]) for name in KERNEL_NAMES]
+def general_terms(model: RobotModel, s: ca.SX | None = None, q: ca.SX | None = None,
+                  u: ca.SX | None = None,
+                  options: GeneralOptions = GeneralOptions()) -> GeneralTerms:
+    """The building blocks of ``model``'s kernels (y', y'', g, D, the torque map, the
+    dynamics' rate, the input map's denominator) at symbols ``s`` (8), ``q``, ``u`` (2), or
+    at fresh ones when they are not given.
+
+    Raises
+    ------
+    ValueError
+        When ``M`` is not proven symmetric, ``B`` is not constant of full rank, or the input
+        map is singular at every swing angle.
+    """
+    terms = _cached(model, options)
+    given = [x for x in (s, q, u) if x is not None]
+    if not given:
+        return terms
+    if len(given) != 3:
+        raise ValueError("s, q, u: give all three symbols or none")
+    old = terms.symbols
+    fields = {f.name: ca.substitute(getattr(terms, f.name), ca.vertcat(*old),
+                                    ca.vertcat(s, q, u))
+              for f in dataclasses.fields(terms) if f.name not in ("singular", "symbols")}
+    return GeneralTerms(**fields, singular=terms.singular, symbols=(s, q, u))
+
+
+def input_map_denominator(model: RobotModel, alpha: ca.SX,
+                          options: GeneralOptions = GeneralOptions()) -> ca.SX:
+    """``den = w_B^T M(alpha) w_T`` [kg m^3] as the kernels compute it, in ``alpha``."""
+    terms = _cached(model, options)
+    s = terms.symbols[0]
+    if ca.depends_on(terms.input_map_den, ca.vertcat(s[0:4], s[5:8])):
+        raise AssertionError("input map denominator depends on more than alpha")
+    return ca.substitute(terms.input_map_den, s[4], alpha)
+
+
+def check_emittable(model: RobotModel, options: GeneralOptions = GeneralOptions()) -> None:
+    """Raise ValueError (naming the term and the rule) when the general path cannot emit
+    ``model``: ``M`` not proven symmetric, ``B`` not constant of full rank, the input map
+    singular at every swing angle."""
+    _cached(model, options)

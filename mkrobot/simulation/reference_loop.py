@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 
 from mkrobot.emission import capi
-from mkrobot.emission.singularity import denominator_function
+from mkrobot.emission.singularity import denominator_function, refuses_q_zero
 from mkrobot.emission.exports import reference_functions
 from mkrobot.model import MKModel
 from mkrobot.progress import bar
@@ -90,6 +90,7 @@ class _Loop:
         fns = reference_functions(model)
         self.input_map_denominator = denominator_function(model)
         self.input_map_tol = capi.input_map_tolerances(model)["f64"]
+        self.refuses_q_zero = refuses_q_zero(model)
         self.law = fns["control_original" if options.law == "original" else "control_robust"]
         self.gains, self.eps = np.array(options.gains.as_tuple()), np.array(options.damping)
         s, u, w = ca.SX.sym("s", 8), ca.SX.sym("u", 2), ca.SX.sym("w", 3)
@@ -112,7 +113,8 @@ class _Loop:
         """``(u, qdot, code)`` as the C API's mk_control_f64."""
         if self.o.law == "original" and abs(meas[5:8].sum()) <= capi.SINGULAR_TOL["f64"]:
             return np.zeros(2), 0.0, 2
-        if q != 0 and abs(float(self.input_map_denominator(meas[4]))) < self.input_map_tol:
+        if ((q != 0 or self.refuses_q_zero)
+                and abs(float(self.input_map_denominator(meas[4]))) < self.input_map_tol):
             return np.zeros(2), 0.0, 6
         args = (meas, q, ref, self.gains) + ((self.eps,) if self.o.law == "robust" else ())
         u, qdot = self.law(*args)
