@@ -1,5 +1,6 @@
 """The general emission path (mkrobot/emission/general.py): kernels of any model from the plain
-derivation and codegen's passes, against the plain derivation in long double, compiled."""
+derivation and codegen's passes, against the plain derivation in long double, compiled; the
+input map through its denominator; a broken-symmetry model through generate, build, simulate."""
 from __future__ import annotations
 
 import dataclasses
@@ -15,8 +16,10 @@ from codegen.load import Arg, CFunction, load_library
 from codegen.options import EmitOptions
 from codegen.structure import analyze
 from mkrobot.control import laws as control
-from mkrobot.emission.exports import KERNEL_NAMES, reference_functions
-from mkrobot.emission.exports import exported_kernels
+from mkrobot.derivation.decoupling import P_ROW, Q_ROW, derive_expressions
+from mkrobot.emission.exports import KERNEL_NAMES, exported_kernels, reference_functions
+from mkrobot.emission.general import general_terms
+from mkrobot.emission.singularity import denominator_function, singular_angles
 from mkrobot.model import MKModel
 from mkrobot.model.lateral import LateralOffsetModel
 
@@ -175,3 +178,117 @@ def test_the_comparison_separates_different_models():
         gap = max(float(np.abs(np.asarray(g, float) - np.asarray(w, float)).max()
                         / np.abs(np.asarray(w, float)).max()) for g, w in zip(got, want))
         assert gap > 1e-6, name
+
+
+# ------------------------------------------------------------------ the input map
+
+
+def _jacobi_denominator(model, alpha: float) -> float:
+    """``det(M) det(T M^-1 B)``, computed numerically (numpy) from the model's matrices: by
+    Jacobi's identity on the minors of ``M^-1`` it equals ``w_B^T M w_T``."""
+    a = ca.SX.sym("a")
+    M = np.array(ca.Function("M", [a], [model.inertia(a)])(alpha))
+    B = np.array(model.input_matrix())
+    T = np.array([P_ROW, np.array(Q_ROW) / model.half_track])
+    return float(np.linalg.det(M) * np.linalg.det(T @ np.linalg.solve(M, B)))
+
+
+@pytest.mark.parametrize("label", sorted(MODELS))
+def test_input_map_denominator_is_det_m_det_t_minv_b(label):
+    """The kernels' den against det(M) det(T M^-1 B) at 50 swing angles, and G's columns that
+    do not divide by it (the paper's v2 column) against the plain input map."""
+    model = MODELS[label]
+    den = denominator_function(model)
+    for alpha in np.linspace(-3.1, 3.1, 50):
+        want = _jacobi_denominator(model, alpha)
+        assert float(den(alpha)) == pytest.approx(want, rel=1e-12, abs=1e-14)
+    terms = general_terms(model)
+    assert terms.singular == {"paper": (True, False), "lateral_offset": (True, True)}[label]
+    s, q, _ = terms.symbols
+    expr = derive_expressions(model)
+    G = ca.Function("G", [expr.s], [expr.input_map])
+    mine = ca.Function("G", [s, q], [terms.torque_q, terms.torque_gain_v2])
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        state = np.r_[rng.uniform(-1, 1, 4), rng.uniform(-3, 3), rng.uniform(-1, 1, 3)]
+        g = np.array(G(state))
+        q_part, v2_gain = (np.array(x).ravel() for x in mine(state, 0.7))
+        np.testing.assert_allclose(q_part, 0.7 * g[:, 0], rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(v2_gain, g[:, 1], rtol=1e-12, atol=1e-14)
+
+
+def test_a_column_is_regular_only_with_the_symmetry_that_makes_it_so():
+    """The paper's v2 column is proven free of den; breaking M13 = M23 by 1e-9 of the entry
+    (a perturbation far below anything the numbers could show) makes it divide by den, and
+    an N without symmetry (M untouched) does not."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Tilted(MKModel):
+        def inertia(self, alpha):
+            M = super().inertia(alpha)
+            dM = ca.SX.zeros(3, 3)
+            dM[0, 2] = dM[2, 0] = 1e-9 * M[0, 2]
+            return M + dM
+
+    @dataclasses.dataclass(frozen=True)
+    class Dragged(MKModel):
+        def coriolis(self, alpha, eta):
+            return super().coriolis(alpha, eta) + ca.vertcat(0.3 * eta[2], 0, 0)
+
+    assert general_terms(Tilted()).singular == (True, True)
+    assert general_terms(Dragged()).singular == (True, False)
+
+
+def test_the_paper_input_map_is_the_printed_one_in_general_form():
+    """den = (2 beta^2 / d) (M33 - M13) for the paper's model (w_B = beta^2 e3, w_T = (-1, -1,
+    2)/d), its constant column Omega[:, 1] = d/2 (-1, 1, 0), and q = 0 gives an exactly zero
+    q part."""
+    model = MKModel()
+    terms = general_terms(model)
+    s, q, u = terms.symbols
+    a = ca.SX.sym("a")
+    M = ca.Function("M", [a], [model.inertia(a)])
+    beta, d = float(model.input_matrix()[0, 0]), model.half_track
+    den = denominator_function(model)
+    for alpha in np.linspace(-3, 3, 13):
+        m = np.array(M(alpha))
+        assert float(den(alpha)) == pytest.approx(2 * beta**2 / d * (m[2, 2] - m[0, 2]),
+                                                  rel=1e-13, abs=1e-15)
+    # eta' = M^-1 (B u - N): the v2 torque moves eta by d/2 (-1, 1, 0) per unit v2 exactly
+    rate = ca.Function("r", [s, q], [ca.substitute(terms.state_rate, u, terms.torque_gain_v2)
+                                     - ca.substitute(terms.state_rate, u, ca.DM.zeros(2))])
+    state = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8])
+    np.testing.assert_allclose(np.array(rate(state, 0)).ravel()[5:8], [-d / 2, d / 2, 0],
+                               rtol=1e-13, atol=1e-16)
+    # q = 0: the q part is the constant 0 (no 0/den left to be NaN where den rounds to 0),
+    # while q != 0 divides by den
+    assert ca.simplify(ca.substitute(terms.torque_q, q, ca.SX(0))).is_zero()
+    assert ca.depends_on(ca.substitute(terms.torque_q, q, ca.SX(0.3)), s[4])
+
+
+# ------------------------------------------------------------------ generate, build, simulate
+
+
+def test_broken_symmetry_model_through_generate_build_simulate():
+    """A broken-symmetry variant of the printed model family (the derived rigid robots have
+    unstable zero dynamics under this controller and diverge within a second: docs/mechanics.md)
+    through the whole pipeline: its C generated (into the cache), built with the loop, run on
+    its own plant. The C loop agrees with the CasADi loop on the plain derivation to 1e-12 m
+    over 5 s, differs from the paper's model's run, and tracks the wide ellipse for 25 s with
+    both laws."""
+    from mkrobot.runtime.compiled import generated_for
+    from mkrobot.simulation.simulate import SimulationOptions, simulate
+
+    model = LateralOffsetModel()
+    folder = generated_for(model)
+    assert "offset_mass = 0.5" in (folder / "mk_controller.h").read_text()
+    options = SimulationOptions(trajectory="wide_ellipse", law="robust", t_end=5.0)
+    c_run = simulate(options, model=model)
+    python_run = simulate(dataclasses.replace(options, backend="casadi"), model=model)
+    paper_run = simulate(options, model=MKModel())
+    assert c_run.completed and python_run.completed
+    assert np.abs(c_run.states - python_run.states).max() < 1e-12
+    assert np.abs(c_run.states - paper_run.states).max() > 1e-3
+    for law in ("robust", "original"):
+        run = simulate(SimulationOptions(trajectory="wide_ellipse", law=law), model=model)
+        assert run.completed and run.outcome.final_error < 0.01, (law, run.outcome)

@@ -11,9 +11,11 @@ from codegen.interpret import evaluate as interpret
 from codegen.rounding import RoundingModel, error_bound
 from mkrobot.emission.capi import SOURCES, UNIT_ROUNDOFF, generated_files, input_map_tolerances
 from mkrobot.emission.exports import exported_kernels, reference_functions
-from mkrobot.emission.singularity import band_half_width, denominator_function, singular_angles
+from mkrobot.emission.singularity import (band_half_width, denominator_function,
+                                          refuses_q_zero, singular_angles)
 from mkrobot.emission.generate import generate
 from mkrobot.model import MKModel
+from mkrobot.model.lateral import LateralOffsetModel
 from mkrobot.params import RobotParams
 from mkrobot.runtime.compiled import DEFAULT_GENERATED, load_controller
 
@@ -104,7 +106,7 @@ def accuracy(controller, reference, kernels, law, rows, model=MKModel()):
 
 
 def check_guard(model, alpha, refused, precision):
-    """Refused exactly where |M33 - M13| < MK_INPUT_MAP_TOL, up to the rounding of M33 - M13."""
+    """Refused exactly where |den| < MK_INPUT_MAP_TOL, up to the rounding of den."""
     den = denominator_function(model)
     exact = np.abs(np.asarray(interpret(den, [alpha], np.longdouble)[0], dtype=float).ravel())
     slack = error_bound(den, [alpha], UNIT_ROUNDOFF[precision], RoundingModel())[0].ravel()
@@ -191,7 +193,7 @@ def test_no_false_error_across_the_singular_angles(reference, kernels, precision
         bound = rounding_bound(kernels[name], reference[name], tuple(a[every] for a in args),
                                precision)
         for g, w, b in zip(got, want, bound):
-            # the plain derivation has 0 * inf at q = 0 where M33 - M13 rounds to 0
+            # the plain derivation has 0 * inf at q = 0 where den rounds to 0
             finite = np.all(np.isfinite(w[every]) & np.isfinite(b), axis=1)
             assert finite.mean() > 0.99, name
             assert np.all(np.abs(g[every] - w[every])[finite] <= b[finite]), name
@@ -204,7 +206,7 @@ def test_no_false_error_across_the_singular_angles(reference, kernels, precision
 @pytest.mark.parametrize("law", ["original", "robust"])
 def test_input_map_guard_band(reference, kernels, precision, law):
     """Within 3 band half-widths of alpha*: MK_ERR_INPUT_MAP_SINGULAR exactly where
-    |M33 - M13| < MK_INPUT_MAP_TOL (up to its rounding), MK_OK within the rounding bound
+    |den| < MK_INPUT_MAP_TOL (up to its rounding), MK_OK within the rounding bound
     elsewhere; eps does not change it."""
     model = MKModel()
     width = band_half_width(model, input_map_tolerances(model)[precision])
@@ -326,8 +328,9 @@ def run_fuzz(exe, calls=FUZZ_CALLS, threads=4, seed=1, model=MKModel()):
     tolerances = input_map_tolerances(model)
     angles = ",".join(repr(a) for a in singular_angles(model))
     bands = [f"band_{p}={band_half_width(model, tolerances[p])!r}" for p in ("f64", "f32")]
+    guard = "guard=any" if refuses_q_zero(model) else "guard=q"
     proc = subprocess.run([str(exe), f"seed={seed}", f"calls={calls}", f"threads={threads}",
-                           f"alpha={angles}", *bands], capture_output=True, text=True,
+                           f"alpha={angles}", *bands, guard], capture_output=True, text=True,
                           timeout=600)
     report = {"returncode": proc.returncode, "stderr": proc.stderr, "calls": {}, "codes": {}}
     for line in proc.stdout.splitlines():
@@ -509,3 +512,95 @@ def test_emission_follows_a_changed_model():
         np.testing.assert_allclose(np.array(kernels["dynamics"](s, [0.1, 0.2])),
                                    np.array(ref["dynamics"](s, [0.1, 0.2])), rtol=1e-12,
                                    atol=1e-12)
+
+
+# ------------------------------------------------------------ a robot without M's symmetry
+# LateralOffsetModel: M11 != M22 and M13 != M23, so both columns of the input map divide by
+# den, and the guard refuses near alpha* whatever q is (the header says which).
+
+@pytest.fixture(scope="module")
+def lateral(tmp_path_factory):
+    """(model, generated folder, reference, kernels) of the broken-symmetry model."""
+    model = LateralOffsetModel()
+    folder = tmp_path_factory.mktemp("lateral") / "g"
+    generate(model, folder)
+    return (model, folder, reference_functions(model),
+            {k.name: k.function for k in exported_kernels(model)})
+
+
+def test_broken_symmetry_header_states_its_guard(lateral):
+    model, folder, _, _ = lateral
+    text = (folder / "mk_controller.h").read_text()
+    assert refuses_q_zero(model) and not refuses_q_zero(MKModel())
+    assert "both columns of G divide by den" in text and "offset_mass = 0.5" in text
+    assert "only G's q column divides by den" in (DEFAULT_GENERATED / "mk_controller.h").read_text()
+    source = (folder / "mk_controller_f64.c").read_text()
+    assert "(void)q;\n  return !(fabs(den) >= MK_INPUT_MAP_TOL_F64);" in source
+
+
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+@pytest.mark.parametrize("law", ["original", "robust"])
+def test_broken_symmetry_matches_reference_within_rounding_bound(lateral, precision, law):
+    """The rounding-bound round trip of the paper's C, for the broken-symmetry model's C."""
+    model, folder, reference, kernels = lateral
+    ratios, _, _ = accuracy(load_controller(precision, folder), reference, kernels, law,
+                            sample(2000, seed=11, precision=precision), model)
+    worst = {name: float(r.max()) for name, r in ratios.items()}
+    assert all(w <= 1.0 for w in worst.values()), worst
+
+
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+def test_broken_symmetry_guard_band_refuses_q_zero_too(lateral, precision):
+    """Within 3 band half-widths of alpha*, with q = 0 and q != 0: refused exactly where
+    |den| < MK_INPUT_MAP_TOL, MK_OK within the rounding bound elsewhere (the paper's model
+    accepts q = 0 there: test_no_false_error_across_the_singular_angles)."""
+    model, folder, reference, kernels = lateral
+    width = band_half_width(model, input_map_tolerances(model)[precision])
+    rng = np.random.default_rng(6)
+    rows = []
+    for k, (s, q, r, gains, eps) in enumerate(sample(600, seed=6, precision=precision)):
+        s = s.copy()
+        s[4] = rng.choice(singular_angles(model)) + rng.uniform(-3, 3) * width
+        rows.append(tuple(np.asarray(x, dtype=DTYPE[precision]).astype(float)
+                          for x in (s, q * (k % 2), r, gains, eps)))
+    ratios, refused, _ = accuracy(load_controller(precision, folder), reference, kernels,
+                                  "robust", rows, model)
+    assert 0.2 * len(rows) < refused < 0.5 * len(rows)
+    assert max(r.max() for r in ratios.values()) <= 1.0
+
+
+@pytest.mark.parametrize("compiler", ["gcc", pytest.param("clang", marks=clang)])
+def test_broken_symmetry_strict_warnings(lateral, tmp_path, compiler):
+    _, folder, _, _ = lateral
+    for name in SOURCES:
+        extra = WARNING_SETS[compiler] + (F32_WARNINGS if "f32" in name else [])
+        run_compiler([compiler, *STRICT, *extra, "-O2", f"-I{folder}", "-c", str(folder / name),
+                      "-o", str(tmp_path / "x.o")])
+
+
+def test_broken_symmetry_fuzz_harness_finds_no_violation(lateral, tmp_path):
+    model, folder, _, _ = lateral
+    report = run_fuzz(build_fuzz(tmp_path, folder), model=model)
+    assert report["returncode"] == 0, report["stderr"]
+    assert report["violations"] == 0 and report["identical"]
+    for name, codes in report["codes"].items():
+        documented = {"decoupling": {0, 1, 4, 6}, "control": {0, 1, 2, 3, 4, 6},
+                      "dynamics": {0, 1, 4}}[name.split("_")[1]]
+        assert {c for c, n in codes.items() if n} == documented, (name, codes)
+
+
+def test_broken_symmetry_fuzz_harness_catches_a_guard_that_lets_q_zero_pass(lateral, tmp_path):
+    """The paper's guard (refuse only q != 0) on this robot: with q = 0 near alpha* its
+    torque is unbounded, and the harness reports it."""
+    model, folder, _, _ = lateral
+    shutil.copytree(folder, tmp_path / "g")
+    path = tmp_path / "g" / "mk_controller_f64.c"
+    text = path.read_text()
+    old = "(void)q;\n  return !(fabs(den) >= MK_INPUT_MAP_TOL_F64);"
+    assert old in text
+    path.write_text(text.replace(old, "return (q < 0.0 || q > 0.0) && "
+                                      "!(fabs(den) >= MK_INPUT_MAP_TOL_F64);"))
+    report = run_fuzz(build_fuzz(tmp_path, tmp_path / "g", strict=False), calls=20000,
+                      threads=0, model=model)
+    assert report["returncode"] == 1, report
+    assert "not refused inside the guard band" in report["stderr"], report["stderr"][:500]

@@ -456,16 +456,51 @@ def test_derive_prints_checks_and_compares(tmp_path):
     assert r"\begin{align*}" in latex and "M_{11} &=" in latex and r"\sin" in latex
 
 
-def test_derive_broken_symmetry_and_generate_refuses_it_in_one_line(tmp_path):
+def test_derive_and_generate_a_broken_symmetry_robot(tmp_path):
+    """battery_offset.toml (M11 != M22, M13 != M23) is derived and emitted; its C computes
+    its own plain derivation (f64, within 1e-10 of 1 + |reference|, at 500 states away from
+    the singular sets: |eta123| >= 0.1 m/s and alpha 0.3 rad from the input map's roots), not
+    the paper's, and refuses near those roots whatever q is (both columns of its input map
+    divide by den)."""
+    from mkrobot.derivation.checks import random_points
+    from mkrobot.emission.exports import reference_functions
+    from mkrobot.emission.singularity import refuses_q_zero, singular_angles
+    from mkrobot.model.mechanics import load_robot
+    from mkrobot.runtime.compiled import DEFAULT_GENERATED, load_controller
+
     robot = str(ROBOTS / "battery_offset.toml")
     proc = run_cli("derive", "--robot", robot)
     assert proc.returncode == 0, proc.stderr
     assert "y_battery" in proc.stdout
     out = tmp_path / "gen"
     proc = run_cli("generate", "--robot", robot, "--out", str(out))
-    lines = proc.stderr.strip().splitlines()
-    assert proc.returncode == 2 and len(lines) == 1 and "cannot be emitted" in lines[0]
-    assert not out.exists()
+    assert proc.returncode == 0, proc.stderr
+    assert "both columns of G divide by den" in (out / "mk_controller.h").read_text()
+    model = DerivedModel(load_robot(robot))
+    assert refuses_q_zero(model)
+    mine, paper = load_controller("f64", out), load_controller("f64", DEFAULT_GENERATED)
+    reference = reference_functions(model)
+    roots = np.array(singular_angles(model))
+    S, Q, V = random_points(3000, 13)
+    far = np.min(np.abs(np.angle(np.exp(1j * (S[:, 4, None] - roots[None, :])))), axis=1) > 0.3
+    keep = far & (np.abs(S[:, 5:8].sum(axis=1)) > 0.1)
+    rng = np.random.default_rng(14)
+    gains, eps = np.array([7.0, 20, 20, 7, 20, 20]), np.array([0.01, 0.01])
+    worst, differs = 0.0, 0.0
+    for s, q, v in list(zip(S[keep], Q[keep], V[keep]))[:500]:
+        ref = rng.uniform(-1, 1, 8)
+        code, got = mine.control(s, q, ref, gains, eps)
+        assert code == 0
+        want, _ = (np.array(x).ravel() for x in reference["control_robust"](s, q, ref, gains, eps))
+        worst = max(worst, float(np.max(np.abs(got["u"] - want) / (1 + np.abs(want)))))
+        _, other = paper.control(s, q, ref, gains, eps)
+        differs = max(differs, float(np.max(np.abs(other["u"] - want) / (1 + np.abs(want)))))
+        code, rate = mine.dynamics(s, v)
+        want = np.array(reference["dynamics"](s, v)).ravel()
+        worst = max(worst, float(np.max(np.abs(rate["sdot"] - want) / (1 + np.abs(want)))))
+    assert worst <= 1e-10 and differs > 1e-3, (worst, differs)
+    near = np.r_[0.1, 0.2, -1, 1, roots[0], 0.3, 0.2, 0.1]
+    assert mine.decoupling(near, 0.0)[0] == 6 and paper.decoupling(near, 0.0)[0] == 0
 
 
 @pytest.mark.parametrize("content,fragment", [
@@ -579,16 +614,18 @@ def test_simulate_robot_through_generated_c():
 
 
 def test_simulate_broken_symmetry_robot():
-    """The C path refuses it in one line; the CasADi path runs it (and, like every robot of
-    this build, its zero dynamics diverge: docs/mechanics.md)."""
+    """The C path (generate, build, run) and the CasADi path run it alike; like every robot of
+    this build, its zero dynamics diverge within a second (docs/mechanics.md), at the same
+    time on both paths (which name the failure by their own checks: the C loop sees the state
+    diverge, the Python loop the torque overflow first)."""
     robot = str(ROBOTS / "battery_offset.toml")
-    proc = run_cli("simulate", "--trajectory", "wide_ellipse", "--law", "robust", "--robot",
-                   robot)
-    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
-    proc = run_cli("simulate", "--trajectory", "wide_ellipse", "--law", "robust", "--robot",
-                   robot, "--backend", "casadi", "--t-end", "2", "--json", "-")
-    summary = json.loads(proc.stdout)
-    assert proc.returncode == 1 and not summary["completed"] and summary["t_end"] < 1.0
+    runs = [run_cli("simulate", "--trajectory", "wide_ellipse", "--law", "robust", "--robot",
+                    robot, "--backend", backend, "--t-end", "2", "--json", "-")
+            for backend in ("c", "casadi")]
+    c_run, casadi_run = (json.loads(p.stdout) for p in runs)
+    assert [p.returncode for p in runs] == [1, 1]
+    assert not c_run["completed"] and not casadi_run["completed"]
+    assert c_run["t_end"] < 1.0 and c_run["t_end"] == pytest.approx(casadi_run["t_end"], abs=5e-3)
 
 
 def test_zero_dynamics_at_rest_are_unstable_for_the_physical_robot():

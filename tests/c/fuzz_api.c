@@ -1,7 +1,7 @@
 /* Adversarial fuzz of the generated C API (generated/mk_controller.h), driven by
  * tests/test_generated.py.
  *
- *   fuzz_api seed=S calls=N threads=K alpha=A1,A2,... band_f64=W band_f32=W
+ *   fuzz_api seed=S calls=N threads=K alpha=A1,A2,... band_f64=W band_f32=W [guard=q|any]
  *
  * For each precision and each of mk_decoupling, mk_control and mk_dynamics: N calls on inputs
  * mixed as an adversary would (log-uniform magnitudes over the whole range, subnormals, +-0,
@@ -14,8 +14,9 @@
  *   - MK_ERR_NONFINITE_INPUT exactly when an input is NaN or infinite;
  *   - MK_ERR_INVALID_EPS exactly when the inputs are finite and eps is neither (0, 0) nor > 0;
  *   - MK_ERR_SINGULAR only for eps = (0, 0) with |eta123| <= MK_SINGULAR_TOL;
- *   - MK_ERR_INPUT_MAP_SINGULAR only for q != 0 within 1.1 W of a singular angle, and always
- *     within 0.9 W (finite inputs, valid eps, D not singular);
+ *   - MK_ERR_INPUT_MAP_SINGULAR only for q != 0 (any q with guard=any: a robot whose input
+ *     map's v2 column divides by den too) within 1.1 W of a singular angle, and always within
+ *     0.9 W (finite inputs, valid eps, D not singular);
  *   - every output is +0.0 on an error and finite on MK_OK; the inputs are never written.
  * Then K threads run the same stream concurrently; their results (a hash of each call's code
  * and output bits) must equal the single-threaded run's bit for bit.
@@ -42,6 +43,7 @@ struct config {
   int n_angles;
   double angles[MAX_ANGLES];
   double band_f64, band_f32;
+  int guard_any_q; /* guard=any: the input map is refused whatever q is */
 };
 
 struct run {
@@ -191,6 +193,11 @@ static int parse(struct config *c, int argc, char **argv)
       c->band_f64 = strtod(value, NULL);
     } else if (!strcmp(argv[i], "band_f32")) {
       c->band_f32 = strtod(value, NULL);
+    } else if (!strcmp(argv[i], "guard")) {
+      if (strcmp(value, "q") && strcmp(value, "any")) {
+        return 0;
+      }
+      c->guard_any_q = !strcmp(value, "any");
     } else if (!strcmp(argv[i], "alpha")) {
       char *item = strtok(value, ",");
       while (item && c->n_angles < MAX_ANGLES) {
@@ -213,7 +220,7 @@ int main(int argc, char **argv)
   int t, identical = 1, code;
   if (!parse(&config, argc, argv)) {
     fprintf(stderr, "usage: fuzz_api seed=S calls=N threads=K alpha=A1,A2 band_f64=W "
-                    "band_f32=W\n");
+                    "band_f32=W [guard=q|any]\n");
     return 2;
   }
   n = N_FUNCTIONS * config.calls;

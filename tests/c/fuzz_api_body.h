@@ -161,12 +161,12 @@ static void FN(record)(struct run *run, int f, long k, int code, uint64_t h)
 static void FN(check_guard)(struct run *run, int f, long k, int code, T q, T alpha, int first)
 {
   double dist = singular_distance(run->config, (double)alpha), band = run->config->BAND;
-  int q_nonzero = q < 0 || q > 0;
+  int guarded = run->config->guard_any_q || q < 0 || q > 0;
   if (code == MK_ERR_INPUT_MAP_SINGULAR) {
-    EXPECT(q_nonzero, "input map refused with q = 0");
+    EXPECT(guarded, "input map refused with q = 0");
     EXPECT(!(dist >= 1.1 * band), "input map refused outside the guard band");
   }
-  if (first && q_nonzero && dist < 0.9 * band) {
+  if (first && guarded && dist < 0.9 * band) {
     EXPECT(code == MK_ERR_INPUT_MAP_SINGULAR, "input map not refused inside the guard band");
   }
 }
