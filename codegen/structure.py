@@ -274,12 +274,54 @@ def _adjugate_and_det(K: ca.SX) -> tuple[ca.SX, ca.SX]:
     raise ValueError(f"block of size {n}: adjugate solve supports blocks up to 3x3")
 
 
+def _ldl_factors(Kb: ca.SX, define=lambda name, x: x):
+    """``(L, r)`` with ``Kb = L diag(1 / r) L^T``, ``L`` unit lower triangular (no pivoting:
+    for a symmetric positive definite block the pivots are positive), each pivot's reciprocal
+    and each multiplier passed through ``define(name, value)``."""
+    n = Kb.shape[0]
+    L = ca.SX.eye(n)
+    unscaled = [[None] * n for _ in range(n)]   # u[i][j] = L[i, j] d_j
+    r = ca.SX(n, 1)
+    for j in range(n):
+        for i in range(j, n):
+            value = Kb[i, j]
+            for k in range(j):
+                value = value - L[i, k] * unscaled[j][k]
+            unscaled[i][j] = value
+        r[j] = define(f"ldl_r{j}", 1 / unscaled[j][j])
+        for i in range(j + 1, n):
+            unscaled[i][j] = define(f"ldl_u{i}{j}", unscaled[i][j])
+            L[i, j] = define(f"ldl_l{i}{j}", unscaled[i][j] * r[j])
+    return L, r
+
+
+def _ldl_solve(L: ca.SX, r: ca.SX, c: ca.SX) -> ca.SX:
+    """``(L diag(1/r) L^T)^-1 c``: forward and back substitution, columns of ``c``."""
+    n = L.shape[0]
+    z = [None] * n
+    for i in range(n):
+        z[i] = c[i, :]
+        for k in range(i):
+            if not L[i, k].is_zero():
+                z[i] = z[i] - L[i, k] * z[k]
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = z[i] * r[i]
+        for k in range(i + 1, n):
+            if not L[k, i].is_zero():
+                x[i] = x[i] - L[k, i] * x[k]
+    return ca.vertcat(*x)
+
+
 @dataclass(frozen=True)
 class BlockSolve:
     """``M^-1 b`` through the blocks of ``K = V^T M V``: ``M^-1 = V K^-1 V^T``.
 
     Each block is inverted by its adjugate, ``K_b^-1 = adj(K_b) r_b`` with ``r_b = 1 /
-    det(K_b)``: one division per block, or one for all blocks when ``shared``.
+    det(K_b)``: one division per block, or one for all blocks when ``shared``. With
+    ``ldl_from`` set, blocks of at least that size are solved by ``K_b = L D L^T`` instead
+    (forward and back substitution, one division per pivot, no inverse formed): fewer
+    operations for a dense 3x3 block with a few right-hand sides.
 
     Attributes
     ----------
@@ -290,6 +332,7 @@ class BlockSolve:
     shared : whether the reciprocals share one division.
     inverses : ``K_b^-1`` of each block when it is to be used as given (see :meth:`staged`);
         else None and ``K_b^-1 c`` is ``(adj c) r``.
+    factors : per block, ``(L, r)`` of its ``L D L^T`` factorization, or None (adjugate).
     """
 
     basis: ca.DM
@@ -300,12 +343,14 @@ class BlockSolve:
     reciprocals: tuple[ca.SX, ...]
     shared: bool = False
     inverses: tuple[ca.SX, ...] | None = None
+    factors: tuple | None = None
 
     @staticmethod
     def from_blocks(basis: ca.DM, blocks: tuple[tuple[int, ...], ...], adapted: ca.SX,
-                    shared: bool = False) -> "BlockSolve":
+                    shared: bool = False, ldl_from: int | None = None) -> "BlockSolve":
         """The solve for a given block-diagonal ``K = V^T M V`` (``adapted``, e.g. in symbols
-        standing for its entries)."""
+        standing for its entries); ``ldl_from``: the block size from which ``L D L^T`` is
+        used (None: never)."""
         mats, adjs, dets = [], [], []
         for block in blocks:
             Kb = adapted[list(block), list(block)]
@@ -314,8 +359,13 @@ class BlockSolve:
             adjs.append(adj)
             dets.append(det)
         shared = shared and len(dets) > 1
+        factors = None
+        if ldl_from is not None:
+            factors = tuple(_ldl_factors(Kb) if Kb.shape[0] >= ldl_from else None
+                            for Kb in mats)
         return BlockSolve(basis, tuple(blocks), tuple(mats), tuple(adjs), tuple(dets),
-                          tuple(_reciprocals(dets, shared, lambda name, x: x)), shared)
+                          tuple(_reciprocals(dets, shared, lambda name, x: x)), shared,
+                          factors=factors)
 
     @staticmethod
     def build(matrix: ca.SX, structure: MatrixStructure, symbols: Sequence[ca.SX],
@@ -334,17 +384,31 @@ class BlockSolve:
 
     def staged(self, define, inverses: bool = True) -> "BlockSolve":
         """The same solve with its adjugates, determinants, reciprocals (and, with
-        ``inverses``, the block inverses) replaced by ``define(name, value)`` — e.g. fresh
-        symbols standing for them, so that later expressions use them unexpanded."""
-        adjs = [define(f"adj{k}", adj) for k, adj in enumerate(self.adjugates)]
-        # det by the first row of K against the adjugate: K adj = det I
-        dets = [define(f"det{k}", ca.mtimes(Kb[0, :], adj[:, 0]))
-                for k, (Kb, adj) in enumerate(zip(self.block_matrices, adjs))]
+        ``inverses``, the block inverses) — or its ``L D L^T`` factors — replaced by
+        ``define(name, value)``, e.g. fresh symbols standing for them, so that later
+        expressions use them unexpanded."""
+        ldl = self.factors or (None,) * len(self.blocks)
+        adjs, dets, factors = [], [], []
+        for k, (Kb, adj, det, f) in enumerate(zip(self.block_matrices, self.adjugates,
+                                                  self.determinants, ldl)):
+            if f is not None:   # the factors are staged; adjugate and det stay unused
+                factors.append(_ldl_factors(
+                    Kb, lambda name, x, k=k: define(f"{name}_b{k}", x)))
+                adjs.append(adj)
+                dets.append(det)
+                continue
+            factors.append(None)
+            adj = define(f"adj{k}", adj)
+            adjs.append(adj)
+            # det by the first row of K against the adjugate: K adj = det I
+            dets.append(define(f"det{k}", ca.mtimes(Kb[0, :], adj[:, 0])))
         recips = _reciprocals(dets, self.shared, define)
-        invs = (tuple(define(f"inv{k}", adj * r) for k, (adj, r) in enumerate(zip(adjs, recips)))
+        invs = (tuple(None if f is not None else define(f"inv{k}", adj * r)
+                      for k, (adj, r, f) in enumerate(zip(adjs, recips, factors)))
                 if inverses else None)
         return BlockSolve(self.basis, self.blocks, self.block_matrices, tuple(adjs),
-                          tuple(dets), tuple(recips), self.shared, invs)
+                          tuple(dets), tuple(recips), self.shared, invs,
+                          tuple(factors) if self.factors else None)
 
     def to_adapted(self, b: ca.SX) -> ca.SX:
         """``V^T b``: right-hand sides in the adapted basis (columns of ``b``)."""
@@ -353,10 +417,16 @@ class BlockSolve:
     def solve_adapted(self, c: ca.SX) -> ca.SX:
         """``K^-1 c``: the solve in the adapted basis (columns of ``c``)."""
         out = ca.SX(c.shape[0], c.shape[1])
-        for k, (block, adj, r) in enumerate(zip(self.blocks, self.adjugates, self.reciprocals)):
+        ldl = self.factors or (None,) * len(self.blocks)
+        for k, (block, adj, r, f) in enumerate(zip(self.blocks, self.adjugates,
+                                                  self.reciprocals, ldl)):
             rows = list(block)
-            out[rows, :] = (ca.mtimes(self.inverses[k], c[rows, :]) if self.inverses is not None
-                            else ca.mtimes(adj, c[rows, :]) * r)
+            if f is not None:
+                out[rows, :] = _ldl_solve(f[0], f[1], c[rows, :])
+            elif self.inverses is not None:
+                out[rows, :] = ca.mtimes(self.inverses[k], c[rows, :])
+            else:
+                out[rows, :] = ca.mtimes(adj, c[rows, :]) * r
         return out
 
     def from_adapted(self, y: ca.SX) -> ca.SX:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from codegen.emit import Kernel
+from codegen.emit import Kernel, count_operations
 from mkrobot.control import laws as control
 from mkrobot.derivation.decoupling import derive_expressions
 from mkrobot.emission.general import GeneralOptions, general_terms
@@ -76,11 +76,15 @@ def exported_kernels(model: RobotModel, options: GeneralOptions = GeneralOptions
     """
     s, q, ref, gains, eps, u = _symbols()
     t = general_terms(model, s, q, u, options)
-    fns = _functions(
-        s, q, ref, gains, eps, u,
-        (t.output_velocity, t.output_acceleration, t.drift, t.decoupling_matrix, t.torque),
-        (lambda D, g, w: control.original_law(D, g, w, det=t.det), control.robust_law),
-        t.state_rate, simplify=True, guard=t.input_map_den)
+    variants = []
+    for torque in (t.torque, t.torque_through_inertia):
+        variants.append(_functions(
+            s, q, ref, gains, eps, u,
+            (t.output_velocity, t.output_acceleration, t.drift, t.decoupling_matrix, torque),
+            (lambda D, g, w: control.original_law(D, g, w, det=t.det), control.robust_law),
+            t.state_rate, simplify=True, guard=t.input_map_den))
+    cost = lambda fn: sum(count_operations(fn).values())  # noqa: E731
+    fns = {name: min((v[name] for v in variants), key=cost) for name in KERNEL_NAMES}
     return [Kernel(name, fns[name]) for name in KERNEL_NAMES]
 
 

@@ -45,7 +45,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from codegen.simplify import Simplifier, SimplifyOptions
+from codegen.simplify import Simplifier, SimplifyOptions, operations
 from codegen.structure import BlockSolve, StructureOptions, analyze, factor_through
 from mkrobot.derivation.decoupling import P_ROW, Q_ROW
 from mkrobot.model import STATE_SIZE, RobotModel
@@ -69,6 +69,9 @@ class GeneralOptions:
     passes: bool = True
     adapted_basis: bool = True
     through_t: bool = True
+    z_rate: str = "gradient"
+    block_inverses: bool = True
+    ldl_from: int | None = 3
     simplify: SimplifyOptions = field(default_factory=SimplifyOptions)
     structure: StructureOptions = field(default_factory=StructureOptions)
 
@@ -116,6 +119,12 @@ class _Stages:
         if not free:
             return value
         return Simplifier(self.options)(value, free) if self.passes else ca.cse(value)
+
+    def cheaper(self, *values) -> ca.SX:
+        """The value, of several equal ones, with the fewest operations once simplified."""
+        tidied = [self.tidy(v) for v in values]
+        cost = [operations([x], ca.symvar(x)) if ca.symvar(x) else 0 for x in tidied]
+        return tidied[cost.index(min(cost))]
 
     def expand(self, exprs: list[ca.SX]) -> list[ca.SX]:
         """``exprs`` with every stage symbol replaced by its value (latest stage first)."""
@@ -290,10 +299,18 @@ class GeneralTerms:
     input_map_den: ca.SX
     singular: tuple[bool, bool]
     symbols: tuple[ca.SX, ca.SX, ca.SX]
+    torque_force: ca.SX = None
+    omega_q: ca.SX = None
+    omega_gain_v2: ca.SX = None
 
     def torque(self, v2) -> ca.SX:
         """``u = G (q, v2)`` [N m]."""
         return self.torque_q + self.torque_gain_v2 * v2
+
+    def torque_through_inertia(self, v2) -> ca.SX:
+        """The same ``u`` as ``B~^+ K (Omega~ (q, v2))``: cheaper where ``Omega~ (q, v2)``
+        is computed anyway."""
+        return ca.mtimes(self.torque_force, self.omega_q + self.omega_gain_v2 * v2)
 
 
 def _along_eta(stages, F, s, T, lead, Z, eta_rate, options):
@@ -309,25 +326,43 @@ def _along_eta(stages, F, s, T, lead, Z, eta_rate, options):
 
 
 def _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N, eta_rate,
-                      kin, options):
+                      eta_rate_v, v_scale, kin, options):
     """The third derivative of the outputs from ``y'' = F2(s, q, Z)``.
 
     ``Z' = T M^-1 (N' - M' X) = gamma eta' + (rows of R) (dn~/dalpha - K' y_N) alpha'`` with
-    ``gamma = d(R n~)/deta``: one gradient for both parts of ``eta' = eta'_0 + eta'_v v2``.
+    ``gamma = d(R n~)/deta``: one gradient for both parts of ``eta' = eta'_0 + eta'_v v2``,
+    with ``eta'_v = v_scale eta_rate_v`` (``v_scale`` applied after the product with gamma).
     """
     alpha, eta, position = s[4], s[5:8], s[0:5]
     dF2_dZ = ca.jacobian(F2, Z)
     needed = [k for k in range(Z.numel()) if dF2_dZ[:, k].nnz() and not Z[k].is_constant()]
     rows = R[needed, :]
     projected = ca.mtimes(rows, n_alpha)
-    gamma = stages.define("gam", ca.jacobian(projected, eta))
     K_prime = ca.jacobian(ca.vec(K_alpha), alpha).reshape(K_alpha.shape)
-    slope = stages.define("slope", ca.jacobian(projected, alpha)
-                          - ca.mtimes(rows, ca.mtimes(K_prime, y_N)))
-    eta_rate0 = stages.define("etad", ca.substitute(eta_rate, v, ca.DM.zeros(2)))
-    eta_rate_v = stages.define("etav", ca.jacobian(eta_rate, v[1]))
-    Z_rate0 = ca.mtimes(gamma, eta_rate0) + slope * kin[4]
-    Z_rate_v = ca.mtimes(gamma, eta_rate_v)
+    solve_rate = ca.mtimes(rows, ca.mtimes(K_prime, y_N))
+    if options.z_rate == "directional":
+        eta_rate0 = stages.define("etad", ca.substitute(eta_rate, v, ca.DM.zeros(2)))
+        eta_rate_v = stages.define("etav", eta_rate_v)
+        Z_rate0 = stages.define("zd0", ca.mtimes(rows, ca.jtimes(n_alpha, ca.vertcat(alpha, eta),
+                                                                 ca.vertcat(kin[4], eta_rate0)))
+                                - solve_rate * kin[4])
+        Z_rate_v = stages.define("zdv", ca.mtimes(rows, ca.jtimes(n_alpha, eta, eta_rate_v))
+                                 * v_scale)
+    else:
+        hessian = ca.hessian(projected, eta)[0] if projected.numel() == 1 else None
+        if (options.z_rate == "hessian" and hessian is not None
+                and not ca.depends_on(hessian, eta)):   # quadratic in eta: exact
+            H = stages.define("hess", ca.triu(hessian) + ca.triu(hessian, False).T)
+            g0 = stages.define("grad0", ca.substitute(ca.jacobian(projected, eta), eta,
+                                                      ca.DM.zeros(3)))
+            gamma = stages.define("gam", ca.mtimes(eta.T, H) + g0)
+        else:
+            gamma = stages.define("gam", ca.jacobian(projected, eta))
+        slope = stages.define("slope", ca.jacobian(projected, alpha) - solve_rate)
+        eta_rate0 = stages.define("etad", ca.substitute(eta_rate, v, ca.DM.zeros(2)))
+        eta_rate_v = stages.define("etav", eta_rate_v)
+        Z_rate0 = ca.mtimes(gamma, eta_rate0) + slope * kin[4]
+        Z_rate_v = ca.mtimes(gamma, eta_rate_v) * v_scale
     along, _ = _along_eta(stages, F2, s, T, lead, Z, eta_rate, options)
     return (ca.mtimes(ca.jacobian(F2, position), kin) + along + ca.jacobian(F2, q) * v[0]
             + ca.mtimes(dF2_dZ[:, needed], Z_rate0 + Z_rate_v * v[1]))
@@ -353,8 +388,9 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
     V = ca.DM(structure.basis.astype(float))
     K_alpha = BlockSolve.build(M, structure, [alpha]).adapted_matrix()
     K = stages.define("K", K_alpha)
-    solver = BlockSolve.from_blocks(V, structure.blocks, K, options.shared_division)
-    solver = solver.staged(stages.define)
+    solver = BlockSolve.from_blocks(V, structure.blocks, K, options.shared_division,
+                                    options.ldl_from)
+    solver = solver.staged(stages.define, inverses=options.block_inverses)
     n_alpha = stages.tidy(ca.mtimes(V.T, model.coriolis(alpha, eta)))
     n_t = stages.define("n", n_alpha)
     B = _constant_matrix(model.input_matrix(), "input_matrix")
@@ -384,7 +420,9 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
     omega_value = ca.horzcat(*columns)         # Omega~ with den taken out of its columns
     omega = stages.define("Om", omega_value)
     E = ca.DM([[float(x) for x in row] for row in forms.pseudo_inverse])
-    gains = stages.define("Gu", ca.mtimes(E, ca.mtimes(K, omega_value)))
+    # u = B~^+ K Omega~ (q, v2): from Omega~'s value or from its symbols, the cheaper
+    gains = stages.define("Gu", stages.cheaper(ca.mtimes(E, ca.mtimes(K, omega_value)),
+                                               ca.mtimes(E, ca.mtimes(K, omega))))
     lead = ca.vertcat(q, v[1])
     lead_scaled = ca.vertcat(*scaled)
 
@@ -403,7 +441,8 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
     q_part = ca.if_else(q != 0, q / den_value, 0)   # den_value is in alpha: no stage symbol
     if proven:
         F3 = _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N,
-                               eta_rate, kin, options)
+                               eta_rate, ca.mtimes(V, omega[:, 1]),
+                               1 / den if singular[1] else 1, kin, options)
     else:  # y'' holds eta' (Omega, y_N): differentiate it in full, as the plain derivation
         F2, state_rate = (ca.substitute(x, q_per_den, q_part) for x in
                           stages.expand([F2, ca.vertcat(kin, eta_rate)]))
@@ -413,11 +452,20 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
     det = stages.tidy(D[0, 0] * D[1, 1] - D[0, 1] * D[1, 0])
     torque_q = gains[:, 0] * lead_scaled[0]
     torque_gain_v2 = gains[:, 1] / den if singular[1] else gains[:, 1]
+    # the same torque as B~^+ K (Omega~ (q, v2)): Omega~[:, 0] q / den is computed for eta' anyway
+    force = stages.define("EK", ca.mtimes(E, K))
+    omega_q = omega[:, 0] * lead_scaled[0]
+    omega_gain_v2 = omega[:, 1] / den if singular[1] else omega[:, 1]
 
-    rate = ca.vertcat(kin, ca.mtimes(V, solver.solve_adapted(ca.mtimes(B_t, u) - n_t)))
+    # the dynamics: one right-hand side, K^-1 c as adj(K) c / det(K) (no block inverses)
+    plain = dataclasses.replace(solver, inverses=None)
+    rate = ca.vertcat(kin, ca.mtimes(V, plain.solve_adapted(ca.mtimes(B_t, u) - n_t)))
     expanded = [ca.substitute(x, q_per_den, q_part) for x in
-                stages.expand([F1, F2, g, D, det, torque_q, torque_gain_v2, rate, den])]
-    return GeneralTerms(*expanded, singular=singular, symbols=(s, q, u))
+                stages.expand([F1, F2, g, D, det, torque_q, torque_gain_v2, rate, den,
+                               force, omega_q, omega_gain_v2])]
+    return GeneralTerms(*expanded[:9], singular=singular, symbols=(s, q, u),
+                        torque_force=expanded[9], omega_q=expanded[10],
+                        omega_gain_v2=expanded[11])
 
 
 @lru_cache(maxsize=32)
@@ -447,7 +495,8 @@ def general_terms(model: RobotModel, s: ca.SX | None = None, q: ca.SX | None = N
     old = terms.symbols
     fields = {f.name: ca.substitute(getattr(terms, f.name), ca.vertcat(*old),
                                     ca.vertcat(s, q, u))
-              for f in dataclasses.fields(terms) if f.name not in ("singular", "symbols")}
+              for f in dataclasses.fields(terms) if f.name not in ("singular", "symbols")
+              and getattr(terms, f.name) is not None}
     return GeneralTerms(**fields, singular=terms.singular, symbols=(s, q, u))
 
 
