@@ -143,3 +143,26 @@ def test_closed_loop_peer_refs_are_the_stage_samples():
     refs = closed_loop.stage_references(options)
     assert refs.shape == (24, 10)
     np.testing.assert_array_equal(refs[16:, 0], refs[:8, 1])  # ref at t + h starts step 2
+
+
+def test_broken_symmetry_section_counts_both_models_against_their_own_references():
+    """The section builds the paper's generated/ and a broken-symmetry model's beside it,
+    checks each against its own plain derivation and reports the control step's ratio; a
+    model fed the wrong reference (the paper's C counted as the lateral model's) disagrees."""
+    from mkrobot.model.lateral import LateralOffsetModel
+    from mkrobot.reports import bench_symmetry
+
+    result = bench_symmetry.run()
+    assert result["disagreeing"] == []
+    entries = {row["entry"]: row for row in result["rows"]}
+    assert {"mkrobot_api control_robust f64", "mkrobot_kernel dynamics f32"} <= entries.keys()
+    if shutil.which("valgrind"):
+        ratio = result["control_step_ratio"]["f64"]
+        assert ratio == entries["mkrobot_api control_robust f64"]["ratio"] and ratio > 1.0
+        assert result["meets_target"]["f64"] == (ratio <= bench_symmetry.TARGET)
+    lines = bench_symmetry.format_lines(result)
+    assert any(line.startswith("control step f64") for line in lines)
+    with __import__("tempfile").TemporaryDirectory() as tmp:
+        _, bad = bench_symmetry._counts(LateralOffsetModel(), DEFAULT_GENERATED,
+                                        __import__("pathlib").Path(tmp))
+    assert bad

@@ -415,6 +415,60 @@ def test_block_solve_matches_a_dense_solve(matrix, shared):
         np.testing.assert_allclose(np.array(mine), np.array(dense), rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("matrix", ["pair", "broken", "four"])
+def test_ldl_block_solve_matches_a_dense_solve_with_one_division_per_pivot(matrix):
+    """Blocks of size >= 2 by L D L^T: the dense solve to 1e-12 (staged through symbols too),
+    at most one division per pivot; a wrong multiplier is caught."""
+    a, b, c, d = 3 + ca.cos(t), 0.4 * ca.sin(t), 0.2, 0.1 * ca.cos(t)
+    m = {"pair": PAIR, "broken": PAIR + ca.blockcat([[0.1, 0, 0.05], [0, 0, 0], [0.05, 0, 0]]),
+         "four": ca.blockcat([[a, b, c, d], [b, a, d, c], [c, d, a, b], [d, c, b, a]])}[matrix]
+    n = m.shape[0]
+    rhs = ca.SX.sym("b", n)
+    s = structure.analyze(m, [t])
+    K = structure.BlockSolve.build(m, s, [t]).adapted_matrix()
+    solver = structure.BlockSolve.from_blocks(ca.DM(s.basis.astype(float)), s.blocks, K,
+                                              ldl_from=2)
+    values, symbols = [], []
+
+    def define(name, value):   # stage every factor as a symbol, substituted afterwards
+        sym = ca.SX.sym(name, value.shape)
+        symbols.append(sym)
+        values.append(value)
+        return sym
+
+    staged = solver.staged(define)
+    x = staged.solve(rhs)
+    for sym, val in zip(reversed(symbols), reversed(values)):
+        x = ca.substitute(x, sym, val)
+    direct = solver.solve(rhs)
+    fn = ca.Function("x", [t, rhs], [direct, x, ca.solve(m, rhs)])
+    pivots = sum(len(block) if len(block) >= 2 else 1 for block in s.blocks)
+    # at most one division per pivot (the emitter folds a division by a constant pivot)
+    assert count_operations(ca.Function("x", [t, rhs], [direct]))["div"] <= pivots
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        mine, via_stages, dense = fn(rng.uniform(-3, 3), rng.uniform(-2, 2, n))
+        np.testing.assert_allclose(np.array(mine), np.array(dense), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(np.array(via_stages), np.array(dense), rtol=1e-12,
+                                   atol=1e-12)
+    factored = [f for f in solver.factors if f is not None]
+    if not factored:   # every block 1x1 (two commuting symmetries): nothing factored
+        assert all(len(block) == 1 for block in s.blocks)
+        return
+    L, r = factored[0]
+    broken = structure._ldl_solve(L + _lower_bump(L), r, ca.DM.ones(L.shape[0], 1))
+    right = structure._ldl_solve(L, r, ca.DM.ones(L.shape[0], 1))
+    gap = ca.Function("gap", [t], [broken - right])
+    assert np.abs(np.array(gap(0.3))).max() > 1e-3
+
+
+def _lower_bump(L):
+    """0.1 added to the first multiplier below the diagonal of ``L``."""
+    bump = ca.SX.zeros(L.shape)
+    bump[1, 0] = 0.1
+    return bump
+
+
 def test_factor_through_a_constant_row_space():
     x = ca.SX.sym("x", 3)
     T = ca.DM([[1, 1, 1], [-4.0, 4.0, 0]])

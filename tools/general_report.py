@@ -1,11 +1,12 @@
-"""Counts of the general emission path (``mkrobot.emission.general``) against today's
-structured kernels (``exports.exported_kernels``), for the paper's model and a model whose
-symmetry is broken (``tests/test_emission_general.py: LateralOffsetModel``).
+"""Counts of the emitted kernels (``exports.exported_kernels``: the general path of
+``mkrobot.emission.general``) for the paper's model and a model whose symmetry is broken
+(``mkrobot.model.lateral.LateralOffsetModel``), and what each of the path's passes buys.
 
-    XDG_CACHE_HOME=... .venv/bin/python tools/general_report.py [--json F]
+    XDG_CACHE_HOME=... .venv/bin/python tools/general_report.py [--json F] [--ablation]
 
 Prints operation counts (``codegen.emit.count_operations``), callgrind instructions per call
-of each kernel alone (gcc -O2, x86-64; inclusive of sin/cos), and the largest error against
+of each kernel alone (gcc -O2, x86-64; inclusive of sin/cos) and of the C API in the harness of
+``mkrobot bench`` (``reports/bench_symmetry.py``), and the largest error against
 ``exports.reference_functions`` evaluated in long double at 1000 states.
 """
 from __future__ import annotations
@@ -31,15 +32,16 @@ from codegen.interpret import evaluate  # noqa: E402
 from codegen.options import EmitOptions  # noqa: E402
 from mkrobot.emission.exports import KERNEL_NAMES, exported_kernels, reference_functions  # noqa: E402
 from codegen.simplify import SimplifyOptions  # noqa: E402
-from mkrobot.emission.general import GeneralOptions, general_kernels  # noqa: E402
+from mkrobot.emission.general import GeneralOptions  # noqa: E402
 from mkrobot.model import MKModel  # noqa: E402
-from tests.test_emission_general import LateralOffsetModel, sample_arguments  # noqa: E402
+from mkrobot.model.lateral import LateralOffsetModel  # noqa: E402
+from tests.test_emission_general import sample_arguments  # noqa: E402
 
 #: argument lists of the kernels: (inputs, outputs) as C array names of the driver
 _SIGNATURE = {
-    "decoupling": (("S[i]", "&Q[i]"), ("out_a", "out_b")),
-    "control_original": (("S[i]", "&Q[i]", "REF[i]", "GAINS"), ("out_a", "out_b")),
-    "control_robust": (("S[i]", "&Q[i]", "REF[i]", "GAINS", "EPS"), ("out_a", "out_b")),
+    "decoupling": (("S[i]", "&Q[i]"), ("out_a", "out_b", "out_c")),
+    "control_original": (("S[i]", "&Q[i]", "REF[i]", "GAINS"), ("out_a", "out_b", "out_c")),
+    "control_robust": (("S[i]", "&Q[i]", "REF[i]", "GAINS", "EPS"), ("out_a", "out_b", "out_c")),
     "dynamics": (("S[i]", "U[i]"), ("out_a",)),
 }
 
@@ -57,7 +59,7 @@ int main(int argc, char **argv)
 {
   unsigned long long x = 42u;
   int i, j, k, calls;
-  real out_a[8], out_b[8];
+  real out_a[8], out_b[8], out_c[8];
   for (i = 0; i < N; ++i) {
     for (j = 0; j < 8; ++j) {
       x = x * 6364136223846793005ull + 1442695040888963407ull;
@@ -127,23 +129,18 @@ def instructions(kernel_sets: dict[str, dict], folder: Path) -> dict[str, dict[s
     return result
 
 
-def api_instructions(model: MKModel, kernels: list | None) -> dict[str, float | None]:
-    """Callgrind instructions per call of the C API (``mk_*``, checks included) in the
-    harness of ``mkrobot bench``, with ``generated/`` written from ``kernels`` (None: today's
-    structured kernels)."""
-    from mkrobot.emission.capi import HEADER, header, source
-    from mkrobot.reports.bench import build_harness, callgrind_instructions
-    names = ("mk_control_f64", "mk_control_f64_original", "mk_control_f32",
-             "mk_decoupling_f64", "mk_dynamics_f64")
+def api_instructions(model: MKModel) -> dict[str, float | None]:
+    """Callgrind instructions per call of the C API (``mk_*``, checks included) and of the
+    kernels in the harness of ``mkrobot bench``, ``generated/`` written for ``model``."""
+    from mkrobot.emission.generate import generate
+    from mkrobot.reports.bench_symmetry import _counts
     with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(tmp) / "generated"
-        folder.mkdir()
-        (folder / HEADER).write_text(header(model))
-        for precision in ("f32", "f64"):
-            (folder / f"mk_controller_{precision}.c").write_text(
-                source(model, precision, kernels))
-        harness = build_harness(Path(tmp), model, generated=folder)
-        return {name: callgrind_instructions(harness, name) for name in names}
+        generate(model, Path(tmp) / "generated")
+        (Path(tmp) / "h").mkdir()
+        counts, bad = _counts(model, Path(tmp) / "generated", Path(tmp) / "h")
+    if bad:
+        raise RuntimeError(f"entries disagree with the reference: {bad}")
+    return counts
 
 
 def agreement(kernels: dict, model: MKModel, n: int = 1000) -> dict[str, float]:
@@ -166,23 +163,14 @@ def report() -> dict:
     sets, result = {}, {"operations": {}, "build_s": {}, "agreement": {}}
     for label, model in models.items():
         start = time.process_time()
-        sets[f"general_{label}"] = {k.name: k.function for k in general_kernels(model)}
-        result["build_s"][f"general_{label}"] = time.process_time() - start
-        try:
-            sets[f"structured_{label}"] = {k.name: k.function for k in exported_kernels(model)}
-        except ValueError as err:  # structured emission refuses a model without the symmetry
-            result["operations"][f"structured_{label}"] = str(err)
-        result["agreement"][f"general_{label}"] = agreement(sets[f"general_{label}"], model)
+        sets[label] = {k.name: k.function for k in exported_kernels(model)}
+        result["build_s"][label] = time.process_time() - start
+        result["agreement"][label] = agreement(sets[label], model)
     for tag, kernels in sets.items():
         result["operations"][tag] = {n: count_operations(f) for n, f in kernels.items()}
     with tempfile.TemporaryDirectory() as tmp:
         result["instructions"] = instructions(sets, Path(tmp))
-    result["api"] = {
-        "structured_paper": api_instructions(models["paper"], None),
-        "general_paper": api_instructions(models["paper"], general_kernels(models["paper"])),
-        "general_lateral_offset": api_instructions(
-            models["lateral_offset"], general_kernels(models["lateral_offset"])),
-    }
+    result["api"] = {label: api_instructions(model) for label, model in models.items()}
     return result
 
 
@@ -196,6 +184,8 @@ ABLATIONS = {
     "no adapted basis (one 3x3 block)": GeneralOptions(adapted_basis=False),
     "no dF/deta = L T (y3 in full)": GeneralOptions(through_t=False),
     "one shared division": GeneralOptions(shared_division=True),
+    "no L D L^T (dense blocks by adjugate)": GeneralOptions(ldl_from=None),
+    "no exact collection of values linear in K": GeneralOptions(collect_linear=False),
 }
 
 
@@ -205,7 +195,7 @@ def ablation() -> dict:
     sets, out = {}, {}
     for k, (label, options) in enumerate(ABLATIONS.items()):
         for mlabel, model in models.items():
-            fn = {x.name: x.function for x in general_kernels(model, options)}["control_robust"]
+            fn = {x.name: x.function for x in exported_kernels(model, options)}["control_robust"]
             sets[f"v{k}_{mlabel}"] = {"control_robust": fn}
             out[(label, mlabel)] = {
                 "ops": count_operations(fn),
@@ -248,11 +238,13 @@ def format_report(result: dict) -> str:
     for tag, errs in result["agreement"].items():
         lines.append(f"agreement {tag} (1000 states, vs long double reference): "
                      + ", ".join(f"{k} {v:.2e}" for k, v in errs.items()))
-    lines += ["", f"{'C API (bench harness, checks included)':<40}"
-                  + "".join(f"{k:>24}" for k in result["api"])]
-    for name in next(iter(result["api"].values())):
-        lines.append(f"{name:<40}" + "".join(
-            f"{(v[name] or 0):>24.0f}" for v in result["api"].values()))
+    labels = list(result["api"])
+    lines += ["", f"{'bench harness (API: checks included)':<40}"
+                  + "".join(f"{k:>16}" for k in labels) + f"{'ratio':>8}"]
+    for name in sorted(result["api"][labels[0]]):
+        values = [result["api"][k].get(name) or 0 for k in labels]
+        ratio = values[-1] / values[0] if values[0] else 0
+        lines.append(f"{name:<40}" + "".join(f"{v:>16.0f}" for v in values) + f"{ratio:>8.3f}")
     for tag, secs in result["build_s"].items():
         lines.append(f"build time {tag}: {secs:.1f} s CPU")
     return "\n".join(lines)

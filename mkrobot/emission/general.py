@@ -45,7 +45,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from codegen.simplify import Simplifier, SimplifyOptions, operations
+from codegen.emit import count_operations
+from codegen.simplify import Simplifier, SimplifyOptions
 from codegen.structure import BlockSolve, StructureOptions, analyze, factor_through
 from mkrobot.derivation.decoupling import P_ROW, Q_ROW
 from mkrobot.model import STATE_SIZE, RobotModel
@@ -63,15 +64,19 @@ class GeneralOptions:
     passes : apply ``codegen.simplify`` to the stages (else each stage is only cse'd).
     adapted_basis : use M's symmetry-adapted basis and blocks (else one block, ``V = I``).
     through_t : use ``dF/deta = L T`` where it is proven (else ``dF/deta eta'`` in full).
+    ldl_from : blocks of ``K`` of at least this size are solved by ``L D L^T`` (one division
+        per pivot, no inverse formed), smaller ones by their adjugate; None: always adjugate.
+    collect_linear : values linear in the entries of ``K`` (the rows ``P K^-1``'s numerators,
+        ``Omega``'s numerators, ``B~^+ K``) collected in the swing angle itself where that
+        costs no more, so that their constants cancel exactly.
     """
 
     shared_division: bool = False
     passes: bool = True
     adapted_basis: bool = True
     through_t: bool = True
-    z_rate: str = "gradient"
-    block_inverses: bool = True
     ldl_from: int | None = 3
+    collect_linear: bool = True
     simplify: SimplifyOptions = field(default_factory=SimplifyOptions)
     structure: StructureOptions = field(default_factory=StructureOptions)
 
@@ -121,17 +126,36 @@ class _Stages:
         return Simplifier(self.options)(value, free) if self.passes else ca.cse(value)
 
     def cheaper(self, *values) -> ca.SX:
-        """The value, of several equal ones, with the fewest operations once simplified."""
+        """The value, of several equal ones, with the fewest arithmetic operations once
+        simplified (sin and cos not counted: they are shared); the first of equal cost."""
         tidied = [self.tidy(v) for v in values]
-        cost = [operations([x], ca.symvar(x)) if ca.symvar(x) else 0 for x in tidied]
+        cost = [_arithmetic(x) for x in tidied]
         return tidied[cost.index(min(cost))]
 
-    def expand(self, exprs: list[ca.SX]) -> list[ca.SX]:
-        """``exprs`` with every stage symbol replaced by its value (latest stage first)."""
+    def expand(self, exprs: list[ca.SX], stages: tuple[str, ...] | None = None) -> list[ca.SX]:
+        """``exprs`` with every stage symbol (or those of the named ``stages``) replaced by
+        its value (latest stage first)."""
         exprs = list(exprs)
         for sym, val in zip(reversed(self._symbols), reversed(self._values)):
-            exprs = ca.substitute(exprs, [sym], [val])
+            if stages is None or sym.name().split("_")[0] in stages:
+                exprs = ca.substitute(exprs, [sym], [val])
         return exprs
+
+    def collected(self, value, stages: tuple[str, ...]) -> ca.SX:
+        """``value`` with the named stages substituted and collected in their own inputs
+        (exact cancellation of their constants) when that is not more expensive, else as it
+        is."""
+        (inlined,) = self.expand([ca.densify(ca.SX(value))], stages)
+        return self.cheaper(inlined, value)
+
+
+def _arithmetic(value: ca.SX) -> int:
+    """Additions, multiplications and divisions of ``value`` as emitted."""
+    free = ca.symvar(value)
+    if not free:
+        return 0
+    counts = count_operations(ca.Function("count", free, [ca.densify(value)]))
+    return counts["add"] + counts["mul"] + counts["div"]
 
 
 def _single_term(entry: ca.SX) -> bool:
@@ -338,31 +362,14 @@ def _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N,
     needed = [k for k in range(Z.numel()) if dF2_dZ[:, k].nnz() and not Z[k].is_constant()]
     rows = R[needed, :]
     projected = ca.mtimes(rows, n_alpha)
+    gamma = stages.define("gam", ca.jacobian(projected, eta))
     K_prime = ca.jacobian(ca.vec(K_alpha), alpha).reshape(K_alpha.shape)
-    solve_rate = ca.mtimes(rows, ca.mtimes(K_prime, y_N))
-    if options.z_rate == "directional":
-        eta_rate0 = stages.define("etad", ca.substitute(eta_rate, v, ca.DM.zeros(2)))
-        eta_rate_v = stages.define("etav", eta_rate_v)
-        Z_rate0 = stages.define("zd0", ca.mtimes(rows, ca.jtimes(n_alpha, ca.vertcat(alpha, eta),
-                                                                 ca.vertcat(kin[4], eta_rate0)))
-                                - solve_rate * kin[4])
-        Z_rate_v = stages.define("zdv", ca.mtimes(rows, ca.jtimes(n_alpha, eta, eta_rate_v))
-                                 * v_scale)
-    else:
-        hessian = ca.hessian(projected, eta)[0] if projected.numel() == 1 else None
-        if (options.z_rate == "hessian" and hessian is not None
-                and not ca.depends_on(hessian, eta)):   # quadratic in eta: exact
-            H = stages.define("hess", ca.triu(hessian) + ca.triu(hessian, False).T)
-            g0 = stages.define("grad0", ca.substitute(ca.jacobian(projected, eta), eta,
-                                                      ca.DM.zeros(3)))
-            gamma = stages.define("gam", ca.mtimes(eta.T, H) + g0)
-        else:
-            gamma = stages.define("gam", ca.jacobian(projected, eta))
-        slope = stages.define("slope", ca.jacobian(projected, alpha) - solve_rate)
-        eta_rate0 = stages.define("etad", ca.substitute(eta_rate, v, ca.DM.zeros(2)))
-        eta_rate_v = stages.define("etav", eta_rate_v)
-        Z_rate0 = ca.mtimes(gamma, eta_rate0) + slope * kin[4]
-        Z_rate_v = ca.mtimes(gamma, eta_rate_v) * v_scale
+    slope = stages.define("slope", ca.jacobian(projected, alpha)
+                          - ca.mtimes(rows, ca.mtimes(K_prime, y_N)))
+    eta_rate0 = stages.define("etad", ca.substitute(eta_rate, v, ca.DM.zeros(2)))
+    eta_rate_v = stages.define("etav", eta_rate_v)
+    Z_rate0 = ca.mtimes(gamma, eta_rate0) + slope * kin[4]
+    Z_rate_v = ca.mtimes(gamma, eta_rate_v) * v_scale
     along, _ = _along_eta(stages, F2, s, T, lead, Z, eta_rate, options)
     return (ca.mtimes(ca.jacobian(F2, position), kin) + along + ca.jacobian(F2, q) * v[0]
             + ca.mtimes(dF2_dZ[:, needed], Z_rate0 + Z_rate_v * v[1]))
@@ -390,7 +397,7 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
     K = stages.define("K", K_alpha)
     solver = BlockSolve.from_blocks(V, structure.blocks, K, options.shared_division,
                                     options.ldl_from)
-    solver = solver.staged(stages.define, inverses=options.block_inverses)
+    solver = solver.staged(stages.define)
     n_alpha = stages.tidy(ca.mtimes(V.T, model.coriolis(alpha, eta)))
     n_t = stages.define("n", n_alpha)
     B = _constant_matrix(model.input_matrix(), "input_matrix")
@@ -418,7 +425,8 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
                                         for f in forms.numerators[j])))
             scaled.append(q_per_den if j == 0 else v[1] / den)
     omega_value = ca.horzcat(*columns)         # Omega~ with den taken out of its columns
-    omega = stages.define("Om", omega_value)
+    omega = stages.define("Om", stages.collected(omega_value, ("K",)) if options.collect_linear
+                          else omega_value)
     E = ca.DM([[float(x) for x in row] for row in forms.pseudo_inverse])
     # u = B~^+ K Omega~ (q, v2): from Omega~'s value or from its symbols, the cheaper
     gains = stages.define("Gu", stages.cheaper(ca.mtimes(E, ca.mtimes(K, omega_value)),
@@ -429,7 +437,9 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
     # 4: the solve of N, the outputs' derivatives along (sdot, q' = v1)
     y_N = stages.define("yN", solver.solve_adapted(n_t))
     Z = stages.define("Z", ca.mtimes(T_t, y_N), inline=False)  # a variable of y
-    R = stages.define("R", solver.solve_adapted(T_t.T).T)
+    plain = dataclasses.replace(solver, inverses=None)
+    R = stages.define("R", stages.collected(plain.solve_adapted(T_t.T).T, ("K", "adj"))
+                      if options.collect_linear else solver.solve_adapted(T_t.T).T)
     eta_rate = ca.mtimes(V, ca.mtimes(omega, lead_scaled) - y_N)  # v stays visible
     kin = model.kinematics(s)
     position = s[0:5]
@@ -453,12 +463,12 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
     torque_q = gains[:, 0] * lead_scaled[0]
     torque_gain_v2 = gains[:, 1] / den if singular[1] else gains[:, 1]
     # the same torque as B~^+ K (Omega~ (q, v2)): Omega~[:, 0] q / den is computed for eta' anyway
-    force = stages.define("EK", ca.mtimes(E, K))
+    force = stages.define("EK", stages.collected(ca.mtimes(E, K), ("K",))
+                          if options.collect_linear else ca.mtimes(E, K))
     omega_q = omega[:, 0] * lead_scaled[0]
     omega_gain_v2 = omega[:, 1] / den if singular[1] else omega[:, 1]
 
     # the dynamics: one right-hand side, K^-1 c as adj(K) c / det(K) (no block inverses)
-    plain = dataclasses.replace(solver, inverses=None)
     rate = ca.vertcat(kin, ca.mtimes(V, plain.solve_adapted(ca.mtimes(B_t, u) - n_t)))
     expanded = [ca.substitute(x, q_per_den, q_part) for x in
                 stages.expand([F1, F2, g, D, det, torque_q, torque_gain_v2, rate, den,

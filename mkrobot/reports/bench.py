@@ -16,6 +16,9 @@ Sections (each adds keys to one JSON-ready dictionary; extend :data:`SECTIONS`):
 * ``firmware_report``, ``sincos_m4f`` — Cortex-M4F footprint, and instruction counts of
   ``codegen/sincos.py`` against newlib's sinf + cosf, under QEMU.
 * ``misra`` — cppcheck's MISRA C:2012 addon and ``--enable=all`` on ``generated/``.
+* ``broken_symmetry`` — a model without the paper's symmetry (``LateralOffsetModel``: M11 !=
+  M22) through the same emission, its API and kernels against the paper's, and the control
+  step's ratio against the 1.3x target (``bench_symmetry``).
 """
 from __future__ import annotations
 
@@ -179,6 +182,12 @@ def misra_section(model: MKModel, result: dict, progress: Progress) -> None:
     result["misra"] = misra.report(DEFAULT_GENERATED)
 
 
+def broken_symmetry_section(model: MKModel, result: dict, progress: Progress) -> None:
+    from mkrobot.reports import bench_symmetry
+
+    result["broken_symmetry"] = bench_symmetry.run(progress)
+
+
 def study_section(model: MKModel, result: dict, progress: Progress) -> None:
     from mkrobot.reports import bench_study
 
@@ -186,8 +195,8 @@ def study_section(model: MKModel, result: dict, progress: Progress) -> None:
 
 
 SECTIONS: tuple[Callable[[MKModel, dict, Progress], None], ...] = (
-    operations_section, peers_section, python_section, closed_loop_section, process_section,
-    study_section, firmware_section, misra_section)
+    operations_section, peers_section, broken_symmetry_section, python_section,
+    closed_loop_section, process_section, study_section, firmware_section, misra_section)
 
 
 def run_bench(progress: Progress = lambda _: None, sections=SECTIONS,
@@ -240,6 +249,10 @@ def format_table(result: dict) -> str:
     lines: list[str] = []
     if "peers" in result:
         lines += format_peers(result["peers"]) + [""]
+    if "broken_symmetry" in result:
+        from mkrobot.reports import bench_symmetry
+
+        lines += bench_symmetry.format_lines(result["broken_symmetry"]) + [""]
     if "operations" in result:
         kinds = ("add", "mul", "div", "sqrt", "sin/cos")
         lines += [f"{'operations':<34}" + "".join(f"{k:>9}" for k in kinds)]
