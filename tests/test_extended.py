@@ -448,7 +448,7 @@ BREAKAGES = {
     "no finite check of the state": ("mk_ext_nonfinite_f64(x, 13) + mk_ext_nonfinite_f64(ref, 8)",
                                      "mk_ext_nonfinite_f64(ref, 8)",
                                      "non-finite input misreported"),
-    "guard removed": ("(x[0] < 0.0 || x[0] > 0.0) && !(fabs(den) >= MK_INPUT_MAP_TOL_F64)", "0",
+    "guard removed": ("mk_input_map_singular_f64(x[0], den)", "0",
                       "not refused inside the guard band"),
 }
 

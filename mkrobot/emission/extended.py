@@ -1,7 +1,7 @@
 """The extended law in the C API (docs/extended-law.md): its kernels, their reference from the
 plain derivation, and the header text and checked wrappers of ``mk_ext_*``.
 
-Kernels (``mkrobot.control.extended`` on the structured terms of ``structured``):
+Kernels (``mkrobot.control.extended`` on the decoupling terms of ``general``):
 
 * ``ext_init(s[8], q) -> xc[13]``;
 * ``ext_control(s, xc, ref[8], gains[8], eps[2], bandwidth[2], settings[3], ts) -> (u[2],
@@ -21,8 +21,8 @@ from codegen.options import EmitOptions
 from mkrobot.control import extended as law
 from mkrobot.control.laws import REF_SIZE
 from mkrobot.derivation.decoupling import derive_expressions
-from mkrobot.emission import structured
-from mkrobot.model import STATE_SIZE, MKModel
+from mkrobot.emission.general import GeneralTerms, general_terms
+from mkrobot.model import STATE_SIZE, RobotModel
 
 KERNEL_NAMES = ("ext_init", "ext_control")
 #: Fields of ``mk_ext_state_*`` in the order of ``xc``: name, length, meaning.
@@ -68,23 +68,29 @@ def _functions(x: dict, init_terms, terms, det=None, guard=None,
 _INPUTS = ("s", "xc", "ref", "gains", "eps", "bandwidth", "settings", "ts")
 
 
-def _structured_chain(s, t: structured.StructuredTerms) -> law.ChainTerms:
+def _general_chain(s, t: GeneralTerms) -> law.ChainTerms:
     return law.ChainTerms(s[0:2], t.output_velocity, t.output_acceleration, t.drift,
                           t.decoupling_matrix, t.torque)
 
 
-def kernels(model: MKModel) -> list[Kernel]:
-    """The extended law's kernels, in :data:`KERNEL_NAMES` order."""
+def kernels(model: RobotModel) -> list[Kernel]:
+    """The extended law's kernels, in :data:`KERNEL_NAMES` order.
+
+    Raises
+    ------
+    ValueError
+        When the general path cannot emit ``model`` (``general.general_terms``).
+    """
     x = _symbols()
-    s = x["s"]
-    at_q = structured.structured_terms(model, s, x["q"])
-    t = structured.structured_terms(model, s, x["xc"][0])
-    fns = _functions(x, _structured_chain(s, at_q), _structured_chain(s, t), det=t.eta123,
-                     guard=t.input_map_denominator, simplify=True)
+    s, u = x["s"], ca.SX.sym("u", 2)
+    at_q = general_terms(model, s, x["q"], u)
+    t = general_terms(model, s, x["xc"][0], u)
+    fns = _functions(x, _general_chain(s, at_q), _general_chain(s, t), det=t.det,
+                     guard=t.input_map_den, simplify=True)
     return [Kernel(name, fns[name]) for name in KERNEL_NAMES]
 
 
-def reference_functions(model: MKModel) -> dict[str, ca.Function]:
+def reference_functions(model: RobotModel) -> dict[str, ca.Function]:
     """The same mappings from the plain derivation (no guard output)."""
     expr = derive_expressions(model)
     terms = ca.Function("terms", [expr.s, expr.q],
@@ -252,7 +258,7 @@ static int mk_ext_evaluate_{S}(const mk_ext_state_{S} *state, const {T} s[8], co
   }}
   mk_kernel_ext_control_{S}(s, x, ref, config->gains, eps, config->observer_bandwidth, settings,
                           &ts, u, rate, next, &den);
-  if ((x[0] < {ZERO} || x[0] > {ZERO}) && !(fabs{F}(den) >= MK_INPUT_MAP_TOL_{U})) {{
+  if (mk_input_map_singular_{S}(x[0], den)) {{
     return MK_ERR_INPUT_MAP_SINGULAR;
   }}
   if (!(mk_ext_nonfinite_{S}(u, 2) + mk_ext_nonfinite_{S}(rate, {N})
@@ -318,7 +324,7 @@ def _field_slots():
             slot += 1
 
 
-def source_text(model: MKModel, precision: str, emitted: list[Kernel] | None = None) -> str:
+def source_text(model: RobotModel, precision: str, emitted: list[Kernel] | None = None) -> str:
     """The extended law's part of ``mk_controller_<precision>.c``: the static kernels
     (``emitted``, default :func:`kernels`) and the ``mk_ext_*`` wrappers (after the file's
     other kernels and wrappers)."""

@@ -13,7 +13,7 @@ import numpy as np
 
 from mkrobot.emission import capi
 from mkrobot.emission import extended
-from mkrobot.emission.singularity import denominator_function
+from mkrobot.emission.singularity import denominator_function, refuses_q_zero
 from mkrobot.emission.exports import reference_functions
 from mkrobot.model import MKModel
 from mkrobot.progress import bar
@@ -92,6 +92,7 @@ class _Loop:
         fns = reference_functions(model)
         self.input_map_denominator = denominator_function(model)
         self.input_map_tol = capi.input_map_tolerances(model)["f64"]
+        self.refuses_q_zero = refuses_q_zero(model)
         self.law = fns["control_original" if options.law == "original" else "control_robust"]
         self.gains, self.eps = np.array(options.gains.as_tuple()), np.array(options.damping)
         if options.extended:
@@ -145,7 +146,8 @@ class _Loop:
         singular), else 0."""
         if self.o.law == "original" and abs(meas[5:8].sum()) <= capi.SINGULAR_TOL["f64"]:
             return 2
-        if q != 0 and abs(float(self.input_map_denominator(meas[4]))) < self.input_map_tol:
+        if ((q != 0 or self.refuses_q_zero)
+                and abs(float(self.input_map_denominator(meas[4]))) < self.input_map_tol):
             return 6
         return 0
 
