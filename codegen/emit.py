@@ -5,8 +5,11 @@ dense inputs and outputs, one statement per SX instruction, work values in local
 (no work arrays, no malloc, no global state). With precision f32 every literal is a float
 literal and every math call the float variant (``sinf``, ``sqrtf``): no double arithmetic.
 There is no ``==`` or ``!=`` on floating point (``-Wfloat-equal``): equality is written as the
-pair of ordered comparisons that IEEE 754 defines it by, ``x <= y && x >= y``, which is false
-for NaN as ``==`` is.
+pair of ordered comparisons that IEEE 754 defines it by, ``(x <= y) && (x >= y)``, which is
+false for NaN as ``==`` is. With ``EmitOptions.sincos`` every sine and cosine goes through the
+sincos of :mod:`codegen.sincos`, emitted once before the kernels, one call for the sine and the
+cosine of the same value. The text keeps to MISRA C:2012's required rules (one declaration per
+line, every operand of ``&&``, ``||`` and ``?:`` parenthesized).
 """
 from __future__ import annotations
 
@@ -162,7 +165,7 @@ def _drop_dead(program: list[Instruction]) -> list[Instruction]:
 
 def _equal(a: str, b: str) -> str:
     """``a == b`` in C without ``==`` on floating point (same result for NaN and signed zeros)."""
-    return f"({a} <= {b} && {a} >= {b})"
+    return f"(({a} <= {b}) && ({a} >= {b}))"
 
 
 def _statement(fn: ca.Function, ins: Instruction, real: Precision) -> str:
@@ -196,6 +199,25 @@ def _statement(fn: ca.Function, ins: Instruction, real: Precision) -> str:
     return f"w{outs[0]} = {rhs};"
 
 
+def sincos_name(options: EmitOptions) -> str:
+    """The name of the sincos that kernels emitted with ``options.sincos`` call."""
+    return f"{options.prefix}sincos_{options.precision}"
+
+
+def _trig_groups(instructions: list[Instruction]) -> dict[int, int]:
+    """Instruction index -> group number, one group per (slot, value) that a SIN or COS reads."""
+    version: dict[int, int] = {}
+    groups: dict[tuple[int, int], int] = {}
+    result = {}
+    for k, ins in enumerate(instructions):
+        if ins.op in (ca.OP_SIN, ca.OP_COS):
+            key = (ins.ins[0], version.get(ins.ins[0], 0))
+            result[k] = groups.setdefault(key, len(groups))
+        if ins.op != ca.OP_OUTPUT:
+            version[ins.outs[0]] = version.get(ins.outs[0], 0) + 1
+    return result
+
+
 def emit_function(fn: ca.Function, name: str, options: EmitOptions) -> str:
     """C definition of ``fn`` named ``options.prefix + name``.
 
@@ -212,18 +234,43 @@ def emit_function(fn: ca.Function, name: str, options: EmitOptions) -> str:
                             for i in range(fn.n_out()))
     body = []
     used = set()
-    for ins in program(fn):
+    instructions = program(fn)
+    groups = _trig_groups(instructions) if options.sincos else {}
+    called: set[int] = set()
+    for k, ins in enumerate(instructions):
         if ins.op != ca.OP_OUTPUT:
             used.add(ins.outs[0])
+        if k in groups:
+            g = groups[k]
+            if g not in called:
+                called.add(g)
+                body.append(f"  {sincos_name(options)}(w{ins.ins[0]}, &s{g}, &c{g});")
+            body.append(f"  w{ins.outs[0]} = {'s' if ins.op == ca.OP_SIN else 'c'}{g};")
+            continue
         body.append("  " + _statement(fn, ins, real))
-    decl = []
-    names = [f"w{i}" for i in sorted(used)]
-    for start in range(0, len(names), 12):
-        decl.append(f"  {T} {', '.join(names[start:start + 12])};")
+    decl = [f"  {T} w{i};" for i in sorted(used)]
+    decl += [f"  {T} {v}{g};" for g in sorted(called) for v in "sc"]
     storage = "static " if options.static else ""
     return (f"/* {fn.name()}: {doc} */\n"
             f"{storage}void {options.prefix}{name}({', '.join(params)})\n{{\n"
             + "\n".join(decl + body) + "\n}\n")
+
+
+def _uses(fn: ca.Function, ops) -> bool:
+    return any(fn.instruction_id(k) in ops for k in range(fn.n_instructions()))
+
+
+def includes(kernels: list["Kernel"], options: EmitOptions) -> tuple[str, ...]:
+    """The standard headers that :func:`emit_kernels` text needs, e.g. ``("<math.h>",)``."""
+    trig = any(_uses(k.function, (ca.OP_SIN, ca.OP_COS)) for k in kernels)
+    other = set(_MATH1) - ({ca.OP_SIN, ca.OP_COS} if options.sincos else set())
+    libm = any(_uses(k.function, other | set(_MATH2)) for k in kernels)
+    headers = []
+    if libm or (trig and options.sincos and options.precision == "f64"):
+        headers.append("<math.h>")
+    if trig and options.sincos:
+        headers.append("<stdint.h>")
+    return tuple(headers)
 
 
 def count_operations(fn: ca.Function, as_emitted: bool = True) -> dict[str, int]:
@@ -249,8 +296,14 @@ class Kernel:
 
 
 def emit_kernels(kernels: list[Kernel], options: EmitOptions) -> str:
-    """The C definitions of ``kernels`` in order, separated by blank lines."""
-    return "\n".join(emit_function(k.function, k.name, options) for k in kernels)
+    """The C definitions of ``kernels`` in order, separated by blank lines; with
+    ``options.sincos`` the sincos they call comes first (internal linkage)."""
+    parts = [emit_function(k.function, k.name, options) for k in kernels]
+    if options.sincos and any(_uses(k.function, (ca.OP_SIN, ca.OP_COS)) for k in kernels):
+        from codegen.sincos import source_for
+
+        parts.insert(0, source_for(options.real, sincos_name(options)))
+    return "\n".join(parts)
 
 
 #: Operations after which a NaN or +-inf operand always gives a NaN or +-inf result, for

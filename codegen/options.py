@@ -1,4 +1,4 @@
-"""Options of C emission: precision and symbol prefix."""
+"""Options of C emission: precision, symbol prefix, linkage, the trigonometry."""
 from __future__ import annotations
 
 import re
@@ -29,11 +29,16 @@ class EmitOptions:
     precision : ``"f32"`` (float-clean: float literals, ``sinf`` ...) or ``"f64"``.
     prefix : prepended to every emitted function name; a C identifier fragment.
     static : emit kernels with internal linkage (``static``), so only wrappers are exported.
+    sincos : sine and cosine through the sincos of :mod:`codegen.sincos`, emitted with the
+        kernels (one call per argument for both): float arithmetic only in f32 (no libm);
+        in f64 libm's ``sin``/``cos`` only beyond ``sincos.FAST_LIMIT_F64``. Otherwise
+        libm's ``sin``/``cos`` (``sinf``/``cosf``).
     """
 
     precision: str = "f64"
     prefix: str = ""
     static: bool = True
+    sincos: bool = False
 
     def __post_init__(self) -> None:
         if self.precision not in PRECISIONS:

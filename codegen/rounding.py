@@ -9,8 +9,9 @@ error of an output ``y`` is then bounded by
 with ``f_k`` the relative error of instruction k in units of u (:class:`RoundingModel`):
 one for ``+ - * /``, reciprocal, square and sqrt (IEEE: correctly rounded); ``2 libm_ulps``
 for sin, cos and the other library functions (one ulp is at most 2u of the value);
-``constant`` for a literal (it is the rounded value of an exact constant); zero for exact
-operations (negation, doubling, copies, fabs, comparisons, selections: a rounding that
+``constant`` for a literal (it is the rounded value of an exact constant); for sin and cos
+emitted through :mod:`codegen.sincos`, its proven absolute error instead (:class:`TrigError`,
+``|dy/dw_k|`` times that bound); zero for exact operations (negation, doubling, copies, fabs, comparisons, selections: a rounding that
 flips a comparison is outside this first-order bound). A folded division
 by a constant carries both its product's rounding and the rounding of the reciprocal.
 
@@ -26,12 +27,30 @@ import numpy as np
 
 from codegen.emit import Instruction, program
 from codegen.interpret import as_inputs, run_program
+from codegen.options import EmitOptions
 
 _EXACT = {ca.OP_ASSIGN, ca.OP_NEG, ca.OP_TWICE, ca.OP_FABS, ca.OP_LT, ca.OP_LE, ca.OP_EQ,
           ca.OP_NE, ca.OP_NOT, ca.OP_IF_ELSE_ZERO, ca.OP_FMIN, ca.OP_FMAX, ca.OP_INPUT}
 _ARITHMETIC = {ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_DIV, ca.OP_INV, ca.OP_SQ, ca.OP_SQRT}
 _LIBM = {ca.OP_SIN, ca.OP_COS, ca.OP_TAN, ca.OP_EXP, ca.OP_LOG, ca.OP_POW, ca.OP_CONSTPOW,
          ca.OP_ATAN2}
+
+
+@dataclass(frozen=True)
+class TrigError:
+    """The absolute error of an emitted sin and cos, in units of the unit roundoff.
+
+    Attributes
+    ----------
+    fast : bound where ``|x| <= limit`` [u].
+    limit : where the fast path ends.
+    large : bound beyond ``limit`` [u]; None where libm's sin and cos answer there (their
+        relative error, :attr:`RoundingModel.libm_ulps`).
+    """
+
+    fast: float
+    limit: float
+    large: float | None = None
 
 
 @dataclass(frozen=True)
@@ -43,10 +62,21 @@ class RoundingModel:
     libm_ulps : error of sin, cos and the other library functions [ulp of the result].
     constant : error of a literal [u]: 1 when it is the correctly rounded value of the exact
         constant; more when the constant was itself computed in floating point.
+    trig : the emitted sincos's absolute error (None: sin and cos from libm).
     """
 
     libm_ulps: float = 1.0
     constant: float = 1.0
+    trig: TrigError | None = None
+
+    def absolute(self, ins: Instruction, argument: np.ndarray, value: np.ndarray):
+        """The absolute error [u] of a sin or cos through :attr:`trig` at ``argument``, or
+        None for an instruction whose error is relative (:meth:`factor`)."""
+        if self.trig is None or ins.op not in (ca.OP_SIN, ca.OP_COS):
+            return None
+        beyond = (2.0 * self.libm_ulps * np.abs(value) if self.trig.large is None
+                  else self.trig.large)
+        return np.where(np.abs(argument) <= self.trig.limit, self.trig.fast, beyond)
 
     def factor(self, ins: Instruction) -> float:
         """``f_k`` of instruction ``ins`` [u]."""
@@ -148,12 +178,18 @@ def _reverse(name, instructions, inputs, n_out, offsets, model, dtype) -> np.nda
             adj = adjoint.pop(slot, None)
             if adj is None:
                 continue
-            factor = model.factor(ins)
-            if factor:   # an unused infinite value (a branch not taken) adds nothing
-                bound += factor * np.where(adj == 0, 0, np.abs(adj) * np.abs(value)[:, None])
             if ins.op in (ca.OP_INPUT, ca.OP_CONST):
+                factor = model.factor(ins)
+                if factor:
+                    bound += factor * np.where(adj == 0, 0, np.abs(adj) * np.abs(value)[:, None])
                 continue
             a = seen[ins.ins[0]]
+            local = model.absolute(ins, a, value)
+            if local is None:
+                factor = model.factor(ins)
+                local = factor * np.abs(value) if factor else None
+            if local is not None:   # an unused infinite value (a branch not taken) adds nothing
+                bound += np.where(adj == 0, 0, np.abs(adj) * local[:, None])
             b = seen[ins.ins[1]] if len(ins.ins) > 1 else None
             for source, partial in zip(ins.ins, _partials(ins, a, b, value)):
                 if partial is None:
@@ -165,3 +201,14 @@ def _reverse(name, instructions, inputs, n_out, offsets, model, dtype) -> np.nda
                 else:
                     adjoint[source] = term
     return bound
+
+
+def emitted_model(options: EmitOptions, libm_ulps: float = 1.0,
+                  constant: float = 1.0) -> RoundingModel:
+    """The :class:`RoundingModel` of code emitted with ``options``: with ``options.sincos``,
+    sin and cos carry the proven bound of :mod:`codegen.sincos` (``sincos.trig_error``)."""
+    if not options.sincos:
+        return RoundingModel(libm_ulps, constant)
+    from codegen.sincos import trig_error
+
+    return RoundingModel(libm_ulps, constant, trig_error(options.precision))

@@ -20,9 +20,11 @@
  *   sdot[8]  time derivative of s
  *
  * Every function returns MK_OK or an error code: on MK_OK every output is finite; on an
- * error every output is zero (never NaN). Inputs are never written. A NULL pointer gives
- * MK_ERR_NULL; otherwise a NaN or infinite input gives MK_ERR_NONFINITE_INPUT, whatever
- * else is wrong. No function allocates memory or keeps state; all are reentrant. The .c
+ * error every output is zero (never NaN). Inputs are never written; output arrays must not
+ * overlap the inputs or each other (as for memcpy). A NULL pointer gives MK_ERR_NULL;
+ * otherwise a NaN or infinite input gives MK_ERR_NONFINITE_INPUT, whatever else is wrong.
+ * No function allocates memory or keeps state; all are reentrant. Every path is
+ * straight-line code with a fixed number of branches: no loop depends on the data. The .c
  * files refuse to compile with -ffast-math or -ffinite-math-only (#error): the NaN checks
  * rely on IEEE arithmetic.
  *
@@ -39,12 +41,13 @@
  * i.e. wherever that error could exceed sqrt(u). Outside, the torque keeps at least half of
  * the precision's significant digits and is returned as it is, however large (limit it in
  * the caller); inside, it may keep none. The band:
- *   f64: |alpha - alpha*| < 3.3e-07 rad about each alpha*.
- *   f32: |alpha - alpha*| < 7.7e-03 rad about each alpha*.
+ *   f64: |alpha - alpha*| < 4.0e-07 rad about each alpha*.
+ *   f32: |alpha - alpha*| < 9.5e-03 rad about each alpha*.
  * With q = 0 the input map is not used and no error is returned.
  *
- * Build: compile mk_controller_f32.c (float, for a single-precision FPU) and/or
- * mk_controller_f64.c (double) with -lm; or add this folder with one line:
+ * Build: compile mk_controller_f32.c (float, for a single-precision FPU; it needs no
+ * library, its sine and cosine are its own) and/or mk_controller_f64.c (double; -lm for
+ * sin and cos beyond |x| = 2^19); or add this folder with one line:
  *   CMake: add_subdirectory(generated) and link the target mk_controller;
  *   Make:  include generated/mk_controller.mk and add $(MK_CONTROLLER_SRCS).
  */
@@ -66,8 +69,8 @@ extern "C" {
 #define MK_SINGULAR_TOL_F64 1e-09
 #define MK_SINGULAR_TOL_F32 1e-06f
 /* |M33 - M13| [kg m^2] below which q != 0 gives MK_ERR_INPUT_MAP_SINGULAR (see above). */
-#define MK_INPUT_MAP_TOL_F64 4.75e-08
-#define MK_INPUT_MAP_TOL_F32 0.00112f
+#define MK_INPUT_MAP_TOL_F64 5.9e-08
+#define MK_INPUT_MAP_TOL_F32 0.00138f
 
 int mk_decoupling_f64(const double s[8], double q, double g[2], double D[4]);
 int mk_control_f64(const double s[8], double q, const double ref[8], const double gains[6],

@@ -3,28 +3,189 @@
  * Robot parameters baked in (SI units):
  *   R = 0.254  d = 0.225  l = 0.12  lc = 0.165  rc = 0.035  mc = 7.0  mo = 0.5  mk = 2.0  k1 = 0.05  k2 = 0.05  gravity = 9.81
  */
-/* Precision: float (single-precision FPU; no double arithmetic). */
+/* Precision: float (single-precision FPU; float arithmetic only, no libm). */
 
 #if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
 #error "mk_controller: do not compile with -ffast-math or -ffinite-math-only: they let the compiler assume that no value is NaN or infinite, which deletes the checks for non-finite inputs and outputs that the API's error codes rely on"
 #endif
 
-#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
 
 #include "mk_controller.h"
+
+/* mk_kernel_sincos_f32_large: x - k pi/2 for a finite |x| > 8192 (Payne and Hanek), and
+ * k mod 4 in *quadrant. */
+static float mk_kernel_sincos_f32_large(float x, float ax, uint32_t *quadrant)
+{
+  static const uint32_t two_over_pi[9] = {0x00000000u, 0xa2f9836eu, 0x4e441529u, 0xfc2757d1u, 0xf534ddc0u, 0xdb629599u, 0x3c439041u, 0xfe5163abu, 0xdebbc561u};
+  union {
+    float f;
+    uint32_t u;
+  } pun;
+  float r;
+  uint32_t bits;
+  uint32_t position;
+  uint32_t shift;
+  uint32_t w0;
+  uint32_t w1;
+  uint32_t w2;
+  uint32_t l0;
+  uint32_t l1;
+  uint32_t l2;
+  uint32_t hi;
+  uint32_t lo;
+  uint32_t q;
+  uint64_t p;
+  uint64_t carry;
+  uint64_t h;
+  uint64_t mag;
+  pun.f = ax;
+  bits = pun.u;
+  /* ax = m 2^E with E = exponent - 150; the window of 2/pi starts at its bit E - 1
+   * (1-based), which is bit E + 30 = exponent - 120 of the table (one zero word first). */
+  position = ((bits >> 23) & 0xffu) - 120u;
+  shift = position & 31u;
+  w0 = position >> 5;
+  w2 = (two_over_pi[w0] << shift) | ((two_over_pi[w0 + 1u] >> 1) >> (31u - shift));
+  w1 = (two_over_pi[w0 + 1u] << shift) | ((two_over_pi[w0 + 2u] >> 1) >> (31u - shift));
+  w0 = (two_over_pi[w0 + 2u] << shift) | ((two_over_pi[w0 + 3u] >> 1) >> (31u - shift));
+  bits = (bits & 0x7fffffu) | 0x800000u;
+  p = (uint64_t)bits * w0;
+  l0 = (uint32_t)p;
+  carry = p >> 32;
+  p = ((uint64_t)bits * w1) + carry;
+  l1 = (uint32_t)p;
+  carry = p >> 32;
+  l2 = (uint32_t)(((uint64_t)bits * w2) + carry) + 0x20000000u; /* + 1/2: to nearest */
+  q = l2 >> 30;
+  l2 = l2 & 0x3fffffffu;
+  h = ((uint64_t)l2 << 34) | ((uint64_t)l1 << 2) | ((uint64_t)l0 >> 30);
+  if (h >= 0x8000000000000000u) { /* the fraction h 2^-64 - 1/2, as sign and magnitude */
+    mag = h - 0x8000000000000000u;
+  } else {
+    mag = 0x8000000000000000u - h;
+  }
+  hi = (uint32_t)(mag >> 32);
+  lo = (uint32_t)mag;
+  r = (((float)hi * 4294967296.0f) + (float)lo) * 8.515304e-20f;
+  if (h < 0x8000000000000000u) {
+    r = -r;
+  }
+  if (x < 0.0f) {
+    r = -r;
+    q = (4u - q) & 3u;
+  }
+  *quadrant = q;
+  return r;
+}
+
+/* mk_kernel_sincos_f32: *s = sin(x), *c = cos(x) in float arithmetic (and 32/64-bit integers) only.
+ * Absolute error at most 3.52e-07 for every finite x (codegen/sincos.py proves it);
+ * NaN for NaN and +-inf. No loops. */
+static void mk_kernel_sincos_f32(float x, float *s, float *c)
+{
+  float r;
+  float r2;
+  float sr;
+  float cr;
+  float ps;
+  float pc;
+  uint32_t quadrant;
+  if ((x <= 8192.0f) && (x >= (-8192.0f))) {
+    float kf = ((x * 0.63661975f) + 1.2582912e+07f) - 1.2582912e+07f;
+    int32_t k = (int32_t)kf;
+    r = ((x - (kf * 1.5703125f)) - (kf * 0.0004837513f)) - (kf * 7.54979e-08f);
+    quadrant = (uint32_t)k & 3u;
+  } else if (!((x <= 3.40282347e38f) && (x >= -3.40282347e38f))) {
+    r = x - x; /* NaN for NaN and +-inf */
+    quadrant = 0u;
+  } else {
+    r = mk_kernel_sincos_f32_large(x, (x < 0.0f) ? -x : x, &quadrant);
+  }
+  r2 = r * r;
+  ps = 2.7557319e-06f;
+  ps = (-0.0001984127f) + (r2 * ps);
+  ps = 0.008333334f + (r2 * ps);
+  ps = (-0.16666667f) + (r2 * ps);
+  sr = r * (1.0f + (r2 * ps)); /* r times an even factor: sin(-0) = -0 */
+  pc = (-2.755732e-07f);
+  pc = 2.4801588e-05f + (r2 * pc);
+  pc = (-0.0013888889f) + (r2 * pc);
+  pc = 0.041666668f + (r2 * pc);
+  pc = (-0.5f) + (r2 * pc);
+  cr = 1.0f + (r2 * pc);
+  if (quadrant == 0u) {
+    *s = sr;
+    *c = cr;
+  } else if (quadrant == 1u) {
+    *s = cr;
+    *c = -sr;
+  } else if (quadrant == 2u) {
+    *s = -sr;
+    *c = -cr;
+  } else {
+    *s = -cr;
+    *c = sr;
+  }
+}
 
 /* decoupling: in0 = s[8], in1 = q[1]; out0 = g[2], out1 = D[4], out2 = input_map_den[1] */
 static void mk_kernel_decoupling_f32(const float *in0, const float *in1, float *out0, float *out1, float *out2)
 {
-  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
-  float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
-  float w36, w37, w38, w39, w40, w41, w42;
+  float w0;
+  float w1;
+  float w2;
+  float w3;
+  float w4;
+  float w5;
+  float w6;
+  float w7;
+  float w8;
+  float w9;
+  float w10;
+  float w11;
+  float w12;
+  float w13;
+  float w14;
+  float w15;
+  float w16;
+  float w17;
+  float w18;
+  float w19;
+  float w20;
+  float w21;
+  float w22;
+  float w23;
+  float w24;
+  float w25;
+  float w26;
+  float w27;
+  float w28;
+  float w29;
+  float w30;
+  float w31;
+  float w32;
+  float w33;
+  float w34;
+  float w35;
+  float w36;
+  float w37;
+  float w38;
+  float w39;
+  float w40;
+  float w41;
+  float w42;
+  float s0;
+  float c0;
+  float s1;
+  float c1;
   w0 = 0.050625f;
   w1 = 15.5f;
   w2 = 6.6141734f;
   w3 = in0[4];
-  w4 = cosf(w3);
+  mk_kernel_sincos_f32(w3, &s0, &c0);
+  w4 = c0;
   w2 = w2 * w4;
   w2 = w1 + w2;
   w5 = 1.6288595f;
@@ -38,7 +199,7 @@ static void mk_kernel_decoupling_f32(const float *in0, const float *in1, float *
   w7 = 1.327157f;
   w8 = 7.0f;
   w9 = 0.0144f;
-  w3 = sinf(w3);
+  w3 = s0;
   w10 = w3 * w3;
   w9 = w9 * w10;
   w10 = 0.009075f;
@@ -76,12 +237,12 @@ static void mk_kernel_decoupling_f32(const float *in0, const float *in1, float *
   w22 = w22 * w3;
   w27 = in1[0];
   w28 = 0.0f;
-  w28 = (w27 <= w28 && w27 >= w28) ? 0.0f : 1.0f;
+  w28 = ((w27 <= w28) && (w27 >= w28)) ? 0.0f : 1.0f;
   w29 = 0.0253125f;
   w29 = w29 * w2;
   w2 = w27 / w6;
   w29 = w29 * w2;
-  w29 = (w28 <= 0.0f && w28 >= 0.0f) ? 0.0f : w29;
+  w29 = ((w28 <= 0.0f) && (w28 >= 0.0f)) ? 0.0f : w29;
   w30 = 0.5f;
   w21 = w22 * w21;
   w31 = 0.15693781f;
@@ -129,7 +290,7 @@ static void mk_kernel_decoupling_f32(const float *in0, const float *in1, float *
   w19 = w19 + w19;
   w0 = w0 * w2;
   w0 = -w0;
-  w28 = (w28 <= 0.0f && w28 >= 0.0f) ? 0.0f : w0;
+  w28 = ((w28 <= 0.0f) && (w28 >= 0.0f)) ? 0.0f : w0;
   w0 = w8 * w37;
   w34 = w11 * w34;
   w0 = w0 - w34;
@@ -198,7 +359,8 @@ static void mk_kernel_decoupling_f32(const float *in0, const float *in1, float *
   w23 = in0[2];
   w14 = w14 - w23;
   w14 = w35 * w14;
-  w23 = cosf(w14);
+  mk_kernel_sincos_f32(w14, &s1, &c1);
+  w23 = c1;
   w5 = w26 * w23;
   w21 = w1 * w21;
   w37 = w8 * w37;
@@ -213,7 +375,7 @@ static void mk_kernel_decoupling_f32(const float *in0, const float *in1, float *
   w35 = w35 * w9;
   w35 = w39 * w35;
   w27 = w27 + w35;
-  w14 = sinf(w14);
+  w14 = s1;
   w35 = w27 * w14;
   w5 = w5 + w35;
   w5 = -w5;
@@ -251,20 +413,71 @@ static void mk_kernel_decoupling_f32(const float *in0, const float *in1, float *
 /* control_original: in0 = s[8], in1 = q[1], in2 = ref[8], in3 = gains[6]; out0 = u[2], out1 = qdot[1], out2 = input_map_den[1] */
 static void mk_kernel_control_original_f32(const float *in0, const float *in1, const float *in2, const float *in3, float *out0, float *out1, float *out2)
 {
-  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
-  float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
-  float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
-  float w48, w49, w50;
+  float w0;
+  float w1;
+  float w2;
+  float w3;
+  float w4;
+  float w5;
+  float w6;
+  float w7;
+  float w8;
+  float w9;
+  float w10;
+  float w11;
+  float w12;
+  float w13;
+  float w14;
+  float w15;
+  float w16;
+  float w17;
+  float w18;
+  float w19;
+  float w20;
+  float w21;
+  float w22;
+  float w23;
+  float w24;
+  float w25;
+  float w26;
+  float w27;
+  float w28;
+  float w29;
+  float w30;
+  float w31;
+  float w32;
+  float w33;
+  float w34;
+  float w35;
+  float w36;
+  float w37;
+  float w38;
+  float w39;
+  float w40;
+  float w41;
+  float w42;
+  float w43;
+  float w44;
+  float w45;
+  float w46;
+  float w47;
+  float w48;
+  float w49;
+  float w50;
+  float s0;
+  float c0;
+  float s1;
+  float c1;
   w0 = in1[0];
   w1 = 0.0f;
-  w1 = (w0 <= w1 && w0 >= w1) ? 0.0f : 1.0f;
+  w1 = ((w0 <= w1) && (w0 >= w1)) ? 0.0f : 1.0f;
   w2 = 1.254321f;
   w3 = 1.327157f;
   w4 = 7.0f;
   w5 = 0.0144f;
   w6 = in0[4];
-  w7 = sinf(w6);
+  mk_kernel_sincos_f32(w6, &s0, &c0);
+  w7 = s0;
   w8 = w7 * w7;
   w5 = w5 * w8;
   w8 = 0.009075f;
@@ -279,7 +492,7 @@ static void mk_kernel_control_original_f32(const float *in0, const float *in1, c
   w8 = 0.050625f;
   w9 = 15.5f;
   w10 = 6.6141734f;
-  w6 = cosf(w6);
+  w6 = c0;
   w10 = w10 * w6;
   w10 = w9 + w10;
   w11 = 1.6288595f;
@@ -298,7 +511,7 @@ static void mk_kernel_control_original_f32(const float *in0, const float *in1, c
   w9 = w11 - w8;
   w14 = w0 / w9;
   w2 = w2 * w14;
-  w2 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w2;
+  w2 = ((w1 <= 0.0f) && (w1 >= 0.0f)) ? 0.0f : w2;
   w15 = 0.1125f;
   w3 = w3 - w5;
   w15 = w15 * w3;
@@ -308,7 +521,8 @@ static void mk_kernel_control_original_f32(const float *in0, const float *in1, c
   w17 = in0[2];
   w16 = w16 - w17;
   w16 = w5 * w16;
-  w17 = cosf(w16);
+  mk_kernel_sincos_f32(w16, &s1, &c1);
+  w17 = c1;
   w18 = in2[7];
   w19 = in3[5];
   w49 = 1.0f / w12;
@@ -347,7 +561,7 @@ static void mk_kernel_control_original_f32(const float *in0, const float *in1, c
   w42 = w38 * w41;
   w37 = w37 + w42;
   w0 = w0 - w37;
-  w16 = sinf(w16);
+  w16 = s1;
   w37 = w0 * w16;
   w42 = w25 + w24;
   w42 = w42 + w30;
@@ -382,7 +596,7 @@ static void mk_kernel_control_original_f32(const float *in0, const float *in1, c
   w45 = 0.0253125f;
   w45 = w45 * w10;
   w45 = w45 * w14;
-  w45 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w45;
+  w45 = ((w1 <= 0.0f) && (w1 >= 0.0f)) ? 0.0f : w45;
   w10 = 0.5f;
   w33 = w10 * w33;
   w11 = w11 * w33;
@@ -423,7 +637,7 @@ static void mk_kernel_control_original_f32(const float *in0, const float *in1, c
   w30 = w30 + w30;
   w8 = w8 * w14;
   w8 = -w8;
-  w1 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w8;
+  w1 = ((w1 <= 0.0f) && (w1 >= 0.0f)) ? 0.0f : w8;
   w4 = w4 * w41;
   w13 = w13 * w33;
   w4 = w4 - w13;
@@ -544,20 +758,74 @@ static void mk_kernel_control_original_f32(const float *in0, const float *in1, c
 /* control_robust: in0 = s[8], in1 = q[1], in2 = ref[8], in3 = gains[6], in4 = eps[2]; out0 = u[2], out1 = qdot[1], out2 = input_map_den[1] */
 static void mk_kernel_control_robust_f32(const float *in0, const float *in1, const float *in2, const float *in3, const float *in4, float *out0, float *out1, float *out2)
 {
-  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
-  float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
-  float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
-  float w48, w49, w50, w51, w52, w53;
+  float w0;
+  float w1;
+  float w2;
+  float w3;
+  float w4;
+  float w5;
+  float w6;
+  float w7;
+  float w8;
+  float w9;
+  float w10;
+  float w11;
+  float w12;
+  float w13;
+  float w14;
+  float w15;
+  float w16;
+  float w17;
+  float w18;
+  float w19;
+  float w20;
+  float w21;
+  float w22;
+  float w23;
+  float w24;
+  float w25;
+  float w26;
+  float w27;
+  float w28;
+  float w29;
+  float w30;
+  float w31;
+  float w32;
+  float w33;
+  float w34;
+  float w35;
+  float w36;
+  float w37;
+  float w38;
+  float w39;
+  float w40;
+  float w41;
+  float w42;
+  float w43;
+  float w44;
+  float w45;
+  float w46;
+  float w47;
+  float w48;
+  float w49;
+  float w50;
+  float w51;
+  float w52;
+  float w53;
+  float s0;
+  float c0;
+  float s1;
+  float c1;
   w0 = in1[0];
   w1 = 0.0f;
-  w1 = (w0 <= w1 && w0 >= w1) ? 0.0f : 1.0f;
+  w1 = ((w0 <= w1) && (w0 >= w1)) ? 0.0f : 1.0f;
   w2 = 1.254321f;
   w3 = 1.327157f;
   w4 = 7.0f;
   w5 = 0.0144f;
   w6 = in0[4];
-  w7 = sinf(w6);
+  mk_kernel_sincos_f32(w6, &s0, &c0);
+  w7 = s0;
   w8 = w7 * w7;
   w5 = w5 * w8;
   w8 = 0.009075f;
@@ -572,7 +840,7 @@ static void mk_kernel_control_robust_f32(const float *in0, const float *in1, con
   w8 = 0.050625f;
   w9 = 15.5f;
   w10 = 6.6141734f;
-  w6 = cosf(w6);
+  w6 = c0;
   w10 = w10 * w6;
   w10 = w9 + w10;
   w11 = 1.6288595f;
@@ -591,7 +859,7 @@ static void mk_kernel_control_robust_f32(const float *in0, const float *in1, con
   w9 = w11 - w8;
   w14 = w0 / w9;
   w2 = w2 * w14;
-  w2 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w2;
+  w2 = ((w1 <= 0.0f) && (w1 >= 0.0f)) ? 0.0f : w2;
   w15 = 0.1125f;
   w3 = w3 - w5;
   w15 = w15 * w3;
@@ -606,7 +874,8 @@ static void mk_kernel_control_robust_f32(const float *in0, const float *in1, con
   w21 = in0[2];
   w20 = w20 - w21;
   w20 = w19 * w20;
-  w21 = cosf(w20);
+  mk_kernel_sincos_f32(w20, &s1, &c1);
+  w21 = c1;
   w22 = w17 * w21;
   w52 = 1.0f / w12;
   w23 = w9 * w52;
@@ -631,7 +900,7 @@ static void mk_kernel_control_robust_f32(const float *in0, const float *in1, con
   w26 = w7 * w26;
   w26 = w29 * w26;
   w28 = w28 - w26;
-  w20 = sinf(w20);
+  w20 = s1;
   w26 = w28 * w20;
   w26 = w22 - w26;
   w32 = w21 * w21;
@@ -697,7 +966,7 @@ static void mk_kernel_control_robust_f32(const float *in0, const float *in1, con
   w46 = 0.0253125f;
   w46 = w46 * w10;
   w46 = w46 * w14;
-  w46 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w46;
+  w46 = ((w1 <= 0.0f) && (w1 >= 0.0f)) ? 0.0f : w46;
   w10 = 0.5f;
   w42 = w10 * w42;
   w11 = w11 * w42;
@@ -738,7 +1007,7 @@ static void mk_kernel_control_robust_f32(const float *in0, const float *in1, con
   w18 = w18 + w18;
   w8 = w8 * w14;
   w8 = -w8;
-  w1 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w8;
+  w1 = ((w1 <= 0.0f) && (w1 >= 0.0f)) ? 0.0f : w8;
   w4 = w4 * w40;
   w13 = w13 * w42;
   w4 = w4 - w13;
@@ -859,8 +1128,33 @@ static void mk_kernel_control_robust_f32(const float *in0, const float *in1, con
 /* dynamics: in0 = s[8], in1 = u[2]; out0 = sdot[8] */
 static void mk_kernel_dynamics_f32(const float *in0, const float *in1, float *out0)
 {
-  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  float w0;
+  float w1;
+  float w2;
+  float w3;
+  float w4;
+  float w5;
+  float w6;
+  float w7;
+  float w8;
+  float w9;
+  float w10;
+  float w11;
+  float w12;
+  float w13;
+  float w14;
+  float w15;
+  float w16;
+  float w17;
+  float w18;
+  float w19;
+  float w20;
+  float w21;
+  float w22;
+  float s0;
+  float c0;
+  float s1;
+  float c1;
   w0 = in0[5];
   w1 = in0[6];
   w2 = w0 + w1;
@@ -871,10 +1165,11 @@ static void mk_kernel_dynamics_f32(const float *in0, const float *in1, float *ou
   w6 = in0[2];
   w5 = w5 - w6;
   w4 = w4 * w5;
-  w5 = cosf(w4);
+  mk_kernel_sincos_f32(w4, &s0, &c0);
+  w5 = c0;
   w5 = w2 * w5;
   out0[0] = w5;
-  w4 = sinf(w4);
+  w4 = s0;
   w4 = w2 * w4;
   out0[1] = w4;
   w4 = w0 + w0;
@@ -889,7 +1184,8 @@ static void mk_kernel_dynamics_f32(const float *in0, const float *in1, float *ou
   w4 = 15.5f;
   w6 = 6.6141734f;
   w7 = in0[4];
-  w8 = cosf(w7);
+  mk_kernel_sincos_f32(w7, &s1, &c1);
+  w8 = c1;
   w6 = w6 * w8;
   w6 = w4 + w6;
   w9 = 1.6288595f;
@@ -902,7 +1198,7 @@ static void mk_kernel_dynamics_f32(const float *in0, const float *in1, float *ou
   w13 = w11 + w12;
   w13 = w10 * w13;
   w14 = (-2.0f);
-  w7 = sinf(w7);
+  w7 = s1;
   w14 = w14 * w7;
   w15 = 0.84f;
   w16 = w1 - w0;
@@ -984,132 +1280,141 @@ static void mk_kernel_dynamics_f32(const float *in0, const float *in1, float *ou
   out0[7] = w18;
 }
 
-/* +0 for finite x[0..n-1], NaN otherwise (x - x is NaN exactly for NaN and +-inf). */
-static float mk_nonfinite_f32(const float *x, int n)
-{
-  float acc = 0.0f;
-  int i;
-  for (i = 0; i < n; ++i) {
-    acc += x[i] - x[i];
-  }
-  return acc;
-}
-
-static void mk_zero_f32(float *x, int n)
-{
-  int i;
-  if (x) {
-    for (i = 0; i < n; ++i) {
-      x[i] = 0.0f;
-    }
-  }
-}
-
-/* code when every input is finite (inputs_nonfinite is +0, from mk_nonfinite), else
- * MK_ERR_NONFINITE_INPUT. Inputs are checked up front only where a NaN or inf need not
- * reach an output (codegen's non_finite_propagation proves the rest do); every failure
- * path classifies here, off the fast path. */
-static int mk_classify_f32(float inputs_nonfinite, int code)
-{
-  return inputs_nonfinite >= 0.0f ? code : MK_ERR_NONFINITE_INPUT;
-}
-
-/* Nonzero for q != 0 with |M33 - M13| < MK_INPUT_MAP_TOL (or NaN): see the header. */
-static int mk_input_map_singular_f32(float q, float den)
-{
-  return (q < 0.0f || q > 0.0f) && !(fabsf(den) >= MK_INPUT_MAP_TOL_F32);
-}
-
 int mk_decoupling_f32(const float s[8], float q, float g[2], float D[4])
 {
-  float gv[2], dv[4], den;
-  int i, code;
-  mk_zero_f32(g, 2);
-  mk_zero_f32(D, 4);
-  if (!s || !g || !D) {
-    return MK_ERR_NULL;
-  }
-  if (!((s[0] - s[0]) + (s[1] - s[1]) >= 0.0f)) {
-    return MK_ERR_NONFINITE_INPUT;
-  }
-  mk_kernel_decoupling_f32(s, &q, gv, dv, &den);
-  if (mk_input_map_singular_f32(q, den)) {
-    code = MK_ERR_INPUT_MAP_SINGULAR;
-  } else if (!(mk_nonfinite_f32(gv, 2) + mk_nonfinite_f32(dv, 4) >= 0.0f)) {
-    code = MK_ERR_NONFINITE_OUTPUT;
+  float den;
+  int code = MK_OK;
+  if ((s == NULL) || (g == NULL) || (D == NULL)) {
+    code = MK_ERR_NULL;
   } else {
-    for (i = 0; i < 2; ++i) {
-      g[i] = gv[i];
+    float acc;
+    mk_kernel_decoupling_f32(s, &q, g, D, &den);
+    acc = g[0] + g[1] + D[0] + D[1] + D[2] + D[3] + (s[0] - s[0]) + (s[1] - s[1]);
+    if (((den < MK_INPUT_MAP_TOL_F32) && (den > -MK_INPUT_MAP_TOL_F32)) && ((q < 0.0f) || (q > 0.0f))) {
+      code = MK_ERR_INPUT_MAP_SINGULAR;
+    } else if (!((acc - acc) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_OUTPUT;
+    } else {
+      /* MK_OK: every output finite */
     }
-    for (i = 0; i < 4; ++i) {
-      D[i] = dv[i];
-    }
-    return MK_OK;
   }
-  return mk_classify_f32(mk_nonfinite_f32(s, 8) + (q - q), code);
+  if ((code != MK_OK) && (code != MK_ERR_NULL)) {
+    if (!(((s[0] - s[0]) + (s[1] - s[1]) + (s[2] - s[2]) + (s[3] - s[3]) + (s[4] - s[4]) + (s[5] - s[5])
+          + (s[6] - s[6]) + (s[7] - s[7]) + (q - q)) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_INPUT;
+    } else if ((code == MK_ERR_NONFINITE_OUTPUT) && (((g[0] - g[0]) + (g[1] - g[1]) + (D[0] - D[0]) + (D[1] - D[1]) + (D[2] - D[2]) + (D[3] - D[3])) >= 0.0f)) {
+      code = MK_OK; /* a sum of finite outputs overflowed */
+    } else {
+      /* code stands */
+    }
+  }
+  if (code != MK_OK) {
+    if (g != NULL) {
+      g[0] = 0.0f;
+      g[1] = 0.0f;
+    }
+    if (D != NULL) {
+      D[0] = 0.0f;
+      D[1] = 0.0f;
+      D[2] = 0.0f;
+      D[3] = 0.0f;
+    }
+  }
+  return code;
 }
 
 int mk_control_f32(const float s[8], float q, const float ref[8], const float gains[6],
                    const float eps[2], float u[2], float *qdot)
 {
-  float uv[2], qd, den, eta123;
-  int code;
-  if (!s || !ref || !gains || !eps || !u || !qdot) {
+  float den = 0.0f;
+  int code = MK_OK;
+  if ((s == NULL) || (ref == NULL) || (gains == NULL) || (eps == NULL) || (u == NULL) || (qdot == NULL)) {
     code = MK_ERR_NULL;
-    goto fail;
-  }
-  if (eps[0] > 0.0f && eps[1] > 0.0f) {
-    mk_kernel_control_robust_f32(s, &q, ref, gains, eps, uv, &qd, &den);
-  } else if (eps[0] <= 0.0f && eps[0] >= 0.0f && eps[1] <= 0.0f && eps[1] >= 0.0f) {
-    eta123 = s[5] + s[6] + s[7];
-    if (eta123 <= MK_SINGULAR_TOL_F32 && eta123 >= -MK_SINGULAR_TOL_F32) {
+  } else if ((eps[0] > 0.0f) && (eps[1] > 0.0f)) {
+    mk_kernel_control_robust_f32(s, &q, ref, gains, eps, u, qdot, &den);
+  } else if ((eps[0] <= 0.0f) && (eps[0] >= 0.0f) && (eps[1] <= 0.0f) && (eps[1] >= 0.0f)) {
+    float eta123 = (s[5] + s[6]) + s[7];
+    if ((eta123 <= MK_SINGULAR_TOL_F32) && (eta123 >= -MK_SINGULAR_TOL_F32)) {
       code = MK_ERR_SINGULAR;
-      goto classify;
+    } else {
+      mk_kernel_control_original_f32(s, &q, ref, gains, u, qdot, &den);
     }
-    mk_kernel_control_original_f32(s, &q, ref, gains, uv, &qd, &den);
   } else {
     code = MK_ERR_INVALID_EPS;
-    goto classify;
   }
-  if (mk_input_map_singular_f32(q, den)) {
-    code = MK_ERR_INPUT_MAP_SINGULAR;
-    goto classify;
+  if (code == MK_OK) {
+    float acc;
+    acc = u[0] + u[1] + *qdot;
+    if (((den < MK_INPUT_MAP_TOL_F32) && (den > -MK_INPUT_MAP_TOL_F32)) && ((q < 0.0f) || (q > 0.0f))) {
+      code = MK_ERR_INPUT_MAP_SINGULAR;
+    } else if (!((acc - acc) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_OUTPUT;
+    } else {
+      /* MK_OK: every output finite */
+    }
   }
-  if (!(uv[0] - uv[0] + (uv[1] - uv[1]) + (qd - qd) >= 0.0f)) {
-    code = MK_ERR_NONFINITE_OUTPUT;
-    goto classify;
+  if ((code != MK_OK) && (code != MK_ERR_NULL)) {
+    if (!(((s[0] - s[0]) + (s[1] - s[1]) + (s[2] - s[2]) + (s[3] - s[3]) + (s[4] - s[4]) + (s[5] - s[5])
+          + (s[6] - s[6]) + (s[7] - s[7]) + (q - q) + (ref[0] - ref[0]) + (ref[1] - ref[1]) + (ref[2] - ref[2])
+          + (ref[3] - ref[3]) + (ref[4] - ref[4]) + (ref[5] - ref[5]) + (ref[6] - ref[6]) + (ref[7] - ref[7]) + (gains[0] - gains[0])
+          + (gains[1] - gains[1]) + (gains[2] - gains[2]) + (gains[3] - gains[3]) + (gains[4] - gains[4]) + (gains[5] - gains[5]) + (eps[0] - eps[0])
+          + (eps[1] - eps[1])) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_INPUT;
+    } else if ((code == MK_ERR_NONFINITE_OUTPUT) && (((u[0] - u[0]) + (u[1] - u[1]) + (*qdot - *qdot)) >= 0.0f)) {
+      code = MK_OK; /* a sum of finite outputs overflowed */
+    } else {
+      /* code stands */
+    }
   }
-  u[0] = uv[0];
-  u[1] = uv[1];
-  *qdot = qd;
-  return MK_OK;
-classify:
-  code = mk_classify_f32(mk_nonfinite_f32(s, 8) + (q - q) + mk_nonfinite_f32(ref, 8)
-                         + mk_nonfinite_f32(gains, 6) + mk_nonfinite_f32(eps, 2), code);
-fail:
-  mk_zero_f32(u, 2);
-  mk_zero_f32(qdot, 1);
+  if (code != MK_OK) {
+    if (u != NULL) {
+      u[0] = 0.0f;
+      u[1] = 0.0f;
+    }
+    if (qdot != NULL) {
+      *qdot = 0.0f;
+    }
+  }
   return code;
 }
 
 int mk_dynamics_f32(const float s[8], const float u[2], float sdot[8])
 {
-  float rate[8];
-  int i;
-  mk_zero_f32(sdot, 8);
-  if (!s || !u || !sdot) {
-    return MK_ERR_NULL;
+  int code = MK_OK;
+  if ((s == NULL) || (u == NULL) || (sdot == NULL)) {
+    code = MK_ERR_NULL;
+  } else {
+    float acc;
+    mk_kernel_dynamics_f32(s, u, sdot);
+    acc = sdot[0] + sdot[1] + sdot[2] + sdot[3] + sdot[4] + sdot[5] + sdot[6] + sdot[7] + (s[0] - s[0]) + (s[1] - s[1]);
+    if (!((acc - acc) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_OUTPUT;
+    } else {
+      /* MK_OK: every output finite */
+    }
   }
-  if (!((s[0] - s[0]) + (s[1] - s[1]) >= 0.0f)) {
-    return MK_ERR_NONFINITE_INPUT;
+  if ((code != MK_OK) && (code != MK_ERR_NULL)) {
+    if (!(((s[0] - s[0]) + (s[1] - s[1]) + (s[2] - s[2]) + (s[3] - s[3]) + (s[4] - s[4]) + (s[5] - s[5])
+          + (s[6] - s[6]) + (s[7] - s[7]) + (u[0] - u[0]) + (u[1] - u[1])) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_INPUT;
+    } else if ((code == MK_ERR_NONFINITE_OUTPUT) && (((sdot[0] - sdot[0]) + (sdot[1] - sdot[1]) + (sdot[2] - sdot[2]) + (sdot[3] - sdot[3]) + (sdot[4] - sdot[4]) + (sdot[5] - sdot[5])
+          + (sdot[6] - sdot[6]) + (sdot[7] - sdot[7])) >= 0.0f)) {
+      code = MK_OK; /* a sum of finite outputs overflowed */
+    } else {
+      /* code stands */
+    }
   }
-  mk_kernel_dynamics_f32(s, u, rate);
-  if (!(mk_nonfinite_f32(rate, 8) >= 0.0f)) {
-    return mk_classify_f32(mk_nonfinite_f32(s, 8) + mk_nonfinite_f32(u, 2),
-                           MK_ERR_NONFINITE_OUTPUT);
+  if (code != MK_OK) {
+    if (sdot != NULL) {
+      sdot[0] = 0.0f;
+      sdot[1] = 0.0f;
+      sdot[2] = 0.0f;
+      sdot[3] = 0.0f;
+      sdot[4] = 0.0f;
+      sdot[5] = 0.0f;
+      sdot[6] = 0.0f;
+      sdot[7] = 0.0f;
+    }
   }
-  for (i = 0; i < 8; ++i) {
-    sdot[i] = rate[i];
-  }
-  return MK_OK;
+  return code;
 }

@@ -3,28 +3,127 @@
  * Robot parameters baked in (SI units):
  *   R = 0.254  d = 0.225  l = 0.12  lc = 0.165  rc = 0.035  mc = 7.0  mo = 0.5  mk = 2.0  k1 = 0.05  k2 = 0.05  gravity = 9.81
  */
-/* Precision: double. */
+/* Precision: double (libm only for sin and cos beyond |x| = 2^19). */
 
 #if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
 #error "mk_controller: do not compile with -ffast-math or -ffinite-math-only: they let the compiler assume that no value is NaN or infinite, which deletes the checks for non-finite inputs and outputs that the API's error codes rely on"
 #endif
 
+#include <stddef.h>
 #include <math.h>
+#include <stdint.h>
 
 #include "mk_controller.h"
+
+/* mk_kernel_sincos_f64: *s = sin(x), *c = cos(x). For |x| <= 524288: absolute error at most
+ * 3.51e-16 (codegen/sincos.py proves it), no loops; beyond, and for inf
+ * and NaN, libm's sin and cos. */
+static void mk_kernel_sincos_f64(double x, double *s, double *c)
+{
+  if ((x <= 524288.0) && (x >= (-524288.0))) {
+    double kf = ((x * 0.6366197723675814) + 6755399441055744.0) - 6755399441055744.0;
+    int32_t k = (int32_t)kf;
+    uint32_t quadrant = (uint32_t)k & 3u;
+    double r = ((x - (kf * 1.5707963267341256)) - (kf * 6.077094383272197e-11)) - (kf * 6.123233995736766e-17);
+    double r2;
+    double sr;
+    double cr;
+    double ps;
+    double pc;
+    r2 = r * r;
+    ps = 2.8114572543455206e-15;
+    ps = (-7.647163731819816e-13) + (r2 * ps);
+    ps = 1.6059043836821613e-10 + (r2 * ps);
+    ps = (-2.505210838544172e-08) + (r2 * ps);
+    ps = 2.7557319223985893e-06 + (r2 * ps);
+    ps = (-0.0001984126984126984) + (r2 * ps);
+    ps = 0.008333333333333333 + (r2 * ps);
+    ps = (-0.16666666666666666) + (r2 * ps);
+    sr = r * (1.0 + (r2 * ps)); /* r times an even factor: sin(-0) = -0 */
+    pc = 4.779477332387385e-14;
+    pc = (-1.1470745597729725e-11) + (r2 * pc);
+    pc = 2.08767569878681e-09 + (r2 * pc);
+    pc = (-2.755731922398589e-07) + (r2 * pc);
+    pc = 2.48015873015873e-05 + (r2 * pc);
+    pc = (-0.001388888888888889) + (r2 * pc);
+    pc = 0.041666666666666664 + (r2 * pc);
+    pc = (-0.5) + (r2 * pc);
+    cr = 1.0 + (r2 * pc);
+    if (quadrant == 0u) {
+      *s = sr;
+      *c = cr;
+    } else if (quadrant == 1u) {
+      *s = cr;
+      *c = -sr;
+    } else if (quadrant == 2u) {
+      *s = -sr;
+      *c = -cr;
+    } else {
+      *s = -cr;
+      *c = sr;
+    }
+  } else {
+    *s = sin(x);
+    *c = cos(x);
+  }
+}
 
 /* decoupling: in0 = s[8], in1 = q[1]; out0 = g[2], out1 = D[4], out2 = input_map_den[1] */
 static void mk_kernel_decoupling_f64(const double *in0, const double *in1, double *out0, double *out1, double *out2)
 {
-  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
-  double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
-  double w36, w37, w38, w39, w40, w41, w42;
+  double w0;
+  double w1;
+  double w2;
+  double w3;
+  double w4;
+  double w5;
+  double w6;
+  double w7;
+  double w8;
+  double w9;
+  double w10;
+  double w11;
+  double w12;
+  double w13;
+  double w14;
+  double w15;
+  double w16;
+  double w17;
+  double w18;
+  double w19;
+  double w20;
+  double w21;
+  double w22;
+  double w23;
+  double w24;
+  double w25;
+  double w26;
+  double w27;
+  double w28;
+  double w29;
+  double w30;
+  double w31;
+  double w32;
+  double w33;
+  double w34;
+  double w35;
+  double w36;
+  double w37;
+  double w38;
+  double w39;
+  double w40;
+  double w41;
+  double w42;
+  double s0;
+  double c0;
+  double s1;
+  double c1;
   w0 = 0.050625;
   w1 = 15.5;
   w2 = 6.6141732283464565;
   w3 = in0[4];
-  w4 = cos(w3);
+  mk_kernel_sincos_f64(w3, &s0, &c0);
+  w4 = c0;
   w2 = w2 * w4;
   w2 = w1 + w2;
   w5 = 1.6288595077190153;
@@ -38,7 +137,7 @@ static void mk_kernel_decoupling_f64(const double *in0, const double *in1, doubl
   w7 = 1.3271570000000001;
   w8 = 7.0;
   w9 = 0.0144;
-  w3 = sin(w3);
+  w3 = s0;
   w10 = w3 * w3;
   w9 = w9 * w10;
   w10 = 0.009075000000000001;
@@ -76,12 +175,12 @@ static void mk_kernel_decoupling_f64(const double *in0, const double *in1, doubl
   w22 = w22 * w3;
   w27 = in1[0];
   w28 = 0.0;
-  w28 = (w27 <= w28 && w27 >= w28) ? 0.0 : 1.0;
+  w28 = ((w27 <= w28) && (w27 >= w28)) ? 0.0 : 1.0;
   w29 = 0.0253125;
   w29 = w29 * w2;
   w2 = w27 / w6;
   w29 = w29 * w2;
-  w29 = (w28 <= 0.0 && w28 >= 0.0) ? 0.0 : w29;
+  w29 = ((w28 <= 0.0) && (w28 >= 0.0)) ? 0.0 : w29;
   w30 = 0.5;
   w21 = w22 * w21;
   w31 = 0.15693781387562777;
@@ -129,7 +228,7 @@ static void mk_kernel_decoupling_f64(const double *in0, const double *in1, doubl
   w19 = w19 + w19;
   w0 = w0 * w2;
   w0 = -w0;
-  w28 = (w28 <= 0.0 && w28 >= 0.0) ? 0.0 : w0;
+  w28 = ((w28 <= 0.0) && (w28 >= 0.0)) ? 0.0 : w0;
   w0 = w8 * w37;
   w34 = w11 * w34;
   w0 = w0 - w34;
@@ -198,7 +297,8 @@ static void mk_kernel_decoupling_f64(const double *in0, const double *in1, doubl
   w23 = in0[2];
   w14 = w14 - w23;
   w14 = w35 * w14;
-  w23 = cos(w14);
+  mk_kernel_sincos_f64(w14, &s1, &c1);
+  w23 = c1;
   w5 = w26 * w23;
   w21 = w1 * w21;
   w37 = w8 * w37;
@@ -213,7 +313,7 @@ static void mk_kernel_decoupling_f64(const double *in0, const double *in1, doubl
   w35 = w35 * w9;
   w35 = w39 * w35;
   w27 = w27 + w35;
-  w14 = sin(w14);
+  w14 = s1;
   w35 = w27 * w14;
   w5 = w5 + w35;
   w5 = -w5;
@@ -251,20 +351,71 @@ static void mk_kernel_decoupling_f64(const double *in0, const double *in1, doubl
 /* control_original: in0 = s[8], in1 = q[1], in2 = ref[8], in3 = gains[6]; out0 = u[2], out1 = qdot[1], out2 = input_map_den[1] */
 static void mk_kernel_control_original_f64(const double *in0, const double *in1, const double *in2, const double *in3, double *out0, double *out1, double *out2)
 {
-  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
-  double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
-  double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
-  double w48, w49, w50;
+  double w0;
+  double w1;
+  double w2;
+  double w3;
+  double w4;
+  double w5;
+  double w6;
+  double w7;
+  double w8;
+  double w9;
+  double w10;
+  double w11;
+  double w12;
+  double w13;
+  double w14;
+  double w15;
+  double w16;
+  double w17;
+  double w18;
+  double w19;
+  double w20;
+  double w21;
+  double w22;
+  double w23;
+  double w24;
+  double w25;
+  double w26;
+  double w27;
+  double w28;
+  double w29;
+  double w30;
+  double w31;
+  double w32;
+  double w33;
+  double w34;
+  double w35;
+  double w36;
+  double w37;
+  double w38;
+  double w39;
+  double w40;
+  double w41;
+  double w42;
+  double w43;
+  double w44;
+  double w45;
+  double w46;
+  double w47;
+  double w48;
+  double w49;
+  double w50;
+  double s0;
+  double c0;
+  double s1;
+  double c1;
   w0 = in1[0];
   w1 = 0.0;
-  w1 = (w0 <= w1 && w0 >= w1) ? 0.0 : 1.0;
+  w1 = ((w0 <= w1) && (w0 >= w1)) ? 0.0 : 1.0;
   w2 = 1.2543209876543209;
   w3 = 1.3271570000000001;
   w4 = 7.0;
   w5 = 0.0144;
   w6 = in0[4];
-  w7 = sin(w6);
+  mk_kernel_sincos_f64(w6, &s0, &c0);
+  w7 = s0;
   w8 = w7 * w7;
   w5 = w5 * w8;
   w8 = 0.009075000000000001;
@@ -279,7 +430,7 @@ static void mk_kernel_control_original_f64(const double *in0, const double *in1,
   w8 = 0.050625;
   w9 = 15.5;
   w10 = 6.6141732283464565;
-  w6 = cos(w6);
+  w6 = c0;
   w10 = w10 * w6;
   w10 = w9 + w10;
   w11 = 1.6288595077190153;
@@ -298,7 +449,7 @@ static void mk_kernel_control_original_f64(const double *in0, const double *in1,
   w9 = w11 - w8;
   w14 = w0 / w9;
   w2 = w2 * w14;
-  w2 = (w1 <= 0.0 && w1 >= 0.0) ? 0.0 : w2;
+  w2 = ((w1 <= 0.0) && (w1 >= 0.0)) ? 0.0 : w2;
   w15 = 0.1125;
   w3 = w3 - w5;
   w15 = w15 * w3;
@@ -308,7 +459,8 @@ static void mk_kernel_control_original_f64(const double *in0, const double *in1,
   w17 = in0[2];
   w16 = w16 - w17;
   w16 = w5 * w16;
-  w17 = cos(w16);
+  mk_kernel_sincos_f64(w16, &s1, &c1);
+  w17 = c1;
   w18 = in2[7];
   w19 = in3[5];
   w49 = 1.0 / w12;
@@ -347,7 +499,7 @@ static void mk_kernel_control_original_f64(const double *in0, const double *in1,
   w42 = w38 * w41;
   w37 = w37 + w42;
   w0 = w0 - w37;
-  w16 = sin(w16);
+  w16 = s1;
   w37 = w0 * w16;
   w42 = w25 + w24;
   w42 = w42 + w30;
@@ -382,7 +534,7 @@ static void mk_kernel_control_original_f64(const double *in0, const double *in1,
   w45 = 0.0253125;
   w45 = w45 * w10;
   w45 = w45 * w14;
-  w45 = (w1 <= 0.0 && w1 >= 0.0) ? 0.0 : w45;
+  w45 = ((w1 <= 0.0) && (w1 >= 0.0)) ? 0.0 : w45;
   w10 = 0.5;
   w33 = w10 * w33;
   w11 = w11 * w33;
@@ -423,7 +575,7 @@ static void mk_kernel_control_original_f64(const double *in0, const double *in1,
   w30 = w30 + w30;
   w8 = w8 * w14;
   w8 = -w8;
-  w1 = (w1 <= 0.0 && w1 >= 0.0) ? 0.0 : w8;
+  w1 = ((w1 <= 0.0) && (w1 >= 0.0)) ? 0.0 : w8;
   w4 = w4 * w41;
   w13 = w13 * w33;
   w4 = w4 - w13;
@@ -544,20 +696,74 @@ static void mk_kernel_control_original_f64(const double *in0, const double *in1,
 /* control_robust: in0 = s[8], in1 = q[1], in2 = ref[8], in3 = gains[6], in4 = eps[2]; out0 = u[2], out1 = qdot[1], out2 = input_map_den[1] */
 static void mk_kernel_control_robust_f64(const double *in0, const double *in1, const double *in2, const double *in3, const double *in4, double *out0, double *out1, double *out2)
 {
-  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
-  double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
-  double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
-  double w48, w49, w50, w51, w52, w53;
+  double w0;
+  double w1;
+  double w2;
+  double w3;
+  double w4;
+  double w5;
+  double w6;
+  double w7;
+  double w8;
+  double w9;
+  double w10;
+  double w11;
+  double w12;
+  double w13;
+  double w14;
+  double w15;
+  double w16;
+  double w17;
+  double w18;
+  double w19;
+  double w20;
+  double w21;
+  double w22;
+  double w23;
+  double w24;
+  double w25;
+  double w26;
+  double w27;
+  double w28;
+  double w29;
+  double w30;
+  double w31;
+  double w32;
+  double w33;
+  double w34;
+  double w35;
+  double w36;
+  double w37;
+  double w38;
+  double w39;
+  double w40;
+  double w41;
+  double w42;
+  double w43;
+  double w44;
+  double w45;
+  double w46;
+  double w47;
+  double w48;
+  double w49;
+  double w50;
+  double w51;
+  double w52;
+  double w53;
+  double s0;
+  double c0;
+  double s1;
+  double c1;
   w0 = in1[0];
   w1 = 0.0;
-  w1 = (w0 <= w1 && w0 >= w1) ? 0.0 : 1.0;
+  w1 = ((w0 <= w1) && (w0 >= w1)) ? 0.0 : 1.0;
   w2 = 1.2543209876543209;
   w3 = 1.3271570000000001;
   w4 = 7.0;
   w5 = 0.0144;
   w6 = in0[4];
-  w7 = sin(w6);
+  mk_kernel_sincos_f64(w6, &s0, &c0);
+  w7 = s0;
   w8 = w7 * w7;
   w5 = w5 * w8;
   w8 = 0.009075000000000001;
@@ -572,7 +778,7 @@ static void mk_kernel_control_robust_f64(const double *in0, const double *in1, c
   w8 = 0.050625;
   w9 = 15.5;
   w10 = 6.6141732283464565;
-  w6 = cos(w6);
+  w6 = c0;
   w10 = w10 * w6;
   w10 = w9 + w10;
   w11 = 1.6288595077190153;
@@ -591,7 +797,7 @@ static void mk_kernel_control_robust_f64(const double *in0, const double *in1, c
   w9 = w11 - w8;
   w14 = w0 / w9;
   w2 = w2 * w14;
-  w2 = (w1 <= 0.0 && w1 >= 0.0) ? 0.0 : w2;
+  w2 = ((w1 <= 0.0) && (w1 >= 0.0)) ? 0.0 : w2;
   w15 = 0.1125;
   w3 = w3 - w5;
   w15 = w15 * w3;
@@ -606,7 +812,8 @@ static void mk_kernel_control_robust_f64(const double *in0, const double *in1, c
   w21 = in0[2];
   w20 = w20 - w21;
   w20 = w19 * w20;
-  w21 = cos(w20);
+  mk_kernel_sincos_f64(w20, &s1, &c1);
+  w21 = c1;
   w22 = w17 * w21;
   w52 = 1.0 / w12;
   w23 = w9 * w52;
@@ -631,7 +838,7 @@ static void mk_kernel_control_robust_f64(const double *in0, const double *in1, c
   w26 = w7 * w26;
   w26 = w29 * w26;
   w28 = w28 - w26;
-  w20 = sin(w20);
+  w20 = s1;
   w26 = w28 * w20;
   w26 = w22 - w26;
   w32 = w21 * w21;
@@ -697,7 +904,7 @@ static void mk_kernel_control_robust_f64(const double *in0, const double *in1, c
   w46 = 0.0253125;
   w46 = w46 * w10;
   w46 = w46 * w14;
-  w46 = (w1 <= 0.0 && w1 >= 0.0) ? 0.0 : w46;
+  w46 = ((w1 <= 0.0) && (w1 >= 0.0)) ? 0.0 : w46;
   w10 = 0.5;
   w42 = w10 * w42;
   w11 = w11 * w42;
@@ -738,7 +945,7 @@ static void mk_kernel_control_robust_f64(const double *in0, const double *in1, c
   w18 = w18 + w18;
   w8 = w8 * w14;
   w8 = -w8;
-  w1 = (w1 <= 0.0 && w1 >= 0.0) ? 0.0 : w8;
+  w1 = ((w1 <= 0.0) && (w1 >= 0.0)) ? 0.0 : w8;
   w4 = w4 * w40;
   w13 = w13 * w42;
   w4 = w4 - w13;
@@ -859,8 +1066,33 @@ static void mk_kernel_control_robust_f64(const double *in0, const double *in1, c
 /* dynamics: in0 = s[8], in1 = u[2]; out0 = sdot[8] */
 static void mk_kernel_dynamics_f64(const double *in0, const double *in1, double *out0)
 {
-  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  double w0;
+  double w1;
+  double w2;
+  double w3;
+  double w4;
+  double w5;
+  double w6;
+  double w7;
+  double w8;
+  double w9;
+  double w10;
+  double w11;
+  double w12;
+  double w13;
+  double w14;
+  double w15;
+  double w16;
+  double w17;
+  double w18;
+  double w19;
+  double w20;
+  double w21;
+  double w22;
+  double s0;
+  double c0;
+  double s1;
+  double c1;
   w0 = in0[5];
   w1 = in0[6];
   w2 = w0 + w1;
@@ -871,10 +1103,11 @@ static void mk_kernel_dynamics_f64(const double *in0, const double *in1, double 
   w6 = in0[2];
   w5 = w5 - w6;
   w4 = w4 * w5;
-  w5 = cos(w4);
+  mk_kernel_sincos_f64(w4, &s0, &c0);
+  w5 = c0;
   w5 = w2 * w5;
   out0[0] = w5;
-  w4 = sin(w4);
+  w4 = s0;
   w4 = w2 * w4;
   out0[1] = w4;
   w4 = w0 + w0;
@@ -889,7 +1122,8 @@ static void mk_kernel_dynamics_f64(const double *in0, const double *in1, double 
   w4 = 15.5;
   w6 = 6.6141732283464565;
   w7 = in0[4];
-  w8 = cos(w7);
+  mk_kernel_sincos_f64(w7, &s1, &c1);
+  w8 = c1;
   w6 = w6 * w8;
   w6 = w4 + w6;
   w9 = 1.6288595077190153;
@@ -902,7 +1136,7 @@ static void mk_kernel_dynamics_f64(const double *in0, const double *in1, double 
   w13 = w11 + w12;
   w13 = w10 * w13;
   w14 = (-2.0);
-  w7 = sin(w7);
+  w7 = s1;
   w14 = w14 * w7;
   w15 = 0.84;
   w16 = w1 - w0;
@@ -984,132 +1218,141 @@ static void mk_kernel_dynamics_f64(const double *in0, const double *in1, double 
   out0[7] = w18;
 }
 
-/* +0 for finite x[0..n-1], NaN otherwise (x - x is NaN exactly for NaN and +-inf). */
-static double mk_nonfinite_f64(const double *x, int n)
-{
-  double acc = 0.0;
-  int i;
-  for (i = 0; i < n; ++i) {
-    acc += x[i] - x[i];
-  }
-  return acc;
-}
-
-static void mk_zero_f64(double *x, int n)
-{
-  int i;
-  if (x) {
-    for (i = 0; i < n; ++i) {
-      x[i] = 0.0;
-    }
-  }
-}
-
-/* code when every input is finite (inputs_nonfinite is +0, from mk_nonfinite), else
- * MK_ERR_NONFINITE_INPUT. Inputs are checked up front only where a NaN or inf need not
- * reach an output (codegen's non_finite_propagation proves the rest do); every failure
- * path classifies here, off the fast path. */
-static int mk_classify_f64(double inputs_nonfinite, int code)
-{
-  return inputs_nonfinite >= 0.0 ? code : MK_ERR_NONFINITE_INPUT;
-}
-
-/* Nonzero for q != 0 with |M33 - M13| < MK_INPUT_MAP_TOL (or NaN): see the header. */
-static int mk_input_map_singular_f64(double q, double den)
-{
-  return (q < 0.0 || q > 0.0) && !(fabs(den) >= MK_INPUT_MAP_TOL_F64);
-}
-
 int mk_decoupling_f64(const double s[8], double q, double g[2], double D[4])
 {
-  double gv[2], dv[4], den;
-  int i, code;
-  mk_zero_f64(g, 2);
-  mk_zero_f64(D, 4);
-  if (!s || !g || !D) {
-    return MK_ERR_NULL;
-  }
-  if (!((s[0] - s[0]) + (s[1] - s[1]) >= 0.0)) {
-    return MK_ERR_NONFINITE_INPUT;
-  }
-  mk_kernel_decoupling_f64(s, &q, gv, dv, &den);
-  if (mk_input_map_singular_f64(q, den)) {
-    code = MK_ERR_INPUT_MAP_SINGULAR;
-  } else if (!(mk_nonfinite_f64(gv, 2) + mk_nonfinite_f64(dv, 4) >= 0.0)) {
-    code = MK_ERR_NONFINITE_OUTPUT;
+  double den;
+  int code = MK_OK;
+  if ((s == NULL) || (g == NULL) || (D == NULL)) {
+    code = MK_ERR_NULL;
   } else {
-    for (i = 0; i < 2; ++i) {
-      g[i] = gv[i];
+    double acc;
+    mk_kernel_decoupling_f64(s, &q, g, D, &den);
+    acc = g[0] + g[1] + D[0] + D[1] + D[2] + D[3] + (s[0] - s[0]) + (s[1] - s[1]);
+    if (((den < MK_INPUT_MAP_TOL_F64) && (den > -MK_INPUT_MAP_TOL_F64)) && ((q < 0.0) || (q > 0.0))) {
+      code = MK_ERR_INPUT_MAP_SINGULAR;
+    } else if (!((acc - acc) >= 0.0)) {
+      code = MK_ERR_NONFINITE_OUTPUT;
+    } else {
+      /* MK_OK: every output finite */
     }
-    for (i = 0; i < 4; ++i) {
-      D[i] = dv[i];
-    }
-    return MK_OK;
   }
-  return mk_classify_f64(mk_nonfinite_f64(s, 8) + (q - q), code);
+  if ((code != MK_OK) && (code != MK_ERR_NULL)) {
+    if (!(((s[0] - s[0]) + (s[1] - s[1]) + (s[2] - s[2]) + (s[3] - s[3]) + (s[4] - s[4]) + (s[5] - s[5])
+          + (s[6] - s[6]) + (s[7] - s[7]) + (q - q)) >= 0.0)) {
+      code = MK_ERR_NONFINITE_INPUT;
+    } else if ((code == MK_ERR_NONFINITE_OUTPUT) && (((g[0] - g[0]) + (g[1] - g[1]) + (D[0] - D[0]) + (D[1] - D[1]) + (D[2] - D[2]) + (D[3] - D[3])) >= 0.0)) {
+      code = MK_OK; /* a sum of finite outputs overflowed */
+    } else {
+      /* code stands */
+    }
+  }
+  if (code != MK_OK) {
+    if (g != NULL) {
+      g[0] = 0.0;
+      g[1] = 0.0;
+    }
+    if (D != NULL) {
+      D[0] = 0.0;
+      D[1] = 0.0;
+      D[2] = 0.0;
+      D[3] = 0.0;
+    }
+  }
+  return code;
 }
 
 int mk_control_f64(const double s[8], double q, const double ref[8], const double gains[6],
                    const double eps[2], double u[2], double *qdot)
 {
-  double uv[2], qd, den, eta123;
-  int code;
-  if (!s || !ref || !gains || !eps || !u || !qdot) {
+  double den = 0.0;
+  int code = MK_OK;
+  if ((s == NULL) || (ref == NULL) || (gains == NULL) || (eps == NULL) || (u == NULL) || (qdot == NULL)) {
     code = MK_ERR_NULL;
-    goto fail;
-  }
-  if (eps[0] > 0.0 && eps[1] > 0.0) {
-    mk_kernel_control_robust_f64(s, &q, ref, gains, eps, uv, &qd, &den);
-  } else if (eps[0] <= 0.0 && eps[0] >= 0.0 && eps[1] <= 0.0 && eps[1] >= 0.0) {
-    eta123 = s[5] + s[6] + s[7];
-    if (eta123 <= MK_SINGULAR_TOL_F64 && eta123 >= -MK_SINGULAR_TOL_F64) {
+  } else if ((eps[0] > 0.0) && (eps[1] > 0.0)) {
+    mk_kernel_control_robust_f64(s, &q, ref, gains, eps, u, qdot, &den);
+  } else if ((eps[0] <= 0.0) && (eps[0] >= 0.0) && (eps[1] <= 0.0) && (eps[1] >= 0.0)) {
+    double eta123 = (s[5] + s[6]) + s[7];
+    if ((eta123 <= MK_SINGULAR_TOL_F64) && (eta123 >= -MK_SINGULAR_TOL_F64)) {
       code = MK_ERR_SINGULAR;
-      goto classify;
+    } else {
+      mk_kernel_control_original_f64(s, &q, ref, gains, u, qdot, &den);
     }
-    mk_kernel_control_original_f64(s, &q, ref, gains, uv, &qd, &den);
   } else {
     code = MK_ERR_INVALID_EPS;
-    goto classify;
   }
-  if (mk_input_map_singular_f64(q, den)) {
-    code = MK_ERR_INPUT_MAP_SINGULAR;
-    goto classify;
+  if (code == MK_OK) {
+    double acc;
+    acc = u[0] + u[1] + *qdot;
+    if (((den < MK_INPUT_MAP_TOL_F64) && (den > -MK_INPUT_MAP_TOL_F64)) && ((q < 0.0) || (q > 0.0))) {
+      code = MK_ERR_INPUT_MAP_SINGULAR;
+    } else if (!((acc - acc) >= 0.0)) {
+      code = MK_ERR_NONFINITE_OUTPUT;
+    } else {
+      /* MK_OK: every output finite */
+    }
   }
-  if (!(uv[0] - uv[0] + (uv[1] - uv[1]) + (qd - qd) >= 0.0)) {
-    code = MK_ERR_NONFINITE_OUTPUT;
-    goto classify;
+  if ((code != MK_OK) && (code != MK_ERR_NULL)) {
+    if (!(((s[0] - s[0]) + (s[1] - s[1]) + (s[2] - s[2]) + (s[3] - s[3]) + (s[4] - s[4]) + (s[5] - s[5])
+          + (s[6] - s[6]) + (s[7] - s[7]) + (q - q) + (ref[0] - ref[0]) + (ref[1] - ref[1]) + (ref[2] - ref[2])
+          + (ref[3] - ref[3]) + (ref[4] - ref[4]) + (ref[5] - ref[5]) + (ref[6] - ref[6]) + (ref[7] - ref[7]) + (gains[0] - gains[0])
+          + (gains[1] - gains[1]) + (gains[2] - gains[2]) + (gains[3] - gains[3]) + (gains[4] - gains[4]) + (gains[5] - gains[5]) + (eps[0] - eps[0])
+          + (eps[1] - eps[1])) >= 0.0)) {
+      code = MK_ERR_NONFINITE_INPUT;
+    } else if ((code == MK_ERR_NONFINITE_OUTPUT) && (((u[0] - u[0]) + (u[1] - u[1]) + (*qdot - *qdot)) >= 0.0)) {
+      code = MK_OK; /* a sum of finite outputs overflowed */
+    } else {
+      /* code stands */
+    }
   }
-  u[0] = uv[0];
-  u[1] = uv[1];
-  *qdot = qd;
-  return MK_OK;
-classify:
-  code = mk_classify_f64(mk_nonfinite_f64(s, 8) + (q - q) + mk_nonfinite_f64(ref, 8)
-                         + mk_nonfinite_f64(gains, 6) + mk_nonfinite_f64(eps, 2), code);
-fail:
-  mk_zero_f64(u, 2);
-  mk_zero_f64(qdot, 1);
+  if (code != MK_OK) {
+    if (u != NULL) {
+      u[0] = 0.0;
+      u[1] = 0.0;
+    }
+    if (qdot != NULL) {
+      *qdot = 0.0;
+    }
+  }
   return code;
 }
 
 int mk_dynamics_f64(const double s[8], const double u[2], double sdot[8])
 {
-  double rate[8];
-  int i;
-  mk_zero_f64(sdot, 8);
-  if (!s || !u || !sdot) {
-    return MK_ERR_NULL;
+  int code = MK_OK;
+  if ((s == NULL) || (u == NULL) || (sdot == NULL)) {
+    code = MK_ERR_NULL;
+  } else {
+    double acc;
+    mk_kernel_dynamics_f64(s, u, sdot);
+    acc = sdot[0] + sdot[1] + sdot[2] + sdot[3] + sdot[4] + sdot[5] + sdot[6] + sdot[7] + (s[0] - s[0]) + (s[1] - s[1]);
+    if (!((acc - acc) >= 0.0)) {
+      code = MK_ERR_NONFINITE_OUTPUT;
+    } else {
+      /* MK_OK: every output finite */
+    }
   }
-  if (!((s[0] - s[0]) + (s[1] - s[1]) >= 0.0)) {
-    return MK_ERR_NONFINITE_INPUT;
+  if ((code != MK_OK) && (code != MK_ERR_NULL)) {
+    if (!(((s[0] - s[0]) + (s[1] - s[1]) + (s[2] - s[2]) + (s[3] - s[3]) + (s[4] - s[4]) + (s[5] - s[5])
+          + (s[6] - s[6]) + (s[7] - s[7]) + (u[0] - u[0]) + (u[1] - u[1])) >= 0.0)) {
+      code = MK_ERR_NONFINITE_INPUT;
+    } else if ((code == MK_ERR_NONFINITE_OUTPUT) && (((sdot[0] - sdot[0]) + (sdot[1] - sdot[1]) + (sdot[2] - sdot[2]) + (sdot[3] - sdot[3]) + (sdot[4] - sdot[4]) + (sdot[5] - sdot[5])
+          + (sdot[6] - sdot[6]) + (sdot[7] - sdot[7])) >= 0.0)) {
+      code = MK_OK; /* a sum of finite outputs overflowed */
+    } else {
+      /* code stands */
+    }
   }
-  mk_kernel_dynamics_f64(s, u, rate);
-  if (!(mk_nonfinite_f64(rate, 8) >= 0.0)) {
-    return mk_classify_f64(mk_nonfinite_f64(s, 8) + mk_nonfinite_f64(u, 2),
-                           MK_ERR_NONFINITE_OUTPUT);
+  if (code != MK_OK) {
+    if (sdot != NULL) {
+      sdot[0] = 0.0;
+      sdot[1] = 0.0;
+      sdot[2] = 0.0;
+      sdot[3] = 0.0;
+      sdot[4] = 0.0;
+      sdot[5] = 0.0;
+      sdot[6] = 0.0;
+      sdot[7] = 0.0;
+    }
   }
-  for (i = 0; i < 8; ++i) {
-    sdot[i] = rate[i];
-  }
-  return MK_OK;
+  return code;
 }

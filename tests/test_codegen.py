@@ -226,3 +226,75 @@ def test_rounding_bound_of_the_compiled_toy(toy_library):
         exact = np.asarray(evaluate(TOY, [X], np.longdouble, as_emitted=True)[0], dtype=float)
         bound = error_bound(TOY, [X], float(np.finfo(real).eps / 2))[0]
         assert np.all(np.abs(got - exact) <= bound), precision
+
+
+TRIG = ca.Function("trig", [x], [ca.vertcat(
+    ca.sin(x[0]) * ca.cos(x[0]) + ca.cos(x[1]), ca.sin(x[1]) - x[2] * ca.sin(x[0]),
+    ca.cos(x[2] * 3.0))], ["x"], ["y"])
+
+
+@pytest.fixture(scope="module")
+def trig_library(tmp_path_factory):
+    from codegen.emit import includes
+    folder = tmp_path_factory.mktemp("trig")
+    parts = []
+    for precision in ("f32", "f64"):
+        options = EmitOptions(precision, f"t{precision}_", static=False, sincos=True)
+        parts.append("".join(f"#include {h}\n" for h in includes([Kernel("trig", TRIG)], options))
+                     + emit_kernels([Kernel("trig", TRIG)], options))
+    src = folder / "trig.c"
+    src.write_text("\n".join(parts))
+    flags = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wfloat-equal",
+             "-Wconversion", "-Wno-missing-prototypes", "-O2")
+    return load_library(build_shared_library([src], folder / "trig.so", BuildOptions(flags=flags)))
+
+
+def test_sincos_emission_calls_once_per_argument():
+    """One sincos call per distinct argument, for its sine and its cosine; no libm in f32."""
+    from codegen.emit import includes
+    options = EmitOptions("f32", "t_", sincos=True)
+    src = emit_kernels([Kernel("trig", TRIG)], options)
+    body = src[src.index("void t_trig("):]
+    assert body.count("t_sincos_f32(") == 3
+    code = re.sub(r"/\*.*?\*/", "", src, flags=re.DOTALL)
+    assert re.search(r"\b(sin|cos)f?\(", code) is None
+    assert includes([Kernel("trig", TRIG)], options) == ("<stdint.h>",)
+    assert includes([Kernel("trig", TRIG)], EmitOptions("f64", sincos=True)) == (
+        "<math.h>", "<stdint.h>")
+    assert includes([Kernel("trig", TRIG)], EmitOptions("f32")) == ("<math.h>",)
+
+
+def test_sincos_rounding_model_is_absolute():
+    """With the emitted sincos, sin x carries its proven absolute bound (not one ulp of the
+    value): at x = 0 the bound of sin x is that bound, where libm's model gives 0."""
+    from codegen.rounding import emitted_model, error_bound
+    from codegen.sincos import error_bound as sincos_bound
+    z = ca.SX.sym("z")
+    fn = ca.Function("s", [z], [ca.sin(z)])
+    u = 2.0 ** -24
+    points = np.array([0.0, 0.5, 1e4])
+    model = emitted_model(EmitOptions("f32", sincos=True))
+    got = error_bound(fn, [points], u, model)[0].ravel()
+    np.testing.assert_allclose(got[:2], sincos_bound().fast, rtol=1e-12)
+    np.testing.assert_allclose(got[2], sincos_bound().large, rtol=1e-12)
+    libm = error_bound(fn, [points], u)[0].ravel()
+    assert libm[0] == 0 and libm[1] == pytest.approx(2 * u * np.sin(0.5))
+
+
+@pytest.mark.parametrize("precision,real", [("f32", np.float32), ("f64", np.float64)])
+def test_compiled_sincos_kernel_within_its_bound(trig_library, precision, real):
+    """The kernel with the emitted sincos (both paths: |x| beyond 8192 too), against the
+    long-double program, within the bound of the emitted model."""
+    from codegen.interpret import evaluate
+    from codegen.rounding import emitted_model, error_bound
+    fn = CFunction(trig_library, f"t{precision}_trig", [Arg("x", "in", (3,), np.dtype(real).name),
+                                                       Arg("y", "out", (3,), np.dtype(real).name)],
+                   restype=None)
+    rng = np.random.default_rng(4)
+    X = np.r_[rng.uniform(-4, 4, (3000, 3)), rng.uniform(-2e4, 2e4, (300, 3))]
+    X = X.astype(real).astype(float)
+    got = np.array([fn(xv)[1]["y"] for xv in X], dtype=float)
+    exact = np.asarray(evaluate(TRIG, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    u = float(np.finfo(real).eps / 2)
+    bound = error_bound(TRIG, [X], u, emitted_model(EmitOptions(precision, sincos=True)))[0]
+    assert np.all(np.abs(got - exact) <= bound)

@@ -162,7 +162,7 @@ def test_cmake_out_of_tree_cortex_m4f_build_links_newlib_and_runs(tmp_path):
     symbols = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True,
                              check=True).stdout
     defined = {line.split()[-1] for line in symbols.splitlines() if len(line.split()) == 3}
-    assert {"mk_control_f32", "sinf", "cosf"} <= defined
+    assert "mk_control_f32" in defined and not {"sinf", "cosf", "sincosf"} & defined
     assert not re.search(r"\b__aeabi_d\w+|\bmk_control_f64\b", symbols)
     proc = subprocess.run(["timeout", "60", "qemu-system-arm", "-M", "mps2-an386", "-nographic",
                            "-monitor", "none", "-serial", "none", "-semihosting-config",
@@ -179,16 +179,45 @@ def test_cmake_out_of_tree_cortex_m4f_build_links_newlib_and_runs(tmp_path):
     assert "nan_state_code=1" in proc.stdout
 
 
+NO_LIBM_APP = """#include "mk_controller.h"
+int main(void)
+{
+  const float s[8] = {0.1f, 0.2f, -1.0f, 1.0f, 0.3f, 0.05f, 0.07f, 0.02f};
+  const float ref[8] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+  const float gains[6] = {7.0f, 20.0f, 20.0f, 7.0f, 20.0f, 20.0f};
+  const float eps[2] = {0.01f, 0.01f};
+  float u[2], qdot;
+  return mk_control_f32(s, 0.0f, ref, gains, eps, u, &qdot);
+}
+"""
+F64_CALL = """
+double mk_app_f64(const double s[8]);
+double mk_app_f64(const double s[8])
+{
+  double sdot[8];
+  const double u[2] = {0.0, 0.0};
+  (void)mk_dynamics_f64(s, u, sdot);
+  return sdot[0];
+}
+"""
+
+
 @needs_cmake
 @needs_arm_gcc
-def test_cmake_cortex_m4f_without_the_math_library_fails_to_link(tmp_path):
-    """The control for the test above: without libm, sinf and cosf are undefined."""
+def test_cmake_cortex_m4f_f32_firmware_needs_no_math_library(tmp_path):
+    """The f32 controller carries its own sincos: an f32 firmware links without libm
+    (MK_CONTROLLER_MATH_LIBRARY empty). The control: the same firmware with one f64 call
+    needs libm's sin and cos (beyond |x| = 2^19) and then fails to link."""
     (tmp_path / "m4f.cmake").write_text(M4F_TOOLCHAIN)
-    src = _cmake_project(tmp_path / "app", "target_link_options(app PRIVATE --specs=nosys.specs)\n")
-    proc = _cmake(src, tmp_path / "build", f"-DCMAKE_TOOLCHAIN_FILE={tmp_path / 'm4f.cmake'}",
-                  "-DMK_CONTROLLER_MATH_LIBRARY=", check=False)
-    assert proc.returncode != 0 and re.search(r"undefined reference to `(sinf|cosf)'",
-                                              proc.stdout + proc.stderr)
+    options = (f"-DCMAKE_TOOLCHAIN_FILE={tmp_path / 'm4f.cmake'}", "-DMK_CONTROLLER_MATH_LIBRARY=")
+    for name, text, links in (("f32", NO_LIBM_APP, True), ("f64", NO_LIBM_APP + F64_CALL, False)):
+        src = _cmake_project(tmp_path / name, "target_link_options(app PRIVATE --specs=nosys.specs "
+                             "-Wl,--undefined=mk_app_f64)\n")
+        (src / "app.c").write_text(text)
+        proc = _cmake(src, tmp_path / f"build-{name}", *options, check=False)
+        assert (proc.returncode == 0) == links, proc.stdout + proc.stderr
+        if not links:
+            assert re.search(r"undefined reference to `(sin|cos|sincos)'", proc.stdout + proc.stderr)
 
 
 def _make_project(tmp_path):

@@ -9,7 +9,8 @@ import pytest
 from codegen.build import run_compiler
 from codegen.interpret import evaluate as interpret
 from codegen.rounding import RoundingModel, error_bound
-from mkrobot.emission.capi import SOURCES, UNIT_ROUNDOFF, generated_files, input_map_tolerances
+from mkrobot.emission.capi import (SOURCES, UNIT_ROUNDOFF, generated_files, input_map_tolerances,
+                                   rounding_model)
 from mkrobot.emission.exports import exported_kernels, reference_functions
 from mkrobot.emission.singularity import band_half_width, denominator_function, singular_angles
 from mkrobot.emission.generate import generate
@@ -57,7 +58,7 @@ def kernels(model):
 def rounding_bound(kernel, ref_fn, args, precision):
     """First-order rounding-error bound of the emitted kernel in ``precision`` plus that of
     the long-double reference (whose literals are doubles), per output."""
-    emitted = error_bound(kernel, args, UNIT_ROUNDOFF[precision], RoundingModel())
+    emitted = error_bound(kernel, args, UNIT_ROUNDOFF[precision], rounding_model(precision))
     reference = error_bound(ref_fn, args, U_LONG,
                             RoundingModel(constant=UNIT_ROUNDOFF["f64"] / U_LONG),
                             as_emitted=False)
@@ -107,7 +108,7 @@ def check_guard(model, alpha, refused, precision):
     """Refused exactly where |M33 - M13| < MK_INPUT_MAP_TOL, up to the rounding of M33 - M13."""
     den = denominator_function(model)
     exact = np.abs(np.asarray(interpret(den, [alpha], np.longdouble)[0], dtype=float).ravel())
-    slack = error_bound(den, [alpha], UNIT_ROUNDOFF[precision], RoundingModel())[0].ravel()
+    slack = error_bound(den, [alpha], UNIT_ROUNDOFF[precision], rounding_model(precision))[0].ravel()
     tol = input_map_tolerances(model)[precision]
     assert np.all(exact[refused] < tol + slack[refused])
     assert np.all(exact[~refused] >= tol - slack[~refused])
@@ -361,22 +362,25 @@ def test_fuzz_harness_finds_no_violation(tmp_path, sanitize):
 
 #: Breakages of the generated C (source, old text, new text) and the report each must cause.
 BREAKAGES = {
-    "guard removed": ("f64", "mk_input_map_singular_f64(q, den)", "0",
+    "guard removed": ("f64", "if (((den < MK_INPUT_MAP_TOL_F64) && (den > -MK_INPUT_MAP_TOL_F64)) "
+                      "&& ((q < 0.0) || (q > 0.0))) {", "if (0) {",
                       "not refused inside the guard band"),
-    "error path leaves outputs": ("f32", "  mk_zero_f32(u, 2);\n  mk_zero_f32(qdot, 1);\n"
-                                  "  return code;", "  return code;",
+    "error path leaves outputs": ("f32", "      u[0] = 0.0f;\n      u[1] = 0.0f;\n", "",
                                   "an error left a nonzero output"),
-    "non-finite input misclassified": ("f64", "return inputs_nonfinite >= 0.0 ? code : "
-                                       "MK_ERR_NONFINITE_INPUT;", "return code;",
+    "non-finite input misclassified": ("f64", "      code = MK_ERR_NONFINITE_INPUT;\n",
+                                       "      /* misclassified */\n",
                                        "non-finite input misreported"),
-    "an input written": ("f32", "  mk_kernel_dynamics_f32(s, u, rate);",
-                         "  mk_kernel_dynamics_f32(s, u, rate);\n  ((float *)s)[0] = rate[0];",
+    "an input written": ("f32", "    mk_kernel_dynamics_f32(s, u, sdot);\n",
+                         "    mk_kernel_dynamics_f32(s, u, sdot);\n    ((float *)s)[0] = sdot[0];\n",
                          "an input was written"),
-    "NULL misreported": ("f64", "if (!s || !g || !D) {\n    return MK_ERR_NULL;",
-                         "if (!s || !g || !D) {\n    return MK_ERR_NONFINITE_INPUT;",
-                         "a NULL pointer not reported"),
-    "global state": ("f64", "  u[0] = uv[0];\n", "  u[0] = (++mk_state % 2) ? nextafter(uv[0], "
-                     "1e300) : uv[0];\n", "differs from the single-threaded run"),
+    "NULL misreported": ("f64", "if ((s == NULL) || (g == NULL) || (D == NULL)) {\n"
+                         "    code = MK_ERR_NULL;",
+                         "if ((s == NULL) || (g == NULL) || (D == NULL)) {\n"
+                         "    code = MK_OK;", "a NULL pointer not reported"),
+    "global state": ("f64", "    mk_kernel_control_robust_f64(s, &q, ref, gains, eps, u, qdot, &den);\n",
+                     "    mk_kernel_control_robust_f64(s, &q, ref, gains, eps, u, qdot, &den);\n"
+                     "    u[0] = (++mk_state % 2) ? nextafter(u[0], 1e300) : u[0];\n",
+                     "differs from the single-threaded run"),
 }
 
 
@@ -402,27 +406,45 @@ FORBIDDEN = re.compile(r"\b(__aeabi_d\w+|__aeabi_f2d|__aeabi_l2d|__aeabi_i2d|"
                        r"(?:sin|cos|tan|sqrt|exp|log|pow|atan2|fabs|floor)|__ieee754_\w+(?<!f))$")
 
 
-@arm
-@pytest.mark.parametrize("opt", ["-O0", "-O2"])
-def test_f32_on_cortex_m4f_has_no_double_code(tmp_path, opt):
+def _m4f_object(folder, source, opt):
     cpu = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
-    obj = tmp_path / "api.o"
+    obj = folder / "api.o"
     run_compiler(["arm-none-eabi-gcc", *cpu, *STRICT, "-Wfloat-conversion", opt,
-                  f"-I{DEFAULT_GENERATED}", "-c", str(DEFAULT_GENERATED / "mk_controller_f32.c"),
-                  "-o", str(obj)])
+                  f"-I{DEFAULT_GENERATED}", "-c", str(source), "-o", str(obj)])
     undefined = subprocess.run(["arm-none-eabi-nm", "-u", str(obj)], capture_output=True,
                                text=True, check=True).stdout.split()
-    assert not [u for u in undefined if FORBIDDEN.match(u)], undefined
+    return cpu, obj, undefined
+
+
+@arm
+@pytest.mark.parametrize("opt", ["-O0", "-O2"])
+def test_f32_on_cortex_m4f_has_no_double_code_and_no_libm(tmp_path, opt):
+    """The f32 file needs nothing from outside: no libm (its sincos is emitted), no double
+    routines; it links into an image without -lm."""
+    cpu, obj, undefined = _m4f_object(tmp_path, DEFAULT_GENERATED / "mk_controller_f32.c", opt)
+    assert undefined == [], undefined
     elf = tmp_path / "image.elf"
     run_compiler(["arm-none-eabi-gcc", *cpu, opt, f"-I{DEFAULT_GENERATED}",
                   str(HERE / "c" / "arm_link.c"), str(obj), "--specs=nosys.specs",
-                  "-o", str(elf), "-lm"])
+                  "-o", str(elf)])
     linked = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True,
                             check=True).stdout
     names = [line.split()[-1] for line in linked.splitlines() if line.strip()]
-    bad = [n for n in names if FORBIDDEN.match(n)]
-    assert not bad, f"double-precision routines linked in: {bad}"
-    assert "sinf" in names and "cosf" in names
+    bad = [n for n in names if FORBIDDEN.match(n) or n in ("sinf", "cosf", "sincosf")]
+    assert not bad, f"libm or double-precision routines linked in: {bad}"
+
+
+@arm
+def test_the_m4f_check_sees_a_libm_call(tmp_path):
+    """The control for the test above: one sinf call in the f32 file is an undefined symbol."""
+    text = (DEFAULT_GENERATED / "mk_controller_f32.c").read_text()
+    call = "    mk_kernel_dynamics_f32(s, u, sdot);\n"
+    assert call in text
+    broken = tmp_path / "mk_controller_f32.c"
+    broken.write_text("float sinf(float);\n" + text.replace(
+        call, call + "    sdot[0] = sdot[0] + sinf(s[0]);\n"))
+    _, _, undefined = _m4f_object(tmp_path, broken, "-O2")
+    assert "sinf" in undefined
 
 
 def nan_cases():

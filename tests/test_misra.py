@@ -68,3 +68,46 @@ def test_emitted_sincos_has_no_mandatory_or_required_finding(tmp_path):
     findings = misra.misra_findings([source])
     assert findings, "expected the advisory union (19.2) at least"
     assert {f.category for f in findings} <= {"advisory"}, misra.summary(findings)
+
+
+@pytest.fixture(scope="module")
+def generated_report():
+    from mkrobot.runtime.compiled import DEFAULT_GENERATED
+
+    return misra.report(DEFAULT_GENERATED)
+
+
+def test_generated_has_no_mandatory_or_required_finding(generated_report):
+    """MISRA C:2012 in CI: zero findings of mandatory and required rules in generated/."""
+    bad = [f for f in generated_report["findings"]
+           if f["tool"] == "misra" and f["category"] in ("mandatory", "required", "unclassified")]
+    assert bad == [], bad
+
+
+def test_every_advisory_finding_has_a_deviation_record(generated_report):
+    """Each advisory rule still reported is listed in docs/firmware.md's deviation record."""
+    from pathlib import Path
+    import re
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "firmware.md").read_text()
+    record = doc[doc.index("## MISRA C:2012 deviation record"):]
+    listed = set(re.findall(r"^\| (\d+\.\d+) \| advisory \|", record, re.MULTILINE))
+    reported = {f["rule"] for f in generated_report["findings"]
+                if f["tool"] == "misra" and f["category"] == "advisory"}
+    assert reported <= listed, reported - listed
+
+
+def test_generated_is_clean_under_enable_all(generated_report):
+    """cppcheck --enable=all, with the fuzz harness as the program that calls the API."""
+    assert generated_report["caller"] is not None
+    assert generated_report["enable_all"] == {}, generated_report["enable_all"]
+
+
+def test_enable_all_needs_the_whole_program():
+    """The control for the test above: the library checked alone has its API functions
+    reported unused (a whole-program check), so the caller is what silences them."""
+    from mkrobot.runtime.compiled import DEFAULT_GENERATED
+
+    alone = misra.report(DEFAULT_GENERATED, caller=None)
+    rules = {rule for cats in alone["enable_all"].values() for r in cats.values() for rule in r}
+    assert rules == {"unusedFunction"}

@@ -99,3 +99,71 @@ def test_float_clean_on_cortex_m4f(tmp_path):
     undefined = [line.split()[-1] for line in symbols.splitlines() if " U " in line]
     assert undefined == [] or all(not u.startswith(("__aeabi_d", "sin", "cos")) for u in undefined)
     assert "mk_sincosf" in symbols
+
+
+# --- the double sincos (fast path |x| <= 2^19, libm beyond) --------------------------------------
+
+CHECK_F64 = Path(__file__).parent / "c" / "sincos_check_f64.c"
+
+
+def build_check_f64(folder, source):
+    (folder / "sincos_emitted.h").write_text("#include <math.h>\n#include <stdint.h>\n" + source)
+    exe = folder / "check_f64"
+    run_compiler(["gcc", *STRICT[:2], f"-I{folder}", str(CHECK_F64), "-o", str(exe), "-lm"])
+    return exe
+
+
+@pytest.fixture(scope="module")
+def check_f64(tmp_path_factory):
+    return build_check_f64(tmp_path_factory.mktemp("sincos64"), sincos.sincos_source_f64())
+
+
+def test_f64_constants_and_bound():
+    p1, p2, p3 = sincos.reduction_constants_f64()
+    half_pi = sincos._half_pi()
+    assert Fraction(p1) * 2**32 == int(Fraction(p1) * 2**32)            # 33 bits
+    assert (Fraction(p2) / Fraction(2) ** -53).denominator == 1           # a multiple of 2^-53
+    assert abs(Fraction(p1) + Fraction(p2) + Fraction(p3) - half_pi) <= Fraction(2) ** -100
+    assert p1 > 0 and p2 > 0 and p3 > 0      # x - k P keeps the sign of a zero
+    # |k| < 2^20 on the fast path: k P1 and k P2 are exact
+    assert sincos.FAST_LIMIT_F64 * 2 / 3.1415 < 2**20
+    bound = sincos.error_bound_f64()
+    assert bound.fast <= 4 * sincos.U_F64 and bound.large is None
+
+
+def test_f64_within_bound_on_random_and_whole_runs(check_f64):
+    bound = sincos.error_bound_f64().fast
+    for args in (("random", 1_000_000, 7), ("binade", -1, 400_000), ("binade", 0, 400_000),
+                 ("binade", 18, 400_000)):
+        fast, beyond, count = worst(check_f64, *args)
+        assert count > 0 and fast <= bound, args
+        assert beyond <= 2 * sincos.U_F64 * 1.0   # libm beyond 2^19: within one ulp of 1
+
+
+def test_f64_within_bound_near_multiples_of_half_pi(check_f64):
+    fast, _, _ = worst(check_f64, "near_half_pi", 333_000)
+    assert fast <= sincos.error_bound_f64().fast
+
+
+def test_f64_check_sees_a_broken_reduction(tmp_path):
+    p3 = sincos.format_literal(sincos.reduction_constants_f64()[2], sincos.F64)
+    source = sincos.sincos_source_f64()
+    assert f"kf * {p3}" in source
+    fast, _, _ = worst(build_check_f64(tmp_path, source.replace(f"kf * {p3}", "kf * 0.0")),
+                       "near_half_pi", 333_000)
+    assert fast > sincos.error_bound_f64().fast
+
+
+def test_f64_nan_infinity_and_signed_zero(tmp_path):
+    (tmp_path / "sincos_emitted.h").write_text(
+        "#include <math.h>\n#include <stdint.h>\n" + sincos.sincos_source_f64())
+    (tmp_path / "main.c").write_text(
+        '#include <math.h>\n#include <stdio.h>\n#include "sincos_emitted.h"\n'
+        "int main(void) { double s, c; int bad = 0; double xs[3] = {INFINITY, -INFINITY, NAN};\n"
+        "  for (int i = 0; i < 3; ++i) { mk_sincos(xs[i], &s, &c); bad += !isnan(s) + !isnan(c); }\n"
+        "  mk_sincos(-0.0, &s, &c); bad += !signbit(s) + (c != 1.0);\n"
+        "  mk_sincos(1e10, &s, &c); bad += (s != sin(1e10)) + (c != cos(1e10));\n"
+        '  printf("%d\\n", bad); return bad; }\n')
+    run_compiler(["gcc", *STRICT, f"-I{tmp_path}", str(tmp_path / "main.c"),
+                  "-o", str(tmp_path / "main"), "-lm"])
+    assert subprocess.run([str(tmp_path / "main")], capture_output=True, text=True).stdout == "0\n"

@@ -9,8 +9,9 @@ import math
 
 import numpy as np
 
-from codegen.emit import emit_kernels, format_literal, non_finite_propagation
+from codegen.emit import emit_kernels, format_literal, includes, non_finite_propagation
 from codegen.options import EmitOptions
+from codegen.rounding import RoundingModel, emitted_model
 from mkrobot.emission.exports import exported_kernels
 from mkrobot.emission.singularity import band_half_width, input_map_tolerance, singular_angles
 from mkrobot.model import MKModel
@@ -46,10 +47,22 @@ def _round_up(value: float, digits: int = 3) -> float:
     return float(f"{math.ceil(value / scale * (1 - 1e-9)) * scale:.{digits}g}")
 
 
+def emit_options(precision: str) -> EmitOptions:
+    """How the kernels of ``mk_controller_<precision>.c`` are emitted (the sincos of
+    ``codegen.sincos`` for sin and cos)."""
+    return EmitOptions(precision=precision, prefix="mk_kernel_", static=True, sincos=True)
+
+
+def rounding_model(precision: str) -> RoundingModel:
+    """The rounding model of the emitted kernels of ``precision`` (``codegen.rounding``)."""
+    return emitted_model(emit_options(precision))
+
+
 def input_map_tolerances(model: MKModel) -> dict[str, float]:
-    """``MK_INPUT_MAP_TOL`` of each precision [kg m^2] (``singularity.input_map_tolerance``,
-    rounded up to 3 digits)."""
-    return {p: _round_up(input_map_tolerance(model, u)) for p, u in UNIT_ROUNDOFF.items()}
+    """``MK_INPUT_MAP_TOL`` of each precision [kg m^2] (``singularity.input_map_tolerance``
+    with the emitted code's rounding, rounded up to 3 digits)."""
+    return {p: _round_up(input_map_tolerance(model, u, rounding_model(p)))
+            for p, u in UNIT_ROUNDOFF.items()}
 
 
 def _banner(model: MKModel) -> str:
@@ -110,15 +123,18 @@ def header(model: MKModel) -> str:
  *   sdot[8]  time derivative of s
  *
  * Every function returns MK_OK or an error code: on MK_OK every output is finite; on an
- * error every output is zero (never NaN). Inputs are never written. A NULL pointer gives
- * MK_ERR_NULL; otherwise a NaN or infinite input gives MK_ERR_NONFINITE_INPUT, whatever
- * else is wrong. No function allocates memory or keeps state; all are reentrant. The .c
+ * error every output is zero (never NaN). Inputs are never written; output arrays must not
+ * overlap the inputs or each other (as for memcpy). A NULL pointer gives MK_ERR_NULL;
+ * otherwise a NaN or infinite input gives MK_ERR_NONFINITE_INPUT, whatever else is wrong.
+ * No function allocates memory or keeps state; all are reentrant. Every path is
+ * straight-line code with a fixed number of branches: no loop depends on the data. The .c
  * files refuse to compile with -ffast-math or -ffinite-math-only (#error): the NaN checks
  * rely on IEEE arithmetic.
  *
 {_guard_text(model, tolerances)} *
- * Build: compile mk_controller_f32.c (float, for a single-precision FPU) and/or
- * mk_controller_f64.c (double) with -lm; or add this folder with one line:
+ * Build: compile mk_controller_f32.c (float, for a single-precision FPU; it needs no
+ * library, its sine and cosine are its own) and/or mk_controller_f64.c (double; -lm for
+ * sin and cos beyond |x| = 2^19); or add this folder with one line:
  *   CMake: add_subdirectory(generated) and link the target mk_controller;
  *   Make:  include generated/mk_controller.mk and add $(MK_CONTROLLER_SRCS).
  */
@@ -163,132 +179,6 @@ non-finite inputs and outputs that the API's error codes rely on"
 #endif
 """
 
-_WRAPPERS = """
-/* +0 for finite x[0..n-1], NaN otherwise (x - x is NaN exactly for NaN and +-inf). */
-static {T} mk_nonfinite_{S}(const {T} *x, int n)
-{{
-  {T} acc = {ZERO};
-  int i;
-  for (i = 0; i < n; ++i) {{
-    acc += x[i] - x[i];
-  }}
-  return acc;
-}}
-
-static void mk_zero_{S}({T} *x, int n)
-{{
-  int i;
-  if (x) {{
-    for (i = 0; i < n; ++i) {{
-      x[i] = {ZERO};
-    }}
-  }}
-}}
-
-/* code when every input is finite (inputs_nonfinite is +0, from mk_nonfinite), else
- * MK_ERR_NONFINITE_INPUT. Inputs are checked up front only where a NaN or inf need not
- * reach an output (codegen's non_finite_propagation proves the rest do); every failure
- * path classifies here, off the fast path. */
-static int mk_classify_{S}({T} inputs_nonfinite, int code)
-{{
-  return inputs_nonfinite >= {ZERO} ? code : MK_ERR_NONFINITE_INPUT;
-}}
-
-/* Nonzero for q != 0 with |M33 - M13| < MK_INPUT_MAP_TOL (or NaN): see the header. */
-static int mk_input_map_singular_{S}({T} q, {T} den)
-{{
-  return (q < {ZERO} || q > {ZERO}) && !(fabs{F}(den) >= MK_INPUT_MAP_TOL_{U});
-}}
-
-int mk_decoupling_{S}(const {T} s[8], {T} q, {T} g[2], {T} D[4])
-{{
-  {T} gv[2], dv[4], den;
-  int i, code;
-  mk_zero_{S}(g, 2);
-  mk_zero_{S}(D, 4);
-  if (!s || !g || !D) {{
-    return MK_ERR_NULL;
-  }}
-{PRE_DECOUPLING}  mk_kernel_decoupling_{S}(s, &q, gv, dv, &den);
-  if (mk_input_map_singular_{S}(q, den)) {{
-    code = MK_ERR_INPUT_MAP_SINGULAR;
-  }} else if (!(mk_nonfinite_{S}(gv, 2) + mk_nonfinite_{S}(dv, 4) >= {ZERO})) {{
-    code = MK_ERR_NONFINITE_OUTPUT;
-  }} else {{
-    for (i = 0; i < 2; ++i) {{
-      g[i] = gv[i];
-    }}
-    for (i = 0; i < 4; ++i) {{
-      D[i] = dv[i];
-    }}
-    return MK_OK;
-  }}
-  return mk_classify_{S}(mk_nonfinite_{S}(s, 8) + (q - q), code);
-}}
-
-int mk_control_{S}(const {T} s[8], {T} q, const {T} ref[8], const {T} gains[6],
-                   const {T} eps[2], {T} u[2], {T} *qdot)
-{{
-  {T} uv[2], qd, den, eta123;
-  int code;
-  if (!s || !ref || !gains || !eps || !u || !qdot) {{
-    code = MK_ERR_NULL;
-    goto fail;
-  }}
-{PRE_CONTROL_GOTO}  if (eps[0] > {ZERO} && eps[1] > {ZERO}) {{
-    mk_kernel_control_robust_{S}(s, &q, ref, gains, eps, uv, &qd, &den);
-  }} else if (eps[0] <= {ZERO} && eps[0] >= {ZERO} && eps[1] <= {ZERO} && eps[1] >= {ZERO}) {{
-    eta123 = s[5] + s[6] + s[7];
-    if (eta123 <= MK_SINGULAR_TOL_{U} && eta123 >= -MK_SINGULAR_TOL_{U}) {{
-      code = MK_ERR_SINGULAR;
-      goto classify;
-    }}
-    mk_kernel_control_original_{S}(s, &q, ref, gains, uv, &qd, &den);
-  }} else {{
-    code = MK_ERR_INVALID_EPS;
-    goto classify;
-  }}
-  if (mk_input_map_singular_{S}(q, den)) {{
-    code = MK_ERR_INPUT_MAP_SINGULAR;
-    goto classify;
-  }}
-  if (!(uv[0] - uv[0] + (uv[1] - uv[1]) + (qd - qd) >= {ZERO})) {{
-    code = MK_ERR_NONFINITE_OUTPUT;
-    goto classify;
-  }}
-  u[0] = uv[0];
-  u[1] = uv[1];
-  *qdot = qd;
-  return MK_OK;
-classify:
-  code = mk_classify_{S}(mk_nonfinite_{S}(s, 8) + (q - q) + mk_nonfinite_{S}(ref, 8)
-                         + mk_nonfinite_{S}(gains, 6) + mk_nonfinite_{S}(eps, 2), code);
-fail:
-  mk_zero_{S}(u, 2);
-  mk_zero_{S}(qdot, 1);
-  return code;
-}}
-
-int mk_dynamics_{S}(const {T} s[8], const {T} u[2], {T} sdot[8])
-{{
-  {T} rate[8];
-  int i;
-  mk_zero_{S}(sdot, 8);
-  if (!s || !u || !sdot) {{
-    return MK_ERR_NULL;
-  }}
-{PRE_DYNAMICS}  mk_kernel_dynamics_{S}(s, u, rate);
-  if (!(mk_nonfinite_{S}(rate, 8) >= {ZERO})) {{
-    return mk_classify_{S}(mk_nonfinite_{S}(s, 8) + mk_nonfinite_{S}(u, 2),
-                           MK_ERR_NONFINITE_OUTPUT);
-  }}
-  for (i = 0; i < 8; ++i) {{
-    sdot[i] = rate[i];
-  }}
-  return MK_OK;
-}}
-"""
-
 #: C names of each kernel's inputs in its wrapper; scalars by value.
 _WRAPPER_ARGS = {
     "decoupling": ("s", "q"),
@@ -299,11 +189,44 @@ _WRAPPER_ARGS = {
 _SCALARS = {"q"}
 #: Kernel outputs that the wrappers compare rather than check for finiteness.
 _GUARD_OUTPUTS = {"input_map_den"}
+#: Each API function's arguments: (name, size; 0 for a scalar by value, -1 for a pointer to
+#: one value), inputs then outputs.
+_API_INPUTS = {
+    "decoupling": (("s", 8), ("q", 0)),
+    "control": (("s", 8), ("q", 0), ("ref", 8), ("gains", 6), ("eps", 2)),
+    "dynamics": (("s", 8), ("u", 2)),
+}
+_API_OUTPUTS = {
+    "decoupling": (("g", 2), ("D", 4)),
+    "control": (("u", 2), ("qdot", -1)),
+    "dynamics": (("sdot", 8),),
+}
 
 
-def _precheck(kernels: list, real, on_fail: str = "return MK_ERR_NONFINITE_INPUT;") -> str:
-    """An up-front finite check of the inputs that the kernels do not provably propagate to
-    the outputs that the wrapper checks."""
+def _elements(arguments) -> list[str]:
+    """The C expressions of every value of ``arguments`` (name, size) pairs."""
+    result = []
+    for name, size in arguments:
+        if size == 0:
+            result.append(name)
+        elif size == -1:
+            result.append(f"*{name}")
+        else:
+            result += [f"{name}[{i}]" for i in range(size)]
+    return result
+
+
+def _nonfinite_sum(values: list[str], indent: int = 10) -> str:
+    """``(x - x) + (y - y) + ...``: +0 when every value is finite, NaN otherwise (six terms
+    a line)."""
+    terms = [f"({v} - {v})" for v in values]
+    rows = [" + ".join(terms[i:i + 6]) for i in range(0, len(terms), 6)]
+    return ("\n" + " " * indent + "+ ").join(rows)
+
+
+def _unproven_inputs(kernels: list) -> list[str]:
+    """The inputs that the kernels do not provably carry to a checked output when NaN or
+    infinite (codegen's ``non_finite_propagation``): the wrapper checks them itself."""
     terms = []
     for kernel in kernels:
         fn = kernel.function
@@ -311,35 +234,123 @@ def _precheck(kernels: list, real, on_fail: str = "return MK_ERR_NONFINITE_INPUT
         for arg, flags in zip(_WRAPPER_ARGS[kernel.name], non_finite_propagation(fn, checked)):
             for index, propagates in enumerate(flags):
                 ref = arg if arg in _SCALARS else f"{arg}[{index}]"
-                if not propagates and f"({ref} - {ref})" not in terms:
-                    terms.append(f"({ref} - {ref})")
-    if not terms:
-        return ""
-    zero = format_literal(0.0, real)
-    lines = [f"  if (!({' + '.join(terms)} >= {zero})) {{",
-             f"    {on_fail}", "  }"]
-    return "\n".join(lines) + "\n"
+                if not propagates and ref not in terms:
+                    terms.append(ref)
+    return terms
+
+
+def _lines(*blocks) -> str:
+    return "\n".join(line for block in blocks for line in
+                     ([block] if isinstance(block, str) else block)) + "\n"
+
+
+def _nulls(function: str) -> str:
+    names = [n for n, _ in _API_INPUTS[function] + _API_OUTPUTS[function] if n not in _SCALARS]
+    return " || ".join(f"({n} == NULL)" for n in names)
+
+
+def _zero_outputs(function: str, zero: str) -> list[str]:
+    lines = []
+    for name, size in _API_OUTPUTS[function]:
+        lines.append(f"    if ({name} != NULL) {{")
+        lines += [f"      {v} = {zero};" for v in _elements([(name, size)])]
+        lines.append("    }")
+    return lines
+
+
+def _checks(function: str, unproven: list[str], zero: str, T: str, guard: str | None) -> list[str]:
+    """After the kernel has run (``code`` is MK_OK): the guard, then the fast check of the
+    outputs (and of the unproven inputs) through one sum: a non-finite value makes it
+    non-finite; an overflowing sum of finite values is told apart on the slow path."""
+    outputs = _elements(_API_OUTPUTS[function])
+    acc = " + ".join(outputs + [f"({v} - {v})" for v in unproven])
+    lines = [f"    acc = {acc};"]
+    if guard:
+        lines += [f"    if ({guard}) {{", "      code = MK_ERR_INPUT_MAP_SINGULAR;",
+                  "    } else if (!((acc - acc) >= " + zero + ")) {"]
+    else:
+        lines += ["    if (!((acc - acc) >= " + zero + ")) {"]
+    lines += ["      code = MK_ERR_NONFINITE_OUTPUT;", "    } else {",
+              "      /* MK_OK: every output finite */", "    }"]
+    return lines
+
+
+def _classify(function: str, zero: str) -> list[str]:
+    """Off the fast path: any non-finite input gives MK_ERR_NONFINITE_INPUT; a sum that
+    overflowed with every output finite gives MK_OK again."""
+    inputs = _nonfinite_sum(_elements(_API_INPUTS[function]))
+    outputs = _nonfinite_sum(_elements(_API_OUTPUTS[function]))
+    return ["  if ((code != MK_OK) && (code != MK_ERR_NULL)) {",
+            f"    if (!(({inputs}) >= {zero})) {{",
+            "      code = MK_ERR_NONFINITE_INPUT;",
+            f"    }} else if ((code == MK_ERR_NONFINITE_OUTPUT) && (({outputs}) >= {zero})) {{",
+            "      code = MK_OK; /* a sum of finite outputs overflowed */",
+            "    } else {",
+            "      /* code stands */",
+            "    }",
+            "  }"]
+
+
+def _wrappers(precision: str, by_name: dict) -> str:
+    """The text of the six API functions of one precision (single exit, no loops)."""
+    T = EmitOptions(precision).real.c_type
+    zero = format_literal(0.0, EmitOptions(precision).real)
+    S, U = precision, precision.upper()
+    guard = (f"((den < MK_INPUT_MAP_TOL_{U}) && (den > -MK_INPUT_MAP_TOL_{U})) "
+             f"&& ((q < {zero}) || (q > {zero}))")
+
+    def tail(function):
+        return _lines(_classify(function, zero), "  if (code != MK_OK) {",
+                      _zero_outputs(function, zero), "  }", "  return code;", "}")
+
+    decoupling = _lines(
+        f"int mk_decoupling_{S}(const {T} s[8], {T} q, {T} g[2], {T} D[4])", "{",
+        f"  {T} den;", "  int code = MK_OK;",
+        f"  if ({_nulls('decoupling')}) {{", "    code = MK_ERR_NULL;", "  } else {",
+        f"    {T} acc;", f"    mk_kernel_decoupling_{S}(s, &q, g, D, &den);",
+        _checks("decoupling", _unproven_inputs([by_name["decoupling"]]), zero, T, guard),
+        "  }") + tail("decoupling")
+    control_unproven = _unproven_inputs([by_name["control_original"], by_name["control_robust"]])
+    control = _lines(
+        f"int mk_control_{S}(const {T} s[8], {T} q, const {T} ref[8], const {T} gains[6],",
+        f"                   const {T} eps[2], {T} u[2], {T} *qdot)", "{",
+        f"  {T} den = {zero};", "  int code = MK_OK;",
+        f"  if ({_nulls('control')}) {{", "    code = MK_ERR_NULL;",
+        f"  }} else if ((eps[0] > {zero}) && (eps[1] > {zero})) {{",
+        f"    mk_kernel_control_robust_{S}(s, &q, ref, gains, eps, u, qdot, &den);",
+        f"  }} else if ((eps[0] <= {zero}) && (eps[0] >= {zero}) && (eps[1] <= {zero}) "
+        f"&& (eps[1] >= {zero})) {{",
+        f"    {T} eta123 = (s[5] + s[6]) + s[7];",
+        f"    if ((eta123 <= MK_SINGULAR_TOL_{U}) && (eta123 >= -MK_SINGULAR_TOL_{U})) {{",
+        "      code = MK_ERR_SINGULAR;", "    } else {",
+        f"      mk_kernel_control_original_{S}(s, &q, ref, gains, u, qdot, &den);", "    }",
+        "  } else {", "    code = MK_ERR_INVALID_EPS;", "  }",
+        "  if (code == MK_OK) {", f"    {T} acc;",
+        _checks("control", control_unproven, zero, T, guard), "  }") + tail("control")
+    dynamics = _lines(
+        f"int mk_dynamics_{S}(const {T} s[8], const {T} u[2], {T} sdot[8])", "{",
+        "  int code = MK_OK;",
+        f"  if ({_nulls('dynamics')}) {{", "    code = MK_ERR_NULL;", "  } else {",
+        f"    {T} acc;", f"    mk_kernel_dynamics_{S}(s, u, sdot);",
+        _checks("dynamics", _unproven_inputs([by_name["dynamics"]]), zero, T, None),
+        "  }") + tail("dynamics")
+    return "\n" + "\n".join([decoupling, control, dynamics])
 
 
 def source(model: MKModel, precision: str, kernels=None) -> str:
     """The text of ``mk_controller_<precision>.c``: static kernels and the API wrappers."""
-    options = EmitOptions(precision=precision, prefix="mk_kernel_", static=True)
+    options = emit_options(precision)
     kernels = exported_kernels(model) if kernels is None else kernels
     suffixed = [type(k)(f"{k.name}_{precision}", k.function) for k in kernels]
-    real = options.real
     by_name = {k.name: k for k in kernels}
-    pre = {
-        "PRE_DECOUPLING": _precheck([by_name["decoupling"]], real),
-        "PRE_CONTROL_GOTO": _precheck([by_name["control_original"], by_name["control_robust"]],
-                                      real, on_fail="code = MK_ERR_NONFINITE_INPUT;\n    goto fail;"),
-        "PRE_DYNAMICS": _precheck([by_name["dynamics"]], real),
-    }
-    what = "float (single-precision FPU; no double arithmetic)" if precision == "f32" else "double"
-    return (_banner(model) + f"/* Precision: {what}. */\n\n" + _FAST_MATH_GUARD
-            + f'\n#include <math.h>\n\n#include "{HEADER}"\n\n'
+    what = ("float (single-precision FPU; float arithmetic only, no libm)" if precision == "f32"
+            else "double (libm only for sin and cos beyond |x| = 2^19)")
+    headers = ("<stddef.h>",) + includes(suffixed, options)
+    return (_banner(model) + f"/* Precision: {what}. */\n\n" + _FAST_MATH_GUARD + "\n"
+            + "".join(f"#include {h}\n" for h in headers)
+            + f'\n#include "{HEADER}"\n\n'
             + emit_kernels(suffixed, options)
-            + _WRAPPERS.format(S=precision, U=precision.upper(), T=real.c_type,
-                               F=real.math_suffix, ZERO=format_literal(0.0, real), **pre))
+            + _wrappers(precision, by_name))
 
 
 MAKE_FRAGMENT = """# Generated by mkrobot: DO NOT EDIT. Use from a Makefile with one line:

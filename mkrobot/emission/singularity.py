@@ -57,16 +57,18 @@ def _slope(model: MKModel) -> ca.Function:
 
 
 @lru_cache(maxsize=None)
-def input_map_tolerance(model: MKModel, unit_roundoff: float, samples: int = 257) -> float:
+def input_map_tolerance(model: MKModel, unit_roundoff: float,
+                        rounding: RoundingModel = ROUNDING, samples: int = 257) -> float:
     """``sqrt(u) E*`` [kg m^2]: the guard refuses ``|M33 - M13|`` below it (module docstring).
 
     ``E*`` is the largest first-order error bound of the computed ``M33 - M13`` (in units of
-    ``u``) on windows around each singular angle that contain the whole guarded band; 0 when
-    there is no singular angle.
+    ``u``) on windows around each singular angle that contain the whole guarded band, with
+    the emitted code's ``rounding`` (default: one ulp for cos); 0 when there is no singular
+    angle.
     """
     den, slope = denominator_function(model), _slope(model)
     grid = np.linspace(-np.pi, np.pi, 4097)
-    worst = float(error_bound(den, [grid], 1.0, ROUNDING)[0].max())
+    worst = float(error_bound(den, [grid], 1.0, rounding)[0].max())
     reach = np.sqrt(unit_roundoff) * worst      # no |den| above this is ever refused
     largest = 0.0
     for root in singular_angles(model):
@@ -76,7 +78,7 @@ def input_map_tolerance(model: MKModel, unit_roundoff: float, samples: int = 257
         else:
             half_width = 4 * reach / steep
             window = np.linspace(root - half_width, root + half_width, samples)
-        largest = max(largest, float(error_bound(den, [window], 1.0, ROUNDING)[0].max()))
+        largest = max(largest, float(error_bound(den, [window], 1.0, rounding)[0].max()))
     return float(np.sqrt(unit_roundoff) * largest)
 
 

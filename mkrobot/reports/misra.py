@@ -4,7 +4,10 @@
 rule texts (they are the standard's, under copyright), so each finding is named by its rule
 number and classified by the standard's category, kept here as data (:data:`CATEGORIES`).
 ``cppcheck --enable=all --std=c99`` is run separately (its own checks: style, portability,
-performance, warnings).
+performance, warnings) on the generated sources together with a program that calls every API
+function (the fuzz harness, ``tests/c/fuzz_api.c``): its ``unusedFunction`` check is a
+whole-program analysis, meaningless for a library checked alone; only the findings in the
+generated files are reported.
 """
 from __future__ import annotations
 
@@ -43,6 +46,8 @@ CATEGORIES: dict[str, str] = {
                                   **_rules("advisory", "4.2 4.4-6 4.8-9 4.13")}.items()},
 }
 ORDER = ("mandatory", "required", "advisory", "unclassified")
+#: A program that calls every API function (present in a clone of the repository).
+CALLER = Path(__file__).resolve().parents[2] / "tests" / "c" / "fuzz_api.c"
 #: cppcheck messages about its own configuration, not about the code.
 CONFIGURATION = ("missingIncludeSystem", "missingInclude", "checkersReport")
 
@@ -114,16 +119,21 @@ def summary(findings: list[Finding]) -> dict[str, dict[str, dict[str, int]]]:
             for file, cats in sorted(result.items())}
 
 
-def report(generated: Path) -> dict:
-    """Both checks on the generated sources (the header comes in through them)."""
+def report(generated: Path, caller: Path | None = CALLER) -> dict:
+    """Both checks on the generated sources (the header comes in through them); the
+    ``--enable=all`` run includes ``caller`` (when it exists) as the whole program."""
     files = [Path(generated) / s for s in SOURCES]
+    program = [caller] if caller is not None and Path(caller).is_file() else []
     try:
         misra = misra_findings(files, (Path(generated),))
-        other = cppcheck_findings(files, (Path(generated),))
+        other = [f for f in cppcheck_findings(files + program, (Path(generated),))
+                 if Path(f.file).resolve() in {p.resolve() for p in files}
+                 or Path(f.file).name == HEADER]
     except CppcheckMissing as err:
         return {"skipped": str(err)}
     version = subprocess.run(["cppcheck", "--version"], capture_output=True, text=True).stdout
     return {"cppcheck": version.strip(), "header": HEADER,
+            "caller": str(program[0]) if program else None,
             "misra": summary(misra), "enable_all": summary(other),
             "findings": [asdict(f) for f in misra + other]}
 

@@ -2,10 +2,11 @@
 kernels alone (the same emission, without the API's argument checks and error paths)."""
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 from codegen.emit import emit_kernels
-from codegen.options import EmitOptions
+from mkrobot.emission.capi import emit_options
 from mkrobot.emission.exports import exported_kernels, reference_functions
 from mkrobot.model import MKModel
 from mkrobot.reports.peers import ALL_FUNCTIONS, PRECISIONS, Sources, entries, wrapper_head
@@ -25,10 +26,10 @@ def _source(model: MKModel, precision: str) -> str:
     kernels = exported_kernels(model)
     prefix = f"bench_kernel_{precision}_"
     T = "double" if precision == "f64" else "float"
+    options = replace(emit_options(precision), prefix=prefix, static=False)
     parts = ["/* mkrobot's kernels (non-static copies of generated/) and API wrappers. */",
-             "#include <math.h>", '#include "mk_controller.h"', "",
-             f"static const {T} ZERO[2] = {{0, 0}};", "",
-             emit_kernels(kernels, EmitOptions(precision, prefix=prefix, static=False))]
+             *[f"#include {h}" for h in ("<math.h>", "<stdint.h>")], '#include "mk_controller.h"',
+             "", f"static const {T} ZERO[2] = {{0, 0}};", "", emit_kernels(kernels, options)]
     reference = reference_functions(model)
     for k in kernels:
         fn = k.function
