@@ -9,9 +9,42 @@
 /* plant_paper: in0 = s[8], in1 = u[2], in2 = p[11], in3 = w[3]; out0 = sdot[8] */
 void mk_plant_paper(const double *in0, const double *in1, const double *in2, const double *in3, double *out0)
 {
-  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
-  double w24, w25, w26, w27, w29, w30, w31, w32, w33, w34, w35, w36;
+  double w0;
+  double w1;
+  double w2;
+  double w3;
+  double w4;
+  double w5;
+  double w6;
+  double w7;
+  double w8;
+  double w9;
+  double w10;
+  double w11;
+  double w12;
+  double w13;
+  double w14;
+  double w15;
+  double w16;
+  double w17;
+  double w18;
+  double w19;
+  double w20;
+  double w21;
+  double w22;
+  double w23;
+  double w24;
+  double w25;
+  double w26;
+  double w27;
+  double w29;
+  double w30;
+  double w31;
+  double w32;
+  double w33;
+  double w34;
+  double w35;
+  double w36;
   double w37;
   w0 = in0[5];
   w1 = in0[6];
