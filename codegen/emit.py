@@ -94,10 +94,12 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
     """The SX algorithm of ``fn``; ``as_emitted`` rewrites it as it is emitted (exact up to
     rounding):
 
-    1. a division by a constant becomes a multiplication by its reciprocal
+    1. sums, differences and constant multiples are re-expressed from their exact linear
+       forms where that saves operations (:mod:`codegen.fold`), work slots reassigned;
+    2. a division by a constant becomes a multiplication by its reciprocal
        (``OP_MUL`` with ``ins = (a,)`` and the reciprocal in ``constant``);
-    2. divisions by the same value share one reciprocal (``OP_INV``), held in a fresh slot;
-    3. instructions whose result is never read are dropped.
+    3. divisions by the same value share one reciprocal (``OP_INV``), held in a fresh slot;
+    4. instructions whose result is never read are dropped.
     """
     raw = []
     for k in range(fn.n_instructions()):
@@ -107,7 +109,11 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
                                tuple(fn.instruction_output(k)), value))
     if not as_emitted:
         return raw
-    return _drop_dead(_share_reciprocals(_fold_constant_divisions(raw), fn.sz_w()))
+    from codegen.fold import fold_program
+
+    folded = fold_program(raw, Instruction)
+    slots = 1 + max((ins.outs[0] for ins in folded if ins.op != ca.OP_OUTPUT), default=-1)
+    return _drop_dead(_share_reciprocals(_fold_constant_divisions(folded), slots))
 
 
 def _fold_constant_divisions(program: list[Instruction]) -> list[Instruction]:

@@ -41,8 +41,8 @@
  * i.e. wherever that error could exceed sqrt(u). Outside, the torque keeps at least half of
  * the precision's significant digits and is returned as it is, however large (limit it in
  * the caller); inside, it may keep none. The band:
- *   f64: |alpha - alpha*| < 4.0e-07 rad about each alpha*.
- *   f32: |alpha - alpha*| < 9.5e-03 rad about each alpha*.
+ *   f64: |alpha - alpha*| < 1.6e-07 rad about each alpha*.
+ *   f32: |alpha - alpha*| < 3.8e-03 rad about each alpha*.
  * With q = 0 the input map is not used and no error is returned.
  *
  * Build: compile mk_controller_f32.c (float, for a single-precision FPU; it needs no
@@ -69,8 +69,8 @@ extern "C" {
 #define MK_SINGULAR_TOL_F64 1e-09
 #define MK_SINGULAR_TOL_F32 1e-06f
 /* |M33 - M13| [kg m^2] below which q != 0 gives MK_ERR_INPUT_MAP_SINGULAR (see above). */
-#define MK_INPUT_MAP_TOL_F64 5.9e-08
-#define MK_INPUT_MAP_TOL_F32 0.00138f
+#define MK_INPUT_MAP_TOL_F64 2.37e-08
+#define MK_INPUT_MAP_TOL_F32 0.000554f
 
 int mk_decoupling_f64(const double s[8], double q, double g[2], double D[4]);
 int mk_control_f64(const double s[8], double q, const double ref[8], const double gains[6],

@@ -298,3 +298,97 @@ def test_compiled_sincos_kernel_within_its_bound(trig_library, precision, real):
     u = float(np.finfo(real).eps / 2)
     bound = error_bound(TRIG, [X], u, emitted_model(EmitOptions(precision, sincos=True)))[0]
     assert np.all(np.abs(got - exact) <= bound)
+
+
+# --- linear folding (codegen/fold.py) -----------------------------------------------------------
+
+def _ops(fn, as_emitted=True):
+    counts = count_operations(fn, as_emitted)
+    return sum(counts.values())
+
+
+def test_fold_cancels_and_combines_constants():
+    y = ca.SX.sym("y", 2)
+    product = y[0] * y[1]
+    a, b = 1.5 + 7.0 * product, 0.5 - 7.0 * product
+    fn = ca.Function("f", [y], [ca.cse(ca.vertcat((y[0] + 3.0) - 3.0, 2.0 * (5.0 * (y[1] + y[1])),
+                                                  a, b, a + b))])
+    from codegen.interpret import evaluate
+    X = np.random.default_rng(0).uniform(-2, 2, (50, 2))
+    folded = np.asarray(evaluate(fn, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    np.testing.assert_allclose(folded, np.array([np.array(fn(x)).ravel() for x in X]),
+                               rtol=1e-15, atol=1e-15)
+    src = emit_function(fn, "f", EmitOptions())
+    # y0 + 3 - 3 is y0; 2 (5 (y1 + y1)) is 20 y1; a + b is the constant 2: 1 mul each for
+    # the product, 7 p, 20 y1, and one add/sub each for a and b
+    assert _ops(fn) == 5 and _ops(fn, as_emitted=False) > _ops(fn)
+    last = [line for line in src.splitlines() if "out0[4]" in line][0]
+    slot = last.split("= ")[1].rstrip(";")
+    assert f"{slot} = 2.0;" in src
+
+
+def test_fold_groups_equal_coefficients():
+    y = ca.SX.sym("y", 3)
+    fn = ca.Function("g", [y], [0.25 * y[0] - 0.25 * y[1] + 0.25 * y[2] + 1.0])
+    assert count_operations(fn) == {"add": 3, "mul": 1, "div": 0, "sqrt": 0, "sin/cos": 0,
+                                    "other": 0}
+
+
+_LEAVES = st.sampled_from(["x0", "x1", "x2", "c"])
+
+
+@st.composite
+def _expressions(draw, depth=0):
+    y = ca.SX.sym("y", 3)
+    return y, _expression(draw, y, depth)
+
+
+def _expression(draw, y, depth):
+    if depth > 4 or draw(st.integers(0, 3)) == 0:
+        leaf = draw(_LEAVES)
+        return ca.SX(draw(st.sampled_from([0.5, -2.0, 3.0, 0.1]))) if leaf == "c" else y[int(leaf[1])]
+    op = draw(st.sampled_from(["+", "-", "*c", "/c", "*", "neg", "sin", "twice"]))
+    a = _expression(draw, y, depth + 1)
+    if op == "neg":
+        return -a
+    if op == "sin":
+        return ca.sin(a)
+    if op == "twice":
+        return a + a
+    if op in ("*c", "/c"):
+        c = draw(st.sampled_from([0.5, -2.0, 3.0, 0.1, 7.0]))
+        return a * c if op == "*c" else a / c
+    b = _expression(draw, y, depth + 1)
+    return {"+": a + b, "-": a - b, "*": a * b}[op]
+
+
+@settings(max_examples=200, deadline=None)
+@given(_expressions(), _expressions())
+def test_fold_keeps_the_value_and_never_adds_operations(first, second):
+    """For any expressions: the folded program computes the same values (long double, to
+    rounding) with at most as many operations."""
+    from codegen.interpret import evaluate
+    y, e1 = first
+    _, e2 = second
+    e2 = ca.substitute(e2, _, y)
+    fn = ca.Function("h", [y], [ca.vertcat(e1, e2, e1 + e2)])
+    assert _ops(fn) <= _ops(fn, as_emitted=False)
+    X = np.random.default_rng(5).uniform(-1.5, 1.5, (20, 3))
+    raw = np.asarray(evaluate(fn, [X], np.longdouble), dtype=np.longdouble)
+    folded = np.asarray(evaluate(fn, [X], np.longdouble, as_emitted=True), dtype=np.longdouble)
+    scale = 1 + np.abs(raw).max()
+    assert np.all(np.abs(raw - folded) <= 1e-12 * scale)
+
+
+def test_fold_value_check_sees_a_broken_fold(monkeypatch):
+    """The control for the test above: a fold that loses a negation changes the values."""
+    from codegen import fold
+    from codegen.interpret import evaluate
+    y = ca.SX.sym("y", 3)
+    fn = ca.Function("h", [y], [ca.cse(3.0 * (y[0] - 2.0 * y[1]) + 0.5 * (y[2] - y[0]))])
+    X = np.random.default_rng(5).uniform(-1.5, 1.5, (20, 3))
+    raw = np.asarray(evaluate(fn, [X], np.longdouble)[0], dtype=float)
+    monkeypatch.setattr(fold, "_scale", lambda a, c: (a[0] * abs(c), tuple((k, v * abs(c))
+                                                                          for k, v in a[1])))
+    broken = np.asarray(evaluate(fn, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    assert np.abs(raw - broken).max() > 0.1
