@@ -388,7 +388,7 @@ def test_fold_value_check_sees_a_broken_fold(monkeypatch):
     fn = ca.Function("h", [y], [ca.cse(3.0 * (y[0] - 2.0 * y[1]) + 0.5 * (y[2] - y[0]))])
     X = np.random.default_rng(5).uniform(-1.5, 1.5, (20, 3))
     raw = np.asarray(evaluate(fn, [X], np.longdouble)[0], dtype=float)
-    monkeypatch.setattr(fold, "_scale", lambda a, c: (a[0] * abs(c), tuple((k, v * abs(c))
-                                                                          for k, v in a[1])))
+    add = fold._add
+    monkeypatch.setattr(fold, "_add", lambda a, b, sign=1: add(a, b, 1))
     broken = np.asarray(evaluate(fn, [X], np.longdouble, as_emitted=True)[0], dtype=float)
     assert np.abs(raw - broken).max() > 0.1
