@@ -95,7 +95,8 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
     rounding):
 
     1. sums, differences and constant multiples are re-expressed from their exact linear
-       forms where that saves operations (:mod:`codegen.fold`), work slots reassigned;
+       forms where that saves operations (:mod:`codegen.fold`), the arguments of sin and cos
+       computed first (:mod:`codegen.schedule`), work slots reassigned;
     2. a division by a constant becomes a multiplication by its reciprocal
        (``OP_MUL`` with ``ins = (a,)`` and the reciprocal in ``constant``);
     3. divisions by the same value share one reciprocal (``OP_INV``), held in a fresh slot;
@@ -109,9 +110,10 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
                                tuple(fn.instruction_output(k)), value))
     if not as_emitted:
         return raw
-    from codegen.fold import fold_program
+    from codegen.fold import fold_linear, from_ssa, to_ssa
+    from codegen.schedule import hoist_trig_arguments
 
-    folded = fold_program(raw, Instruction)
+    folded = from_ssa(hoist_trig_arguments(fold_linear(to_ssa(raw))), Instruction)
     slots = 1 + max((ins.outs[0] for ins in folded if ins.op != ca.OP_OUTPUT), default=-1)
     return _drop_dead(_share_reciprocals(_fold_constant_divisions(folded), slots))
 
@@ -205,23 +207,40 @@ def _statement(fn: ca.Function, ins: Instruction, real: Precision) -> str:
     return f"w{outs[0]} = {rhs};"
 
 
-def sincos_name(options: EmitOptions) -> str:
-    """The name of the sincos that kernels emitted with ``options.sincos`` call."""
-    return f"{options.prefix}sincos_{options.precision}"
+def sincos_name(options: EmitOptions, pair: bool = False) -> str:
+    """The name of the sincos that kernels emitted with ``options.sincos`` call (``pair``:
+    the one for two arguments)."""
+    return f"{options.prefix}sincos{'2' if pair else ''}_{options.precision}"
 
 
-def _trig_groups(instructions: list[Instruction]) -> dict[int, int]:
-    """Instruction index -> group number, one group per (slot, value) that a SIN or COS reads."""
+def _trig_calls(instructions: list[Instruction]):
+    """Where the sincos calls go: ``(calls, groups)``, ``calls`` instruction index -> the
+    groups that a call there computes (one or two), ``groups`` (slot, value) -> group number,
+    one group per value that a SIN or COS reads. Groups are paired in order of first use
+    where the second's argument is computed before the first's first use."""
     version: dict[int, int] = {}
-    groups: dict[tuple[int, int], int] = {}
-    result = {}
+    defined_at: dict[int, int] = {}
+    first: dict[tuple[int, int], int] = {}
+    source: dict[tuple[int, int], int] = {}
     for k, ins in enumerate(instructions):
         if ins.op in (ca.OP_SIN, ca.OP_COS):
             key = (ins.ins[0], version.get(ins.ins[0], 0))
-            result[k] = groups.setdefault(key, len(groups))
+            if key not in first:
+                first[key], source[key] = k, defined_at.get(ins.ins[0], -1)
         if ins.op != ca.OP_OUTPUT:
             version[ins.outs[0]] = version.get(ins.outs[0], 0) + 1
-    return result
+            defined_at[ins.outs[0]] = k
+    keys = sorted(first, key=first.get)
+    calls: dict[int, tuple[int, ...]] = {}
+    g = 0
+    while g < len(keys):
+        if g + 1 < len(keys) and source[keys[g + 1]] < first[keys[g]]:
+            calls[first[keys[g]]] = (g, g + 1)
+            g += 2
+        else:
+            calls[first[keys[g]]] = (g,)
+            g += 1
+    return calls, {key: n for n, key in enumerate(keys)}
 
 
 def emit_function(fn: ca.Function, name: str, options: EmitOptions) -> str:
@@ -241,21 +260,31 @@ def emit_function(fn: ca.Function, name: str, options: EmitOptions) -> str:
     body = []
     used = set()
     instructions = program(fn)
-    groups = _trig_groups(instructions) if options.sincos else {}
-    called: set[int] = set()
+    calls, groups = _trig_calls(instructions) if options.sincos else ({}, {})
+    version: dict[int, int] = {}
     for k, ins in enumerate(instructions):
         if ins.op != ca.OP_OUTPUT:
             used.add(ins.outs[0])
-        if k in groups:
-            g = groups[k]
-            if g not in called:
-                called.add(g)
-                body.append(f"  {sincos_name(options)}(w{ins.ins[0]}, &s{g}, &c{g});")
+        if k in calls:
+            members = calls[k]
+            args = {n: slot for (slot, _), n in groups.items() if n in members}
+            if len(members) == 2:
+                a, b = members
+                body.append(f"  {sincos_name(options, pair=True)}(w{args[a]}, w{args[b]}, "
+                            f"&s{a}, &c{a}, &s{b}, &c{b});")
+            else:
+                body.append(f"  {sincos_name(options)}(w{args[members[0]]}, &s{members[0]}, "
+                            f"&c{members[0]});")
+        if ins.op in (ca.OP_SIN, ca.OP_COS) and options.sincos:
+            g = groups[(ins.ins[0], version.get(ins.ins[0], 0))]
             body.append(f"  w{ins.outs[0]} = {'s' if ins.op == ca.OP_SIN else 'c'}{g};")
-            continue
-        body.append("  " + _statement(fn, ins, real))
+        else:
+            body.append("  " + _statement(fn, ins, real))
+        if ins.op != ca.OP_OUTPUT:
+            version[ins.outs[0]] = version.get(ins.outs[0], 0) + 1
+    called = sorted(groups.values())
     decl = [f"  {T} w{i};" for i in sorted(used)]
-    decl += [f"  {T} {v}{g};" for g in sorted(called) for v in "sc"]
+    decl += [f"  {T} {v}{g};" for g in called for v in "sc"]
     storage = "static " if options.static else ""
     return (f"/* {fn.name()}: {doc} */\n"
             f"{storage}void {options.prefix}{name}({', '.join(params)})\n{{\n"
@@ -308,7 +337,9 @@ def emit_kernels(kernels: list[Kernel], options: EmitOptions) -> str:
     if options.sincos and any(_uses(k.function, (ca.OP_SIN, ca.OP_COS)) for k in kernels):
         from codegen.sincos import source_for
 
-        parts.insert(0, source_for(options.real, sincos_name(options)))
+        paired = any(f"{sincos_name(options, pair=True)}(" in part for part in parts)
+        parts.insert(0, source_for(options.real, sincos_name(options),
+                                   sincos_name(options, pair=True) if paired else None))
     return "\n".join(parts)
 
 

@@ -81,15 +81,17 @@ _PI = Decimal("3.14159265358979323846264338327950288419716939937510"
 FAST_LIMIT = 8192.0      #: |x| <= FAST_LIMIT takes the Cody-Waite path (float)
 U = 2.0 ** -24           #: float's unit roundoff
 _MAGIC = 12582912.0      #: 1.5 * 2^23: x + MAGIC - MAGIC rounds x to an integer (|x| < 2^22)
-SIN_COEFFICIENTS = tuple(Fraction((-1) ** n, math.factorial(2 * n + 1)) for n in range(1, 5))
-COS_COEFFICIENTS = tuple(Fraction((-1) ** n, math.factorial(2 * n)) for n in range(1, 6))
+#: Taylor degrees of sin and cos before economization (float), and the economization budget:
+#: the highest terms are traded for lower ones (Chebyshev) while that adds at most this
+#: much approximation error [u].
+SIN_DEGREE, COS_DEGREE = 9, 10
 TABLE_WORDS = 9          #: 32 zero bits, then 256 bits of 2/pi
 
 FAST_LIMIT_F64 = 2.0 ** 19   #: |x| <= FAST_LIMIT_F64 takes the Cody-Waite path (double)
 U_F64 = 2.0 ** -53           #: double's unit roundoff
 _MAGIC_F64 = 6755399441055744.0   #: 1.5 * 2^52
-SIN_COEFFICIENTS_F64 = tuple(Fraction((-1) ** n, math.factorial(2 * n + 1)) for n in range(1, 9))
-COS_COEFFICIENTS_F64 = tuple(Fraction((-1) ** n, math.factorial(2 * n)) for n in range(1, 9))
+SIN_DEGREE_F64, COS_DEGREE_F64 = 17, 16
+ECONOMIZATION_BUDGET = 0.05
 
 
 def _f32(value) -> float:
@@ -181,24 +183,84 @@ def _constant(value: Fraction, rounded):
     return float(abs(value)), abs(float(Fraction(rounded(value)) - value))
 
 
-def _polynomial_errors(R: float, sin_coefficients, cos_coefficients, u, rounded
-                       ) -> tuple[float, float]:
-    """Bounds on |S(r~) - sin r~| and |C(r~) - cos r~| over |r~| <= R (the reduction error
-    is added by Lipschitz)."""
+def _chebyshev(n: int) -> list[int]:
+    """Coefficients of the Chebyshev polynomial T_n (index = power)."""
+    t = [[1], [0, 1]]
+    for k in range(2, n + 1):
+        nxt = [0] * (k + 1)
+        for i, c in enumerate(t[k - 1]):
+            nxt[i + 1] += 2 * c
+        for i, c in enumerate(t[k - 2]):
+            nxt[i] -= c
+        t.append(nxt)
+    return t[n]
+
+
+@dataclass(frozen=True)
+class Polynomial:
+    """An approximation of sin r (``odd``: r times a polynomial in r^2) or cos r on |r| <= R.
+
+    Attributes
+    ----------
+    coefficients : b_0, b_1, ... of ``b_0 + b_1 r^2 + ...`` (sine: times r), exact.
+    error : bound on |polynomial - sin| (or cos) over |r| <= R, before rounding: the Taylor
+        remainder plus what the economization added.
+    """
+
+    coefficients: tuple[Fraction, ...]
+    error: float
+    odd: bool
+
+
+def polynomial(odd: bool, degree: int, R: float, u: float) -> Polynomial:
+    """The Taylor polynomial of sin (``odd``) or cos of ``degree``, economized: its highest
+    term a_n r^n replaced by a_n (r^n - R^n T_n(r/R) / 2^(n-1)) (degree n - 2, error at most
+    |a_n| R^n / 2^(n-1)) while the total added error stays within ECONOMIZATION_BUDGET u.
+    The Taylor remainder is R^(degree+2) / (degree+2)! (Lagrange; |derivatives| <= 1)."""
+    first = 1 if odd else 0
+    a = {n: Fraction((-1) ** ((n - first) // 2), math.factorial(n))
+         for n in range(first, degree + 1, 2)}
+    rR = Fraction(R)
+    added = Fraction(0)
+    n = degree
+    while n - 2 >= first + 2:
+        cost = abs(a[n]) * rR ** n / 2 ** (n - 1)
+        if added + cost > Fraction(ECONOMIZATION_BUDGET) * Fraction(u):
+            break
+        added += cost
+        scale = a[n] * rR ** n / 2 ** (n - 1)
+        for power, c in enumerate(_chebyshev(n)):
+            if c:
+                a[power] -= scale * c / rR ** power
+        assert a[n] == 0
+        del a[n]
+        n -= 2
+    coefficients = tuple(a[k] for k in range(first, n + 1, 2))
+    tail = R ** (degree + 2) / math.factorial(degree + 2)
+    return Polynomial(coefficients, tail + float(added), odd)
+
+
+def _horner_error(poly: Polynomial, R: float, u: float, rounded) -> float:
+    """Bound on |P~(r) - P(r)| over |r| <= R for P evaluated as emitted (coefficients rounded
+    by ``rounded``, every operation rounded, Horner in r^2)."""
     r = (R, 0.0)
     r2 = _mul(r, r, u)
-    p = _constant(sin_coefficients[-1], rounded)
-    for coefficient in sin_coefficients[-2::-1]:
+    p = _constant(poly.coefficients[-1], rounded)
+    for coefficient in poly.coefficients[-2::-1]:
         p = _add(_constant(coefficient, rounded), _mul(r2, p, u), u)
-    sin_value = _mul(r, _add((1.0, 0.0), _mul(r2, p, u), u), u)
-    q = _constant(cos_coefficients[-1], rounded)
-    for coefficient in cos_coefficients[-2::-1]:
-        q = _add(_constant(coefficient, rounded), _mul(r2, q, u), u)
-    cos_value = _add((1.0, 0.0), _mul(r2, q, u), u)
-    sin_degree, cos_degree = 2 * len(sin_coefficients) + 1, 2 * len(cos_coefficients)
-    sin_tail = R ** (sin_degree + 2) / math.factorial(sin_degree + 2)
-    cos_tail = R ** (cos_degree + 2) / math.factorial(cos_degree + 2)
-    return sin_value[1] + sin_tail, cos_value[1] + cos_tail
+    if poly.odd:
+        p = _mul(r, p, u)
+    return p[1]
+
+
+def _polynomials_of(R: float, degrees, u: float) -> tuple[Polynomial, Polynomial]:
+    return polynomial(True, degrees[0], R, u), polynomial(False, degrees[1], R, u)
+
+
+def _polynomial_errors(R: float, polys, u, rounded) -> tuple[float, float]:
+    """Bounds on |S(r~) - sin r~| and |C(r~) - cos r~| over |r~| <= R (the reduction error
+    is added by Lipschitz)."""
+    return tuple(_horner_error(p, R, u, rounded) + p.error for p in polys)
 
 
 def _fast_reduction(limit, constants, u, rounded) -> tuple[float, float]:
@@ -217,12 +279,32 @@ def _fast_reduction(limit, constants, u, rounded) -> tuple[float, float]:
 _SLACK = 1 + 2.0 ** -20
 
 
+def reduced_range() -> float:
+    """R of the float fast path (and of the large path, whose |r| is at most pi/4 + 2^-60)."""
+    return _fast_reduction(FAST_LIMIT, reduction_constants(), U, _f32)[0]
+
+
+def reduced_range_f64() -> float:
+    """R of the double fast path."""
+    return _fast_reduction(FAST_LIMIT_F64, reduction_constants_f64(), U_F64, _f64)[0]
+
+
+def polynomials() -> tuple[Polynomial, Polynomial]:
+    """The float sine and cosine polynomials on |r| <= :func:`reduced_range`."""
+    return _polynomials_of(reduced_range(), (SIN_DEGREE, COS_DEGREE), U)
+
+
+def polynomials_f64() -> tuple[Polynomial, Polynomial]:
+    """The double sine and cosine polynomials on |r| <= :func:`reduced_range_f64`."""
+    return _polynomials_of(reduced_range_f64(), (SIN_DEGREE_F64, COS_DEGREE_F64), U_F64)
+
+
 def error_bound() -> SincosBound:
     """The error bound of the emitted float code, by the analysis in this module's docstring
     (bounds rounded up by a factor 1 + 2^-20 against the host's own rounding)."""
     R, fast_reduction = _fast_reduction(FAST_LIMIT, reduction_constants(), U, _f32)
     large_reduction = 2.0 ** -62 * math.pi / 2 + 4.5 * U * R + 2.0 ** -55
-    sin_err, cos_err = _polynomial_errors(R, SIN_COEFFICIENTS, COS_COEFFICIENTS, U, _f32)
+    sin_err, cos_err = _polynomial_errors(R, polynomials(), U, _f32)
     poly = max(sin_err, cos_err)
     return SincosBound(R, (fast_reduction + poly) * _SLACK, (large_reduction + poly) * _SLACK)
 
@@ -231,8 +313,7 @@ def error_bound_f64() -> SincosBound:
     """The error bound of the emitted double code on its fast path, |x| <= FAST_LIMIT_F64
     (beyond it libm's sin and cos answer: ``large`` is None)."""
     R, reduction = _fast_reduction(FAST_LIMIT_F64, reduction_constants_f64(), U_F64, _f64)
-    sin_err, cos_err = _polynomial_errors(R, SIN_COEFFICIENTS_F64, COS_COEFFICIENTS_F64, U_F64,
-                                          _f64)
+    sin_err, cos_err = _polynomial_errors(R, polynomials_f64(), U_F64, _f64)
     return SincosBound(R, (reduction + max(sin_err, cos_err)) * _SLACK, None, FAST_LIMIT_F64)
 
 
@@ -244,14 +325,15 @@ def _literal_f64(value) -> str:
     return format_literal(float(value), F64)
 
 
-def _polynomials(S: list[str], C: list[str], one: str, T: str) -> str:
-    """The Horner evaluation of sin r and cos r and the quadrant's swap and signs."""
-    ps = [f"  ps = {S[-1]};"] + [f"  ps = {c} + (r2 * ps);" for c in S[-2::-1]]
-    pc = [f"  pc = {C[-1]};"] + [f"  pc = {c} + (r2 * pc);" for c in C[-2::-1]]
+def _polynomials(S: list[str], C: list[str]) -> str:
+    """The Horner evaluation of sin r and cos r (coefficient literals S, C from b_0) and the
+    quadrant's swap and signs."""
+    ps = [f"  ps = {S[-1]};"] + [f"  ps = {c} + (r2 * ps);" for c in S[-2:0:-1]]
+    pc = [f"  pc = {C[-1]};"] + [f"  pc = {c} + (r2 * pc);" for c in C[-2:0:-1]]
     return "\n".join([
         "  r2 = r * r;", *ps,
-        f"  sr = r * ({one} + (r2 * ps)); /* r times an even factor: sin(-0) = -0 */",
-        *pc, f"  cr = {one} + (r2 * pc);",
+        f"  sr = r * ({S[0]} + (r2 * ps)); /* r times an even factor: sin(-0) = -0 */",
+        *pc, f"  cr = {C[0]} + (r2 * pc);",
         "  if (quadrant == 0u) {", "    *s = sr;", "    *c = cr;",
         "  } else if (quadrant == 1u) {", "    *s = cr;", "    *c = -sr;",
         "  } else if (quadrant == 2u) {", "    *s = -sr;", "    *c = -cr;",
@@ -265,8 +347,7 @@ def sincos_source(name: str = "mk_sincosf", static: bool = True) -> str:
     fast path is small enough to inline."""
     p1, p2, p3 = reduction_constants()
     half_pi = _half_pi()
-    S = [_literal(c) for c in SIN_COEFFICIENTS]
-    C = [_literal(c) for c in COS_COEFFICIENTS]
+    S, C = ([_literal(c) for c in p.coefficients] for p in polynomials())
     words = ", ".join(f"0x{w:08x}u" for w in two_over_pi_words())
     scale = _literal(half_pi * Fraction(2) ** -64)
     storage = "static " if static else ""
@@ -359,7 +440,7 @@ static float {name}_large(float x, float ax, uint32_t *quadrant)
   }} else {{
     r = {name}_large(x, (x < 0.0f) ? -x : x, &quadrant);
   }}
-{_polynomials(S, C, "1.0f", "float")}
+{_polynomials(S, C)}
 }}
 """
 
@@ -370,8 +451,7 @@ def sincos_source_f64(name: str = "mk_sincos", static: bool = True) -> str:
     beyond (and for inf and NaN); needs ``<math.h>`` and ``<stdint.h>``."""
     p1, p2, p3 = reduction_constants_f64()
     half_pi = _half_pi()
-    S = [_literal_f64(c) for c in SIN_COEFFICIENTS_F64]
-    C = [_literal_f64(c) for c in COS_COEFFICIENTS_F64]
+    S, C = ([_literal_f64(c) for c in p.coefficients] for p in polynomials_f64())
     storage = "static " if static else ""
     return f"""/* {name}: *s = sin(x), *c = cos(x). For |x| <= {FAST_LIMIT_F64:g}: absolute error at most
  * {error_bound_f64().fast:.3g} (codegen/sincos.py proves it), no loops; beyond, and for inf
@@ -388,7 +468,7 @@ def sincos_source_f64(name: str = "mk_sincos", static: bool = True) -> str:
     double cr;
     double ps;
     double pc;
-{_indent(_polynomials(S, C, "1.0", "double"))}
+{_indent(_polynomials(S, C))}
   }} else {{
     *s = sin(x);
     *c = cos(x);
@@ -401,12 +481,62 @@ def _indent(text: str) -> str:
     return "\n".join("  " + line for line in text.splitlines())
 
 
-def source_for(precision: Precision, name: str) -> str:
+def _select(quadrant: str, sr: str, cr: str, s: str, c: str, indent: str) -> list[str]:
+    pairs = (("{sr}", "{cr}"), ("{cr}", "-{sr}"), ("-{sr}", "-{cr}"), ("-{cr}", "{sr}"))
+    lines = []
+    for q, (sv, cv) in enumerate(pairs):
+        head = "if" if q == 0 else "} else if" if q < 3 else "} else"
+        cond = f" ({quadrant} == {q}u)" if q < 3 else ""
+        lines += [f"{indent}{head}{cond} {{", f"{indent}  {s} = {sv.format(sr=sr, cr=cr)};",
+                  f"{indent}  {c} = {cv.format(sr=sr, cr=cr)};"]
+    return lines + [f"{indent}}}"]
+
+
+def pair_source(precision: Precision, name: str, single: str) -> str:
+    """C99 text of ``static void NAME(T xa, T xb, T *sa, T *ca, T *sb, T *cb)``: the sincos
+    ``single`` of both arguments. Where both are on the fast path it runs ``single``'s fast
+    path for both, the two lanes' operations interleaved (one call, more independent work for
+    the FPU's pipeline; the results are ``single``'s bit for bit); otherwise it calls
+    ``single`` twice."""
+    f32 = precision.name == "f32"
+    T = precision.c_type
+    lit = _literal if f32 else _literal_f64
+    limit, magic = (FAST_LIMIT, _MAGIC) if f32 else (FAST_LIMIT_F64, _MAGIC_F64)
+    p1, p2, p3 = reduction_constants() if f32 else reduction_constants_f64()
+    S, C = ([lit(c) for c in q.coefficients] for q in (polynomials() if f32 else polynomials_f64()))
+    half_pi = _half_pi()
+
+    def lanes(*templates):
+        return [f"    {t.format(l=l)}" for t in templates for l in "ab"]
+
+    block = [*[f"    {T} {v}{l};" for v in ("kf", "r", "r2", "sr", "cr", "ps", "pc") for l in "ab"],
+             "    int32_t ka;", "    int32_t kb;", "    uint32_t qa;", "    uint32_t qb;"]
+    block += lanes(f"kf{{l}} = ((x{{l}} * {lit(1 / half_pi)}) + {lit(magic)}) - {lit(magic)};")
+    block += lanes("k{l} = (int32_t)kf{l};", "q{l} = (uint32_t)k{l} & 3u;")
+    block += lanes(f"r{{l}} = ((x{{l}} - (kf{{l}} * {lit(p1)})) - (kf{{l}} * {lit(p2)})) "
+                   f"- (kf{{l}} * {lit(p3)});")
+    block += lanes("r2{l} = r{l} * r{l};", f"ps{{l}} = {S[-1]};")
+    block += [line for c in S[-2:0:-1] for line in lanes(f"ps{{l}} = {c} + (r2{{l}} * ps{{l}});")]
+    block += lanes(f"sr{{l}} = r{{l}} * ({S[0]} + (r2{{l}} * ps{{l}}));", f"pc{{l}} = {C[-1]};")
+    block += [line for c in C[-2:0:-1] for line in lanes(f"pc{{l}} = {c} + (r2{{l}} * pc{{l}});")]
+    block += lanes(f"cr{{l}} = {C[0]} + (r2{{l}} * pc{{l}});")
+    lines = [
+        f"/* {name}: {single} of xa and of xb, the two fast paths interleaved. */",
+        f"static void {name}({T} xa, {T} xb, {T} *sa, {T} *ca, {T} *sb, {T} *cb)", "{",
+        f"  if ((xa <= {lit(limit)}) && (xa >= {lit(-limit)}) && (xb <= {lit(limit)}) "
+        f"&& (xb >= {lit(-limit)})) {{",
+        *block,
+        *_select("qa", "sra", "cra", "*sa", "*ca", "    "),
+        *_select("qb", "srb", "crb", "*sb", "*cb", "    "),
+        "  } else {", f"    {single}(xa, sa, ca);", f"    {single}(xb, sb, cb);", "  }", "}"]
+    return "\n".join(lines) + "\n"
+
+
+def source_for(precision: Precision, name: str, pair: str | None = None) -> str:
     """The sincos of ``precision`` (:data:`codegen.options.F32` or ``F64``) named ``name``,
-    with internal linkage."""
-    if precision.name == "f32":
-        return sincos_source(name)
-    return sincos_source_f64(name)
+    with internal linkage; with ``pair``, also :func:`pair_source` under that name."""
+    single = sincos_source(name) if precision.name == "f32" else sincos_source_f64(name)
+    return single if pair is None else single + "\n" + pair_source(precision, pair, name)
 
 
 def trig_error(precision: str):

@@ -69,8 +69,8 @@ extern "C" {
 #define MK_SINGULAR_TOL_F64 1e-09
 #define MK_SINGULAR_TOL_F32 1e-06f
 /* |M33 - M13| [kg m^2] below which q != 0 gives MK_ERR_INPUT_MAP_SINGULAR (see above). */
-#define MK_INPUT_MAP_TOL_F64 2.37e-08
-#define MK_INPUT_MAP_TOL_F32 0.000554f
+#define MK_INPUT_MAP_TOL_F64 2.39e-08
+#define MK_INPUT_MAP_TOL_F32 0.000558f
 
 int mk_decoupling_f64(const double s[8], double q, double g[2], double D[4]);
 int mk_control_f64(const double s[8], double q, const double ref[8], const double gains[6],

@@ -250,12 +250,13 @@ def trig_library(tmp_path_factory):
 
 
 def test_sincos_emission_calls_once_per_argument():
-    """One sincos call per distinct argument, for its sine and its cosine; no libm in f32."""
+    """One sincos per distinct argument, for its sine and its cosine, two arguments a call
+    where both are ready (here three arguments: one call for two, one for one); no libm in f32."""
     from codegen.emit import includes
     options = EmitOptions("f32", "t_", sincos=True)
     src = emit_kernels([Kernel("trig", TRIG)], options)
     body = src[src.index("void t_trig("):]
-    assert body.count("t_sincos_f32(") == 3
+    assert body.count("t_sincos2_f32(") == 1 and body.count("t_sincos_f32(") == 1
     code = re.sub(r"/\*.*?\*/", "", src, flags=re.DOTALL)
     assert re.search(r"\b(sin|cos)f?\(", code) is None
     assert includes([Kernel("trig", TRIG)], options) == ("<stdint.h>",)

@@ -167,3 +167,29 @@ def test_f64_nan_infinity_and_signed_zero(tmp_path):
     run_compiler(["gcc", *STRICT, f"-I{tmp_path}", str(tmp_path / "main.c"),
                   "-o", str(tmp_path / "main"), "-lm"])
     assert subprocess.run([str(tmp_path / "main")], capture_output=True, text=True).stdout == "0\n"
+
+
+@pytest.mark.parametrize("precision", ["f32", "f64"])
+def test_pair_gives_the_single_results_bit_for_bit(tmp_path, precision):
+    """sincos2 of (a, b) equals sincos of a and of b bit for bit, on and off the fast path."""
+    from codegen.options import F32, F64
+
+    real = F32 if precision == "f32" else F64
+    T = real.c_type
+    header = tmp_path / "pair.h"
+    header.write_text("#include <math.h>\n#include <stdint.h>\n"
+                      + sincos.source_for(real, "one", "two"))
+    (tmp_path / "main.c").write_text(
+        f'#include <stdio.h>\n#include <string.h>\n#include "pair.h"\n'
+        f"int main(void) {{ long bad = 0, i; {T} x[4000];\n"
+        f"  for (i = 0; i < 4000; ++i) {{ x[i] = ({T})((i % 7 == 0) ? (i - 2000) * 37.1 : "
+        f"(i - 2000) * 0.0031); }}\n"
+        f"  x[5] = ({T})INFINITY; x[9] = ({T})NAN; x[11] = ({T})1e30;\n"
+        f"  for (i = 0; i + 1 < 4000; ++i) {{ {T} s1, c1, s2, c2, sa, ca, sb, cb;\n"
+        f"    one(x[i], &s1, &c1); one(x[i + 1], &s2, &c2); two(x[i], x[i + 1], &sa, &ca, &sb, &cb);\n"
+        f"    bad += memcmp(&s1, &sa, sizeof s1) != 0; bad += memcmp(&c1, &ca, sizeof c1) != 0;\n"
+        f"    bad += memcmp(&s2, &sb, sizeof s2) != 0; bad += memcmp(&c2, &cb, sizeof c2) != 0; }}\n"
+        f'  printf("%ld\\n", bad); return bad != 0; }}\n')
+    run_compiler(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{tmp_path}",
+                  str(tmp_path / "main.c"), "-o", str(tmp_path / "main"), "-lm"])
+    assert subprocess.run([str(tmp_path / "main")], capture_output=True, text=True).stdout == "0\n"
