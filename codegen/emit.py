@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from codegen.fold import OP_SELECT
 from codegen.options import EmitOptions, Precision
 
 _BINARY = {ca.OP_ADD: "{a} + {b}", ca.OP_SUB: "{a} - {b}", ca.OP_MUL: "{a} * {b}",
@@ -95,8 +96,9 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
     rounding):
 
     1. sums, differences and constant multiples are re-expressed from their exact linear
-       forms where that saves operations (:mod:`codegen.fold`), the arguments of sin and cos
-       computed first (:mod:`codegen.schedule`), work slots reassigned;
+       forms where that saves operations, ``if_else`` becomes one selection
+       (``fold.OP_SELECT``; :mod:`codegen.fold`), the arguments of sin and cos computed in
+       time for paired calls (:mod:`codegen.schedule`), work slots reassigned;
     2. a division by a constant becomes a multiplication by its reciprocal
        (``OP_MUL`` with ``ins = (a,)`` and the reciprocal in ``constant``);
     3. divisions by the same value share one reciprocal (``OP_INV``), held in a fresh slot;
@@ -110,10 +112,11 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
                                tuple(fn.instruction_output(k)), value))
     if not as_emitted:
         return raw
-    from codegen.fold import fold_linear, from_ssa, to_ssa
+    from codegen.fold import fold_linear, from_ssa, fuse_selects, to_ssa
     from codegen.schedule import hoist_trig_arguments
 
-    folded = from_ssa(hoist_trig_arguments(fold_linear(to_ssa(raw))), Instruction)
+    nodes = hoist_trig_arguments(fuse_selects(fold_linear(to_ssa(raw))))
+    folded = from_ssa(nodes, Instruction)
     slots = 1 + max((ins.outs[0] for ins in folded if ins.op != ca.OP_OUTPUT), default=-1)
     return _drop_dead(_share_reciprocals(_fold_constant_divisions(folded), slots))
 
@@ -202,6 +205,8 @@ def _statement(fn: ca.Function, ins: Instruction, real: Precision) -> str:
                                    b=b, one=one, zero=zero)
     elif op == ca.OP_SIGN:
         rhs = f"({a} > {zero}) ? {one} : (({a} < {zero}) ? -{one} : {zero})"
+    elif op == OP_SELECT:
+        rhs = f"{_equal(a, zero)} ? w{ins.ins[2]} : {b}"
     else:
         raise EmitError(f"{fn.name()}: SX operation {op} has no C form here")
     return f"w{outs[0]} = {rhs};"

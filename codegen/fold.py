@@ -27,6 +27,8 @@ from fractions import Fraction
 import casadi as ca
 
 _FREE_OPS = {ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_ASSIGN}
+#: ``SELECT(c, x, y)``: x where c != 0, else y (exactly; not a CasADi operation).
+OP_SELECT = -1
 
 
 @dataclass(frozen=True)
@@ -206,8 +208,8 @@ def fold_linear(nodes: list[Node]) -> list[Node]:
     for k, node in enumerate(nodes):
         if k in roots and node.op != ca.OP_CONST:
             own = _tree_cost(k, nodes, inner)
-            cost, form = min((_form_cost(tree[k]), tree[k]), (_form_cost(full[k]), full[k]),
-                             key=lambda c: c[0])
+            forms = [f for f in (tree.get(k), full[k]) if f is not None]
+            cost, form = min(((_form_cost(f), f) for f in forms), key=lambda c: c[0])
             if cost < own:
                 index[k] = _emit_form(form, index, emit)
                 continue
@@ -277,6 +279,31 @@ def _emit_form(form: Form, index: dict[int, int], emit) -> int:
     if sign < 0:
         return emit(Node(ca.OP_NEG, (acc,)))
     return acc
+
+
+def fuse_selects(nodes: list[Node]) -> list[Node]:
+    """CasADi's ``if_else(c, x, y)``, ``if_else_zero(c, x) + if_else_zero(!c, y)``, as one
+    ``SELECT(c, x, y)`` (equal up to the sign of a zero result: ``-0 + 0`` is +0); the
+    nodes no longer read are removed."""
+    result = list(nodes)
+
+    def branch(k):
+        node = nodes[k]
+        if node.op != ca.OP_IF_ELSE_ZERO:
+            return None
+        cond = nodes[node.args[0]]
+        if cond.op == ca.OP_NOT:
+            return cond.args[0], False, node.args[1]
+        return node.args[0], True, node.args[1]
+
+    for k, node in enumerate(nodes):
+        if node.op != ca.OP_ADD:
+            continue
+        a, b = branch(node.args[0]), branch(node.args[1])
+        if a and b and a[0] == b[0] and a[1] != b[1]:
+            x, y = (a[2], b[2]) if a[1] else (b[2], a[2])
+            result[k] = Node(OP_SELECT, (a[0], x, y))
+    return _live(result)
 
 
 def fold_program(program, instruction) -> list:

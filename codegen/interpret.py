@@ -8,6 +8,7 @@ import casadi as ca
 import numpy as np
 
 from codegen.emit import Instruction, program
+from codegen.fold import OP_SELECT
 
 
 def _select(condition, value):
@@ -55,6 +56,8 @@ def run_program(name: str, instructions: list[Instruction], inputs: list[np.ndar
                 result = np.full(n, ins.constant, dtype=dtype)
             elif op == ca.OP_MUL and len(ins.ins) == 1:   # folded division by a constant
                 result = work[ins.ins[0]] * dtype(ins.constant)
+            elif op == OP_SELECT:
+                result = np.where(work[ins.ins[0]] != 0, work[ins.ins[1]], work[ins.ins[2]])
             elif op in _OPS:
                 a = work[ins.ins[0]]
                 b = work[ins.ins[1]] if len(ins.ins) > 1 else None

@@ -26,11 +26,13 @@ import casadi as ca
 import numpy as np
 
 from codegen.emit import Instruction, program
+from codegen.fold import OP_SELECT
 from codegen.interpret import as_inputs, run_program
 from codegen.options import EmitOptions
 
 _EXACT = {ca.OP_ASSIGN, ca.OP_NEG, ca.OP_TWICE, ca.OP_FABS, ca.OP_LT, ca.OP_LE, ca.OP_EQ,
-          ca.OP_NE, ca.OP_NOT, ca.OP_IF_ELSE_ZERO, ca.OP_FMIN, ca.OP_FMAX, ca.OP_INPUT}
+          ca.OP_NE, ca.OP_NOT, ca.OP_IF_ELSE_ZERO, ca.OP_FMIN, ca.OP_FMAX, ca.OP_INPUT,
+          OP_SELECT}
 _ARITHMETIC = {ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_DIV, ca.OP_INV, ca.OP_SQ, ca.OP_SQRT}
 _LIBM = {ca.OP_SIN, ca.OP_COS, ca.OP_TAN, ca.OP_EXP, ca.OP_LOG, ca.OP_POW, ca.OP_CONSTPOW,
          ca.OP_ATAN2}
@@ -100,6 +102,9 @@ def _partials(ins: Instruction, a, b, z):
     le = (a <= b).astype(a.dtype) if b is not None else None
     if op == ca.OP_MUL and len(ins.ins) == 1:
         return one * ins.constant, None
+    if op == OP_SELECT:      # (c, x, y): the value of x where c != 0, of y elsewhere
+        taken = (a != 0).astype(a.dtype)
+        return 0 * one, taken, 1 - taken
     table = {
         ca.OP_ASSIGN: lambda: (one, None), ca.OP_ADD: lambda: (one, one),
         ca.OP_SUB: lambda: (one, -one), ca.OP_MUL: lambda: (b, a),

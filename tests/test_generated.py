@@ -12,6 +12,7 @@ from codegen.rounding import RoundingModel, error_bound
 from mkrobot.emission.capi import (SOURCES, UNIT_ROUNDOFF, generated_files, input_map_tolerances,
                                    rounding_model)
 from mkrobot.emission.exports import exported_kernels, reference_functions
+from mkrobot.emission.fused import SOURCE as FUSED_SOURCE
 from mkrobot.emission.singularity import band_half_width, denominator_function, singular_angles
 from mkrobot.emission.generate import generate
 from mkrobot.model import MKModel
@@ -273,8 +274,11 @@ clang = pytest.mark.skipif(shutil.which("clang") is None,
                            reason="clang not installed (apt: clang; tools/setup.sh installs it)")
 
 
+ALL_SOURCES = (*SOURCES, FUSED_SOURCE)
+
+
 @pytest.mark.parametrize("compiler", ["gcc", pytest.param("clang", marks=clang)])
-@pytest.mark.parametrize("name", SOURCES)
+@pytest.mark.parametrize("name", ALL_SOURCES)
 def test_strict_warnings(tmp_path, name, compiler):
     extra = WARNING_SETS[compiler] + (F32_WARNINGS if "f32" in name else [])
     for opt in ("-O0", "-O2"):
@@ -284,7 +288,7 @@ def test_strict_warnings(tmp_path, name, compiler):
 
 @pytest.mark.parametrize("compiler", ["gcc", pytest.param("clang", marks=clang)])
 @pytest.mark.parametrize("flag", ["-ffast-math", "-ffinite-math-only"])
-@pytest.mark.parametrize("name", SOURCES)
+@pytest.mark.parametrize("name", ALL_SOURCES)
 def test_fast_math_is_refused(tmp_path, name, compiler, flag):
     """Under -ffast-math the compilers delete the NaN checks (NaN returned with MK_OK); the
     sources refuse to compile, saying why."""
@@ -297,7 +301,7 @@ def test_fast_math_is_refused(tmp_path, name, compiler, flag):
 
 
 def test_only_prefixed_symbols_exported(tmp_path):
-    for name in SOURCES:
+    for name in ALL_SOURCES:
         obj = tmp_path / (name + ".o")
         run_compiler(["gcc", *STRICT, "-O2", f"-I{DEFAULT_GENERATED}", "-c",
                       str(DEFAULT_GENERATED / name), "-o", str(obj)])
@@ -538,3 +542,88 @@ def test_structured_emission_follows_a_changed_model():
         np.testing.assert_allclose(np.array(kernels["dynamics"](s, [0.1, 0.2])),
                                    np.array(ref["dynamics"](s, [0.1, 0.2])), rtol=1e-12,
                                    atol=1e-12)
+
+
+# --- the fused simulation kernels (generated/mk_fused_f64.c) ----------------------------------
+
+def _fused(library, paper=False):
+    from codegen.load import Arg, CFunction
+
+    args = [Arg("z", "in", (9,)), Arg("refs", "in", (24,)), Arg("gains", "in", (6,)),
+            Arg("eps", "in", (2,)), Arg("limit", "scalar"), Arg("h", "scalar")]
+    if paper:
+        args += [Arg("p", "in", (11,)), Arg("w", "in", (9,))]
+    args += [Arg("z_next", "out", (9,)), Arg("u0", "out", (2,))]
+    return CFunction(library, "mk_fused_step_paper_f64" if paper else "mk_fused_step_f64", args)
+
+
+def _separate_step(controller, plant, z, refs, gains, eps, limit, h):
+    """One RK4 step as the loop's separate path takes it: mk_control_f64, the clipped torque,
+    the plant; the controller in every stage."""
+    def rate(zi, ref):
+        code, out = controller.control(zi[:8], zi[8], ref, gains, eps)
+        assert code == 0
+        u = np.clip(out["u"], -limit, limit)
+        return np.r_[plant(zi[:8], u), out["qdot"]], u
+
+    k1, u0 = rate(z, refs[:8])
+    k2, _ = rate(z + 0.5 * h * k1, refs[8:16])
+    k3, _ = rate(z + 0.5 * h * k2, refs[8:16])
+    k4, _ = rate(z + h * k3, refs[16:])
+    return z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), u0
+
+
+@pytest.mark.parametrize("paper", [False, True], ids=["own-model", "paper-plant"])
+@pytest.mark.parametrize("law", ["robust", "original"])
+def test_fused_step_is_the_separate_step(paper, law):
+    """One fused RK4 step equals the separate path's (controller, clip, plant per stage) to
+    rounding, for both laws and both plants, with and without an active torque limit."""
+    from codegen.load import Arg, CFunction
+    from mkrobot.simulation.plant import PAPER_FAMILY
+
+    controller = load_controller("f64")
+    fused = _fused(controller.library, paper)
+    params = RobotParams(mc=7.7, l=0.13)
+    p = PAPER_FAMILY.vector(params)
+    w = np.array([0.01, -0.02, 0.03] * 3)
+    plant_c = CFunction(controller.library, "mk_plant_paper",
+                        [Arg("s", "in", (8,)), Arg("u", "in", (2,)), Arg("p", "in", (11,)),
+                         Arg("w", "in", (3,)), Arg("sdot", "out", (8,))], restype=None)
+    plant = ((lambda s, u: plant_c(s, u, p, w[:3])[1]["sdot"]) if paper else
+             (lambda s, u: controller.dynamics(s, u)[1]["sdot"]))
+    worst, h = 0.0, 1e-3
+    for limit in (np.inf, 0.05):
+        for s, q, r, gains, eps in sample(40, seed=21):
+            eps = eps if law == "robust" else np.zeros(2)
+            refs = np.r_[r, r * 1.01, r * 1.02]
+            z = np.r_[s, q]
+            extra = (p, w) if paper else ()
+            code, out = fused(z, refs, gains, eps, limit, h, *extra)
+            assert code == 0
+            want, u0 = _separate_step(controller, plant, z, refs, gains, eps, limit, h)
+            scale = 1 + np.abs(want).max()
+            worst = max(worst, np.abs(out["z_next"] - want).max() / scale)
+            np.testing.assert_allclose(out["u0"], u0, rtol=1e-9, atol=1e-9 * (1 + np.abs(u0).max()))
+    assert worst <= 1e-11, worst
+
+
+def test_fused_step_leaves_the_hard_cases_to_the_separate_path():
+    """MK_FUSED_SEPARATE (1) for every case the separate path answers with an error: invalid
+    eps, a singular D of the original law, the input-map guard, a non-finite input; z_next
+    untouched then."""
+    controller = load_controller("f64")
+    fused = _fused(controller.library)
+    s, q, r, gains, eps = sample(1, seed=2)[0]
+    z = np.r_[s, q]
+    refs = np.r_[r, r, r]
+    assert fused(z, refs, gains, eps, np.inf, 1e-3)[0] == 0
+    stalled = z.copy()
+    stalled[5:8] = [0.3, -0.3, 0.0]
+    guard = z.copy()
+    guard[4] = singular_angles(MKModel())[0]
+    bad = z.copy()
+    bad[0] = np.nan
+    cases = [(z, np.array([0.01, -0.01])), (stalled, np.zeros(2)), (guard, eps), (bad, eps)]
+    for zi, e in cases:
+        code, out = fused(zi, refs, gains, e, np.inf, 1e-3)
+        assert code == 1 and not np.any(out["z_next"]), (zi, e)

@@ -412,4 +412,7 @@ def generated_files(model: MKModel) -> dict[str, str]:
         files[f"mk_controller_{precision}.c"] = source(model, precision, kernels)
     files["mk_controller.mk"] = MAKE_FRAGMENT
     files["CMakeLists.txt"] = CMAKE
+    from mkrobot.emission import fused
+
+    files.update(fused.generated_files(model))
     return files

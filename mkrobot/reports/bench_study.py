@@ -14,6 +14,7 @@ from typing import Callable
 
 from codegen.build import BuildOptions, build_executable
 from mkrobot.emission.capi import SOURCES
+from mkrobot.emission.fused import SOURCE as FUSED_SOURCE
 from mkrobot.runtime.compiled import CSRC_DIR, DEFAULT_GENERATED, SIMULATION_SOURCES
 
 from mkrobot.studies.execute import run_row
@@ -50,7 +51,7 @@ def loop_instructions(steps: int = 2000) -> dict | None:
     with tempfile.TemporaryDirectory() as tmp:
         exe = build_executable(
             [CSRC_DIR / "bench_loop.c", *SIMULATION_SOURCES,
-             *[DEFAULT_GENERATED / s for s in SOURCES]], Path(tmp) / "bench_loop",
+             *[DEFAULT_GENERATED / s for s in (*SOURCES, FUSED_SOURCE)]], Path(tmp) / "bench_loop",
             BuildOptions(flags=("-std=c99", "-O2"), include_dirs=(DEFAULT_GENERATED, CSRC_DIR)))
         for plant, name in ((0, "controller_model"), (1, "plant_kernel")):
             counts = []

@@ -21,6 +21,7 @@ from pathlib import Path
 from codegen.build import WARNINGS, BuildError, BuildOptions, cached_shared_library
 from codegen.load import Arg, CFunction, load_library
 from mkrobot.emission.capi import HEADER, SOURCES
+from mkrobot.emission.fused import SOURCE as FUSED_SOURCE
 from mkrobot.emission.generate import generate
 from mkrobot.emission.manifest import JOURNAL, MANIFEST
 from mkrobot.files import OutputError, probe_writable
@@ -123,7 +124,7 @@ def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ..
         When the cache folder cannot be written.
     """
     generated = Path(generated)
-    sources = [generated / name for name in SOURCES]
+    sources = [generated / name for name in (*SOURCES, FUSED_SOURCE)]
     missing = [str(s) for s in sources if not s.is_file()]
     if missing:
         raise FileNotFoundError(f"generated C missing: {', '.join(missing)} "

@@ -4,10 +4,19 @@ CasADi's C code generation with ``cse``, gcc -O2, loaded back with ``casadi.exte
 
 It runs the same closed loop as ``mkrobot simulate`` (backend c, controller in every RK4
 stage): same reference samples (t0 + k h/2), same initial state, gains and damping.
+
+Both are timed in CPU time of this thread (``time.thread_time``: other jobs on a shared
+machine do not count), mkrobot's loop through the same call ``mkrobot simulate`` makes
+(every row recorded, metrics computed), alternating, median of ``repeats``; and, when
+valgrind is installed, both counted in instructions per RK4 step (callgrind, one whole run
+each, ``csrc/closed_loop_count.c``).
 """
 from __future__ import annotations
 
+import re
+import shutil
 import statistics
+import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,10 +24,15 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from codegen.build import BuildOptions, build_shared_library
+from codegen.build import BuildOptions, build_executable, build_shared_library
 from mkrobot.control.trajectories import get_trajectory
+from mkrobot.emission.capi import SOURCES
+from mkrobot.emission.fused import SOURCE as FUSED_SOURCE
 from mkrobot.model import MKModel
-from mkrobot.simulation.simulate import SimulationOptions, closed_loop_function, simulate
+from mkrobot.runtime.compiled import CSRC_DIR, SIMULATION_SOURCES, generated_for
+from mkrobot.runtime.loop import loop_for
+from mkrobot.simulation.simulate import (SimulationOptions, closed_loop_function, loop_config,
+                                         reference_table, simulate)
 
 
 def rk4_step(model: MKModel, law: str, h: float) -> ca.Function:
@@ -54,7 +68,8 @@ class ClosedLoopComparison:
     """The peer against mkrobot's C loop on the same run.
 
     ``max_state_difference`` is max |z_peer - z_mkrobot| over every step and component of
-    (s, q); times are medians over ``repeats`` runs of the whole loop [s].
+    (s, q); times are medians over ``repeats`` runs of the whole loop, CPU time [s];
+    instructions per RK4 step by callgrind (None without valgrind).
     """
 
     steps: int
@@ -62,11 +77,20 @@ class ClosedLoopComparison:
     peer_s: float
     mkrobot_s: float
     repeats: int
+    peer_instructions: float | None = None
+    mkrobot_instructions: float | None = None
 
     @property
     def ratio(self) -> float:
-        """How many times faster mkrobot's loop is."""
+        """How many times faster mkrobot's loop is (CPU time)."""
         return self.peer_s / self.mkrobot_s
+
+    @property
+    def instruction_ratio(self) -> float | None:
+        """How many times more instructions the peer executes per step."""
+        if self.peer_instructions is None or self.mkrobot_instructions is None:
+            return None
+        return self.peer_instructions / self.mkrobot_instructions
 
 
 def build_peer(model: MKModel, options: SimulationOptions, folder: Path) -> ca.Function:
@@ -81,28 +105,81 @@ def build_peer(model: MKModel, options: SimulationOptions, folder: Path) -> ca.F
     return ca.external("mk_peer_run", str(library))
 
 
+def _ours(options: SimulationOptions, model: MKModel):
+    """A run of mkrobot's C loop as ``mkrobot simulate`` makes it, the reference computed
+    beforehand: ``(rows, CPU seconds of the call)``."""
+    loop = loop_for(generated_for(model))
+    config = loop_config(options, model)
+    table = reference_table(options)
+    chunk = lambda k0, count: table[2 * k0:2 * (k0 + count) + 1]  # noqa: E731
+    start = time.thread_time()
+    metrics, rows, _ = loop.run(config, chunk, options.recorded_rows())
+    seconds = time.thread_time() - start
+    if metrics.fail_code != 0:
+        raise RuntimeError(f"mkrobot's loop did not complete: code {metrics.fail_code}")
+    return rows, seconds
+
+
 def compare(folder: Path, options: SimulationOptions | None = None, repeats: int = 5,
-            model: MKModel | None = None) -> ClosedLoopComparison:
-    """Build the peer, run both loops ``repeats`` times (alternating), compare the states."""
+            model: MKModel | None = None, count: bool = True) -> ClosedLoopComparison:
+    """Build the peer, run both loops ``repeats`` times (alternating), compare the states;
+    ``count``: also their instructions per step (callgrind, when installed)."""
     options = options or SimulationOptions("wide_ellipse", "robust")
     if options.backend != "c" or options.sample_time is not None:
         raise ValueError("the closed-loop peer mirrors backend c with the controller in every stage")
     model = model or MKModel()
-    peer = build_peer(model, options, Path(folder))
+    folder = Path(folder)
+    peer = build_peer(model, options, folder)
     refs = stage_references(options)
     args = [ca.DM(a) for a in (np.r_[options.start, options.q0], refs,
                                np.array(options.gains.as_tuple()), np.array(options.damping))]
     peer_times, ours_times = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.thread_time()
         z, _ = peer(*args)
-        peer_times.append(time.perf_counter() - start)
-        ours = simulate(options)
-        ours_times.append(ours.sim_wall_s)
-    if not ours.completed:
-        raise RuntimeError(f"mkrobot's loop did not complete: {ours.failure}")
+        peer_times.append(time.thread_time() - start)
+        rows, seconds = _ours(options, model)
+        ours_times.append(seconds)
     z = np.array(z).T
-    mine = np.column_stack([ours.states, ours.q])[1:]
+    mine = np.column_stack([rows.s, rows.q])[1:]
+    counts = instructions(folder, options, model) if count else (None, None)
     return ClosedLoopComparison(len(z), float(np.abs(z - mine).max()),
                                 statistics.median(peer_times), statistics.median(ours_times),
-                                repeats)
+                                repeats, *counts)
+
+
+def _count(exe: Path, data: Path, symbol: str) -> int:
+    out = data.with_suffix(".callgrind")
+    subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
+                    f"--toggle-collect={symbol}", str(exe), str(data)], capture_output=True,
+                   check=True, timeout=900)
+    return int(re.search(r"^(?:summary|totals):\s+(\d+)", out.read_text(), re.MULTILINE).group(1))
+
+
+def instructions(folder: Path, options: SimulationOptions, model: MKModel
+                 ) -> tuple[float | None, float | None]:
+    """Instructions per RK4 step of the peer and of mkrobot's loop, one whole run of each
+    under callgrind; (None, None) without valgrind. Needs :func:`build_peer`'s source in
+    ``folder``."""
+    if shutil.which("valgrind") is None:
+        return None, None
+    folder = Path(folder)
+    n, h, _ = options.grid()
+    generated = generated_for(model)
+    driver = CSRC_DIR / "closed_loop_count.c"
+    flags = BuildOptions(flags=("-std=c99", "-O2"), include_dirs=(generated, CSRC_DIR))
+    ours = build_executable([driver, *SIMULATION_SOURCES,
+                             *[generated / s for s in (*SOURCES, FUSED_SOURCE)]],
+                            folder / "count_mkrobot", flags)
+    theirs = build_executable([driver, folder / "mk_peer_run.c"], folder / "count_peer",
+                              BuildOptions(flags=("-std=c99", "-O2", "-DMK_PEER")))
+    config = loop_config(options, model)
+    head = [n, h, config.divergence_limit, config.error_limit, config.metrics_after,
+            config.torque_limit, *options.start, options.q0, *options.gains.as_tuple(),
+            *options.damping]
+    ours_data, peer_data = folder / "mkrobot.bin", folder / "peer.bin"
+    np.r_[np.array(head, dtype=float), reference_table(options).ravel()].tofile(ours_data)
+    np.r_[np.array([n, *options.start, options.q0, *options.gains.as_tuple(), *options.damping],
+                   dtype=float), stage_references(options).T.ravel()].tofile(peer_data)
+    return (_count(theirs, peer_data, "mk_peer_run") / n,
+            _count(ours, ours_data, "mk_sim_advance") / n)

@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "mk_controller.h"
+#include "mk_fused.h"
 #include "mk_plant.h"
 #include "mk_sim.h"
 
@@ -188,6 +189,34 @@ static int rk4(const mk_sim_config *c, double z[9], double t, const double *ref0
   return MK_OK;
 }
 
+/* The fused path (generated mk_fused_f64.c): one RK4 step with the controller and the plant
+ * evaluated together at each stage's state, for the controller on the true state
+ * (continuous mode) in f64; refs: the step's three reference rows (t, t + h/2, t + h).
+ * MK_OK with z advanced and u0 (the torque applied at t) written, or MK_FUSED_SEPARATE
+ * where the separate path (rk4) must decide the step, so both paths fail alike. */
+static int fused_step(const mk_sim_config *c, double z[9], double t, const double refs[24],
+                      double u0[2])
+{
+  static const double none[3] = {0.0, 0.0, 0.0};
+  double w[9];
+  const double times[3] = {t, t + 0.5 * c->h, t + c->h};
+  int i, j;
+  if (c->use_f32) {
+    return MK_FUSED_SEPARATE;
+  }
+  if (c->plant == 0) {
+    return mk_fused_step_f64(z, refs, c->gains, c->eps, c->torque_limit, c->h, z, u0);
+  }
+  for (j = 0; j < 3; ++j) {
+    const double *d = times[j] >= c->disturbance_start ? c->disturbance : none;
+    for (i = 0; i < 3; ++i) {
+      w[3 * j + i] = d[i];
+    }
+  }
+  return mk_fused_step_paper_f64(z, refs, c->gains, c->eps, c->torque_limit, c->h,
+                                 c->plant_params, w, z, u0);
+}
+
 static int bounded(const double z[9], double limit)
 {
   int i;
@@ -361,7 +390,10 @@ int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *r
       }
       st->z[8] += c->h * c->substeps * qdot;
     } else {
-      code = rk4(c, st->z, t, r, r + 8, r + 16, 0, u);
+      code = fused_step(c, st->z, t, r, u);
+      if (code != MK_OK) {
+        code = rk4(c, st->z, t, r, r + 8, r + 16, 0, u);
+      }
     }
     if (account(c, &st->m, k, zk, u, r) && code == MK_OK) {
       code = MK_SIM_LOST_TRACK;
