@@ -434,7 +434,7 @@ static float {name}_large(float x, float ax, uint32_t *quadrant)
     int32_t k = (int32_t)kf;
     r = ((x - (kf * {_literal(p1)})) - (kf * {_literal(p2)})) - (kf * {_literal(p3)});
     quadrant = (uint32_t)k & 3u;
-  }} else if (!((x <= 3.40282347e38f) && (x >= -3.40282347e38f))) {{
+  }} else if (!((x - x) >= 0.0f)) {{
     r = x - x; /* NaN for NaN and +-inf */
     quadrant = 0u;
   }} else {{

@@ -97,7 +97,7 @@ static void mk_kernel_sincos_f32(float x, float *s, float *c)
     int32_t k = (int32_t)kf;
     r = ((x - (kf * 1.5703125f)) - (kf * 0.0004837513f)) - (kf * 7.54979e-08f);
     quadrant = (uint32_t)k & 3u;
-  } else if (!((x <= 3.40282347e38f) && (x >= -3.40282347e38f))) {
+  } else if (!((x - x) >= 0.0f)) {
     r = x - x; /* NaN for NaN and +-inf */
     quadrant = 0u;
   } else {

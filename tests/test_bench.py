@@ -131,11 +131,17 @@ def test_ratios_pick_the_best_peer():
 
 
 def test_closed_loop_peer_runs_the_same_loop(tmp_path):
+    """The peer and mkrobot's loop (its fused kernel) give the same states to 1e-9; both are
+    timed and, with valgrind, counted (deterministic: the same count twice)."""
     options = SimulationOptions("wide_ellipse", "robust", t_end=2.0)
     c = closed_loop.compare(tmp_path, options, repeats=1)
     assert c.steps == 2000
     assert c.max_state_difference <= 1e-9
     assert c.peer_s > 0 and c.mkrobot_s > 0
+    if shutil.which("valgrind"):
+        assert c.peer_instructions > 1000 and c.mkrobot_instructions > 1000
+        again = closed_loop.instructions(tmp_path, options, MKModel())
+        assert again == (c.peer_instructions, c.mkrobot_instructions)
 
 
 def test_closed_loop_peer_refs_are_the_stage_samples():

@@ -255,3 +255,41 @@ def test_posix_main_does_not_build_under_the_controllers_c99(tmp_path):
                            str(POSIX_MAIN), "-o", str(tmp_path / "main.o")],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0 and "clock_gettime" in proc.stderr
+
+
+TIMING = re.compile(r"timing_(\w+): worst (\d+), mean ([\d.]+) over (\d+) calls")
+
+
+@needs_arm
+def test_timing_covers_every_path_of_the_control_step(tmp_path):
+    """make timing: mk_control_f32 on each of its paths (robust, original, each error code),
+    1000 random inputs each, every call returning its path's code (timing.c checks), the
+    worst and mean instruction counts reported; no path's count varies by more than its
+    branches allow (straight-line code: worst within 25 % of the mean)."""
+    out = make("timing", tmp_path).stdout
+    rows = {m.group(1): (int(m.group(2)), float(m.group(3)), int(m.group(4)))
+            for m in TIMING.finditer(out)}
+    assert set(rows) == {"robust", "original", "nonfinite", "singular", "eps", "overflow",
+                         "null", "input_map"}, out
+    for path, (worst, mean, calls) in rows.items():
+        assert calls == 1000 and 0 < mean <= worst <= 1.25 * mean, (path, worst, mean)
+
+
+@needs_arm
+def test_timing_reports_a_path_that_returns_another_code(tmp_path):
+    """The control for the test above: a path whose calls return another code stops the
+    program with a FAULT."""
+    source = (FIRMWARE / "timing.c").read_text()
+    broken = tmp_path / "src"
+    shutil.copytree(FIRMWARE, broken, ignore=shutil.ignore_patterns("build"))
+    (broken / "timing.c").write_text(source.replace("MK_ERR_INVALID_EPS, MK_ERR_NONFINITE_OUTPUT",
+                                                    "MK_OK, MK_ERR_NONFINITE_OUTPUT"))
+    proc = subprocess.run(["make", "-s", "-C", str(broken), f"BUILD={tmp_path / 'b'}",
+                           f"GENERATED={GENERATED}", "all"], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    run = subprocess.run(["timeout", "120", "qemu-system-arm", "-M", "mps2-an386", "-nographic",
+                          "-monitor", "none", "-serial", "none", "-semihosting-config",
+                          "enable=on,target=native", "-kernel", str(tmp_path / "b" / "timing.elf")],
+                         capture_output=True, text=True, timeout=180)
+    assert run.returncode == 1 and "FAULT: path 4" in run.stdout + run.stderr

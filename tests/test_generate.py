@@ -131,7 +131,7 @@ def test_update_replaces_only_the_manifests_files(old_folder):
     for rel in FOREIGN:
         assert after[rel] == before[rel], rel  # same bytes, inode and mtime
     changed = {n for n in NEW if NEW[n] != OLD[n]}
-    assert set(report.written) == changed and len(changed) == 3
+    assert set(report.written) == changed and len(changed) == 4
     for name in set(NEW) - changed:
         assert after[name] == before[name], name  # unchanged files are not rewritten
 
@@ -279,7 +279,8 @@ STEPS = update_steps()
 def test_steps_cover_staging_journal_each_rename_and_manifest():
     assert STEPS[:2] == ["locked", "recovered"]
     assert [s for s in STEPS if s.startswith("replaced:")] == [
-        "replaced:mk_controller.h", "replaced:mk_controller_f32.c", "replaced:mk_controller_f64.c"]
+        "replaced:mk_controller.h", "replaced:mk_controller_f32.c", "replaced:mk_controller_f64.c",
+        "replaced:mk_fused_f64.c"]
     assert STEPS.index("checked") < STEPS.index("journal") < STEPS.index("replaced:mk_controller.h")
     assert STEPS[-2:] == ["manifest", "journal-removed"]
 
@@ -389,8 +390,8 @@ def renames_of_update(tmp_path, params):
 def test_sigkill_at_each_rename_by_strace(tmp_path, new_params_file):
     calls = renames_of_update(tmp_path, new_params_file)
     assert all(re.search(r"\brename\(", line) for line in calls), calls  # what Python uses
-    # journal, the three changed files, the manifest
-    assert len(calls) == 5, calls
+    # journal, the four changed files, the manifest
+    assert len(calls) == 6, calls
     for n in range(1, len(calls) + 1):
         folder = tmp_path / f"g{n}"
         generate(MKModel(), folder)
@@ -400,7 +401,7 @@ def test_sigkill_at_each_rename_by_strace(tmp_path, new_params_file):
         assert proc.returncode != 0, f"rename {n} not hit"
         assert_old_or_new(folder)
         # the killed rename did not happen: exactly n - 1 renames took effect
-        expected_new = {1: 0, 2: 0, 3: 1, 4: 2, 5: 3}[n]
+        expected_new = {1: 0, 2: 0, 3: 1, 4: 2, 5: 3, 6: 4}[n]
         changed = [name for name in OLD if OLD[name] != NEW[name]]
         assert sum((folder / name).read_text() == NEW[name] for name in changed) == expected_new
         assert cli(folder, params=new_params_file).returncode == 0

@@ -627,3 +627,25 @@ def test_fused_step_leaves_the_hard_cases_to_the_separate_path():
     for zi, e in cases:
         code, out = fused(zi, refs, gains, e, np.inf, 1e-3)
         assert code == 1 and not np.any(out["z_next"]), (zi, e)
+
+
+def _code(text):
+    """C text without comments, string literals and preprocessor lines."""
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.DOTALL)
+    text = re.sub(r'"(\\.|[^"\\])*"', '""', text)
+    return "\n".join(line for line in text.splitlines() if not line.lstrip().startswith("#"))
+
+
+@pytest.mark.parametrize("name", SOURCES)
+def test_api_has_no_loops_no_goto_no_recursion(name):
+    """Worst-case timing by construction: the API files are straight-line code with a fixed
+    number of branches (no loop, no goto, no function that calls itself), so every call's
+    instruction count is bounded by its longest path (measured: tests/test_firmware.py)."""
+    code = _code((DEFAULT_GENERATED / name).read_text())
+    assert not re.search(r"\b(for|while|do|goto)\b", code)
+    bodies = re.findall(r"\n(?:static )?\w+ (\w+)\([^;{]*\)\n\{(.*?)\n\}", code, re.DOTALL)
+    assert len(bodies) >= 9
+    for function, body in bodies:
+        assert not re.search(rf"\b{function}\(", body), function
+    # the check sees a loop
+    assert re.search(r"\b(for|while|do|goto)\b", _code("int f(void)\n{\n  for (;;) {}\n}\n"))

@@ -3,7 +3,9 @@
 #                 instructions per mk_control_f32 call
 #   make host     build and run main.c natively
 #   make report   footprint (.text/.data/.bss at -O2 and -Os), stack per API function,
-#                 instructions per control call
+#                 instructions per control call, and the worst case of every path
+#   make timing   instructions of mk_control_f32 on each of its paths (robust, original and
+#                 every error), worst and mean of 1000 random inputs each (timing.c)
 GENERATED ?= ../../generated
 include $(GENERATED)/mk_controller.mk
 
@@ -21,9 +23,9 @@ LDFLAGS := $(CPU) -T mps2_an386.ld --specs=nano.specs --specs=rdimon.specs -Wl,-
 QEMU_RUN := $(QEMU) -M mps2-an386 -nographic -monitor none -serial none \
             -semihosting-config enable=on,target=native
 
-.PHONY: all qemu host report clean
+.PHONY: all qemu host report timing clean
 .DELETE_ON_ERROR:
-all: $(BUILD)/firmware.elf $(BUILD)/count.elf
+all: $(BUILD)/firmware.elf $(BUILD)/count.elf $(BUILD)/timing.elf
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -36,6 +38,9 @@ $(BUILD)/firmware.o: main.c $(GENERATED)/mk_controller.h | $(BUILD)
 
 $(BUILD)/count.o: main.c $(GENERATED)/mk_controller.h | $(BUILD)
 	$(CC) $(CFLAGS) -DMK_COUNT_STEPS=20 -c $< -o $@
+
+$(BUILD)/timing.o: timing.c $(GENERATED)/mk_controller.h | $(BUILD)
+	$(CC) $(CFLAGS) -c $< -o $@
 
 $(BUILD)/startup.o: startup.c | $(BUILD)
 	$(CC) $(CPU) -O2 -Wall -Wextra -Werror -c $< -o $@
@@ -60,6 +65,16 @@ $(BUILD)/instructions.txt: $(BUILD)/count.elf
 	      worst, total / calls, calls }' $(BUILD)/exec.log > $@
 	rm -f $(BUILD)/exec.log
 
+# Every path of the control step: QEMU logs the controller's instructions only (-dfilter: the
+# address ranges of the mk_ symbols: API, kernels, sincos, markers), streamed into awk.
+$(BUILD)/timing.txt: $(BUILD)/timing.elf timing.awk
+	ranges=$$($(NM) -S $< | awk '$$4 ~ /^mk_/ {printf "%s0x%s+0x%s", sep, $$1, $$2; sep = ","}'); \
+	timeout $(TIMEOUT) $(QEMU_RUN) -singlestep -d exec,nochain -dfilter "$$ranges" \
+	  -kernel $< 2>&1 >/dev/null | awk -f timing.awk > $@
+
+timing: $(BUILD)/timing.txt
+	@cat $(BUILD)/timing.txt
+
 qemu: $(BUILD)/firmware.elf $(BUILD)/instructions.txt
 	timeout $(TIMEOUT) $(QEMU_RUN) -kernel $(BUILD)/firmware.elf
 	cat $(BUILD)/instructions.txt
@@ -71,7 +86,7 @@ $(BUILD)/host_main: main.c $(MK_CONTROLLER_SRCS_F32) $(GENERATED)/mk_controller.
 host: $(BUILD)/host_main
 	$(BUILD)/host_main
 
-report: $(BUILD)/controller.o $(BUILD)/instructions.txt
+report: $(BUILD)/controller.o $(BUILD)/instructions.txt $(BUILD)/timing.txt
 	@for opt in -O2 -Os; do \
 	  $(CC) $(CPU) $$opt $(WARN) $(MK_CONTROLLER_CPPFLAGS) $(MK_CONTROLLER_OWN_CFLAGS) \
 	    -c $(MK_CONTROLLER_SRCS_F32) \
@@ -81,6 +96,8 @@ report: $(BUILD)/controller.o $(BUILD)/instructions.txt
 	@echo "worst stack per function at -O2 (bytes), from -fstack-usage:"
 	@cat $(BUILD)/controller.su
 	@cat $(BUILD)/instructions.txt
+	@echo "instructions per mk_control_f32 call on each path (worst of 1000 random inputs):"
+	@cat $(BUILD)/timing.txt
 
 clean:
 	rm -rf $(BUILD)

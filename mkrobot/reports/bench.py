@@ -10,11 +10,13 @@ Sections (each adds keys to one JSON-ready dictionary; extend :data:`SECTIONS`):
   every entry checked at 100 states before it is timed; instructions by callgrind (x86-64,
   gcc/g++ -O2, sin/cos included) and ns per call.
 * ``operations`` — operation counts of the emitted kernels and of the CasADi peer.
-* ``closed_loop`` — the 25 s wide-ellipse run: mkrobot's C loop against CasADi's
-  ``mapaccum`` peer, same result to 1e-9, median of 5 runs each.
+* ``closed_loop`` — the 25 s wide-ellipse run: mkrobot's C loop (its fused kernel) against
+  CasADi's ``mapaccum`` peer, same result to 1e-9, CPU time median of 9 alternating runs
+  each, and instructions per RK4 step of both (callgrind).
 * ``python``, ``process_s`` — a CasADi Function called from Python; whole CLI processes.
-* ``firmware_report``, ``sincos_m4f`` — Cortex-M4F footprint, and instruction counts of
-  ``codegen/sincos.py`` against newlib's sinf + cosf, under QEMU.
+* ``firmware_report``, ``sincos_m4f`` — Cortex-M4F footprint, instructions per control step
+  (worst of 20, and worst of 1000 random inputs on every path: robust, original, each error),
+  and instruction counts of ``codegen/sincos.py`` against newlib's sinf + cosf, under QEMU.
 * ``misra`` — cppcheck's MISRA C:2012 addon and ``--enable=all`` on ``generated/``.
 """
 from __future__ import annotations
@@ -133,10 +135,13 @@ def closed_loop_section(model: MKModel, result: dict, progress: Progress) -> Non
     """The 25 s wide-ellipse run: mkrobot's C loop against the CasADi ``mapaccum`` peer."""
     progress("bench: closed loop, mkrobot's C loop against CasADi mapaccum (generated, -O2)")
     with tempfile.TemporaryDirectory() as tmp:
-        c = closed_loop.compare(Path(tmp), repeats=5, model=model)
+        c = closed_loop.compare(Path(tmp), repeats=9, model=model)
     result["closed_loop"] = {
         "steps": c.steps, "repeats": c.repeats, "max_state_difference": c.max_state_difference,
-        "mkrobot_c_s": c.mkrobot_s, "casadi_mapaccum_s": c.peer_s, "mapaccum/mkrobot": c.ratio,
+        "mkrobot_c_cpu_s": c.mkrobot_s, "casadi_mapaccum_cpu_s": c.peer_s,
+        "mapaccum/mkrobot": c.ratio, "mkrobot_instructions_per_step": c.mkrobot_instructions,
+        "mapaccum_instructions_per_step": c.peer_instructions,
+        "mapaccum/mkrobot instructions": c.instruction_ratio,
     }
 
 
@@ -247,11 +252,17 @@ def format_table(result: dict) -> str:
                   for name, counts in result["operations"].items()] + [""]
     if "closed_loop" in result:
         c = result["closed_loop"]
-        lines += [f"closed loop 25 s wide ellipse, robust ({c['steps']} RK4 steps, median of "
-                  f"{c['repeats']}): mkrobot C loop {c['mkrobot_c_s'] * 1e3:.1f} ms, CasADi "
-                  f"mapaccum {c['casadi_mapaccum_s'] * 1e3:.1f} ms, ratio "
+        lines += [f"closed loop 25 s wide ellipse, robust ({c['steps']} RK4 steps, CPU time, "
+                  f"median of {c['repeats']}): mkrobot C loop {c['mkrobot_c_cpu_s'] * 1e3:.1f} "
+                  f"ms, CasADi mapaccum {c['casadi_mapaccum_cpu_s'] * 1e3:.1f} ms, ratio "
                   f"{c['mapaccum/mkrobot']:.2f}; max state difference "
-                  f"{c['max_state_difference']:.2e}", ""]
+                  f"{c['max_state_difference']:.2e}"]
+        if c.get("mkrobot_instructions_per_step"):
+            lines += [f"  instructions per RK4 step (callgrind): mkrobot "
+                      f"{c['mkrobot_instructions_per_step']:.0f}, mapaccum "
+                      f"{c['mapaccum_instructions_per_step']:.0f}, ratio "
+                      f"{c['mapaccum/mkrobot instructions']:.2f}"]
+        lines += [""]
     if "python" in result:
         lines += [f"CasADi Function from Python: {result['python']['casadi_function_ns']:.0f} ns "
                   "per call"]
