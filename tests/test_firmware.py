@@ -257,18 +257,16 @@ def test_posix_main_does_not_build_under_the_controllers_c99(tmp_path):
     assert proc.returncode != 0 and "clock_gettime" in proc.stderr
 
 
-TIMING = re.compile(r"timing_(\w+): worst (\d+), mean ([\d.]+) over (\d+) calls")
-
-
 @needs_arm
 def test_timing_covers_every_path_of_the_control_step(tmp_path):
     """make timing: mk_control_f32 on each of its paths (robust, original, each error code),
     1000 random inputs each, every call returning its path's code (timing.c checks), the
     worst and mean instruction counts reported; no path's count varies by more than its
     branches allow (straight-line code: worst within 25 % of the mean)."""
+    from mkrobot.reports.m4f import timing_rows
+
     out = make("timing", tmp_path).stdout
-    rows = {m.group(1): (int(m.group(2)), float(m.group(3)), int(m.group(4)))
-            for m in TIMING.finditer(out)}
+    rows = {path: (r["worst"], r["mean"], r["calls"]) for path, r in timing_rows(out).items()}
     assert set(rows) == {"robust", "original", "nonfinite", "singular", "eps", "overflow",
                          "null", "input_map"}, out
     for path, (worst, mean, calls) in rows.items():

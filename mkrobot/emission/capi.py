@@ -90,7 +90,8 @@ def _guard_text(model: MKModel, tolerances: dict[str, float]) -> str:
  * there a common torque no longer accelerates eta123, and the input map is singular. The
  * computed M33 - M13 carries an absolute rounding error of at most u E(alpha) to first
  * order (u the unit roundoff, 2^-53 or 2^-24; E the sum over its operations of
- * |d(M33 - M13)/d op| |op|, one ulp for cos), so every term that q contributes to u, qdot
+ * |d(M33 - M13)/d op| |op|, and |d(M33 - M13)/d cos| times the emitted cosine's proven
+ * absolute error), so every term that q contributes to u, qdot
  * and g has a relative error of up to u E / |M33 - M13|. With q != 0, mk_control_* and
  * mk_decoupling_* return this code where
  *   |M33 - M13| < MK_INPUT_MAP_TOL = sqrt(u) E*,   E* = max E near alpha*,

@@ -39,7 +39,7 @@ from mkrobot.progress import bar
 from mkrobot.reports import misra
 from mkrobot.reports.peers import PRECISIONS, casadi as casadi_peer, closed_loop
 from mkrobot.reports.peers import generated as ours, harness, symforce, wrenfold
-from mkrobot.reports.m4f import firmware_report, sincos_report
+from mkrobot.reports.m4f import firmware_report, sincos_report, timing_rows
 from mkrobot.runtime.compiled import DEFAULT_GENERATED
 
 PEERS = ("casadi", "wrenfold", "symforce", "symforce_sympy")
@@ -176,6 +176,7 @@ def firmware_section(model: MKModel, result: dict, progress: Progress) -> None:
     progress("bench: firmware footprint, and sincos against newlib on the Cortex-M4F (QEMU)")
     with tempfile.TemporaryDirectory() as tmp:
         result["firmware_report"] = firmware_report(Path(tmp) / "firmware")
+        result["m4f_timing"] = timing_rows(result["firmware_report"])
         result["sincos_m4f"] = sincos_report(Path(tmp) / "sincos")
 
 

@@ -24,8 +24,20 @@ def toolchain_missing() -> str | None:
     return None
 
 
+TIMING = re.compile(r"timing_(\w+): worst (\d+), mean ([\d.]+) over (\d+) calls")
+
+
+def timing_rows(report: str) -> dict[str, dict[str, float]]:
+    """The per-path rows of a report's timing part (``make timing``): ``{path: {worst,
+    mean, calls}}``."""
+    return {m.group(1): {"worst": int(m.group(2)), "mean": float(m.group(3)),
+                         "calls": int(m.group(4))} for m in TIMING.finditer(report or "")}
+
+
 def firmware_report(build: Path) -> str | None:
-    """``make -C examples/firmware report`` output, when the ARM toolchain and QEMU exist."""
+    """``make -C examples/firmware report`` output (footprint, stack, instructions per control
+    step, and every path's worst case of ``timing.c``), when the ARM toolchain and QEMU
+    exist."""
     if toolchain_missing():
         return None
     proc = subprocess.run(["make", "-s", "-C", str(FIRMWARE), f"BUILD={build}", "report"],
