@@ -61,7 +61,8 @@ def to_ssa(program) -> list[Node]:
     return nodes
 
 
-def _operands(node: Node) -> tuple[int, ...]:
+def operands(node: Node) -> tuple[int, ...]:
+    """The nodes that ``node`` reads."""
     if node.op == ca.OP_INPUT or node.op == ca.OP_CONST:
         return ()
     if node.op == ca.OP_OUTPUT:
@@ -74,16 +75,16 @@ def from_ssa(nodes: list[Node], instruction) -> list:
     ``instruction`` builds one (``codegen.emit.Instruction``)."""
     last = {}
     for k, node in enumerate(nodes):
-        for a in _operands(node):
+        for a in operands(node):
             last[a] = k
     free: list[int] = []
     top = 0
     slot: dict[int, int] = {}
     program = []
     for k, node in enumerate(nodes):
-        operands = _operands(node)
-        ins = tuple(slot[a] for a in operands)
-        for a in set(operands):
+        reads = operands(node)
+        ins = tuple(slot[a] for a in reads)
+        for a in set(reads):
             if last[a] == k:
                 free.append(slot[a])
         if node.op == ca.OP_OUTPUT:
@@ -181,7 +182,7 @@ def _tree_cost(k: int, nodes: list[Node], inner: set[int]) -> int:
     """Operations of the tree of root ``k``: itself and the ``inner`` (single-use, linear,
     not root) nodes below it."""
     cost = 0 if nodes[k].op in _FREE_OPS else 1
-    return cost + sum(_tree_cost(a, nodes, inner) for a in _operands(nodes[k]) if a in inner)
+    return cost + sum(_tree_cost(a, nodes, inner) for a in operands(nodes[k]) if a in inner)
 
 
 def fold_linear(nodes: list[Node]) -> list[Node]:
@@ -191,7 +192,7 @@ def fold_linear(nodes: list[Node]) -> list[Node]:
     readers: Counter = Counter()
     nonlinear_read: set[int] = set()
     for k, node in enumerate(nodes):
-        for a in _operands(node):
+        for a in operands(node):
             readers[a] += 1
             if k not in full:
                 nonlinear_read.add(a)
@@ -213,7 +214,7 @@ def fold_linear(nodes: list[Node]) -> list[Node]:
             if cost < own:
                 index[k] = _emit_form(form, index, emit)
                 continue
-        index[k] = emit(_remap(node, index))
+        index[k] = emit(remap(node, index))
     return _live(result)
 
 
@@ -224,18 +225,19 @@ def _live(nodes: list[Node]) -> list[Node]:
         if nodes[k].op == ca.OP_OUTPUT:
             keep[k] = True
         if keep[k]:
-            for a in _operands(nodes[k]):
+            for a in operands(nodes[k]):
                 keep[a] = True
     index = {}
     result = []
     for k, node in enumerate(nodes):
         if keep[k]:
             index[k] = len(result)
-            result.append(_remap(node, index))
+            result.append(remap(node, index))
     return result
 
 
-def _remap(node: Node, index: dict[int, int]) -> Node:
+def remap(node: Node, index: dict[int, int]) -> Node:
+    """``node`` reading ``index[k]`` for each node ``k`` it reads."""
     if node.op in (ca.OP_INPUT, ca.OP_CONST):
         return node
     if node.op == ca.OP_OUTPUT:
@@ -306,6 +308,3 @@ def fuse_selects(nodes: list[Node]) -> list[Node]:
     return _live(result)
 
 
-def fold_program(program, instruction) -> list:
-    """:func:`fold_linear` on a slot program (``instruction`` builds its instructions)."""
-    return from_ssa(fold_linear(to_ssa(program)), instruction)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from codegen.fold import Node, _operands, _remap
+from codegen.fold import Node, operands, remap
 
 _TRIG = (ca.OP_SIN, ca.OP_COS)
 
@@ -24,7 +24,7 @@ def hoist_trig_arguments(nodes: list[Node]) -> list[Node]:
     def below(k: int) -> frozenset[int]:
         if k not in cone:
             found = {k}
-            for a in _operands(nodes[k]):
+            for a in operands(nodes[k]):
                 found |= below(a)
             cone[k] = frozenset(found)
         return cone[k]
@@ -51,5 +51,5 @@ def hoist_trig_arguments(nodes: list[Node]) -> list[Node]:
     result = []
     for k in order:
         index[k] = len(result)
-        result.append(_remap(nodes[k], index))
+        result.append(remap(nodes[k], index))
     return result

@@ -32,7 +32,7 @@ from mkrobot.model import MKModel
 from mkrobot.runtime.compiled import CSRC_DIR, SIMULATION_SOURCES, generated_for
 from mkrobot.runtime.loop import loop_for
 from mkrobot.simulation.simulate import (SimulationOptions, closed_loop_function, loop_config,
-                                         reference_table, simulate)
+                                         reference_table)
 
 
 def rk4_step(model: MKModel, law: str, h: float) -> ca.Function:
