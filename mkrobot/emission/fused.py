@@ -28,7 +28,8 @@ from dataclasses import replace
 import casadi as ca
 
 from codegen.emit import Kernel, emit_kernels, format_literal, includes, non_finite_propagation
-from mkrobot.emission.capi import emit_options
+from mkrobot.emission.capi import FAST_MATH_GUARD, banner, emit_options
+from mkrobot.emission.capi import HEADER as API_HEADER
 from mkrobot.emission.exports import exported_kernels
 from mkrobot.model import STATE_SIZE, MKModel
 from mkrobot.simulation.plant import DISTURBANCE_NAMES, PAPER_FAMILY
@@ -225,13 +226,11 @@ int {name}(const double z[9], const double refs[24], const double gains[6],
 
 def source(model: MKModel) -> str:
     """The text of ``mk_fused_f64.c``."""
-    from mkrobot.emission.capi import HEADER as API_HEADER, _FAST_MATH_GUARD, _banner
-
     options = replace(emit_options("f64"), prefix="mk_fused_")
     fused = fused_kernels(model)
     kernels = [Kernel(f"{k.name}_f64", k.function) for k in fused]
-    return (_banner(model) + "/* Fused simulation kernels (host, double): see mk_fused.h. */\n\n"
-            + _FAST_MATH_GUARD + "\n"
+    return (banner(model) + "/* Fused simulation kernels (host, double): see mk_fused.h. */\n\n"
+            + FAST_MATH_GUARD + "\n"
             + "".join(f"#include {h}\n" for h in includes(kernels, options))
             + f'\n#include "{API_HEADER}"\n#include "{HEADER}"\n\n'
             + emit_kernels(kernels, options)
