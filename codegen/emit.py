@@ -5,8 +5,11 @@ dense inputs and outputs, one statement per SX instruction, work values in local
 (no work arrays, no malloc, no global state). With precision f32 every literal is a float
 literal and every math call the float variant (``sinf``, ``sqrtf``): no double arithmetic.
 There is no ``==`` or ``!=`` on floating point (``-Wfloat-equal``): equality is written as the
-pair of ordered comparisons that IEEE 754 defines it by, ``x <= y && x >= y``, which is false
-for NaN as ``==`` is.
+pair of ordered comparisons that IEEE 754 defines it by, ``(x <= y) && (x >= y)``, which is
+false for NaN as ``==`` is. With ``EmitOptions.sincos`` every sine and cosine goes through the
+sincos of :mod:`codegen.sincos`, emitted once before the kernels, one call for the sine and the
+cosine of the same value. The text keeps to MISRA C:2012's required rules (one declaration per
+line, every operand of ``&&``, ``||`` and ``?:`` parenthesized).
 """
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from codegen.fold import OP_SELECT
 from codegen.options import EmitOptions, Precision
 
 _BINARY = {ca.OP_ADD: "{a} + {b}", ca.OP_SUB: "{a} - {b}", ca.OP_MUL: "{a} * {b}",
@@ -91,10 +95,14 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
     """The SX algorithm of ``fn``; ``as_emitted`` rewrites it as it is emitted (exact up to
     rounding):
 
-    1. a division by a constant becomes a multiplication by its reciprocal
+    1. sums, differences and constant multiples are re-expressed from their exact linear
+       forms where that saves operations, ``if_else`` becomes one selection
+       (``fold.OP_SELECT``; :mod:`codegen.fold`), the arguments of sin and cos computed in
+       time for paired calls (:mod:`codegen.schedule`), work slots reassigned;
+    2. a division by a constant becomes a multiplication by its reciprocal
        (``OP_MUL`` with ``ins = (a,)`` and the reciprocal in ``constant``);
-    2. divisions by the same value share one reciprocal (``OP_INV``), held in a fresh slot;
-    3. instructions whose result is never read are dropped.
+    3. divisions by the same value share one reciprocal (``OP_INV``), held in a fresh slot;
+    4. instructions whose result is never read are dropped.
     """
     raw = []
     for k in range(fn.n_instructions()):
@@ -104,7 +112,13 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
                                tuple(fn.instruction_output(k)), value))
     if not as_emitted:
         return raw
-    return _drop_dead(_share_reciprocals(_fold_constant_divisions(raw), fn.sz_w()))
+    from codegen.fold import fold_linear, from_ssa, fuse_selects, to_ssa
+    from codegen.schedule import hoist_trig_arguments
+
+    nodes = hoist_trig_arguments(fuse_selects(fold_linear(to_ssa(raw))))
+    folded = from_ssa(nodes, Instruction)
+    slots = 1 + max((ins.outs[0] for ins in folded if ins.op != ca.OP_OUTPUT), default=-1)
+    return _drop_dead(_share_reciprocals(_fold_constant_divisions(folded), slots))
 
 
 def _fold_constant_divisions(program: list[Instruction]) -> list[Instruction]:
@@ -162,7 +176,7 @@ def _drop_dead(program: list[Instruction]) -> list[Instruction]:
 
 def _equal(a: str, b: str) -> str:
     """``a == b`` in C without ``==`` on floating point (same result for NaN and signed zeros)."""
-    return f"({a} <= {b} && {a} >= {b})"
+    return f"(({a} <= {b}) && ({a} >= {b}))"
 
 
 def _statement(fn: ca.Function, ins: Instruction, real: Precision) -> str:
@@ -191,9 +205,47 @@ def _statement(fn: ca.Function, ins: Instruction, real: Precision) -> str:
                                    b=b, one=one, zero=zero)
     elif op == ca.OP_SIGN:
         rhs = f"({a} > {zero}) ? {one} : (({a} < {zero}) ? -{one} : {zero})"
+    elif op == OP_SELECT:
+        rhs = f"{_equal(a, zero)} ? w{ins.ins[2]} : {b}"
     else:
         raise EmitError(f"{fn.name()}: SX operation {op} has no C form here")
     return f"w{outs[0]} = {rhs};"
+
+
+def sincos_name(options: EmitOptions, pair: bool = False) -> str:
+    """The name of the sincos that kernels emitted with ``options.sincos`` call (``pair``:
+    the one for two arguments)."""
+    return f"{options.prefix}sincos{'2' if pair else ''}_{options.precision}"
+
+
+def _trig_calls(instructions: list[Instruction]):
+    """Where the sincos calls go: ``(calls, groups)``, ``calls`` instruction index -> the
+    groups that a call there computes (one or two), ``groups`` (slot, value) -> group number,
+    one group per value that a SIN or COS reads. Groups are paired in order of first use
+    where the second's argument is computed before the first's first use."""
+    version: dict[int, int] = {}
+    defined_at: dict[int, int] = {}
+    first: dict[tuple[int, int], int] = {}
+    source: dict[tuple[int, int], int] = {}
+    for k, ins in enumerate(instructions):
+        if ins.op in (ca.OP_SIN, ca.OP_COS):
+            key = (ins.ins[0], version.get(ins.ins[0], 0))
+            if key not in first:
+                first[key], source[key] = k, defined_at.get(ins.ins[0], -1)
+        if ins.op != ca.OP_OUTPUT:
+            version[ins.outs[0]] = version.get(ins.outs[0], 0) + 1
+            defined_at[ins.outs[0]] = k
+    keys = sorted(first, key=first.get)
+    calls: dict[int, tuple[int, ...]] = {}
+    g = 0
+    while g < len(keys):
+        if g + 1 < len(keys) and source[keys[g + 1]] < first[keys[g]]:
+            calls[first[keys[g]]] = (g, g + 1)
+            g += 2
+        else:
+            calls[first[keys[g]]] = (g,)
+            g += 1
+    return calls, {key: n for n, key in enumerate(keys)}
 
 
 def emit_function(fn: ca.Function, name: str, options: EmitOptions) -> str:
@@ -212,18 +264,53 @@ def emit_function(fn: ca.Function, name: str, options: EmitOptions) -> str:
                             for i in range(fn.n_out()))
     body = []
     used = set()
-    for ins in program(fn):
+    instructions = program(fn)
+    calls, groups = _trig_calls(instructions) if options.sincos else ({}, {})
+    version: dict[int, int] = {}
+    for k, ins in enumerate(instructions):
         if ins.op != ca.OP_OUTPUT:
             used.add(ins.outs[0])
-        body.append("  " + _statement(fn, ins, real))
-    decl = []
-    names = [f"w{i}" for i in sorted(used)]
-    for start in range(0, len(names), 12):
-        decl.append(f"  {T} {', '.join(names[start:start + 12])};")
+        if k in calls:
+            members = calls[k]
+            args = {n: slot for (slot, _), n in groups.items() if n in members}
+            if len(members) == 2:
+                a, b = members
+                body.append(f"  {sincos_name(options, pair=True)}(w{args[a]}, w{args[b]}, "
+                            f"&s{a}, &c{a}, &s{b}, &c{b});")
+            else:
+                body.append(f"  {sincos_name(options)}(w{args[members[0]]}, &s{members[0]}, "
+                            f"&c{members[0]});")
+        if ins.op in (ca.OP_SIN, ca.OP_COS) and options.sincos:
+            g = groups[(ins.ins[0], version.get(ins.ins[0], 0))]
+            body.append(f"  w{ins.outs[0]} = {'s' if ins.op == ca.OP_SIN else 'c'}{g};")
+        else:
+            body.append("  " + _statement(fn, ins, real))
+        if ins.op != ca.OP_OUTPUT:
+            version[ins.outs[0]] = version.get(ins.outs[0], 0) + 1
+    called = sorted(groups.values())
+    decl = [f"  {T} w{i};" for i in sorted(used)]
+    decl += [f"  {T} {v}{g};" for g in called for v in "sc"]
     storage = "static " if options.static else ""
     return (f"/* {fn.name()}: {doc} */\n"
             f"{storage}void {options.prefix}{name}({', '.join(params)})\n{{\n"
             + "\n".join(decl + body) + "\n}\n")
+
+
+def _uses(fn: ca.Function, ops) -> bool:
+    return any(fn.instruction_id(k) in ops for k in range(fn.n_instructions()))
+
+
+def includes(kernels: list["Kernel"], options: EmitOptions) -> tuple[str, ...]:
+    """The standard headers that :func:`emit_kernels` text needs, e.g. ``("<math.h>",)``."""
+    trig = any(_uses(k.function, (ca.OP_SIN, ca.OP_COS)) for k in kernels)
+    other = set(_MATH1) - ({ca.OP_SIN, ca.OP_COS} if options.sincos else set())
+    libm = any(_uses(k.function, other | set(_MATH2)) for k in kernels)
+    headers = []
+    if libm or (trig and options.sincos and options.precision == "f64"):
+        headers.append("<math.h>")
+    if trig and options.sincos:
+        headers.append("<stdint.h>")
+    return tuple(headers)
 
 
 def count_operations(fn: ca.Function, as_emitted: bool = True) -> dict[str, int]:
@@ -249,8 +336,16 @@ class Kernel:
 
 
 def emit_kernels(kernels: list[Kernel], options: EmitOptions) -> str:
-    """The C definitions of ``kernels`` in order, separated by blank lines."""
-    return "\n".join(emit_function(k.function, k.name, options) for k in kernels)
+    """The C definitions of ``kernels`` in order, separated by blank lines; with
+    ``options.sincos`` the sincos they call comes first (internal linkage)."""
+    parts = [emit_function(k.function, k.name, options) for k in kernels]
+    if options.sincos and any(_uses(k.function, (ca.OP_SIN, ca.OP_COS)) for k in kernels):
+        from codegen.sincos import source_for
+
+        paired = any(f"{sincos_name(options, pair=True)}(" in part for part in parts)
+        parts.insert(0, source_for(options.real, sincos_name(options),
+                                   sincos_name(options, pair=True) if paired else None))
+    return "\n".join(parts)
 
 
 #: Operations after which a NaN or +-inf operand always gives a NaN or +-inf result, for

@@ -5,11 +5,12 @@
 # the target flags come from the toolchain; the C standard is a property of this target only.
 cmake_minimum_required(VERSION 3.13)
 project(mk_controller C)
-add_library(mk_controller STATIC mk_controller_f32.c mk_controller_f64.c)
+add_library(mk_controller STATIC mk_controller_f32.c mk_controller_f64.c mk_extended_f32.c
+            mk_extended_f64.c)
 target_include_directories(mk_controller PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(mk_controller PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON
                       C_EXTENSIONS OFF)
-# sinf, cosf, sqrtf: the math library, linked by name (-lm) so that the compiler driver finds
+# libm (sin and cos beyond 2^19 in double, expf and fmaxf for the extended law), linked by name (-lm) so that the compiler driver finds
 # it for its target (newlib's libm.a for arm-none-eabi; find_library does not search there).
 # Set MK_CONTROLLER_MATH_LIBRARY to another name, or to empty where libc has them.
 set(MK_CONTROLLER_MATH_LIBRARY "m" CACHE STRING

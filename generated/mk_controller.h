@@ -20,9 +20,11 @@
  *   sdot[8]  time derivative of s
  *
  * Every function returns MK_OK or an error code: on MK_OK every output is finite; on an
- * error every output is zero (never NaN). Inputs are never written. A NULL pointer gives
- * MK_ERR_NULL; otherwise a NaN or infinite input gives MK_ERR_NONFINITE_INPUT, whatever
- * else is wrong. No function allocates memory or keeps state; all are reentrant. The .c
+ * error every output is zero (never NaN). Inputs are never written; output arrays must not
+ * overlap the inputs or each other (as for memcpy). A NULL pointer gives MK_ERR_NULL;
+ * otherwise a NaN or infinite input gives MK_ERR_NONFINITE_INPUT, whatever else is wrong.
+ * No function allocates memory or keeps state; all are reentrant. Every path is
+ * straight-line code with a fixed number of branches: no loop depends on the data. The .c
  * files refuse to compile with -ffast-math or -ffinite-math-only (#error): the NaN checks
  * rely on IEEE arithmetic.
  *
@@ -38,18 +40,19 @@
  * written as exactly 0 for q = 0.
  * The computed den carries an absolute rounding error of at most u E(alpha) to first
  * order (u the unit roundoff, 2^-53 or 2^-24; E the sum over its operations of
- * |d den/d op| |op|, one ulp for cos), so every term divided by den has a relative error of
- * up to u E / |den|.
+ * |d den/d op| |op|, and |d den/d cos| times the emitted cosine's proven absolute
+ * error), so every term divided by den has a relative error of up to u E / |den|.
  * With q != 0, mk_control_* and mk_decoupling_* return this code where
  *   |den| < MK_INPUT_MAP_TOL = sqrt(u) E*,   E* = max E near alpha*,
  * i.e. wherever that error could exceed sqrt(u). Outside, the torque keeps at least half of
  * the precision's significant digits and is returned as it is, however large (limit it in
  * the caller); inside, it may keep none. The band:
- *   f64: |alpha - alpha*| < 3.0e-08 rad about each alpha*.
- *   f32: |alpha - alpha*| < 7.0e-04 rad about each alpha*.
+ *   f64: |alpha - alpha*| < 5.7e-08 rad about each alpha*.
+ *   f32: |alpha - alpha*| < 1.3e-03 rad about each alpha*.
  *
- * Build: compile mk_controller_f32.c (float, for a single-precision FPU) and/or
- * mk_controller_f64.c (double) with -lm; or add this folder with one line:
+ * Build: compile mk_controller_f32.c (float, for a single-precision FPU; it needs no
+ * library, its sine and cosine are its own) and/or mk_controller_f64.c (double; -lm for
+ * sin and cos beyond |x| = 2^19); or add this folder with one line:
  *   CMake: add_subdirectory(generated) and link the target mk_controller;
  *   Make:  include generated/mk_controller.mk and add $(MK_CONTROLLER_SRCS).
  */
@@ -71,8 +74,8 @@ extern "C" {
 #define MK_SINGULAR_TOL_F64 1e-09
 #define MK_SINGULAR_TOL_F32 1e-06f
 /* |den| [kg m^3] below which the input map is refused: MK_ERR_INPUT_MAP_SINGULAR (above). */
-#define MK_INPUT_MAP_TOL_F64 6.14e-09
-#define MK_INPUT_MAP_TOL_F32 0.000144f
+#define MK_INPUT_MAP_TOL_F64 1.17e-08
+#define MK_INPUT_MAP_TOL_F32 0.000271f
 
 int mk_decoupling_f64(const double s[8], double q, double g[2], double D[4]);
 int mk_control_f64(const double s[8], double q, const double ref[8], const double gains[6],

@@ -9,11 +9,11 @@
 # flags of these sources only (-std=c99), placed last so that they win.
 MK_CONTROLLER_DIR := $(patsubst %/,%,$(dir $(lastword $(MAKEFILE_LIST))))
 MK_CONTROLLER_BUILD ?= mk_controller_build
-MK_CONTROLLER_SRCS_F32 := $(MK_CONTROLLER_DIR)/mk_controller_f32.c
-MK_CONTROLLER_SRCS_F64 := $(MK_CONTROLLER_DIR)/mk_controller_f64.c
+MK_CONTROLLER_SRCS_F32 := $(MK_CONTROLLER_DIR)/mk_controller_f32.c $(MK_CONTROLLER_DIR)/mk_extended_f32.c
+MK_CONTROLLER_SRCS_F64 := $(MK_CONTROLLER_DIR)/mk_controller_f64.c $(MK_CONTROLLER_DIR)/mk_extended_f64.c
 MK_CONTROLLER_SRCS := $(MK_CONTROLLER_SRCS_F32) $(MK_CONTROLLER_SRCS_F64)
-MK_CONTROLLER_OBJS_F32 := $(MK_CONTROLLER_BUILD)/mk_controller_f32.o
-MK_CONTROLLER_OBJS_F64 := $(MK_CONTROLLER_BUILD)/mk_controller_f64.o
+MK_CONTROLLER_OBJS_F32 := $(MK_CONTROLLER_BUILD)/mk_controller_f32.o $(MK_CONTROLLER_BUILD)/mk_extended_f32.o
+MK_CONTROLLER_OBJS_F64 := $(MK_CONTROLLER_BUILD)/mk_controller_f64.o $(MK_CONTROLLER_BUILD)/mk_extended_f64.o
 MK_CONTROLLER_OBJS := $(MK_CONTROLLER_OBJS_F32) $(MK_CONTROLLER_OBJS_F64)
 MK_CONTROLLER_CPPFLAGS := -I$(MK_CONTROLLER_DIR)
 MK_CONTROLLER_OWN_CFLAGS := -std=c99
@@ -21,7 +21,6 @@ MK_CONTROLLER_LDLIBS := -lm
 # Include flags only, as MK_CONTROLLER_CPPFLAGS (kept for Makefiles that use this name).
 MK_CONTROLLER_CFLAGS := $(MK_CONTROLLER_CPPFLAGS)
 
-$(MK_CONTROLLER_BUILD)/mk_controller_%.o: $(MK_CONTROLLER_DIR)/mk_controller_%.c \
-    $(MK_CONTROLLER_DIR)/mk_controller.h
+$(MK_CONTROLLER_BUILD)/mk_%.o: $(MK_CONTROLLER_DIR)/mk_%.c $(MK_CONTROLLER_DIR)/mk_controller.h
 	@mkdir -p $(@D)
 	$(CC) $(CPPFLAGS) $(MK_CONTROLLER_CPPFLAGS) $(CFLAGS) $(MK_CONTROLLER_OWN_CFLAGS) -c $< -o $@

@@ -3,53 +3,284 @@
  * Robot parameters baked in (SI units):
  *   R = 0.254  d = 0.225  l = 0.12  lc = 0.165  rc = 0.035  mc = 7.0  mo = 0.5  mk = 2.0  k1 = 0.05  k2 = 0.05  gravity = 9.81
  */
-/* Precision: float (single-precision FPU; no double arithmetic). */
+/* Precision: float (single-precision FPU; float arithmetic only, no libm). */
 
 #if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
 #error "mk_controller: do not compile with -ffast-math or -ffinite-math-only: they let the compiler assume that no value is NaN or infinite, which deletes the checks for non-finite inputs and outputs that the API's error codes rely on"
 #endif
 
-#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
 
 #include "mk_controller.h"
+
+/* mk_kernel_sincos_f32_large: x - k pi/2 for a finite |x| > 8192 (Payne and Hanek), and
+ * k mod 4 in *quadrant. */
+static float mk_kernel_sincos_f32_large(float x, float ax, uint32_t *quadrant)
+{
+  static const uint32_t two_over_pi[9] = {0x00000000u, 0xa2f9836eu, 0x4e441529u, 0xfc2757d1u, 0xf534ddc0u, 0xdb629599u, 0x3c439041u, 0xfe5163abu, 0xdebbc561u};
+  union {
+    float f;
+    uint32_t u;
+  } pun;
+  float r;
+  uint32_t bits;
+  uint32_t position;
+  uint32_t shift;
+  uint32_t w0;
+  uint32_t w1;
+  uint32_t w2;
+  uint32_t l0;
+  uint32_t l1;
+  uint32_t l2;
+  uint32_t hi;
+  uint32_t lo;
+  uint32_t q;
+  uint64_t p;
+  uint64_t carry;
+  uint64_t h;
+  uint64_t mag;
+  pun.f = ax;
+  bits = pun.u;
+  /* ax = m 2^E with E = exponent - 150; the window of 2/pi starts at its bit E - 1
+   * (1-based), which is bit E + 30 = exponent - 120 of the table (one zero word first). */
+  position = ((bits >> 23) & 0xffu) - 120u;
+  shift = position & 31u;
+  w0 = position >> 5;
+  w2 = (two_over_pi[w0] << shift) | ((two_over_pi[w0 + 1u] >> 1) >> (31u - shift));
+  w1 = (two_over_pi[w0 + 1u] << shift) | ((two_over_pi[w0 + 2u] >> 1) >> (31u - shift));
+  w0 = (two_over_pi[w0 + 2u] << shift) | ((two_over_pi[w0 + 3u] >> 1) >> (31u - shift));
+  bits = (bits & 0x7fffffu) | 0x800000u;
+  p = (uint64_t)bits * w0;
+  l0 = (uint32_t)p;
+  carry = p >> 32;
+  p = ((uint64_t)bits * w1) + carry;
+  l1 = (uint32_t)p;
+  carry = p >> 32;
+  l2 = (uint32_t)(((uint64_t)bits * w2) + carry) + 0x20000000u; /* + 1/2: to nearest */
+  q = l2 >> 30;
+  l2 = l2 & 0x3fffffffu;
+  h = ((uint64_t)l2 << 34) | ((uint64_t)l1 << 2) | ((uint64_t)l0 >> 30);
+  if (h >= 0x8000000000000000u) { /* the fraction h 2^-64 - 1/2, as sign and magnitude */
+    mag = h - 0x8000000000000000u;
+  } else {
+    mag = 0x8000000000000000u - h;
+  }
+  hi = (uint32_t)(mag >> 32);
+  lo = (uint32_t)mag;
+  r = (((float)hi * 4294967296.0f) + (float)lo) * 8.515304e-20f;
+  if (h < 0x8000000000000000u) {
+    r = -r;
+  }
+  if (x < 0.0f) {
+    r = -r;
+    q = (4u - q) & 3u;
+  }
+  *quadrant = q;
+  return r;
+}
+
+/* mk_kernel_sincos_f32: *s = sin(x), *c = cos(x) in float arithmetic (and 32/64-bit integers) only.
+ * Absolute error at most 3.54e-07 for every finite x (codegen/sincos.py proves it);
+ * NaN for NaN and +-inf. No loops. */
+static void mk_kernel_sincos_f32(float x, float *s, float *c)
+{
+  float r;
+  float r2;
+  float sr;
+  float cr;
+  float ps;
+  float pc;
+  uint32_t quadrant;
+  if ((x <= 8192.0f) && (x >= (-8192.0f))) {
+    float kf = ((x * 0.63661975f) + 1.2582912e+07f) - 1.2582912e+07f;
+    int32_t k = (int32_t)kf;
+    r = ((x - (kf * 1.5703125f)) - (kf * 0.0004837513f)) - (kf * 7.54979e-08f);
+    quadrant = (uint32_t)k & 3u;
+  } else if (!((x - x) >= 0.0f)) {
+    r = x - x; /* NaN for NaN and +-inf */
+    quadrant = 0u;
+  } else {
+    r = mk_kernel_sincos_f32_large(x, (x < 0.0f) ? -x : x, &quadrant);
+  }
+  r2 = r * r;
+  ps = (-0.00019458f);
+  ps = 0.008331557f + (r2 * ps);
+  ps = (-0.16666636f) + (r2 * ps);
+  sr = r * (1.0f + (r2 * ps)); /* r times an even factor: sin(-0) = -0 */
+  pc = 2.4375733e-05f;
+  pc = (-0.0013886585f) + (r2 * pc);
+  pc = 0.041666616f + (r2 * pc);
+  pc = (-0.5f) + (r2 * pc);
+  cr = 1.0f + (r2 * pc);
+  if (quadrant == 0u) {
+    *s = sr;
+    *c = cr;
+  } else if (quadrant == 1u) {
+    *s = cr;
+    *c = -sr;
+  } else if (quadrant == 2u) {
+    *s = -sr;
+    *c = -cr;
+  } else {
+    *s = -cr;
+    *c = sr;
+  }
+}
+
+/* mk_kernel_sincos2_f32: mk_kernel_sincos_f32 of xa and of xb, the two fast paths interleaved. */
+static void mk_kernel_sincos2_f32(float xa, float xb, float *sa, float *ca, float *sb, float *cb)
+{
+  if ((xa <= 8192.0f) && (xa >= (-8192.0f)) && (xb <= 8192.0f) && (xb >= (-8192.0f))) {
+    float kfa;
+    float kfb;
+    float ra;
+    float rb;
+    float r2a;
+    float r2b;
+    float sra;
+    float srb;
+    float cra;
+    float crb;
+    float psa;
+    float psb;
+    float pca;
+    float pcb;
+    int32_t ka;
+    int32_t kb;
+    uint32_t qa;
+    uint32_t qb;
+    kfa = ((xa * 0.63661975f) + 1.2582912e+07f) - 1.2582912e+07f;
+    kfb = ((xb * 0.63661975f) + 1.2582912e+07f) - 1.2582912e+07f;
+    ka = (int32_t)kfa;
+    kb = (int32_t)kfb;
+    qa = (uint32_t)ka & 3u;
+    qb = (uint32_t)kb & 3u;
+    ra = ((xa - (kfa * 1.5703125f)) - (kfa * 0.0004837513f)) - (kfa * 7.54979e-08f);
+    rb = ((xb - (kfb * 1.5703125f)) - (kfb * 0.0004837513f)) - (kfb * 7.54979e-08f);
+    r2a = ra * ra;
+    r2b = rb * rb;
+    psa = (-0.00019458f);
+    psb = (-0.00019458f);
+    psa = 0.008331557f + (r2a * psa);
+    psb = 0.008331557f + (r2b * psb);
+    psa = (-0.16666636f) + (r2a * psa);
+    psb = (-0.16666636f) + (r2b * psb);
+    sra = ra * (1.0f + (r2a * psa));
+    srb = rb * (1.0f + (r2b * psb));
+    pca = 2.4375733e-05f;
+    pcb = 2.4375733e-05f;
+    pca = (-0.0013886585f) + (r2a * pca);
+    pcb = (-0.0013886585f) + (r2b * pcb);
+    pca = 0.041666616f + (r2a * pca);
+    pcb = 0.041666616f + (r2b * pcb);
+    pca = (-0.5f) + (r2a * pca);
+    pcb = (-0.5f) + (r2b * pcb);
+    cra = 1.0f + (r2a * pca);
+    crb = 1.0f + (r2b * pcb);
+    if (qa == 0u) {
+      *sa = sra;
+      *ca = cra;
+    } else if (qa == 1u) {
+      *sa = cra;
+      *ca = -sra;
+    } else if (qa == 2u) {
+      *sa = -sra;
+      *ca = -cra;
+    } else {
+      *sa = -cra;
+      *ca = sra;
+    }
+    if (qb == 0u) {
+      *sb = srb;
+      *cb = crb;
+    } else if (qb == 1u) {
+      *sb = crb;
+      *cb = -srb;
+    } else if (qb == 2u) {
+      *sb = -srb;
+      *cb = -crb;
+    } else {
+      *sb = -crb;
+      *cb = srb;
+    }
+  } else {
+    mk_kernel_sincos_f32(xa, sa, ca);
+    mk_kernel_sincos_f32(xb, sb, cb);
+  }
+}
 
 /* decoupling: in0 = s[8], in1 = q[1]; out0 = g[2], out1 = D[4], out2 = input_map_den[1] */
 static void mk_kernel_decoupling_f32(const float *in0, const float *in1, float *out0, float *out1, float *out2)
 {
-  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
-  float w24, w25, w26, w27, w28, w29, w30, w31, w32;
+  float w0;
+  float w1;
+  float w2;
+  float w3;
+  float w4;
+  float w5;
+  float w6;
+  float w7;
+  float w8;
+  float w9;
+  float w10;
+  float w11;
+  float w12;
+  float w13;
+  float w14;
+  float w15;
+  float w16;
+  float w17;
+  float w18;
+  float w19;
+  float w20;
+  float w21;
+  float w22;
+  float w23;
+  float w24;
+  float w25;
+  float w26;
+  float w27;
+  float w28;
+  float w29;
+  float w30;
+  float w31;
+  float s0;
+  float c0;
+  float s1;
+  float c1;
   w0 = 0.5644444f;
   w1 = in0[3];
   w2 = in0[2];
   w1 = w1 - w2;
   w0 = w0 * w1;
-  w1 = sinf(w0);
-  w2 = 8.888889f;
-  w3 = in0[5];
-  w4 = in0[6];
-  w5 = w3 - w4;
-  w6 = in1[0];
-  w7 = 0.8671485f;
-  w8 = 0.33484253f;
-  w9 = in0[4];
-  w10 = cosf(w9);
-  w11 = w8 * w10;
-  w7 = w7 + w11;
+  w1 = in0[4];
+  mk_kernel_sincos2_f32(w0, w1, &s0, &c0, &s1, &c1);
+  w2 = s0;
+  w3 = 8.888889f;
+  w4 = in0[5];
+  w5 = in0[6];
+  w6 = w4 - w5;
+  w7 = in1[0];
+  w8 = 0.8671485f;
+  w9 = 0.33484253f;
+  w10 = c1;
+  w11 = w9 * w10;
+  w8 = w8 + w11;
   w12 = 3.13875f;
-  w13 = w12 * w7;
+  w13 = w12 * w8;
   w14 = 1.569375f;
-  w14 = w14 + w11;
-  w11 = w14 * w14;
-  w13 = w13 - w11;
-  w32 = 1.0f / w13;
-  w11 = w7 * w32;
+  w11 = w14 + w11;
+  w14 = w11 * w11;
+  w13 = w13 - w14;
+  w31 = 1.0f / w13;
+  w14 = w8 * w31;
   w15 = 0.15693781f;
-  w16 = w4 + w3;
+  w16 = w5 + w4;
   w17 = w15 * w16;
-  w9 = sinf(w9);
+  w1 = s1;
   w18 = 1.68f;
-  w19 = w4 - w3;
+  w19 = w5 - w4;
   w20 = w19 * w19;
   w21 = w18 * w20;
   w22 = 1.3182776f;
@@ -57,10 +288,10 @@ static void mk_kernel_decoupling_f32(const float *in0, const float *in1, float *
   w24 = w23 * w23;
   w25 = w22 * w24;
   w21 = w21 + w25;
-  w25 = w9 * w21;
+  w25 = w1 * w21;
   w17 = w17 - w25;
-  w11 = w11 * w17;
-  w25 = w14 * w32;
+  w14 = w14 * w17;
+  w25 = w11 * w31;
   w26 = 1.6424025f;
   w27 = 0.84f;
   w28 = 0.3968504f;
@@ -69,194 +300,237 @@ static void mk_kernel_decoupling_f32(const float *in0, const float *in1, float *
   w29 = w20 * w29;
   w29 = w26 - w29;
   w30 = 0.6591388f;
-  w30 = w30 * w24;
-  w29 = w29 - w30;
-  w29 = w9 * w29;
-  w24 = w25 * w29;
-  w11 = w11 - w24;
-  w24 = w11 + w11;
-  w31 = w12 * w32;
-  w29 = w29 * w31;
+  w24 = w30 * w24;
+  w29 = w29 - w24;
+  w29 = w1 * w29;
+  w30 = w25 * w29;
+  w14 = w14 - w30;
+  w30 = w14 + w14;
+  w12 = w12 * w31;
+  w12 = w29 * w12;
   w17 = w17 * w25;
-  w29 = w29 - w17;
-  w24 = w24 + w29;
-  w24 = w6 - w24;
-  w24 = w5 * w24;
-  w2 = w2 * w24;
-  w24 = (-8.888889f);
+  w12 = w12 - w17;
+  w17 = w30 + w12;
+  w17 = w7 - w17;
+  w17 = w6 * w17;
+  w3 = w3 * w17;
+  w17 = (-8.888889f);
   w16 = w16 + w23;
   w16 = w18 * w16;
-  w17 = 1.5874016f;
-  w25 = w23 * w10;
-  w17 = w17 * w25;
-  w16 = w16 + w17;
-  w16 = w9 * w16;
+  w25 = 1.5874016f;
+  w29 = w23 * w10;
+  w25 = w25 * w29;
+  w16 = w16 + w25;
+  w16 = w1 * w16;
   w16 = w16 + w15;
   w16 = w19 * w16;
-  w17 = 2.441128f;
-  w25 = 0.4032f;
-  w31 = w9 * w9;
-  w25 = w25 * w31;
-  w17 = w17 + w25;
-  w16 = w16 / w17;
-  w24 = w24 * w16;
-  w3 = w3 + w4;
-  w3 = w3 + w23;
-  w24 = w24 * w3;
-  w2 = w2 - w24;
-  w24 = w1 * w2;
-  w0 = cosf(w0);
-  w4 = 19.753086f;
-  w17 = w3 * w5;
-  w17 = w17 * w5;
-  w4 = w4 * w17;
+  w25 = 2.441128f;
+  w29 = 0.4032f;
+  w30 = w1 * w1;
+  w29 = w29 * w30;
+  w25 = w25 + w29;
+  w16 = w16 / w25;
+  w17 = w17 * w16;
+  w4 = w4 + w5;
+  w4 = w4 + w23;
+  w5 = w17 * w4;
+  w3 = w3 - w5;
+  w5 = w2 * w3;
+  w0 = c0;
+  w17 = 19.753086f;
+  w25 = w4 * w6;
+  w6 = w25 * w6;
+  w6 = w17 * w6;
   w17 = 3.937008f;
-  w5 = -w14;
-  w5 = w5 + w5;
-  w12 = w12 + w5;
-  w12 = w12 * w32;
-  w26 = w26 - w30;
+  w25 = (-0.66968507f);
+  w25 = w10 * w25;
+  w25 = w25 * w31;
+  w24 = w26 - w24;
+  w24 = w10 * w24;
+  w26 = w12 + w14;
+  w26 = w1 * w26;
+  w26 = w9 * w26;
+  w24 = w24 + w26;
+  w26 = 1.0f;
+  w29 = 0.47244096f;
+  w29 = w29 * w10;
+  w26 = w26 + w29;
   w26 = w10 * w26;
-  w30 = w29 + w11;
-  w30 = w9 * w30;
-  w30 = w8 * w30;
-  w26 = w26 + w30;
-  w30 = 1.0f;
-  w5 = 0.47244096f;
-  w5 = w5 * w10;
-  w30 = w30 + w5;
-  w30 = w10 * w30;
-  w27 = w27 * w30;
-  w28 = w28 * w31;
-  w27 = w27 - w28;
-  w20 = w20 * w27;
-  w26 = w26 - w20;
-  w26 = w12 * w26;
-  w20 = w7 + w7;
-  w20 = w20 - w14;
-  w20 = w20 * w32;
-  w13 = w9 * w29;
-  w8 = w8 * w13;
+  w26 = w27 * w26;
+  w27 = w28 * w30;
+  w26 = w26 - w27;
+  w20 = w20 * w26;
+  w20 = w24 - w20;
+  w20 = w25 * w20;
+  w24 = w8 + w8;
+  w24 = w24 - w11;
+  w13 = w24 * w31;
+  w24 = w1 * w12;
+  w9 = w9 * w24;
   w21 = w10 * w21;
-  w8 = w8 - w21;
-  w8 = w20 * w8;
-  w26 = w26 + w8;
-  w26 = w23 * w26;
-  w17 = w17 * w26;
-  w19 = w9 * w19;
-  w26 = 0.7937008f;
-  w26 = w26 * w10;
-  w18 = w18 + w26;
-  w18 = w12 * w18;
-  w26 = 3.36f;
-  w26 = w26 * w20;
-  w18 = w18 + w26;
-  w19 = w19 * w18;
-  w15 = w15 * w20;
-  w18 = w19 + w15;
-  w26 = 0.0f;
-  w26 = (w6 <= w26 && w6 >= w26) ? 0.0f : 1.0f;
-  w8 = 0.70622015f;
-  w8 = w8 * w7;
-  w7 = 0.11647126f;
-  w21 = 0.23647253f;
-  w21 = w21 * w10;
-  w7 = w7 + w21;
-  w6 = w6 / w7;
-  w8 = w8 * w6;
-  w8 = (w26 <= 0.0f && w26 >= 0.0f) ? 0.0f : w8;
-  w8 = w8 - w11;
-  w11 = w8 + w16;
-  w11 = w18 * w11;
-  w17 = w17 + w11;
-  w19 = w19 - w15;
-  w8 = w8 - w16;
-  w8 = w19 * w8;
-  w17 = w17 - w8;
-  w9 = w9 * w23;
-  w22 = w22 * w12;
-  w12 = 2.6365552f;
-  w12 = w12 * w20;
-  w22 = w22 + w12;
-  w9 = w9 * w22;
-  w22 = (-0.70622015f);
-  w22 = w22 * w14;
-  w22 = w22 * w6;
-  w26 = (w26 <= 0.0f && w26 >= 0.0f) ? 0.0f : w22;
-  w26 = w26 - w29;
-  w9 = w9 * w26;
-  w17 = w17 - w9;
-  w4 = w4 + w17;
-  w17 = w0 * w4;
-  w24 = w24 - w17;
-  out0[0] = w24;
-  w4 = w1 * w4;
-  w2 = w0 * w2;
-  w4 = w4 + w2;
-  w4 = -w4;
-  out0[1] = w4;
-  out1[0] = w0;
-  w4 = 0.1125f;
+  w9 = w9 - w21;
+  w9 = w13 * w9;
+  w9 = w20 + w9;
+  w9 = w23 * w9;
+  w9 = w17 * w9;
+  w17 = w1 * w19;
+  w19 = 0.7937008f;
+  w19 = w19 * w10;
   w18 = w18 + w19;
-  w19 = w0 * w18;
-  w19 = w4 * w19;
-  w2 = w1 * w3;
-  w19 = w19 - w2;
-  out1[1] = w19;
-  out1[2] = w1;
-  w0 = w0 * w3;
-  w1 = w1 * w18;
-  w4 = w4 * w1;
-  w0 = w0 + w4;
+  w18 = w25 * w18;
+  w19 = 3.36f;
+  w19 = w19 * w13;
+  w18 = w18 + w19;
+  w17 = w17 * w18;
+  w15 = w15 * w13;
+  w18 = w17 + w15;
+  w19 = 0.0f;
+  w19 = ((w7 <= w19) && (w7 >= w19)) ? 0.0f : 1.0f;
+  w20 = 0.70622015f;
+  w8 = w20 * w8;
+  w20 = 0.11647126f;
+  w21 = 0.23647253f;
+  w10 = w21 * w10;
+  w10 = w20 + w10;
+  w7 = w7 / w10;
+  w8 = w8 * w7;
+  w8 = ((w19 <= 0.0f) && (w19 >= 0.0f)) ? 0.0f : w8;
+  w8 = w8 - w14;
+  w14 = w8 + w16;
+  w14 = w18 * w14;
+  w9 = w9 + w14;
+  w14 = w17 - w15;
+  w8 = w8 - w16;
+  w8 = w14 * w8;
+  w8 = w9 - w8;
+  w1 = w1 * w23;
+  w9 = w22 * w25;
+  w15 = 2.6365552f;
+  w13 = w15 * w13;
+  w9 = w9 + w13;
+  w1 = w1 * w9;
+  w9 = (-0.70622015f);
+  w9 = w9 * w11;
+  w7 = w9 * w7;
+  w7 = ((w19 <= 0.0f) && (w19 >= 0.0f)) ? 0.0f : w7;
+  w7 = w7 - w12;
+  w1 = w1 * w7;
+  w1 = w8 - w1;
+  w1 = w6 + w1;
+  w6 = w0 * w1;
+  w5 = w5 - w6;
+  out0[0] = w5;
+  w1 = w2 * w1;
+  w3 = w0 * w3;
+  w1 = w1 + w3;
+  w1 = -w1;
+  out0[1] = w1;
+  out1[0] = w0;
+  w1 = 0.1125f;
+  w3 = w18 + w14;
+  w5 = w0 * w3;
+  w5 = w1 * w5;
+  w6 = w2 * w4;
+  w5 = w5 - w6;
+  out1[1] = w5;
+  out1[2] = w2;
+  w0 = w0 * w4;
+  w2 = w2 * w3;
+  w1 = w1 * w2;
+  w0 = w0 + w1;
   out1[3] = w0;
-  out2[0] = w7;
+  out2[0] = w10;
 }
 
 /* control_original: in0 = s[8], in1 = q[1], in2 = ref[8], in3 = gains[6]; out0 = u[2], out1 = qdot[1], out2 = input_map_den[1] */
 static void mk_kernel_control_original_f32(const float *in0, const float *in1, const float *in2, const float *in3, float *out0, float *out1, float *out2)
 {
-  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
-  float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
-  float w36, w37, w38, w39, w40, w41, w42, w43;
+  float w0;
+  float w1;
+  float w2;
+  float w3;
+  float w4;
+  float w5;
+  float w6;
+  float w7;
+  float w8;
+  float w9;
+  float w10;
+  float w11;
+  float w12;
+  float w13;
+  float w14;
+  float w15;
+  float w16;
+  float w17;
+  float w18;
+  float w19;
+  float w20;
+  float w21;
+  float w22;
+  float w23;
+  float w24;
+  float w25;
+  float w26;
+  float w27;
+  float w28;
+  float w29;
+  float w30;
+  float w31;
+  float w32;
+  float w33;
+  float w34;
+  float w35;
+  float w36;
+  float w37;
+  float w38;
+  float w39;
+  float w40;
+  float w41;
+  float w42;
+  float s0;
+  float c0;
+  float s1;
+  float c1;
   w0 = in1[0];
   w1 = 0.0f;
-  w1 = (w0 <= w1 && w0 >= w1) ? 0.0f : 1.0f;
+  w1 = ((w0 <= w1) && (w0 >= w1)) ? 0.0f : 1.0f;
   w2 = 2.7803888f;
   w3 = 0.8671485f;
   w4 = 0.33484253f;
   w5 = in0[4];
-  w6 = cosf(w5);
-  w7 = w4 * w6;
-  w3 = w3 + w7;
+  w6 = 0.5644444f;
+  w7 = in0[3];
+  w8 = in0[2];
+  w7 = w7 - w8;
+  w6 = w6 * w7;
+  mk_kernel_sincos2_f32(w5, w6, &s0, &c0, &s1, &c1);
+  w7 = c0;
+  w8 = w4 * w7;
+  w3 = w3 + w8;
   w2 = w2 * w3;
-  w8 = 0.88582677f;
-  w9 = 1.569375f;
-  w9 = w9 + w7;
-  w7 = w9 * w9;
-  w8 = w8 * w7;
-  w2 = w2 - w8;
-  w8 = 0.11647126f;
-  w10 = 0.23647253f;
-  w10 = w10 * w6;
-  w8 = w8 + w10;
-  w10 = w0 / w8;
-  w2 = w2 * w10;
-  w2 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w2;
-  w11 = (-0.1411111f);
-  w12 = 2.441128f;
-  w13 = 0.4032f;
-  w5 = sinf(w5);
-  w14 = w5 * w5;
-  w13 = w13 * w14;
-  w12 = w12 + w13;
-  w11 = w11 * w12;
-  w13 = 0.5644444f;
-  w15 = in0[3];
-  w16 = in0[2];
-  w15 = w15 - w16;
-  w13 = w13 * w15;
-  w15 = cosf(w13);
+  w9 = 0.88582677f;
+  w10 = 1.569375f;
+  w8 = w10 + w8;
+  w10 = w8 * w8;
+  w9 = w9 * w10;
+  w2 = w2 - w9;
+  w9 = 0.11647126f;
+  w11 = 0.23647253f;
+  w11 = w11 * w7;
+  w9 = w9 + w11;
+  w11 = w0 / w9;
+  w2 = w2 * w11;
+  w2 = ((w1 <= 0.0f) && (w1 >= 0.0f)) ? 0.0f : w2;
+  w12 = (-0.1411111f);
+  w13 = 2.441128f;
+  w14 = 0.4032f;
+  w5 = s0;
+  w15 = w5 * w5;
+  w14 = w14 * w15;
+  w13 = w13 + w14;
+  w12 = w12 * w13;
+  w14 = c1;
   w16 = in2[7];
   w17 = in3[5];
   w18 = 4.4444447f;
@@ -265,67 +539,67 @@ static void mk_kernel_control_original_f32(const float *in0, const float *in1, c
   w21 = w19 + w20;
   w22 = in0[7];
   w21 = w21 + w22;
-  w23 = w15 * w21;
+  w23 = w14 * w21;
   w24 = w19 - w20;
   w25 = w23 * w24;
   w25 = w18 * w25;
-  w13 = sinf(w13);
+  w6 = s1;
   w26 = 3.13875f;
   w27 = w26 * w3;
-  w27 = w27 - w7;
-  w42 = 1.0f / w27;
-  w7 = w3 * w42;
+  w10 = w27 - w10;
+  w41 = 1.0f / w10;
+  w27 = w3 * w41;
   w28 = 0.15693781f;
   w29 = w20 + w19;
   w30 = w28 * w29;
   w31 = 1.68f;
-  w20 = w20 - w19;
-  w19 = w20 * w20;
-  w32 = w31 * w19;
+  w19 = w20 - w19;
+  w20 = w19 * w19;
+  w32 = w31 * w20;
   w33 = 1.3182776f;
   w34 = w22 * w22;
   w35 = w33 * w34;
   w32 = w32 + w35;
   w35 = w5 * w32;
   w30 = w30 - w35;
-  w7 = w7 * w30;
-  w35 = w9 * w42;
+  w27 = w27 * w30;
+  w35 = w8 * w41;
   w36 = 1.6424025f;
   w37 = 0.84f;
   w38 = 0.3968504f;
-  w39 = w38 * w6;
+  w39 = w38 * w7;
   w39 = w37 + w39;
-  w39 = w19 * w39;
+  w39 = w20 * w39;
   w39 = w36 - w39;
   w40 = 0.6591388f;
-  w40 = w40 * w34;
-  w39 = w39 - w40;
+  w34 = w40 * w34;
+  w39 = w39 - w34;
   w39 = w5 * w39;
-  w34 = w35 * w39;
-  w7 = w7 - w34;
-  w34 = w7 + w7;
-  w41 = w26 * w42;
-  w39 = w39 * w41;
+  w40 = w35 * w39;
+  w27 = w27 - w40;
+  w40 = w27 + w27;
+  w26 = w26 * w41;
+  w26 = w39 * w26;
   w30 = w30 * w35;
-  w39 = w39 - w30;
-  w34 = w34 + w39;
-  w0 = w0 - w34;
-  w34 = w13 * w0;
-  w25 = w25 - w34;
-  w34 = in2[5];
-  w25 = w25 + w34;
+  w26 = w26 - w30;
+  w30 = w40 + w26;
+  w0 = w0 - w30;
+  w30 = w6 * w0;
+  w25 = w25 - w30;
+  w30 = in2[5];
+  w25 = w25 + w30;
   w17 = w17 * w25;
   w16 = w16 + w17;
   w17 = in3[4];
-  w25 = w21 * w13;
-  w34 = in2[3];
-  w25 = w25 - w34;
+  w25 = w21 * w6;
+  w30 = in2[3];
+  w25 = w25 - w30;
   w17 = w17 * w25;
   w16 = w16 - w17;
   w17 = in3[3];
   w25 = in0[1];
-  w34 = in2[1];
-  w25 = w25 - w34;
+  w30 = in2[1];
+  w25 = w25 - w30;
   w17 = w17 * w25;
   w16 = w16 - w17;
   w17 = 19.753086f;
@@ -333,219 +607,267 @@ static void mk_kernel_control_original_f32(const float *in0, const float *in1, c
   w25 = w25 * w24;
   w17 = w17 * w25;
   w25 = 3.937008f;
-  w34 = -w9;
-  w34 = w34 + w34;
-  w26 = w26 + w34;
-  w26 = w26 * w42;
-  w36 = w36 - w40;
-  w36 = w6 * w36;
-  w40 = w39 + w7;
-  w40 = w5 * w40;
-  w40 = w4 * w40;
-  w36 = w36 + w40;
-  w40 = 1.0f;
-  w34 = 0.47244096f;
-  w34 = w34 * w6;
-  w40 = w40 + w34;
-  w40 = w6 * w40;
-  w37 = w37 * w40;
-  w38 = w38 * w14;
-  w37 = w37 - w38;
-  w19 = w19 * w37;
-  w36 = w36 - w19;
-  w36 = w26 * w36;
-  w19 = w3 + w3;
-  w19 = w19 - w9;
-  w19 = w19 * w42;
-  w27 = w5 * w39;
-  w4 = w4 * w27;
-  w32 = w6 * w32;
-  w4 = w4 - w32;
-  w4 = w19 * w4;
-  w36 = w36 + w4;
-  w36 = w22 * w36;
-  w25 = w25 * w36;
-  w36 = w5 * w20;
-  w4 = 0.7937008f;
-  w4 = w4 * w6;
-  w4 = w31 + w4;
-  w4 = w26 * w4;
-  w32 = 3.36f;
-  w32 = w32 * w19;
-  w4 = w4 + w32;
-  w36 = w36 * w4;
-  w4 = w28 * w19;
-  w32 = w36 + w4;
-  w27 = 0.70622015f;
-  w27 = w27 * w3;
-  w27 = w27 * w10;
-  w27 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w27;
-  w27 = w27 - w7;
-  w29 = w29 + w22;
-  w31 = w31 * w29;
+  w30 = (-0.66968507f);
+  w30 = w7 * w30;
+  w30 = w30 * w41;
+  w34 = w36 - w34;
+  w34 = w7 * w34;
+  w35 = w26 + w27;
+  w35 = w5 * w35;
+  w35 = w4 * w35;
+  w34 = w34 + w35;
+  w35 = 1.0f;
+  w36 = 0.47244096f;
+  w36 = w36 * w7;
+  w35 = w35 + w36;
+  w35 = w7 * w35;
+  w35 = w37 * w35;
+  w15 = w38 * w15;
+  w15 = w35 - w15;
+  w15 = w20 * w15;
+  w15 = w34 - w15;
+  w15 = w30 * w15;
+  w20 = w3 + w3;
+  w20 = w20 - w8;
+  w10 = w20 * w41;
+  w20 = w5 * w26;
+  w4 = w4 * w20;
+  w20 = w7 * w32;
+  w4 = w4 - w20;
+  w4 = w10 * w4;
+  w4 = w15 + w4;
+  w4 = w22 * w4;
+  w4 = w25 * w4;
+  w15 = w5 * w19;
+  w20 = 0.7937008f;
+  w20 = w20 * w7;
+  w20 = w31 + w20;
+  w20 = w30 * w20;
+  w25 = 3.36f;
+  w25 = w25 * w10;
+  w20 = w20 + w25;
+  w15 = w15 * w20;
+  w20 = w28 * w10;
+  w25 = w15 + w20;
+  w32 = 0.70622015f;
+  w3 = w32 * w3;
+  w3 = w3 * w11;
+  w3 = ((w1 <= 0.0f) && (w1 >= 0.0f)) ? 0.0f : w3;
+  w3 = w3 - w27;
+  w27 = w29 + w22;
+  w27 = w31 * w27;
   w29 = 1.5874016f;
-  w6 = w22 * w6;
-  w29 = w29 * w6;
-  w31 = w31 + w29;
-  w31 = w5 * w31;
-  w31 = w31 + w28;
-  w20 = w20 * w31;
-  w20 = w20 / w12;
-  w31 = w27 + w20;
-  w31 = w32 * w31;
-  w25 = w25 + w31;
-  w36 = w36 - w4;
-  w27 = w27 - w20;
-  w27 = w36 * w27;
-  w25 = w25 - w27;
-  w5 = w5 * w22;
-  w33 = w33 * w26;
-  w26 = 2.6365552f;
-  w26 = w26 * w19;
-  w33 = w33 + w26;
-  w5 = w5 * w33;
-  w33 = (-0.70622015f);
-  w33 = w33 * w9;
-  w33 = w33 * w10;
-  w1 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w33;
-  w1 = w1 - w39;
-  w5 = w5 * w1;
-  w25 = w25 - w5;
-  w17 = w17 + w25;
-  w25 = w13 * w17;
-  w5 = 8.888889f;
-  w1 = w24 * w0;
-  w5 = w5 * w1;
-  w1 = (-8.888889f);
-  w1 = w1 * w20;
-  w1 = w1 * w21;
-  w5 = w5 - w1;
-  w1 = w15 * w5;
-  w25 = w25 + w1;
-  w16 = w16 + w25;
-  w25 = w15 * w16;
-  w1 = in2[6];
-  w20 = in3[2];
-  w39 = w13 * w21;
-  w24 = w39 * w24;
-  w18 = w18 * w24;
-  w0 = w15 * w0;
-  w18 = w18 + w0;
-  w0 = in2[4];
-  w18 = w18 - w0;
-  w20 = w20 * w18;
-  w1 = w1 - w20;
-  w20 = in3[1];
-  w18 = w21 * w15;
-  w0 = in2[2];
-  w18 = w18 - w0;
-  w20 = w20 * w18;
-  w1 = w1 - w20;
-  w20 = in3[0];
-  w18 = in0[0];
-  w0 = in2[0];
-  w18 = w18 - w0;
-  w20 = w20 * w18;
-  w1 = w1 - w20;
-  w5 = w13 * w5;
-  w17 = w15 * w17;
-  w5 = w5 - w17;
-  w1 = w1 - w5;
-  w5 = w13 * w1;
-  w25 = w25 - w5;
-  w43 = 1.0f / w21;
-  w25 = w25 * w43;
-  w11 = w11 * w25;
-  w11 = w2 + w11;
-  out0[0] = w11;
-  w11 = 0.1411111f;
-  w11 = w11 * w12;
-  w11 = w11 * w25;
-  w2 = w2 + w11;
-  out0[1] = w2;
-  w2 = 0.1125f;
-  w32 = w32 + w36;
-  w13 = w13 * w32;
-  w13 = w2 * w13;
-  w23 = w23 + w13;
-  w23 = w23 * w1;
-  w15 = w15 * w32;
-  w2 = w2 * w15;
-  w2 = w2 - w39;
-  w2 = w2 * w16;
-  w23 = w23 - w2;
-  w23 = w23 * w43;
-  out1[0] = w23;
-  out2[0] = w8;
+  w7 = w22 * w7;
+  w7 = w29 * w7;
+  w7 = w27 + w7;
+  w7 = w5 * w7;
+  w7 = w7 + w28;
+  w7 = w19 * w7;
+  w7 = w7 / w13;
+  w19 = w3 + w7;
+  w19 = w25 * w19;
+  w4 = w4 + w19;
+  w15 = w15 - w20;
+  w3 = w3 - w7;
+  w3 = w15 * w3;
+  w3 = w4 - w3;
+  w4 = w5 * w22;
+  w5 = w33 * w30;
+  w19 = 2.6365552f;
+  w10 = w19 * w10;
+  w5 = w5 + w10;
+  w4 = w4 * w5;
+  w5 = (-0.70622015f);
+  w5 = w5 * w8;
+  w5 = w5 * w11;
+  w1 = ((w1 <= 0.0f) && (w1 >= 0.0f)) ? 0.0f : w5;
+  w1 = w1 - w26;
+  w1 = w4 * w1;
+  w1 = w3 - w1;
+  w1 = w17 + w1;
+  w3 = w6 * w1;
+  w4 = 8.888889f;
+  w5 = w24 * w0;
+  w4 = w4 * w5;
+  w5 = (-8.888889f);
+  w5 = w5 * w7;
+  w5 = w5 * w21;
+  w4 = w4 - w5;
+  w5 = w14 * w4;
+  w3 = w3 + w5;
+  w3 = w16 + w3;
+  w5 = w14 * w3;
+  w7 = in2[6];
+  w8 = in3[2];
+  w10 = w6 * w21;
+  w11 = w10 * w24;
+  w11 = w18 * w11;
+  w0 = w14 * w0;
+  w0 = w11 + w0;
+  w11 = in2[4];
+  w0 = w0 - w11;
+  w0 = w8 * w0;
+  w0 = w7 - w0;
+  w7 = in3[1];
+  w8 = w21 * w14;
+  w11 = in2[2];
+  w8 = w8 - w11;
+  w7 = w7 * w8;
+  w0 = w0 - w7;
+  w7 = in3[0];
+  w8 = in0[0];
+  w11 = in2[0];
+  w8 = w8 - w11;
+  w7 = w7 * w8;
+  w0 = w0 - w7;
+  w4 = w6 * w4;
+  w1 = w14 * w1;
+  w1 = w4 - w1;
+  w0 = w0 - w1;
+  w1 = w6 * w0;
+  w1 = w5 - w1;
+  w42 = 1.0f / w21;
+  w1 = w1 * w42;
+  w4 = w12 * w1;
+  w4 = w2 + w4;
+  out0[0] = w4;
+  w4 = 0.1411111f;
+  w4 = w4 * w13;
+  w1 = w4 * w1;
+  w1 = w2 + w1;
+  out0[1] = w1;
+  w1 = 0.1125f;
+  w2 = w25 + w15;
+  w4 = w6 * w2;
+  w4 = w1 * w4;
+  w4 = w23 + w4;
+  w0 = w4 * w0;
+  w2 = w14 * w2;
+  w1 = w1 * w2;
+  w1 = w1 - w10;
+  w1 = w1 * w3;
+  w0 = w0 - w1;
+  w0 = w0 * w42;
+  out1[0] = w0;
+  out2[0] = w9;
 }
 
 /* control_robust: in0 = s[8], in1 = q[1], in2 = ref[8], in3 = gains[6], in4 = eps[2]; out0 = u[2], out1 = qdot[1], out2 = input_map_den[1] */
 static void mk_kernel_control_robust_f32(const float *in0, const float *in1, const float *in2, const float *in3, const float *in4, float *out0, float *out1, float *out2)
 {
-  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
-  float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
-  float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
-  float w48, w49;
+  float w0;
+  float w1;
+  float w2;
+  float w3;
+  float w4;
+  float w5;
+  float w6;
+  float w7;
+  float w8;
+  float w9;
+  float w10;
+  float w11;
+  float w12;
+  float w13;
+  float w14;
+  float w15;
+  float w16;
+  float w17;
+  float w18;
+  float w19;
+  float w20;
+  float w21;
+  float w22;
+  float w23;
+  float w24;
+  float w25;
+  float w26;
+  float w27;
+  float w28;
+  float w29;
+  float w30;
+  float w31;
+  float w32;
+  float w33;
+  float w34;
+  float w35;
+  float w36;
+  float w37;
+  float w38;
+  float w39;
+  float w40;
+  float w41;
+  float w42;
+  float w43;
+  float w44;
+  float w45;
+  float w46;
+  float w47;
+  float w48;
+  float w49;
+  float s0;
+  float c0;
+  float s1;
+  float c1;
   w0 = in1[0];
   w1 = 0.0f;
-  w1 = (w0 <= w1 && w0 >= w1) ? 0.0f : 1.0f;
+  w1 = ((w0 <= w1) && (w0 >= w1)) ? 0.0f : 1.0f;
   w2 = 2.7803888f;
   w3 = 0.8671485f;
   w4 = 0.33484253f;
   w5 = in0[4];
-  w6 = cosf(w5);
-  w7 = w4 * w6;
-  w3 = w3 + w7;
+  w6 = 0.5644444f;
+  w7 = in0[3];
+  w8 = in0[2];
+  w7 = w7 - w8;
+  w6 = w6 * w7;
+  mk_kernel_sincos2_f32(w5, w6, &s0, &c0, &s1, &c1);
+  w7 = c0;
+  w8 = w4 * w7;
+  w3 = w3 + w8;
   w2 = w2 * w3;
-  w8 = 0.88582677f;
-  w9 = 1.569375f;
-  w9 = w9 + w7;
-  w7 = w9 * w9;
-  w8 = w8 * w7;
-  w2 = w2 - w8;
-  w8 = 0.11647126f;
-  w10 = 0.23647253f;
-  w10 = w10 * w6;
-  w8 = w8 + w10;
-  w10 = w0 / w8;
-  w2 = w2 * w10;
-  w2 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w2;
-  w11 = (-0.1411111f);
-  w12 = 2.441128f;
-  w13 = 0.4032f;
-  w5 = sinf(w5);
-  w14 = w5 * w5;
-  w13 = w13 * w14;
-  w12 = w12 + w13;
-  w11 = w11 * w12;
-  w13 = 0.1125f;
-  w15 = 0.5644444f;
-  w16 = in0[3];
-  w17 = in0[2];
-  w16 = w16 - w17;
-  w15 = w15 * w16;
-  w16 = cosf(w15);
+  w9 = 0.88582677f;
+  w10 = 1.569375f;
+  w8 = w10 + w8;
+  w10 = w8 * w8;
+  w9 = w9 * w10;
+  w2 = w2 - w9;
+  w9 = 0.11647126f;
+  w11 = 0.23647253f;
+  w11 = w11 * w7;
+  w9 = w9 + w11;
+  w11 = w0 / w9;
+  w2 = w2 * w11;
+  w2 = ((w1 <= 0.0f) && (w1 >= 0.0f)) ? 0.0f : w2;
+  w12 = (-0.1411111f);
+  w13 = 2.441128f;
+  w14 = 0.4032f;
+  w5 = s0;
+  w15 = w5 * w5;
+  w14 = w14 * w15;
+  w13 = w13 + w14;
+  w12 = w12 * w13;
+  w14 = 0.1125f;
+  w16 = c1;
   w17 = in0[6];
   w18 = in0[5];
   w19 = w17 - w18;
   w20 = w5 * w19;
   w21 = 3.13875f;
-  w22 = -w9;
-  w22 = w22 + w22;
-  w22 = w21 + w22;
+  w22 = (-0.66968507f);
+  w22 = w7 * w22;
   w23 = w21 * w3;
-  w23 = w23 - w7;
-  w48 = 1.0f / w23;
+  w10 = w23 - w10;
+  w48 = 1.0f / w10;
   w22 = w22 * w48;
-  w7 = 1.68f;
+  w23 = 1.68f;
   w24 = 0.7937008f;
-  w24 = w24 * w6;
-  w24 = w7 + w24;
+  w24 = w24 * w7;
+  w24 = w23 + w24;
   w24 = w22 * w24;
   w25 = 3.36f;
   w26 = w3 + w3;
-  w26 = w26 - w9;
+  w26 = w26 - w8;
   w26 = w26 * w48;
   w25 = w25 * w26;
   w24 = w24 + w25;
@@ -556,23 +878,23 @@ static void mk_kernel_control_robust_f32(const float *in0, const float *in1, con
   w20 = w20 - w25;
   w25 = w27 + w20;
   w28 = w16 * w25;
-  w28 = w13 * w28;
-  w15 = sinf(w15);
+  w28 = w14 * w28;
+  w6 = s1;
   w29 = w18 + w17;
   w30 = in0[7];
   w29 = w29 + w30;
-  w31 = w15 * w29;
+  w31 = w6 * w29;
   w28 = w28 - w31;
-  w32 = w15 * w15;
+  w32 = w6 * w6;
   w33 = w16 * w29;
-  w25 = w15 * w25;
-  w13 = w13 * w25;
-  w13 = w33 + w13;
-  w25 = w13 * w13;
-  w32 = w32 + w25;
-  w25 = in4[1];
-  w32 = w32 + w25;
-  w25 = in2[6];
+  w25 = w6 * w25;
+  w14 = w14 * w25;
+  w14 = w33 + w14;
+  w25 = w14 * w14;
+  w25 = w32 + w25;
+  w32 = in4[1];
+  w25 = w25 + w32;
+  w32 = in2[6];
   w34 = in3[2];
   w35 = 4.4444447f;
   w36 = w18 - w17;
@@ -582,7 +904,7 @@ static void mk_kernel_control_robust_f32(const float *in0, const float *in1, con
   w17 = w17 + w18;
   w18 = w24 * w17;
   w38 = w19 * w19;
-  w39 = w7 * w38;
+  w39 = w23 * w38;
   w40 = 1.3182776f;
   w41 = w30 * w30;
   w42 = w40 * w41;
@@ -590,190 +912,211 @@ static void mk_kernel_control_robust_f32(const float *in0, const float *in1, con
   w42 = w5 * w39;
   w18 = w18 - w42;
   w37 = w37 * w18;
-  w42 = w9 * w48;
+  w42 = w8 * w48;
   w43 = 1.6424025f;
   w44 = 0.84f;
   w45 = 0.3968504f;
-  w46 = w45 * w6;
+  w46 = w45 * w7;
   w46 = w44 + w46;
   w46 = w38 * w46;
   w46 = w43 - w46;
   w47 = 0.6591388f;
-  w47 = w47 * w41;
-  w46 = w46 - w47;
+  w41 = w47 * w41;
+  w46 = w46 - w41;
   w46 = w5 * w46;
-  w41 = w42 * w46;
-  w37 = w37 - w41;
-  w41 = w37 + w37;
-  w21 = w21 * w48;
-  w46 = w46 * w21;
+  w47 = w42 * w46;
+  w37 = w37 - w47;
+  w47 = w37 + w37;
+  w10 = w21 * w48;
+  w10 = w46 * w10;
   w18 = w18 * w42;
-  w46 = w46 - w18;
-  w41 = w41 + w46;
-  w0 = w0 - w41;
-  w41 = w16 * w0;
-  w31 = w31 + w41;
-  w41 = in2[4];
-  w31 = w31 - w41;
-  w34 = w34 * w31;
-  w25 = w25 - w34;
-  w34 = in3[1];
+  w10 = w10 - w18;
+  w18 = w47 + w10;
+  w0 = w0 - w18;
+  w18 = w16 * w0;
+  w18 = w31 + w18;
+  w21 = in2[4];
+  w18 = w18 - w21;
+  w18 = w34 * w18;
+  w18 = w32 - w18;
+  w21 = in3[1];
   w31 = w29 * w16;
-  w41 = in2[2];
-  w31 = w31 - w41;
-  w34 = w34 * w31;
-  w25 = w25 - w34;
-  w34 = in3[0];
+  w32 = in2[2];
+  w31 = w31 - w32;
+  w21 = w21 * w31;
+  w18 = w18 - w21;
+  w21 = in3[0];
   w31 = in0[0];
-  w41 = in2[0];
-  w31 = w31 - w41;
-  w34 = w34 * w31;
-  w25 = w25 - w34;
-  w34 = 8.888889f;
+  w32 = in2[0];
+  w31 = w31 - w32;
+  w21 = w21 * w31;
+  w18 = w18 - w21;
+  w21 = 8.888889f;
   w31 = w36 * w0;
-  w34 = w34 * w31;
+  w21 = w21 * w31;
   w31 = (-8.888889f);
   w17 = w17 + w30;
-  w7 = w7 * w17;
-  w17 = 1.5874016f;
-  w41 = w30 * w6;
-  w17 = w17 * w41;
-  w7 = w7 + w17;
-  w7 = w5 * w7;
-  w7 = w7 + w24;
-  w19 = w19 * w7;
-  w19 = w19 / w12;
-  w31 = w31 * w19;
-  w31 = w31 * w29;
-  w34 = w34 - w31;
-  w31 = w15 * w34;
-  w7 = 19.753086f;
+  w17 = w23 * w17;
+  w23 = 1.5874016f;
+  w32 = w30 * w7;
+  w23 = w23 * w32;
+  w17 = w17 + w23;
+  w17 = w5 * w17;
+  w17 = w17 + w24;
+  w17 = w19 * w17;
+  w17 = w17 / w13;
+  w19 = w31 * w17;
+  w19 = w19 * w29;
+  w19 = w21 - w19;
+  w21 = w6 * w19;
+  w23 = 19.753086f;
   w24 = w29 * w36;
   w24 = w24 * w36;
-  w7 = w7 * w24;
+  w23 = w23 * w24;
   w24 = 3.937008f;
-  w43 = w43 - w47;
-  w43 = w6 * w43;
-  w47 = w46 + w37;
-  w47 = w5 * w47;
-  w47 = w4 * w47;
-  w43 = w43 + w47;
-  w47 = 1.0f;
-  w17 = 0.47244096f;
-  w17 = w17 * w6;
-  w47 = w47 + w17;
-  w47 = w6 * w47;
-  w44 = w44 * w47;
-  w45 = w45 * w14;
-  w44 = w44 - w45;
-  w38 = w38 * w44;
-  w43 = w43 - w38;
-  w43 = w22 * w43;
-  w38 = w5 * w46;
-  w4 = w4 * w38;
-  w6 = w6 * w39;
-  w4 = w4 - w6;
-  w4 = w26 * w4;
-  w43 = w43 + w4;
-  w43 = w30 * w43;
-  w24 = w24 * w43;
-  w43 = 0.70622015f;
-  w43 = w43 * w3;
-  w43 = w43 * w10;
-  w43 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w43;
-  w43 = w43 - w37;
-  w37 = w43 + w19;
-  w27 = w27 * w37;
-  w24 = w24 + w27;
-  w43 = w43 - w19;
-  w20 = w20 * w43;
-  w24 = w24 - w20;
-  w5 = w5 * w30;
-  w40 = w40 * w22;
-  w22 = 2.6365552f;
-  w22 = w22 * w26;
-  w40 = w40 + w22;
-  w5 = w5 * w40;
-  w40 = (-0.70622015f);
-  w40 = w40 * w9;
-  w40 = w40 * w10;
-  w1 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w40;
-  w1 = w1 - w46;
-  w5 = w5 * w1;
-  w24 = w24 - w5;
-  w7 = w7 + w24;
-  w24 = w16 * w7;
-  w31 = w31 - w24;
-  w25 = w25 - w31;
-  w31 = w32 * w25;
-  w24 = w16 * w15;
-  w5 = w28 * w13;
-  w24 = w24 + w5;
-  w5 = in2[7];
-  w1 = in3[5];
-  w33 = w33 * w36;
-  w35 = w35 * w33;
-  w0 = w15 * w0;
-  w35 = w35 - w0;
-  w0 = in2[5];
-  w35 = w35 + w0;
-  w1 = w1 * w35;
-  w5 = w5 + w1;
-  w1 = in3[4];
-  w29 = w29 * w15;
-  w35 = in2[3];
-  w29 = w29 - w35;
-  w1 = w1 * w29;
-  w5 = w5 - w1;
-  w1 = in3[3];
-  w29 = in0[1];
-  w35 = in2[1];
-  w29 = w29 - w35;
-  w1 = w1 * w29;
-  w5 = w5 - w1;
-  w7 = w15 * w7;
-  w34 = w16 * w34;
-  w7 = w7 + w34;
-  w5 = w5 + w7;
-  w7 = w24 * w5;
-  w31 = w31 - w7;
-  w7 = w16 * w16;
-  w34 = w28 * w28;
-  w7 = w7 + w34;
-  w34 = in4[0];
-  w7 = w7 + w34;
+  w31 = w43 - w41;
+  w31 = w7 * w31;
+  w32 = w10 + w37;
+  w32 = w5 * w32;
+  w32 = w4 * w32;
+  w31 = w31 + w32;
+  w32 = 1.0f;
+  w34 = 0.47244096f;
+  w34 = w34 * w7;
+  w32 = w32 + w34;
   w32 = w7 * w32;
-  w34 = w24 * w24;
-  w32 = w32 - w34;
-  w49 = 1.0f / w32;
-  w31 = w31 * w49;
-  w28 = w28 * w31;
-  w7 = w7 * w5;
-  w24 = w24 * w25;
-  w7 = w7 - w24;
-  w7 = w7 * w49;
-  w13 = w13 * w7;
-  w28 = w28 + w13;
-  w11 = w11 * w28;
-  w11 = w2 + w11;
-  out0[0] = w11;
-  w11 = 0.1411111f;
-  w11 = w11 * w12;
-  w11 = w11 * w28;
-  w2 = w2 + w11;
+  w32 = w44 * w32;
+  w15 = w45 * w15;
+  w15 = w32 - w15;
+  w15 = w38 * w15;
+  w15 = w31 - w15;
+  w15 = w22 * w15;
+  w31 = w5 * w10;
+  w4 = w4 * w31;
+  w7 = w7 * w39;
+  w4 = w4 - w7;
+  w4 = w26 * w4;
+  w4 = w15 + w4;
+  w4 = w30 * w4;
+  w4 = w24 * w4;
+  w7 = 0.70622015f;
+  w3 = w7 * w3;
+  w3 = w3 * w11;
+  w3 = ((w1 <= 0.0f) && (w1 >= 0.0f)) ? 0.0f : w3;
+  w3 = w3 - w37;
+  w7 = w3 + w17;
+  w7 = w27 * w7;
+  w4 = w4 + w7;
+  w3 = w3 - w17;
+  w3 = w20 * w3;
+  w3 = w4 - w3;
+  w4 = w5 * w30;
+  w5 = w40 * w22;
+  w7 = 2.6365552f;
+  w7 = w7 * w26;
+  w5 = w5 + w7;
+  w4 = w4 * w5;
+  w5 = (-0.70622015f);
+  w5 = w5 * w8;
+  w5 = w5 * w11;
+  w1 = ((w1 <= 0.0f) && (w1 >= 0.0f)) ? 0.0f : w5;
+  w1 = w1 - w10;
+  w1 = w4 * w1;
+  w1 = w3 - w1;
+  w1 = w23 + w1;
+  w3 = w16 * w1;
+  w3 = w21 - w3;
+  w3 = w18 - w3;
+  w4 = w25 * w3;
+  w5 = w16 * w6;
+  w7 = w28 * w14;
+  w5 = w5 + w7;
+  w7 = in2[7];
+  w8 = in3[5];
+  w10 = w33 * w36;
+  w10 = w35 * w10;
+  w0 = w6 * w0;
+  w0 = w10 - w0;
+  w10 = in2[5];
+  w0 = w0 + w10;
+  w0 = w8 * w0;
+  w0 = w7 + w0;
+  w7 = in3[4];
+  w8 = w29 * w6;
+  w10 = in2[3];
+  w8 = w8 - w10;
+  w7 = w7 * w8;
+  w0 = w0 - w7;
+  w7 = in3[3];
+  w8 = in0[1];
+  w10 = in2[1];
+  w8 = w8 - w10;
+  w7 = w7 * w8;
+  w0 = w0 - w7;
+  w1 = w6 * w1;
+  w7 = w16 * w19;
+  w1 = w1 + w7;
+  w0 = w0 + w1;
+  w1 = w5 * w0;
+  w1 = w4 - w1;
+  w4 = w16 * w16;
+  w7 = w28 * w28;
+  w4 = w4 + w7;
+  w7 = in4[0];
+  w4 = w4 + w7;
+  w7 = w4 * w25;
+  w8 = w5 * w5;
+  w7 = w7 - w8;
+  w49 = 1.0f / w7;
+  w1 = w1 * w49;
+  w8 = w28 * w1;
+  w0 = w4 * w0;
+  w3 = w5 * w3;
+  w0 = w0 - w3;
+  w0 = w0 * w49;
+  w3 = w14 * w0;
+  w3 = w8 + w3;
+  w4 = w12 * w3;
+  w4 = w2 + w4;
+  out0[0] = w4;
+  w4 = 0.1411111f;
+  w4 = w4 * w13;
+  w3 = w4 * w3;
+  w2 = w2 + w3;
   out0[1] = w2;
-  w16 = w16 * w31;
-  w15 = w15 * w7;
-  w16 = w16 + w15;
-  out1[0] = w16;
-  out2[0] = w8;
+  w1 = w16 * w1;
+  w0 = w6 * w0;
+  w0 = w1 + w0;
+  out1[0] = w0;
+  out2[0] = w9;
 }
 
 /* dynamics: in0 = s[8], in1 = u[2]; out0 = sdot[8] */
 static void mk_kernel_dynamics_f32(const float *in0, const float *in1, float *out0)
 {
-  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18;
+  float w0;
+  float w1;
+  float w2;
+  float w3;
+  float w4;
+  float w5;
+  float w6;
+  float w7;
+  float w8;
+  float w9;
+  float w10;
+  float w11;
+  float w12;
+  float w13;
+  float w14;
+  float w15;
+  float w16;
+  float w17;
+  float w18;
+  float s0;
+  float c0;
+  float s1;
+  float c1;
   w0 = in0[5];
   w1 = in0[6];
   w2 = w0 + w1;
@@ -784,26 +1127,27 @@ static void mk_kernel_dynamics_f32(const float *in0, const float *in1, float *ou
   w6 = in0[2];
   w5 = w5 - w6;
   w4 = w4 * w5;
-  w5 = cosf(w4);
-  w5 = w2 * w5;
-  out0[0] = w5;
-  w4 = sinf(w4);
+  w5 = in0[4];
+  mk_kernel_sincos2_f32(w4, w5, &s0, &c0, &s1, &c1);
+  w6 = c0;
+  w6 = w2 * w6;
+  out0[0] = w6;
+  w4 = s0;
   w2 = w2 * w4;
   out0[1] = w2;
-  w2 = w0 + w0;
-  w2 = w2 * 3.937008f;
-  out0[2] = w2;
-  w2 = w1 + w1;
-  w2 = w2 * 3.937008f;
-  out0[3] = w2;
-  w4 = w3 * 3.937008f;
-  out0[4] = w4;
-  w4 = 0.8671485f;
-  w2 = 0.33484253f;
-  w5 = in0[4];
-  w6 = cosf(w5);
-  w2 = w2 * w6;
-  w4 = w4 + w2;
+  w4 = 7.874016f;
+  w4 = w0 * w4;
+  out0[2] = w4;
+  w4 = 7.874016f;
+  w4 = w1 * w4;
+  out0[3] = w4;
+  w2 = w3 * 3.937008f;
+  out0[4] = w2;
+  w2 = 0.8671485f;
+  w4 = 0.33484253f;
+  w6 = c1;
+  w4 = w4 * w6;
+  w2 = w2 + w4;
   w7 = 0.39862204f;
   w8 = in1[0];
   w8 = w7 * w8;
@@ -813,11 +1157,11 @@ static void mk_kernel_dynamics_f32(const float *in0, const float *in1, float *ou
   w10 = 0.15693781f;
   w11 = w1 + w0;
   w12 = w10 * w11;
-  w5 = sinf(w5);
+  w5 = s1;
   w13 = 1.68f;
-  w1 = w1 - w0;
-  w0 = w1 * w1;
-  w14 = w13 * w0;
+  w0 = w1 - w0;
+  w1 = w0 * w0;
+  w14 = w13 * w1;
   w15 = 1.3182776f;
   w16 = w3 * w3;
   w15 = w15 * w16;
@@ -825,976 +1169,194 @@ static void mk_kernel_dynamics_f32(const float *in0, const float *in1, float *ou
   w14 = w5 * w14;
   w12 = w12 - w14;
   w7 = w7 - w12;
-  w12 = w4 * w7;
+  w12 = w2 * w7;
   w14 = 1.569375f;
-  w14 = w14 + w2;
-  w2 = 1.6424025f;
+  w4 = w14 + w4;
+  w14 = 1.6424025f;
   w15 = 0.84f;
   w17 = 0.3968504f;
   w17 = w17 * w6;
   w15 = w15 + w17;
-  w0 = w0 * w15;
-  w2 = w2 - w0;
-  w0 = 0.6591388f;
-  w0 = w0 * w16;
-  w2 = w2 - w0;
-  w2 = w5 * w2;
-  w0 = w14 * w2;
-  w12 = w12 + w0;
-  w0 = 3.13875f;
-  w4 = w0 * w4;
-  w16 = w14 * w14;
-  w4 = w4 - w16;
-  w18 = 1.0f / w4;
+  w1 = w1 * w15;
+  w1 = w14 - w1;
+  w14 = 0.6591388f;
+  w14 = w14 * w16;
+  w1 = w1 - w14;
+  w1 = w5 * w1;
+  w14 = w4 * w1;
+  w12 = w12 + w14;
+  w14 = 3.13875f;
+  w2 = w14 * w2;
+  w15 = w4 * w4;
+  w2 = w2 - w15;
+  w18 = 1.0f / w2;
   w12 = w12 * w18;
-  w16 = (-0.39862204f);
-  w16 = w16 * w9;
-  w8 = w8 + w16;
-  w11 = w11 + w3;
-  w13 = w13 * w11;
+  w15 = (-0.39862204f);
+  w9 = w15 * w9;
+  w8 = w8 + w9;
+  w9 = w11 + w3;
+  w9 = w13 * w9;
   w11 = 1.5874016f;
   w3 = w3 * w6;
-  w11 = w11 * w3;
-  w13 = w13 + w11;
-  w13 = w5 * w13;
-  w13 = w13 + w10;
-  w1 = w1 * w13;
-  w8 = w8 + w1;
-  w1 = 2.441128f;
-  w13 = 0.4032f;
+  w3 = w11 * w3;
+  w3 = w9 + w3;
+  w3 = w5 * w3;
+  w3 = w3 + w10;
+  w0 = w0 * w3;
+  w0 = w8 + w0;
+  w3 = 2.441128f;
+  w6 = 0.4032f;
   w5 = w5 * w5;
-  w13 = w13 * w5;
-  w1 = w1 + w13;
-  w8 = w8 / w1;
-  w1 = w12 + w8;
-  out0[5] = w1;
-  w12 = w12 - w8;
-  out0[6] = w12;
-  w14 = w14 * w7;
-  w0 = w0 * w2;
-  w14 = w14 + w0;
-  w14 = w14 * w18;
-  w14 = -w14;
-  out0[7] = w14;
-}
-
-/* +0 for finite x[0..n-1], NaN otherwise (x - x is NaN exactly for NaN and +-inf). */
-static float mk_nonfinite_f32(const float *x, int n)
-{
-  float acc = 0.0f;
-  int i;
-  for (i = 0; i < n; ++i) {
-    acc += x[i] - x[i];
-  }
-  return acc;
-}
-
-static void mk_zero_f32(float *x, int n)
-{
-  int i;
-  if (x) {
-    for (i = 0; i < n; ++i) {
-      x[i] = 0.0f;
-    }
-  }
-}
-
-/* code when every input is finite (inputs_nonfinite is +0, from mk_nonfinite), else
- * MK_ERR_NONFINITE_INPUT. Inputs are checked up front only where a NaN or inf need not
- * reach an output (codegen's non_finite_propagation proves the rest do); every failure
- * path classifies here, off the fast path. */
-static int mk_classify_f32(float inputs_nonfinite, int code)
-{
-  return inputs_nonfinite >= 0.0f ? code : MK_ERR_NONFINITE_INPUT;
-}
-
-/* Nonzero where the input map is refused: |den| < MK_INPUT_MAP_TOL (or NaN) with a command
- * that it divides by den (q != 0): see the header. */
-static int mk_input_map_singular_f32(float q, float den)
-{
-  return (q < 0.0f || q > 0.0f) && !(fabsf(den) >= MK_INPUT_MAP_TOL_F32);
+  w5 = w6 * w5;
+  w3 = w3 + w5;
+  w0 = w0 / w3;
+  w3 = w12 + w0;
+  out0[5] = w3;
+  w0 = w12 - w0;
+  out0[6] = w0;
+  w0 = w4 * w7;
+  w1 = w14 * w1;
+  w0 = w0 + w1;
+  w0 = w0 * w18;
+  w0 = -w0;
+  out0[7] = w0;
 }
 
 int mk_decoupling_f32(const float s[8], float q, float g[2], float D[4])
 {
-  float gv[2], dv[4], den;
-  int i, code;
-  mk_zero_f32(g, 2);
-  mk_zero_f32(D, 4);
-  if (!s || !g || !D) {
-    return MK_ERR_NULL;
-  }
-  if (!((s[0] - s[0]) + (s[1] - s[1]) >= 0.0f)) {
-    return MK_ERR_NONFINITE_INPUT;
-  }
-  mk_kernel_decoupling_f32(s, &q, gv, dv, &den);
-  if (mk_input_map_singular_f32(q, den)) {
-    code = MK_ERR_INPUT_MAP_SINGULAR;
-  } else if (!(mk_nonfinite_f32(gv, 2) + mk_nonfinite_f32(dv, 4) >= 0.0f)) {
-    code = MK_ERR_NONFINITE_OUTPUT;
+  float den;
+  int code = MK_OK;
+  if ((s == NULL) || (g == NULL) || (D == NULL)) {
+    code = MK_ERR_NULL;
   } else {
-    for (i = 0; i < 2; ++i) {
-      g[i] = gv[i];
+    float acc;
+    mk_kernel_decoupling_f32(s, &q, g, D, &den);
+    acc = g[0] + g[1] + D[0] + D[1] + D[2] + D[3] + (s[0] - s[0]) + (s[1] - s[1]);
+    if (((den < MK_INPUT_MAP_TOL_F32) && (den > -MK_INPUT_MAP_TOL_F32)) && ((q < 0.0f) || (q > 0.0f))) {
+      code = MK_ERR_INPUT_MAP_SINGULAR;
+    } else if (!((acc - acc) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_OUTPUT;
+    } else {
+      /* MK_OK: every output finite */
     }
-    for (i = 0; i < 4; ++i) {
-      D[i] = dv[i];
-    }
-    return MK_OK;
   }
-  return mk_classify_f32(mk_nonfinite_f32(s, 8) + (q - q), code);
+  if ((code != MK_OK) && (code != MK_ERR_NULL)) {
+    if (!(((s[0] - s[0]) + (s[1] - s[1]) + (s[2] - s[2]) + (s[3] - s[3]) + (s[4] - s[4]) + (s[5] - s[5])
+          + (s[6] - s[6]) + (s[7] - s[7]) + (q - q)) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_INPUT;
+    } else if ((code == MK_ERR_NONFINITE_OUTPUT) && (((g[0] - g[0]) + (g[1] - g[1]) + (D[0] - D[0]) + (D[1] - D[1]) + (D[2] - D[2]) + (D[3] - D[3])) >= 0.0f)) {
+      code = MK_OK; /* a sum of finite outputs overflowed */
+    } else {
+      /* code stands */
+    }
+  }
+  if (code != MK_OK) {
+    if (g != NULL) {
+      g[0] = 0.0f;
+      g[1] = 0.0f;
+    }
+    if (D != NULL) {
+      D[0] = 0.0f;
+      D[1] = 0.0f;
+      D[2] = 0.0f;
+      D[3] = 0.0f;
+    }
+  }
+  return code;
 }
 
 int mk_control_f32(const float s[8], float q, const float ref[8], const float gains[6],
                    const float eps[2], float u[2], float *qdot)
 {
-  float uv[2], qd, den, eta123;
-  int code;
-  if (!s || !ref || !gains || !eps || !u || !qdot) {
+  float den = 0.0f;
+  int code = MK_OK;
+  if ((s == NULL) || (ref == NULL) || (gains == NULL) || (eps == NULL) || (u == NULL) || (qdot == NULL)) {
     code = MK_ERR_NULL;
-    goto fail;
-  }
-  if (eps[0] > 0.0f && eps[1] > 0.0f) {
-    mk_kernel_control_robust_f32(s, &q, ref, gains, eps, uv, &qd, &den);
-  } else if (eps[0] <= 0.0f && eps[0] >= 0.0f && eps[1] <= 0.0f && eps[1] >= 0.0f) {
-    eta123 = s[5] + s[6] + s[7];
-    if (eta123 <= MK_SINGULAR_TOL_F32 && eta123 >= -MK_SINGULAR_TOL_F32) {
+  } else if ((eps[0] > 0.0f) && (eps[1] > 0.0f)) {
+    mk_kernel_control_robust_f32(s, &q, ref, gains, eps, u, qdot, &den);
+  } else if ((eps[0] <= 0.0f) && (eps[0] >= 0.0f) && (eps[1] <= 0.0f) && (eps[1] >= 0.0f)) {
+    float eta123 = (s[5] + s[6]) + s[7];
+    if ((eta123 <= MK_SINGULAR_TOL_F32) && (eta123 >= -MK_SINGULAR_TOL_F32)) {
       code = MK_ERR_SINGULAR;
-      goto classify;
+    } else {
+      mk_kernel_control_original_f32(s, &q, ref, gains, u, qdot, &den);
     }
-    mk_kernel_control_original_f32(s, &q, ref, gains, uv, &qd, &den);
   } else {
     code = MK_ERR_INVALID_EPS;
-    goto classify;
   }
-  if (mk_input_map_singular_f32(q, den)) {
-    code = MK_ERR_INPUT_MAP_SINGULAR;
-    goto classify;
+  if (code == MK_OK) {
+    float acc;
+    acc = u[0] + u[1] + *qdot;
+    if (((den < MK_INPUT_MAP_TOL_F32) && (den > -MK_INPUT_MAP_TOL_F32)) && ((q < 0.0f) || (q > 0.0f))) {
+      code = MK_ERR_INPUT_MAP_SINGULAR;
+    } else if (!((acc - acc) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_OUTPUT;
+    } else {
+      /* MK_OK: every output finite */
+    }
   }
-  if (!(uv[0] - uv[0] + (uv[1] - uv[1]) + (qd - qd) >= 0.0f)) {
-    code = MK_ERR_NONFINITE_OUTPUT;
-    goto classify;
+  if ((code != MK_OK) && (code != MK_ERR_NULL)) {
+    if (!(((s[0] - s[0]) + (s[1] - s[1]) + (s[2] - s[2]) + (s[3] - s[3]) + (s[4] - s[4]) + (s[5] - s[5])
+          + (s[6] - s[6]) + (s[7] - s[7]) + (q - q) + (ref[0] - ref[0]) + (ref[1] - ref[1]) + (ref[2] - ref[2])
+          + (ref[3] - ref[3]) + (ref[4] - ref[4]) + (ref[5] - ref[5]) + (ref[6] - ref[6]) + (ref[7] - ref[7]) + (gains[0] - gains[0])
+          + (gains[1] - gains[1]) + (gains[2] - gains[2]) + (gains[3] - gains[3]) + (gains[4] - gains[4]) + (gains[5] - gains[5]) + (eps[0] - eps[0])
+          + (eps[1] - eps[1])) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_INPUT;
+    } else if ((code == MK_ERR_NONFINITE_OUTPUT) && (((u[0] - u[0]) + (u[1] - u[1]) + (*qdot - *qdot)) >= 0.0f)) {
+      code = MK_OK; /* a sum of finite outputs overflowed */
+    } else {
+      /* code stands */
+    }
   }
-  u[0] = uv[0];
-  u[1] = uv[1];
-  *qdot = qd;
-  return MK_OK;
-classify:
-  code = mk_classify_f32(mk_nonfinite_f32(s, 8) + (q - q) + mk_nonfinite_f32(ref, 8)
-                         + mk_nonfinite_f32(gains, 6) + mk_nonfinite_f32(eps, 2), code);
-fail:
-  mk_zero_f32(u, 2);
-  mk_zero_f32(qdot, 1);
+  if (code != MK_OK) {
+    if (u != NULL) {
+      u[0] = 0.0f;
+      u[1] = 0.0f;
+    }
+    if (qdot != NULL) {
+      *qdot = 0.0f;
+    }
+  }
   return code;
 }
 
 int mk_dynamics_f32(const float s[8], const float u[2], float sdot[8])
 {
-  float rate[8];
-  int i;
-  mk_zero_f32(sdot, 8);
-  if (!s || !u || !sdot) {
-    return MK_ERR_NULL;
-  }
-  if (!((s[0] - s[0]) + (s[1] - s[1]) >= 0.0f)) {
-    return MK_ERR_NONFINITE_INPUT;
-  }
-  mk_kernel_dynamics_f32(s, u, rate);
-  if (!(mk_nonfinite_f32(rate, 8) >= 0.0f)) {
-    return mk_classify_f32(mk_nonfinite_f32(s, 8) + mk_nonfinite_f32(u, 2),
-                           MK_ERR_NONFINITE_OUTPUT);
-  }
-  for (i = 0; i < 8; ++i) {
-    sdot[i] = rate[i];
-  }
-  return MK_OK;
-}
-
-/* ext_init: in0 = s[8], in1 = q[1]; out0 = xc[13] */
-static void mk_kernel_ext_init_f32(const float *in0, const float *in1, float *out0)
-{
-  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18, w19, w20;
-  w0 = in1[0];
-  out0[0] = w0;
-  w1 = 0.0f;
-  out0[1] = w1;
-  out0[2] = w1;
-  w2 = in0[5];
-  w3 = in0[6];
-  w4 = w2 + w3;
-  w5 = in0[7];
-  w4 = w4 + w5;
-  w6 = 0.5644444f;
-  w7 = in0[3];
-  w8 = in0[2];
-  w7 = w7 - w8;
-  w6 = w6 * w7;
-  w7 = cosf(w6);
-  w8 = w4 * w7;
-  out0[3] = w8;
-  w6 = sinf(w6);
-  w8 = w4 * w6;
-  out0[4] = w8;
-  w8 = 4.4444447f;
-  w9 = w6 * w4;
-  w10 = w2 - w3;
-  w9 = w9 * w10;
-  w9 = w8 * w9;
-  w11 = 0.8671485f;
-  w12 = 0.33484253f;
-  w13 = in0[4];
-  w14 = cosf(w13);
-  w12 = w12 * w14;
-  w11 = w11 + w12;
-  w15 = 3.13875f;
-  w16 = w15 * w11;
-  w17 = 1.569375f;
-  w17 = w17 + w12;
-  w12 = w17 * w17;
-  w16 = w16 - w12;
-  w20 = 1.0f / w16;
-  w11 = w11 * w20;
-  w12 = 0.15693781f;
-  w18 = w3 + w2;
-  w12 = w12 * w18;
-  w13 = sinf(w13);
-  w18 = 1.68f;
-  w3 = w3 - w2;
-  w3 = w3 * w3;
-  w18 = w18 * w3;
-  w2 = 1.3182776f;
-  w5 = w5 * w5;
-  w2 = w2 * w5;
-  w18 = w18 + w2;
-  w18 = w13 * w18;
-  w12 = w12 - w18;
-  w11 = w11 * w12;
-  w17 = w17 * w20;
-  w18 = 1.6424025f;
-  w2 = 0.84f;
-  w19 = 0.3968504f;
-  w19 = w19 * w14;
-  w2 = w2 + w19;
-  w3 = w3 * w2;
-  w18 = w18 - w3;
-  w3 = 0.6591388f;
-  w3 = w3 * w5;
-  w18 = w18 - w3;
-  w13 = w13 * w18;
-  w18 = w17 * w13;
-  w11 = w11 - w18;
-  w11 = w11 + w11;
-  w15 = w15 * w20;
-  w13 = w13 * w15;
-  w12 = w12 * w17;
-  w13 = w13 - w12;
-  w11 = w11 + w13;
-  w0 = w0 - w11;
-  w11 = w7 * w0;
-  w9 = w9 + w11;
-  out0[5] = w9;
-  w7 = w7 * w4;
-  w7 = w7 * w10;
-  w8 = w8 * w7;
-  w6 = w6 * w0;
-  w8 = w8 - w6;
-  w8 = -w8;
-  out0[6] = w8;
-  out0[7] = w1;
-  out0[8] = w1;
-  out0[9] = w1;
-  out0[10] = w1;
-  out0[11] = w1;
-  out0[12] = w1;
-}
-
-/* ext_control: in0 = s[8], in1 = xc[13], in2 = ref[8], in3 = gains[8], in4 = eps[2], in5 = bandwidth[2], in6 = settings[3], in7 = ts[1]; out0 = u[2], out1 = rate[13], out2 = next[13], out3 = input_map_den[1] */
-static void mk_kernel_ext_control_f32(const float *in0, const float *in1, const float *in2, const float *in3, const float *in4, const float *in5, const float *in6, const float *in7, float *out0, float *out1, float *out2, float *out3)
-{
-  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
-  float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
-  float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
-  float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
-  float w60;
-  w0 = in1[0];
-  w1 = 0.0f;
-  w2 = (w0 <= w1 && w0 >= w1) ? 0.0f : 1.0f;
-  w3 = 2.7803888f;
-  w4 = 0.8671485f;
-  w5 = 0.33484253f;
-  w6 = in0[4];
-  w7 = cosf(w6);
-  w8 = w5 * w7;
-  w4 = w4 + w8;
-  w3 = w3 * w4;
-  w9 = 0.88582677f;
-  w10 = 1.569375f;
-  w10 = w10 + w8;
-  w8 = w10 * w10;
-  w9 = w9 * w8;
-  w3 = w3 - w9;
-  w9 = 0.11647126f;
-  w11 = 0.23647253f;
-  w11 = w11 * w7;
-  w9 = w9 + w11;
-  w11 = w0 / w9;
-  w3 = w3 * w11;
-  w3 = (w2 <= 0.0f && w2 >= 0.0f) ? 0.0f : w3;
-  w12 = (-0.1411111f);
-  w13 = 2.441128f;
-  w14 = 0.4032f;
-  w6 = sinf(w6);
-  w15 = w6 * w6;
-  w14 = w14 * w15;
-  w13 = w13 + w14;
-  w12 = w12 * w13;
-  w14 = in4[0];
-  w16 = (w1 < w14) ? 1.0f : 0.0f;
-  w17 = 0.1125f;
-  w18 = 0.5644444f;
-  w19 = in0[3];
-  w20 = in0[2];
-  w19 = w19 - w20;
-  w18 = w18 * w19;
-  w19 = cosf(w18);
-  w20 = in0[6];
-  w21 = in0[5];
-  w22 = w20 - w21;
-  w23 = w6 * w22;
-  w24 = 3.13875f;
-  w25 = -w10;
-  w25 = w25 + w25;
-  w25 = w24 + w25;
-  w26 = w24 * w4;
-  w26 = w26 - w8;
-  w56 = 1.0f / w26;
-  w25 = w25 * w56;
-  w8 = 1.68f;
-  w27 = 0.7937008f;
-  w27 = w27 * w7;
-  w27 = w8 + w27;
-  w27 = w25 * w27;
-  w28 = 3.36f;
-  w29 = w4 + w4;
-  w29 = w29 - w10;
-  w29 = w29 * w56;
-  w28 = w28 * w29;
-  w27 = w27 + w28;
-  w23 = w23 * w27;
-  w27 = 0.15693781f;
-  w28 = w27 * w29;
-  w30 = w23 + w28;
-  w23 = w23 - w28;
-  w28 = w30 + w23;
-  w31 = w19 * w28;
-  w31 = w17 * w31;
-  w18 = sinf(w18);
-  w32 = w21 + w20;
-  w33 = in0[7];
-  w32 = w32 + w33;
-  w34 = w18 * w32;
-  w31 = w31 - w34;
-  w35 = w18 * w18;
-  w36 = w19 * w32;
-  w28 = w18 * w28;
-  w17 = w17 * w28;
-  w17 = w36 + w17;
-  w28 = w17 * w17;
-  w35 = w35 + w28;
-  w28 = in4[1];
-  w35 = w35 + w28;
-  w28 = in2[6];
-  w37 = in3[3];
-  w38 = in5[0];
-  w39 = (w1 < w38) ? 1.0f : 0.0f;
-  w40 = in1[5];
-  w41 = (w39 <= 0.0f && w39 >= 0.0f) ? 0.0f : w40;
-  w42 = (w39 <= 0.0f && w39 >= 0.0f) ? 1.0f : 0.0f;
-  w43 = 4.4444447f;
-  w44 = w21 - w20;
-  w34 = w34 * w44;
-  w34 = w43 * w34;
-  w45 = w4 * w56;
-  w20 = w20 + w21;
-  w21 = w27 * w20;
-  w46 = w22 * w22;
-  w47 = w8 * w46;
-  w48 = 1.3182776f;
-  w49 = w33 * w33;
-  w50 = w48 * w49;
-  w47 = w47 + w50;
-  w50 = w6 * w47;
-  w21 = w21 - w50;
-  w45 = w45 * w21;
-  w50 = w10 * w56;
-  w51 = 1.6424025f;
-  w52 = 0.84f;
-  w53 = 0.3968504f;
-  w54 = w53 * w7;
-  w54 = w52 + w54;
-  w54 = w46 * w54;
-  w54 = w51 - w54;
-  w55 = 0.6591388f;
-  w55 = w55 * w49;
-  w54 = w54 - w55;
-  w54 = w6 * w54;
-  w49 = w50 * w54;
-  w45 = w45 - w49;
-  w49 = w45 + w45;
-  w24 = w24 * w56;
-  w54 = w54 * w24;
-  w21 = w21 * w50;
-  w54 = w54 - w21;
-  w49 = w49 + w54;
-  w49 = w0 - w49;
-  w21 = w19 * w49;
-  w34 = w34 + w21;
-  w34 = (w42 <= 0.0f && w42 >= 0.0f) ? 0.0f : w34;
-  w41 = w41 + w34;
-  w34 = in2[4];
-  w41 = w41 - w34;
-  w37 = w37 * w41;
-  w28 = w28 - w37;
-  w37 = in3[2];
-  w41 = w32 * w19;
-  w34 = in2[2];
-  w34 = w41 - w34;
-  w37 = w37 * w34;
-  w28 = w28 - w37;
-  w37 = in3[1];
-  w34 = in0[0];
-  w21 = in2[0];
-  w34 = w34 - w21;
-  w37 = w37 * w34;
-  w28 = w28 - w37;
-  w37 = in3[0];
-  w21 = in1[1];
-  w37 = w37 * w21;
-  w28 = w28 - w37;
-  w37 = in1[7];
-  w28 = w28 - w37;
-  w50 = 8.888889f;
-  w24 = w44 * w49;
-  w50 = w50 * w24;
-  w24 = (-8.888889f);
-  w20 = w20 + w33;
-  w8 = w8 * w20;
-  w20 = 1.5874016f;
-  w26 = w33 * w7;
-  w20 = w20 * w26;
-  w8 = w8 + w20;
-  w8 = w6 * w8;
-  w8 = w8 + w27;
-  w22 = w22 * w8;
-  w22 = w22 / w13;
-  w24 = w24 * w22;
-  w24 = w24 * w32;
-  w50 = w50 - w24;
-  w24 = w18 * w50;
-  w8 = 19.753086f;
-  w27 = w32 * w44;
-  w27 = w27 * w44;
-  w8 = w8 * w27;
-  w27 = 3.937008f;
-  w51 = w51 - w55;
-  w51 = w7 * w51;
-  w55 = w54 + w45;
-  w55 = w6 * w55;
-  w55 = w5 * w55;
-  w51 = w51 + w55;
-  w55 = 1.0f;
-  w20 = 0.47244096f;
-  w20 = w20 * w7;
-  w20 = w55 + w20;
-  w20 = w7 * w20;
-  w52 = w52 * w20;
-  w53 = w53 * w15;
-  w52 = w52 - w53;
-  w46 = w46 * w52;
-  w51 = w51 - w46;
-  w51 = w25 * w51;
-  w46 = w6 * w54;
-  w5 = w5 * w46;
-  w7 = w7 * w47;
-  w5 = w5 - w7;
-  w5 = w29 * w5;
-  w51 = w51 + w5;
-  w51 = w33 * w51;
-  w27 = w27 * w51;
-  w51 = 0.70622015f;
-  w51 = w51 * w4;
-  w51 = w51 * w11;
-  w51 = (w2 <= 0.0f && w2 >= 0.0f) ? 0.0f : w51;
-  w51 = w51 - w45;
-  w45 = w51 + w22;
-  w30 = w30 * w45;
-  w27 = w27 + w30;
-  w51 = w51 - w22;
-  w23 = w23 * w51;
-  w27 = w27 - w23;
-  w6 = w6 * w33;
-  w48 = w48 * w25;
-  w25 = 2.6365552f;
-  w25 = w25 * w29;
-  w48 = w48 + w25;
-  w6 = w6 * w48;
-  w48 = (-0.70622015f);
-  w48 = w48 * w10;
-  w48 = w48 * w11;
-  w2 = (w2 <= 0.0f && w2 >= 0.0f) ? 0.0f : w48;
-  w2 = w2 - w54;
-  w6 = w6 * w2;
-  w27 = w27 - w6;
-  w8 = w8 + w27;
-  w27 = w19 * w8;
-  w24 = w24 - w27;
-  w27 = w28 - w24;
-  w6 = w35 * w27;
-  w2 = w19 * w18;
-  w54 = w31 * w17;
-  w2 = w2 + w54;
-  w54 = in2[7];
-  w48 = in3[7];
-  w11 = in5[1];
-  w10 = (w1 < w11) ? 1.0f : 0.0f;
-  w25 = in1[6];
-  w29 = (w10 <= 0.0f && w10 >= 0.0f) ? 0.0f : w25;
-  w33 = (w10 <= 0.0f && w10 >= 0.0f) ? 1.0f : 0.0f;
-  w36 = w36 * w44;
-  w43 = w43 * w36;
-  w49 = w18 * w49;
-  w43 = w43 - w49;
-  w43 = -w43;
-  w43 = (w33 <= 0.0f && w33 >= 0.0f) ? 0.0f : w43;
-  w29 = w29 + w43;
-  w43 = in2[5];
-  w29 = w29 - w43;
-  w48 = w48 * w29;
-  w54 = w54 - w48;
-  w48 = in3[6];
-  w29 = w32 * w18;
-  w43 = in2[3];
-  w43 = w29 - w43;
-  w48 = w48 * w43;
-  w54 = w54 - w48;
-  w48 = in3[5];
-  w43 = in0[1];
-  w49 = in2[1];
-  w43 = w43 - w49;
-  w48 = w48 * w43;
-  w54 = w54 - w48;
-  w48 = in3[4];
-  w49 = in1[2];
-  w48 = w48 * w49;
-  w54 = w54 - w48;
-  w48 = in1[8];
-  w54 = w54 - w48;
-  w8 = w18 * w8;
-  w50 = w19 * w50;
-  w8 = w8 + w50;
-  w50 = w54 + w8;
-  w36 = w2 * w50;
-  w6 = w6 - w36;
-  w36 = w19 * w19;
-  w44 = w31 * w31;
-  w36 = w36 + w44;
-  w36 = w36 + w14;
-  w35 = w36 * w35;
-  w14 = w2 * w2;
-  w35 = w35 - w14;
-  w57 = 1.0f / w35;
-  w6 = w6 * w57;
-  w14 = w31 * w6;
-  w36 = w36 * w50;
-  w2 = w2 * w27;
-  w36 = w36 - w2;
-  w36 = w36 * w57;
-  w35 = w17 * w36;
-  w14 = w14 + w35;
-  w14 = (w16 <= 0.0f && w16 >= 0.0f) ? 0.0f : w14;
-  w35 = (w16 <= 0.0f && w16 >= 0.0f) ? 1.0f : 0.0f;
-  w2 = w19 * w50;
-  w44 = w18 * w27;
-  w2 = w2 - w44;
-  w58 = 1.0f / w32;
-  w2 = w2 * w58;
-  w2 = (w35 <= 0.0f && w35 >= 0.0f) ? 0.0f : w2;
-  w14 = w14 + w2;
-  w12 = w12 * w14;
-  w12 = w3 + w12;
-  out0[0] = w12;
-  w2 = 0.1411111f;
-  w2 = w2 * w13;
-  w2 = w2 * w14;
-  w3 = w3 + w2;
-  out0[1] = w3;
-  w6 = w19 * w6;
-  w36 = w18 * w36;
-  w6 = w6 + w36;
-  w16 = (w16 <= 0.0f && w16 >= 0.0f) ? 0.0f : w6;
-  w6 = w17 * w27;
-  w36 = w31 * w50;
-  w6 = w6 - w36;
-  w6 = w6 * w58;
-  w35 = (w35 <= 0.0f && w35 >= 0.0f) ? 0.0f : w6;
-  w16 = w16 + w35;
-  out1[0] = w16;
-  w19 = w19 * w16;
-  w31 = w31 * w14;
-  w19 = w19 + w31;
-  w19 = w24 + w19;
-  w28 = w19 - w28;
-  w28 = w28 * w28;
-  w18 = w18 * w16;
-  w17 = w17 * w14;
-  w18 = w18 + w17;
-  w18 = w18 - w8;
-  w54 = w18 - w54;
-  w54 = w54 * w54;
-  w28 = w28 + w54;
-  w54 = in6[1];
-  w54 = w54 * w54;
-  w27 = w27 * w27;
-  w50 = w50 * w50;
-  w27 = w27 + w50;
-  w54 = w54 * w27;
-  w28 = (w28 <= w54) ? 1.0f : 0.0f;
-  w12 = fabsf(w12);
-  w54 = in6[0];
-  w12 = (w12 < w54) ? 1.0f : 0.0f;
-  w3 = fabsf(w3);
-  w3 = (w3 < w54) ? 1.0f : 0.0f;
-  w12 = w12 * w3;
-  w28 = w28 * w12;
-  w3 = (w28 <= 0.0f && w28 >= 0.0f) ? 0.0f : w34;
-  out1[1] = w3;
-  w3 = (w28 <= 0.0f && w28 >= 0.0f) ? 0.0f : w43;
-  out1[2] = w3;
-  w3 = 3.0f;
-  w54 = w3 * w38;
-  w27 = in1[3];
-  w41 = w41 - w27;
-  w50 = w54 * w41;
-  w50 = w40 + w50;
-  w50 = (w39 <= 0.0f && w39 >= 0.0f) ? 0.0f : w50;
-  out1[3] = w50;
-  w50 = w3 * w11;
-  w14 = in1[4];
-  w29 = w29 - w14;
-  w35 = w50 * w29;
-  w35 = w25 + w35;
-  w35 = (w10 <= 0.0f && w10 >= 0.0f) ? 0.0f : w35;
-  out1[4] = w35;
-  w35 = w19 + w37;
-  w54 = w54 * w38;
-  w54 = w54 * w41;
-  w35 = w35 + w54;
-  w35 = (w39 <= 0.0f && w39 >= 0.0f) ? 0.0f : w35;
-  out1[5] = w35;
-  w35 = w18 + w48;
-  w50 = w50 * w11;
-  w50 = w50 * w29;
-  w35 = w35 + w50;
-  w35 = (w10 <= 0.0f && w10 >= 0.0f) ? 0.0f : w35;
-  out1[6] = w35;
-  w35 = w39 * w12;
-  w50 = w38 * w38;
-  w50 = w50 * w38;
-  w50 = w50 * w41;
-  w50 = (w35 <= 0.0f && w35 >= 0.0f) ? 0.0f : w50;
-  out1[7] = w50;
-  w12 = w10 * w12;
-  w50 = w11 * w11;
-  w50 = w50 * w11;
-  w50 = w50 * w29;
-  w50 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w50;
-  out1[8] = w50;
-  out1[9] = w1;
-  out1[10] = w1;
-  out1[11] = w1;
-  out1[12] = w1;
-  w50 = in7[0];
-  w50 = fmaxf(w50, w1);
-  w16 = w50 * w16;
-  w0 = w0 + w16;
-  out2[0] = w0;
-  w34 = w50 * w34;
-  w34 = (w28 <= 0.0f && w28 >= 0.0f) ? 0.0f : w34;
-  w21 = w21 + w34;
-  out2[1] = w21;
-  w43 = w50 * w43;
-  w28 = (w28 <= 0.0f && w28 >= 0.0f) ? 0.0f : w43;
-  w49 = w49 + w28;
-  out2[2] = w49;
-  w49 = w50 * w40;
-  w49 = w27 + w49;
-  w28 = 0.5f;
-  w28 = w28 * w50;
-  w28 = w28 * w50;
-  w43 = in6[2];
-  w43 = (w1 < w43) ? 1.0f : 0.0f;
-  w21 = in1[11];
-  w21 = (w43 <= 0.0f && w43 >= 0.0f) ? 0.0f : w21;
-  w34 = (w43 <= 0.0f && w43 >= 0.0f) ? 1.0f : 0.0f;
-  w24 = w24 + w31;
-  w31 = (w34 <= 0.0f && w34 >= 0.0f) ? 0.0f : w24;
-  w21 = w21 + w31;
-  w21 = w21 + w37;
-  w21 = w28 * w21;
-  w49 = w49 + w21;
-  w38 = w38 * w50;
-  w38 = -w38;
-  w38 = expf(w38);
-  w38 = w55 - w38;
-  w21 = w3 * w38;
-  w31 = w21 * w41;
-  w49 = w49 + w31;
-  w49 = (w39 <= 0.0f && w39 >= 0.0f) ? 0.0f : w49;
-  w27 = (w42 <= 0.0f && w42 >= 0.0f) ? 0.0f : w27;
-  w49 = w49 + w27;
-  out2[3] = w49;
-  w49 = w50 * w25;
-  w49 = w14 + w49;
-  w27 = in1[12];
-  w27 = (w43 <= 0.0f && w43 >= 0.0f) ? 0.0f : w27;
-  w17 = w17 - w8;
-  w8 = (w34 <= 0.0f && w34 >= 0.0f) ? 0.0f : w17;
-  w27 = w27 + w8;
-  w27 = w27 + w48;
-  w28 = w28 * w27;
-  w49 = w49 + w28;
-  w11 = w11 * w50;
-  w11 = -w11;
-  w11 = expf(w11);
-  w55 = w55 - w11;
-  w3 = w3 * w55;
-  w11 = w3 * w29;
-  w49 = w49 + w11;
-  w49 = (w10 <= 0.0f && w10 >= 0.0f) ? 0.0f : w49;
-  w14 = (w33 <= 0.0f && w33 >= 0.0f) ? 0.0f : w14;
-  w49 = w49 + w14;
-  out2[4] = w49;
-  w49 = in1[9];
-  w49 = (w43 <= 0.0f && w43 >= 0.0f) ? 0.0f : w49;
-  w14 = (w34 <= 0.0f && w34 >= 0.0f) ? 0.0f : w19;
-  w49 = w49 + w14;
-  w49 = w49 + w37;
-  w49 = w50 * w49;
-  w49 = w40 + w49;
-  w1 = (w1 < w50) ? 1.0f : 0.0f;
-  w21 = w21 * w38;
-  w14 = w38 * w38;
-  w14 = w14 * w38;
-  w11 = w14 * 0.5f;
-  w21 = w21 - w11;
-  w59 = 1.0f / w50;
-  w21 = w21 * w59;
-  w21 = w21 * w41;
-  w21 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w21;
-  w49 = w49 + w21;
-  w39 = (w39 <= 0.0f && w39 >= 0.0f) ? 0.0f : w49;
-  w42 = (w42 <= 0.0f && w42 >= 0.0f) ? 0.0f : w40;
-  w39 = w39 + w42;
-  out2[5] = w39;
-  w39 = in1[10];
-  w43 = (w43 <= 0.0f && w43 >= 0.0f) ? 0.0f : w39;
-  w34 = (w34 <= 0.0f && w34 >= 0.0f) ? 0.0f : w18;
-  w43 = w43 + w34;
-  w43 = w43 + w48;
-  w43 = w50 * w43;
-  w43 = w25 + w43;
-  w3 = w3 * w55;
-  w34 = w55 * w55;
-  w34 = w34 * w55;
-  w38 = w34 * 0.5f;
-  w3 = w3 - w38;
-  w3 = w3 * w59;
-  w3 = w3 * w29;
-  w3 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w3;
-  w43 = w43 + w3;
-  w10 = (w10 <= 0.0f && w10 >= 0.0f) ? 0.0f : w43;
-  w33 = (w33 <= 0.0f && w33 >= 0.0f) ? 0.0f : w25;
-  w10 = w10 + w33;
-  out2[6] = w10;
-  w50 = w50 * w50;
-  w60 = 1.0f / w50;
-  w14 = w14 * w60;
-  w14 = w14 * w41;
-  w14 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w14;
-  w14 = w37 + w14;
-  w14 = (w35 <= 0.0f && w35 >= 0.0f) ? 0.0f : w14;
-  w35 = (w35 <= 0.0f && w35 >= 0.0f) ? 1.0f : 0.0f;
-  w35 = (w35 <= 0.0f && w35 >= 0.0f) ? 0.0f : w37;
-  w14 = w14 + w35;
-  out2[7] = w14;
-  w34 = w34 * w60;
-  w34 = w34 * w29;
-  w1 = (w1 <= 0.0f && w1 >= 0.0f) ? 0.0f : w34;
-  w1 = w48 + w1;
-  w1 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w1;
-  w12 = (w12 <= 0.0f && w12 >= 0.0f) ? 1.0f : 0.0f;
-  w12 = (w12 <= 0.0f && w12 >= 0.0f) ? 0.0f : w48;
-  w1 = w1 + w12;
-  out2[8] = w1;
-  out2[9] = w19;
-  out2[10] = w18;
-  out2[11] = w24;
-  out2[12] = w17;
-  out3[0] = w9;
-}
-
-/* ---- the extended law ---- */
-
-/* +0 for finite x[0..n-1], NaN otherwise. */
-static float mk_ext_nonfinite_f32(const float *x, int n)
-{
-  float acc = 0.0f;
-  int i;
-  for (i = 0; i < n; ++i) {
-    acc += x[i] - x[i];
-  }
-  return acc;
-}
-
-static void mk_ext_pack_f32(const mk_ext_state_f32 *state, float x[13])
-{
-  x[0] = state->q;
-  x[1] = state->integral[0];
-  x[2] = state->integral[1];
-  x[3] = state->velocity[0];
-  x[4] = state->velocity[1];
-  x[5] = state->acceleration[0];
-  x[6] = state->acceleration[1];
-  x[7] = state->disturbance[0];
-  x[8] = state->disturbance[1];
-  x[9] = state->last_jerk[0];
-  x[10] = state->last_jerk[1];
-  x[11] = state->last_held_jerk[0];
-  x[12] = state->last_held_jerk[1];
-}
-
-static void mk_ext_unpack_f32(const float x[13], mk_ext_state_f32 *state)
-{
-  state->q = x[0];
-  state->integral[0] = x[1];
-  state->integral[1] = x[2];
-  state->velocity[0] = x[3];
-  state->velocity[1] = x[4];
-  state->acceleration[0] = x[5];
-  state->acceleration[1] = x[6];
-  state->disturbance[0] = x[7];
-  state->disturbance[1] = x[8];
-  state->last_jerk[0] = x[9];
-  state->last_jerk[1] = x[10];
-  state->last_held_jerk[0] = x[11];
-  state->last_held_jerk[1] = x[12];
-}
-
-int mk_ext_init_f32(mk_ext_state_f32 *state, const float s[8], float q0)
-{
-  float x[13];
-  int i;
-  if (!state) {
-    return MK_ERR_NULL;
-  }
-  for (i = 0; i < 13; ++i) {
-    x[i] = 0.0f;
-  }
-  mk_ext_unpack_f32(x, state);
-  if (!s) {
-    return MK_ERR_NULL;
-  }
-  if (!(mk_ext_nonfinite_f32(s, 8) + (q0 - q0) >= 0.0f)) {
-    return MK_ERR_NONFINITE_INPUT;
-  }
-  mk_kernel_ext_init_f32(s, &q0, x);
-  if (!(mk_ext_nonfinite_f32(x, 13) >= 0.0f)) {
-    return MK_ERR_NONFINITE_OUTPUT;
-  }
-  mk_ext_unpack_f32(x, state);
-  return MK_OK;
-}
-
-/* Into scratch buffers: u, the rate and the state after ts; or an error code. */
-static int mk_ext_evaluate_f32(const mk_ext_state_f32 *state, const float s[8], const float ref[8],
-                             const mk_ext_config_f32 *config, float ts, float u[2], float rate[13],
-                             float next[13])
-{
-  float x[13], settings[3], den, eta123;
-  const float *eps = config->eps;
-  mk_ext_pack_f32(state, x);
-  settings[0] = config->torque_limit;
-  settings[1] = config->antiwindup_residual;
-  settings[2] = config->one_sample_delay;
-  if (!(mk_ext_nonfinite_f32(s, 8) + mk_ext_nonfinite_f32(x, 13) + mk_ext_nonfinite_f32(ref, 8)
-        + mk_ext_nonfinite_f32(config->gains, 8) + mk_ext_nonfinite_f32(eps, 2)
-        + mk_ext_nonfinite_f32(config->observer_bandwidth, 2)
-        + mk_ext_nonfinite_f32(settings, 3) + (ts - ts) >= 0.0f)) {
-    return MK_ERR_NONFINITE_INPUT;
-  }
-  if (eps[0] <= 0.0f && eps[0] >= 0.0f && eps[1] <= 0.0f && eps[1] >= 0.0f) {
-    eta123 = s[5] + s[6] + s[7];
-    if (eta123 <= MK_SINGULAR_TOL_F32 && eta123 >= -MK_SINGULAR_TOL_F32) {
-      return MK_ERR_SINGULAR;
+  int code = MK_OK;
+  if ((s == NULL) || (u == NULL) || (sdot == NULL)) {
+    code = MK_ERR_NULL;
+  } else {
+    float acc;
+    mk_kernel_dynamics_f32(s, u, sdot);
+    acc = sdot[0] + sdot[1] + sdot[2] + sdot[3] + sdot[4] + sdot[5] + sdot[6] + sdot[7] + (s[0] - s[0]) + (s[1] - s[1]);
+    if (!((acc - acc) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_OUTPUT;
+    } else {
+      /* MK_OK: every output finite */
     }
-  } else if (!(eps[0] > 0.0f && eps[1] > 0.0f)) {
-    return MK_ERR_INVALID_EPS;
   }
-  mk_kernel_ext_control_f32(s, x, ref, config->gains, eps, config->observer_bandwidth, settings,
-                          &ts, u, rate, next, &den);
-  if (mk_input_map_singular_f32(x[0], den)) {
-    return MK_ERR_INPUT_MAP_SINGULAR;
-  }
-  if (!(mk_ext_nonfinite_f32(u, 2) + mk_ext_nonfinite_f32(rate, 13)
-        + mk_ext_nonfinite_f32(next, 13) >= 0.0f)) {
-    return MK_ERR_NONFINITE_OUTPUT;
-  }
-  return MK_OK;
-}
-
-int mk_ext_step_f32(mk_ext_state_f32 *state, const float s[8], const float ref[8],
-                    const mk_ext_config_f32 *config, float ts, float u[2])
-{
-  float uv[2], rate[13], next[13];
-  int code;
-  if (u) {
-    u[0] = u[1] = 0.0f;
-  }
-  if (!state || !s || !ref || !config || !u) {
-    return MK_ERR_NULL;
-  }
-  code = mk_ext_evaluate_f32(state, s, ref, config, ts, uv, rate, next);
-  if (code == MK_OK) {
-    u[0] = uv[0];
-    u[1] = uv[1];
-    mk_ext_unpack_f32(next, state);
-  }
-  return code;
-}
-
-int mk_ext_rate_f32(const mk_ext_state_f32 *state, const float s[8], const float ref[8],
-                    const mk_ext_config_f32 *config, float u[2], mk_ext_state_f32 *rate)
-{
-  float uv[2], rv[13], next[13];
-  int code, i;
-  if (u) {
-    u[0] = u[1] = 0.0f;
-  }
-  if (rate) {
-    for (i = 0; i < 13; ++i) {
-      rv[i] = 0.0f;
+  if ((code != MK_OK) && (code != MK_ERR_NULL)) {
+    if (!(((s[0] - s[0]) + (s[1] - s[1]) + (s[2] - s[2]) + (s[3] - s[3]) + (s[4] - s[4]) + (s[5] - s[5])
+          + (s[6] - s[6]) + (s[7] - s[7]) + (u[0] - u[0]) + (u[1] - u[1])) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_INPUT;
+    } else if ((code == MK_ERR_NONFINITE_OUTPUT) && (((sdot[0] - sdot[0]) + (sdot[1] - sdot[1]) + (sdot[2] - sdot[2]) + (sdot[3] - sdot[3]) + (sdot[4] - sdot[4]) + (sdot[5] - sdot[5])
+          + (sdot[6] - sdot[6]) + (sdot[7] - sdot[7])) >= 0.0f)) {
+      code = MK_OK; /* a sum of finite outputs overflowed */
+    } else {
+      /* code stands */
     }
-    mk_ext_unpack_f32(rv, rate);
   }
-  if (!state || !s || !ref || !config || !u || !rate) {
-    return MK_ERR_NULL;
-  }
-  code = mk_ext_evaluate_f32(state, s, ref, config, 0.0f, uv, rv, next);
-  if (code == MK_OK) {
-    u[0] = uv[0];
-    u[1] = uv[1];
-    mk_ext_unpack_f32(rv, rate);
+  if (code != MK_OK) {
+    if (sdot != NULL) {
+      sdot[0] = 0.0f;
+      sdot[1] = 0.0f;
+      sdot[2] = 0.0f;
+      sdot[3] = 0.0f;
+      sdot[4] = 0.0f;
+      sdot[5] = 0.0f;
+      sdot[6] = 0.0f;
+      sdot[7] = 0.0f;
+    }
   }
   return code;
 }

@@ -28,7 +28,8 @@ def terms(model):
 
 @pytest.fixture
 def mount_tmpfs(tmp_path):
-    """Mount small tmpfs filesystems under ``tmp_path``; skip when mounting is not permitted.
+    """Mount small tmpfs filesystems (2 MiB: room for a generated folder) under ``tmp_path``;
+    skip when mounting is not permitted.
 
     ``mount_tmpfs(name, files={...}, readonly=False, full=False)`` returns the mount point,
     holding ``files`` (relative path -> bytes), then remounted read-only, or filled until the
@@ -36,7 +37,7 @@ def mount_tmpfs(tmp_path):
     """
     mounted = []
 
-    def mount(name, files=None, readonly=False, full=False, size="256k"):
+    def mount(name, files=None, readonly=False, full=False, size="2m"):
         point = tmp_path / name
         point.mkdir()
         if shutil.which("mount") is None:

@@ -498,3 +498,170 @@ def test_a_perfect_square_is_found_without_its_root_written():
     e = 0.7 * A * A - 1.4 * A * B + 0.7 * B * B + C
     result = simp.simplify(e, [v])
     assert simp.operations([result], [v]) == 4 and _agree(result, e)  # 0.7 (A - B)^2 + C
+
+
+TRIG = ca.Function("trig", [x], [ca.vertcat(
+    ca.sin(x[0]) * ca.cos(x[0]) + ca.cos(x[1]), ca.sin(x[1]) - x[2] * ca.sin(x[0]),
+    ca.cos(x[2] * 3.0))], ["x"], ["y"])
+
+
+@pytest.fixture(scope="module")
+def trig_library(tmp_path_factory):
+    from codegen.emit import includes
+    folder = tmp_path_factory.mktemp("trig")
+    parts = []
+    for precision in ("f32", "f64"):
+        options = EmitOptions(precision, f"t{precision}_", static=False, sincos=True)
+        parts.append("".join(f"#include {h}\n" for h in includes([Kernel("trig", TRIG)], options))
+                     + emit_kernels([Kernel("trig", TRIG)], options))
+    src = folder / "trig.c"
+    src.write_text("\n".join(parts))
+    flags = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wfloat-equal",
+             "-Wconversion", "-Wno-missing-prototypes", "-O2")
+    return load_library(build_shared_library([src], folder / "trig.so", BuildOptions(flags=flags)))
+
+
+def test_sincos_emission_calls_once_per_argument():
+    """One sincos per distinct argument, for its sine and its cosine, two arguments a call
+    where both are ready (here three arguments: one call for two, one for one); no libm in f32."""
+    from codegen.emit import includes
+    options = EmitOptions("f32", "t_", sincos=True)
+    src = emit_kernels([Kernel("trig", TRIG)], options)
+    body = src[src.index("void t_trig("):]
+    assert body.count("t_sincos2_f32(") == 1 and body.count("t_sincos_f32(") == 1
+    code = re.sub(r"/\*.*?\*/", "", src, flags=re.DOTALL)
+    assert re.search(r"\b(sin|cos)f?\(", code) is None
+    assert includes([Kernel("trig", TRIG)], options) == ("<stdint.h>",)
+    assert includes([Kernel("trig", TRIG)], EmitOptions("f64", sincos=True)) == (
+        "<math.h>", "<stdint.h>")
+    assert includes([Kernel("trig", TRIG)], EmitOptions("f32")) == ("<math.h>",)
+
+
+def test_sincos_rounding_model_is_absolute():
+    """With the emitted sincos, sin x carries its proven absolute bound (not one ulp of the
+    value): at x = 0 the bound of sin x is that bound, where libm's model gives 0."""
+    from codegen.rounding import emitted_model, error_bound
+    from codegen.sincos import error_bound as sincos_bound
+    z = ca.SX.sym("z")
+    fn = ca.Function("s", [z], [ca.sin(z)])
+    u = 2.0 ** -24
+    points = np.array([0.0, 0.5, 1e4])
+    model = emitted_model(EmitOptions("f32", sincos=True))
+    got = error_bound(fn, [points], u, model)[0].ravel()
+    np.testing.assert_allclose(got[:2], sincos_bound().fast, rtol=1e-12)
+    np.testing.assert_allclose(got[2], sincos_bound().large, rtol=1e-12)
+    libm = error_bound(fn, [points], u)[0].ravel()
+    assert libm[0] == 0 and libm[1] == pytest.approx(2 * u * np.sin(0.5))
+
+
+@pytest.mark.parametrize("precision,real", [("f32", np.float32), ("f64", np.float64)])
+def test_compiled_sincos_kernel_within_its_bound(trig_library, precision, real):
+    """The kernel with the emitted sincos (both paths: |x| beyond 8192 too), against the
+    long-double program, within the bound of the emitted model."""
+    from codegen.interpret import evaluate
+    from codegen.rounding import emitted_model, error_bound
+    fn = CFunction(trig_library, f"t{precision}_trig", [Arg("x", "in", (3,), np.dtype(real).name),
+                                                       Arg("y", "out", (3,), np.dtype(real).name)],
+                   restype=None)
+    rng = np.random.default_rng(4)
+    X = np.r_[rng.uniform(-4, 4, (3000, 3)), rng.uniform(-2e4, 2e4, (300, 3))]
+    X = X.astype(real).astype(float)
+    got = np.array([fn(xv)[1]["y"] for xv in X], dtype=float)
+    exact = np.asarray(evaluate(TRIG, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    u = float(np.finfo(real).eps / 2)
+    bound = error_bound(TRIG, [X], u, emitted_model(EmitOptions(precision, sincos=True)))[0]
+    assert np.all(np.abs(got - exact) <= bound)
+
+
+# --- linear folding (codegen/fold.py) -----------------------------------------------------------
+
+def _ops(fn, as_emitted=True):
+    counts = count_operations(fn, as_emitted)
+    return sum(counts.values())
+
+
+def test_fold_cancels_and_combines_constants():
+    y = ca.SX.sym("y", 2)
+    product = y[0] * y[1]
+    a, b = 1.5 + 7.0 * product, 0.5 - 7.0 * product
+    fn = ca.Function("f", [y], [ca.cse(ca.vertcat((y[0] + 3.0) - 3.0, 2.0 * (5.0 * (y[1] + y[1])),
+                                                  a, b, a + b))])
+    from codegen.interpret import evaluate
+    X = np.random.default_rng(0).uniform(-2, 2, (50, 2))
+    folded = np.asarray(evaluate(fn, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    np.testing.assert_allclose(folded, np.array([np.array(fn(x)).ravel() for x in X]),
+                               rtol=1e-15, atol=1e-15)
+    src = emit_function(fn, "f", EmitOptions())
+    # y0 + 3 - 3 is y0; 2 (5 (y1 + y1)) is 20 y1; a + b is the constant 2: 1 mul each for
+    # the product, 7 p, 20 y1, and one add/sub each for a and b
+    assert _ops(fn) == 5 and _ops(fn, as_emitted=False) > _ops(fn)
+    last = [line for line in src.splitlines() if "out0[4]" in line][0]
+    slot = last.split("= ")[1].rstrip(";")
+    assert f"{slot} = 2.0;" in src
+
+
+def test_fold_groups_equal_coefficients():
+    y = ca.SX.sym("y", 3)
+    fn = ca.Function("g", [y], [0.25 * y[0] - 0.25 * y[1] + 0.25 * y[2] + 1.0])
+    assert count_operations(fn) == {"add": 3, "mul": 1, "div": 0, "sqrt": 0, "sin/cos": 0,
+                                    "other": 0}
+
+
+_LEAVES = st.sampled_from(["x0", "x1", "x2", "c"])
+
+
+@st.composite
+def _expressions(draw, depth=0):
+    y = ca.SX.sym("y", 3)
+    return y, _fold_expression(draw, y, depth)
+
+
+def _fold_expression(draw, y, depth):
+    if depth > 4 or draw(st.integers(0, 3)) == 0:
+        leaf = draw(_LEAVES)
+        return ca.SX(draw(st.sampled_from([0.5, -2.0, 3.0, 0.1]))) if leaf == "c" else y[int(leaf[1])]
+    op = draw(st.sampled_from(["+", "-", "*c", "/c", "*", "neg", "sin", "twice"]))
+    a = _fold_expression(draw, y, depth + 1)
+    if op == "neg":
+        return -a
+    if op == "sin":
+        return ca.sin(a)
+    if op == "twice":
+        return a + a
+    if op in ("*c", "/c"):
+        c = draw(st.sampled_from([0.5, -2.0, 3.0, 0.1, 7.0]))
+        return a * c if op == "*c" else a / c
+    b = _fold_expression(draw, y, depth + 1)
+    return {"+": a + b, "-": a - b, "*": a * b}[op]
+
+
+@settings(max_examples=200, deadline=None)
+@given(_expressions(), _expressions())
+def test_fold_keeps_the_value_and_never_adds_operations(first, second):
+    """For any expressions: the folded program computes the same values (long double, to
+    rounding) with at most as many operations."""
+    from codegen.interpret import evaluate
+    y, e1 = first
+    _, e2 = second
+    e2 = ca.substitute(e2, _, y)
+    fn = ca.Function("h", [y], [ca.vertcat(e1, e2, e1 + e2)])
+    assert _ops(fn) <= _ops(fn, as_emitted=False)
+    X = np.random.default_rng(5).uniform(-1.5, 1.5, (20, 3))
+    raw = np.asarray(evaluate(fn, [X], np.longdouble), dtype=np.longdouble)
+    folded = np.asarray(evaluate(fn, [X], np.longdouble, as_emitted=True), dtype=np.longdouble)
+    scale = 1 + np.abs(raw).max()
+    assert np.all(np.abs(raw - folded) <= 1e-12 * scale)
+
+
+def test_fold_value_check_sees_a_broken_fold(monkeypatch):
+    """The control for the test above: a fold that loses a negation changes the values."""
+    from codegen import fold
+    from codegen.interpret import evaluate
+    y = ca.SX.sym("y", 3)
+    fn = ca.Function("h", [y], [ca.cse(3.0 * (y[0] - 2.0 * y[1]) + 0.5 * (y[2] - y[0]))])
+    X = np.random.default_rng(5).uniform(-1.5, 1.5, (20, 3))
+    raw = np.asarray(evaluate(fn, [X], np.longdouble)[0], dtype=float)
+    add = fold._add
+    monkeypatch.setattr(fold, "_add", lambda a, b, sign=1: add(a, b, 1))
+    broken = np.asarray(evaluate(fn, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    assert np.abs(raw - broken).max() > 0.1

@@ -21,7 +21,7 @@ from mkrobot.cli import main
 from mkrobot.control import extended as law
 from mkrobot.control.trajectories import Trajectory
 from mkrobot.emission import extended
-from mkrobot.emission.capi import SOURCES, UNIT_ROUNDOFF, input_map_tolerances
+from mkrobot.emission.capi import SOURCES, UNIT_ROUNDOFF, input_map_tolerances, rounding_model
 from mkrobot.emission.singularity import band_half_width, denominator_function, singular_angles
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
@@ -180,7 +180,7 @@ def draws(n, seed, precision, law_kind=None):
 def rounding_bound(kernel, reference_fn, args, precision):
     """The first-order rounding bound of the emitted kernel plus that of the long-double
     reference (whose literals are doubles), per output."""
-    emitted = error_bound(kernel, args, UNIT_ROUNDOFF[precision], RoundingModel())
+    emitted = error_bound(kernel, args, UNIT_ROUNDOFF[precision], rounding_model(precision))
     ref = error_bound(reference_fn, args, U_LONG,
                       RoundingModel(constant=UNIT_ROUNDOFF["f64"] / U_LONG), as_emitted=False)
     return [e + r for e, r in zip(emitted, ref)]
@@ -261,9 +261,9 @@ def test_the_accuracy_check_catches_a_wrong_constant(tmp_path, reference, kernel
     from mkrobot.emission.generate import generate
 
     generate(MKModel(), tmp_path / "g")
-    path = tmp_path / "g" / "mk_controller_f32.c"
+    path = tmp_path / "g" / "mk_extended_f32.c"
     text = path.read_text()
-    kernel = text[text.index("static void mk_kernel_ext_control_f32"):]
+    kernel = text[text.index("static void mk_ext_kernel_control_f32"):]
     assert kernel.count("w0 = 3.0f;") + kernel.count(" = 3.0f;") >= 1
     path.write_text(text.replace(kernel, kernel.replace(" = 3.0f;", " = 3.00003f;", 1)))
     broken = ExtAPI(load_controller("f32", tmp_path / "g").library, "f32")
@@ -442,13 +442,14 @@ def test_fuzz_harness_finds_no_violation(tmp_path, sanitize):
 
 BREAKAGES = {
     "state written on error": (
-        "  if (code == MK_OK) {\n    u[0] = uv[0];\n    u[1] = uv[1];\n    mk_ext_unpack_f64(next, state);\n  }",
-        "  mk_ext_unpack_f64(next, state);\n  if (code == MK_OK) {\n    u[0] = uv[0];\n    u[1] = uv[1];\n  }",
+        "    if (code == MK_OK) {\n      u[0] = uv[0];\n      u[1] = uv[1];\n      state->q = next[0];",
+        "    state->q = (code == MK_OK) ? next[0] : (state->q + 1.0);\n"
+        "    if (code == MK_OK) {\n      u[0] = uv[0];\n      u[1] = uv[1];",
         "an error changed the state"),
-    "no finite check of the state": ("mk_ext_nonfinite_f64(x, 13) + mk_ext_nonfinite_f64(ref, 8)",
-                                     "mk_ext_nonfinite_f64(ref, 8)",
-                                     "non-finite input misreported"),
-    "guard removed": ("mk_input_map_singular_f64(x[0], den)", "0",
+    "no finite check of the state": ("+ (x[0] - x[0]) + (x[1] - x[1]) + (x[2] - x[2]) + (x[3] - x[3])",
+                                     "", "non-finite input misreported"),
+    "guard removed": ("((den < MK_INPUT_MAP_TOL_F64) && (den > -MK_INPUT_MAP_TOL_F64)) "
+                      "&& ((x[0] < 0.0) || (x[0] > 0.0))", "0",
                       "not refused inside the guard band"),
 }
 
@@ -457,7 +458,7 @@ BREAKAGES = {
 def test_fuzz_harness_catches_a_broken_api(tmp_path, breakage):
     old, new, message = BREAKAGES[breakage]
     shutil.copytree(DEFAULT_GENERATED, tmp_path / "g")
-    path = tmp_path / "g" / "mk_controller_f64.c"
+    path = tmp_path / "g" / "mk_extended_f64.c"
     text = path.read_text()
     assert old in text
     path.write_text(text.replace(old, new))

@@ -9,8 +9,10 @@ import pytest
 from codegen.build import run_compiler
 from codegen.interpret import evaluate as interpret
 from codegen.rounding import RoundingModel, error_bound
-from mkrobot.emission.capi import SOURCES, UNIT_ROUNDOFF, generated_files, input_map_tolerances
+from mkrobot.emission.capi import (SOURCES, UNIT_ROUNDOFF, generated_files, input_map_tolerances,
+                                   rounding_model)
 from mkrobot.emission.exports import exported_kernels, reference_functions
+from mkrobot.emission.fused import SOURCE as FUSED_SOURCE
 from mkrobot.emission.singularity import (band_half_width, denominator_function,
                                           refuses_q_zero, singular_angles)
 from mkrobot.emission.generate import generate
@@ -59,7 +61,7 @@ def kernels(model):
 def rounding_bound(kernel, ref_fn, args, precision):
     """First-order rounding-error bound of the emitted kernel in ``precision`` plus that of
     the long-double reference (whose literals are doubles), per output."""
-    emitted = error_bound(kernel, args, UNIT_ROUNDOFF[precision], RoundingModel())
+    emitted = error_bound(kernel, args, UNIT_ROUNDOFF[precision], rounding_model(precision))
     reference = error_bound(ref_fn, args, U_LONG,
                             RoundingModel(constant=UNIT_ROUNDOFF["f64"] / U_LONG),
                             as_emitted=False)
@@ -109,7 +111,7 @@ def check_guard(model, alpha, refused, precision):
     """Refused exactly where |den| < MK_INPUT_MAP_TOL, up to the rounding of den."""
     den = denominator_function(model)
     exact = np.abs(np.asarray(interpret(den, [alpha], np.longdouble)[0], dtype=float).ravel())
-    slack = error_bound(den, [alpha], UNIT_ROUNDOFF[precision], RoundingModel())[0].ravel()
+    slack = error_bound(den, [alpha], UNIT_ROUNDOFF[precision], rounding_model(precision))[0].ravel()
     tol = input_map_tolerances(model)[precision]
     assert np.all(exact[refused] < tol + slack[refused])
     assert np.all(exact[~refused] >= tol - slack[~refused])
@@ -274,8 +276,11 @@ clang = pytest.mark.skipif(shutil.which("clang") is None,
                            reason="clang not installed (apt: clang; tools/setup.sh installs it)")
 
 
+ALL_SOURCES = (*SOURCES, FUSED_SOURCE)
+
+
 @pytest.mark.parametrize("compiler", ["gcc", pytest.param("clang", marks=clang)])
-@pytest.mark.parametrize("name", SOURCES)
+@pytest.mark.parametrize("name", ALL_SOURCES)
 def test_strict_warnings(tmp_path, name, compiler):
     extra = WARNING_SETS[compiler] + (F32_WARNINGS if "f32" in name else [])
     for opt in ("-O0", "-O2"):
@@ -285,7 +290,7 @@ def test_strict_warnings(tmp_path, name, compiler):
 
 @pytest.mark.parametrize("compiler", ["gcc", pytest.param("clang", marks=clang)])
 @pytest.mark.parametrize("flag", ["-ffast-math", "-ffinite-math-only"])
-@pytest.mark.parametrize("name", SOURCES)
+@pytest.mark.parametrize("name", ALL_SOURCES)
 def test_fast_math_is_refused(tmp_path, name, compiler, flag):
     """Under -ffast-math the compilers delete the NaN checks (NaN returned with MK_OK); the
     sources refuse to compile, saying why."""
@@ -298,7 +303,7 @@ def test_fast_math_is_refused(tmp_path, name, compiler, flag):
 
 
 def test_only_prefixed_symbols_exported(tmp_path):
-    for name in SOURCES:
+    for name in ALL_SOURCES:
         obj = tmp_path / (name + ".o")
         run_compiler(["gcc", *STRICT, "-O2", f"-I{DEFAULT_GENERATED}", "-c",
                       str(DEFAULT_GENERATED / name), "-o", str(obj)])
@@ -364,22 +369,25 @@ def test_fuzz_harness_finds_no_violation(tmp_path, sanitize):
 
 #: Breakages of the generated C (source, old text, new text) and the report each must cause.
 BREAKAGES = {
-    "guard removed": ("f64", "mk_input_map_singular_f64(q, den)", "0",
+    "guard removed": ("f64", "if (((den < MK_INPUT_MAP_TOL_F64) && (den > -MK_INPUT_MAP_TOL_F64)) "
+                      "&& ((q < 0.0) || (q > 0.0))) {", "if (0) {",
                       "not refused inside the guard band"),
-    "error path leaves outputs": ("f32", "  mk_zero_f32(u, 2);\n  mk_zero_f32(qdot, 1);\n"
-                                  "  return code;", "  return code;",
+    "error path leaves outputs": ("f32", "      u[0] = 0.0f;\n      u[1] = 0.0f;\n", "",
                                   "an error left a nonzero output"),
-    "non-finite input misclassified": ("f64", "return inputs_nonfinite >= 0.0 ? code : "
-                                       "MK_ERR_NONFINITE_INPUT;", "return code;",
+    "non-finite input misclassified": ("f64", "      code = MK_ERR_NONFINITE_INPUT;\n",
+                                       "      /* misclassified */\n",
                                        "non-finite input misreported"),
-    "an input written": ("f32", "  mk_kernel_dynamics_f32(s, u, rate);",
-                         "  mk_kernel_dynamics_f32(s, u, rate);\n  ((float *)s)[0] = rate[0];",
+    "an input written": ("f32", "    mk_kernel_dynamics_f32(s, u, sdot);\n",
+                         "    mk_kernel_dynamics_f32(s, u, sdot);\n    ((float *)s)[0] = sdot[0];\n",
                          "an input was written"),
-    "NULL misreported": ("f64", "if (!s || !g || !D) {\n    return MK_ERR_NULL;",
-                         "if (!s || !g || !D) {\n    return MK_ERR_NONFINITE_INPUT;",
-                         "a NULL pointer not reported"),
-    "global state": ("f64", "  u[0] = uv[0];\n", "  u[0] = (++mk_state % 2) ? nextafter(uv[0], "
-                     "1e300) : uv[0];\n", "differs from the single-threaded run"),
+    "NULL misreported": ("f64", "if ((s == NULL) || (g == NULL) || (D == NULL)) {\n"
+                         "    code = MK_ERR_NULL;",
+                         "if ((s == NULL) || (g == NULL) || (D == NULL)) {\n"
+                         "    code = MK_OK;", "a NULL pointer not reported"),
+    "global state": ("f64", "    mk_kernel_control_robust_f64(s, &q, ref, gains, eps, u, qdot, &den);\n",
+                     "    mk_kernel_control_robust_f64(s, &q, ref, gains, eps, u, qdot, &den);\n"
+                     "    u[0] = (++mk_state % 2) ? nextafter(u[0], 1e300) : u[0];\n",
+                     "differs from the single-threaded run"),
 }
 
 
@@ -405,27 +413,56 @@ FORBIDDEN = re.compile(r"\b(__aeabi_d\w+|__aeabi_f2d|__aeabi_l2d|__aeabi_i2d|"
                        r"(?:sin|cos|tan|sqrt|exp|log|pow|atan2|fabs|floor)|__ieee754_\w+(?<!f))$")
 
 
+def _m4f_object(folder, source, opt):
+    cpu = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
+    obj = folder / "api.o"
+    run_compiler(["arm-none-eabi-gcc", *cpu, *STRICT, "-Wfloat-conversion", opt,
+                  f"-I{DEFAULT_GENERATED}", "-c", str(source), "-o", str(obj)])
+    listing = subprocess.run(["arm-none-eabi-nm", "-u", str(obj)], capture_output=True,
+                             text=True, check=True).stdout
+    undefined = [line.split()[-1] for line in listing.splitlines() if line.strip()]
+    return cpu, obj, undefined
+
+
 @arm
 @pytest.mark.parametrize("opt", ["-O0", "-O2"])
-def test_f32_on_cortex_m4f_has_no_double_code(tmp_path, opt):
-    cpu = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
-    obj = tmp_path / "api.o"
-    run_compiler(["arm-none-eabi-gcc", *cpu, *STRICT, "-Wfloat-conversion", opt,
-                  f"-I{DEFAULT_GENERATED}", "-c", str(DEFAULT_GENERATED / "mk_controller_f32.c"),
-                  "-o", str(obj)])
-    undefined = subprocess.run(["arm-none-eabi-nm", "-u", str(obj)], capture_output=True,
-                               text=True, check=True).stdout.split()
-    assert not [u for u in undefined if FORBIDDEN.match(u)], undefined
+def test_f32_on_cortex_m4f_has_no_double_code_and_no_libm(tmp_path, opt):
+    """The f32 file needs nothing from outside: no libm (its sincos is emitted), no double
+    routines; it links into an image without -lm."""
+    cpu, obj, undefined = _m4f_object(tmp_path, DEFAULT_GENERATED / "mk_controller_f32.c", opt)
+    assert undefined == [], undefined
     elf = tmp_path / "image.elf"
     run_compiler(["arm-none-eabi-gcc", *cpu, opt, f"-I{DEFAULT_GENERATED}",
                   str(HERE / "c" / "arm_link.c"), str(obj), "--specs=nosys.specs",
-                  "-o", str(elf), "-lm"])
+                  "-o", str(elf)])
     linked = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True,
                             check=True).stdout
     names = [line.split()[-1] for line in linked.splitlines() if line.strip()]
-    bad = [n for n in names if FORBIDDEN.match(n)]
-    assert not bad, f"double-precision routines linked in: {bad}"
-    assert "sinf" in names and "cosf" in names
+    bad = [n for n in names if FORBIDDEN.match(n) or n in ("sinf", "cosf", "sincosf")]
+    assert not bad, f"libm or double-precision routines linked in: {bad}"
+
+
+@arm
+@pytest.mark.parametrize("opt", ["-O0", "-O2"])
+def test_f32_extended_law_needs_only_float_libm(tmp_path, opt):
+    """The extended law's f32 file (its own translation unit) needs libm's float expf and
+    fmaxf and nothing else: no sinf/cosf (its sincos is emitted), no double routines."""
+    cpu, obj, undefined = _m4f_object(tmp_path, DEFAULT_GENERATED / "mk_extended_f32.c", opt)
+    assert set(undefined) <= {"expf", "fmaxf"}, undefined
+    assert not [n for n in undefined if FORBIDDEN.match(n)], undefined
+
+
+@arm
+def test_the_m4f_check_sees_a_libm_call(tmp_path):
+    """The control for the test above: one sinf call in the f32 file is an undefined symbol."""
+    text = (DEFAULT_GENERATED / "mk_controller_f32.c").read_text()
+    call = "    mk_kernel_dynamics_f32(s, u, sdot);\n"
+    assert call in text
+    broken = tmp_path / "mk_controller_f32.c"
+    broken.write_text("float sinf(float);\n" + text.replace(
+        call, call + "    sdot[0] = sdot[0] + sinf(s[0]);\n"))
+    _, _, undefined = _m4f_object(tmp_path, broken, "-O2")
+    assert "sinf" in undefined
 
 
 def nan_cases():
@@ -535,7 +572,7 @@ def test_broken_symmetry_header_states_its_guard(lateral):
     assert "both columns of G divide by den" in text and "offset_mass = 0.5" in text
     assert "only G's q column divides by den" in (DEFAULT_GENERATED / "mk_controller.h").read_text()
     source = (folder / "mk_controller_f64.c").read_text()
-    assert "(void)q;\n  return !(fabs(den) >= MK_INPUT_MAP_TOL_F64);" in source
+    assert "if (((den < MK_INPUT_MAP_TOL_F64) && (den > -MK_INPUT_MAP_TOL_F64))) {" in source
 
 
 @pytest.mark.parametrize("precision", ["f64", "f32"])
@@ -596,11 +633,118 @@ def test_broken_symmetry_fuzz_harness_catches_a_guard_that_lets_q_zero_pass(late
     shutil.copytree(folder, tmp_path / "g")
     path = tmp_path / "g" / "mk_controller_f64.c"
     text = path.read_text()
-    old = "(void)q;\n  return !(fabs(den) >= MK_INPUT_MAP_TOL_F64);"
+    old = "if (((den < MK_INPUT_MAP_TOL_F64) && (den > -MK_INPUT_MAP_TOL_F64))) {"
     assert old in text
-    path.write_text(text.replace(old, "return (q < 0.0 || q > 0.0) && "
-                                      "!(fabs(den) >= MK_INPUT_MAP_TOL_F64);"))
+    path.write_text(text.replace(old, "if (((den < MK_INPUT_MAP_TOL_F64) && (den > -MK_INPUT_MAP_TOL_F64))"
+                                      " && ((q < 0.0) || (q > 0.0))) {"))
     report = run_fuzz(build_fuzz(tmp_path, tmp_path / "g", strict=False), calls=20000,
                       threads=0, model=model)
     assert report["returncode"] == 1, report
     assert "not refused inside the guard band" in report["stderr"], report["stderr"][:500]
+
+
+# --- the fused simulation kernels (generated/mk_fused_f64.c) ----------------------------------
+
+def _fused(library, paper=False):
+    from codegen.load import Arg, CFunction
+
+    args = [Arg("z", "in", (9,)), Arg("refs", "in", (24,)), Arg("gains", "in", (6,)),
+            Arg("eps", "in", (2,)), Arg("limit", "scalar"), Arg("h", "scalar")]
+    if paper:
+        args += [Arg("p", "in", (11,)), Arg("w", "in", (9,))]
+    args += [Arg("z_next", "out", (9,)), Arg("u0", "out", (2,))]
+    return CFunction(library, "mk_fused_step_paper_f64" if paper else "mk_fused_step_f64", args)
+
+
+def _separate_step(controller, plant, z, refs, gains, eps, limit, h):
+    """One RK4 step as the loop's separate path takes it: mk_control_f64, the clipped torque,
+    the plant; the controller in every stage."""
+    def rate(zi, ref):
+        code, out = controller.control(zi[:8], zi[8], ref, gains, eps)
+        assert code == 0
+        u = np.clip(out["u"], -limit, limit)
+        return np.r_[plant(zi[:8], u), out["qdot"]], u
+
+    k1, u0 = rate(z, refs[:8])
+    k2, _ = rate(z + 0.5 * h * k1, refs[8:16])
+    k3, _ = rate(z + 0.5 * h * k2, refs[8:16])
+    k4, _ = rate(z + h * k3, refs[16:])
+    return z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), u0
+
+
+@pytest.mark.parametrize("paper", [False, True], ids=["own-model", "paper-plant"])
+@pytest.mark.parametrize("law", ["robust", "original"])
+def test_fused_step_is_the_separate_step(paper, law):
+    """One fused RK4 step equals the separate path's (controller, clip, plant per stage) to
+    rounding, for both laws and both plants, with and without an active torque limit."""
+    from codegen.load import Arg, CFunction
+    from mkrobot.simulation.plant import PAPER_FAMILY
+
+    controller = load_controller("f64")
+    fused = _fused(controller.library, paper)
+    params = RobotParams(mc=7.7, l=0.13)
+    p = PAPER_FAMILY.vector(params)
+    w = np.array([0.01, -0.02, 0.03] * 3)
+    plant_c = CFunction(controller.library, "mk_plant_paper",
+                        [Arg("s", "in", (8,)), Arg("u", "in", (2,)), Arg("p", "in", (11,)),
+                         Arg("w", "in", (3,)), Arg("sdot", "out", (8,))], restype=None)
+    plant = ((lambda s, u: plant_c(s, u, p, w[:3])[1]["sdot"]) if paper else
+             (lambda s, u: controller.dynamics(s, u)[1]["sdot"]))
+    worst, h = 0.0, 1e-3
+    for limit in (np.inf, 0.05):
+        for s, q, r, gains, eps in sample(40, seed=21):
+            eps = eps if law == "robust" else np.zeros(2)
+            refs = np.r_[r, r * 1.01, r * 1.02]
+            z = np.r_[s, q]
+            extra = (p, w) if paper else ()
+            code, out = fused(z, refs, gains, eps, limit, h, *extra)
+            assert code == 0
+            want, u0 = _separate_step(controller, plant, z, refs, gains, eps, limit, h)
+            scale = 1 + np.abs(want).max()
+            worst = max(worst, np.abs(out["z_next"] - want).max() / scale)
+            np.testing.assert_allclose(out["u0"], u0, rtol=1e-9, atol=1e-9 * (1 + np.abs(u0).max()))
+    assert worst <= 1e-11, worst
+
+
+def test_fused_step_leaves_the_hard_cases_to_the_separate_path():
+    """MK_FUSED_SEPARATE (1) for every case the separate path answers with an error: invalid
+    eps, a singular D of the original law, the input-map guard, a non-finite input; z_next
+    untouched then."""
+    controller = load_controller("f64")
+    fused = _fused(controller.library)
+    s, q, r, gains, eps = sample(1, seed=2)[0]
+    z = np.r_[s, q]
+    refs = np.r_[r, r, r]
+    assert fused(z, refs, gains, eps, np.inf, 1e-3)[0] == 0
+    stalled = z.copy()
+    stalled[5:8] = [0.3, -0.3, 0.0]
+    guard = z.copy()
+    guard[4] = singular_angles(MKModel())[0]
+    bad = z.copy()
+    bad[0] = np.nan
+    cases = [(z, np.array([0.01, -0.01])), (stalled, np.zeros(2)), (guard, eps), (bad, eps)]
+    for zi, e in cases:
+        code, out = fused(zi, refs, gains, e, np.inf, 1e-3)
+        assert code == 1 and not np.any(out["z_next"]), (zi, e)
+
+
+def _code(text):
+    """C text without comments, string literals and preprocessor lines."""
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.DOTALL)
+    text = re.sub(r'"(\\.|[^"\\])*"', '""', text)
+    return "\n".join(line for line in text.splitlines() if not line.lstrip().startswith("#"))
+
+
+@pytest.mark.parametrize("name", SOURCES)
+def test_api_has_no_loops_no_goto_no_recursion(name):
+    """Worst-case timing by construction: the API files are straight-line code with a fixed
+    number of branches (no loop, no goto, no function that calls itself), so every call's
+    instruction count is bounded by its longest path (measured: tests/test_firmware.py)."""
+    code = _code((DEFAULT_GENERATED / name).read_text())
+    assert not re.search(r"\b(for|while|do|goto)\b", code)
+    bodies = re.findall(r"\n(?:static )?\w+ (\w+)\([^;{]*\)\n\{(.*?)\n\}", code, re.DOTALL)
+    assert len(bodies) >= (9 if name.startswith("mk_controller") else 8)
+    for function, body in bodies:
+        assert not re.search(rf"\b{function}\(", body), function
+    # the check sees a loop
+    assert re.search(r"\b(for|while|do|goto)\b", _code("int f(void)\n{\n  for (;;) {}\n}\n"))

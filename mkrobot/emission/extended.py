@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import casadi as ca
 
-from codegen.emit import Kernel, emit_kernels, format_literal
+from codegen.emit import Kernel, format_literal
 from codegen.options import EmitOptions
 from mkrobot.control import extended as law
 from mkrobot.control.laws import REF_SIZE
 from mkrobot.derivation.decoupling import derive_expressions
+from mkrobot.emission.c_text import elements, join_lines, nonfinite_sum
 from mkrobot.emission.general import GeneralTerms, general_terms
 from mkrobot.model import STATE_SIZE, RobotModel
 
@@ -184,136 +185,108 @@ HEADER_DOC = """
 
 # ---- source ------------------------------------------------------------------------------
 
-_WRAPPERS = """
-/* ---- the extended law ---- */
+def _state_fields(name: str) -> list[str]:
+    """``name->field`` for every value of ``mk_ext_state_*``, in the order of ``xc``."""
+    return [f"{name}->{field}" for _, field in _field_slots()]
 
-/* +0 for finite x[0..n-1], NaN otherwise. */
-static {T} mk_ext_nonfinite_{S}(const {T} *x, int n)
-{{
-  {T} acc = {ZERO};
-  int i;
-  for (i = 0; i < n; ++i) {{
-    acc += x[i] - x[i];
-  }}
-  return acc;
-}}
 
-static void mk_ext_pack_{S}(const mk_ext_state_{S} *state, {T} x[{N}])
-{{
-{PACK}}}
+def _config_values() -> list[str]:
+    return elements([(f"config->{field}", size if size > 1 else 0)
+                     for field, size, *_ in CONFIG_FIELDS])
 
-static void mk_ext_unpack_{S}(const {T} x[{N}], mk_ext_state_{S} *state)
-{{
-{UNPACK}}}
 
-int mk_ext_init_{S}(mk_ext_state_{S} *state, const {T} s[8], {T} q0)
-{{
-  {T} x[{N}];
-  int i;
-  if (!state) {{
-    return MK_ERR_NULL;
-  }}
-  for (i = 0; i < {N}; ++i) {{
-    x[i] = {ZERO};
-  }}
-  mk_ext_unpack_{S}(x, state);
-  if (!s) {{
-    return MK_ERR_NULL;
-  }}
-  if (!(mk_ext_nonfinite_{S}(s, 8) + (q0 - q0) >= {ZERO})) {{
-    return MK_ERR_NONFINITE_INPUT;
-  }}
-  mk_kernel_ext_init_{S}(s, &q0, x);
-  if (!(mk_ext_nonfinite_{S}(x, {N}) >= {ZERO})) {{
-    return MK_ERR_NONFINITE_OUTPUT;
-  }}
-  mk_ext_unpack_{S}(x, state);
-  return MK_OK;
-}}
+def _assign(targets: list[str], values: list[str], indent: str) -> list[str]:
+    return [f"{indent}{t} = {v};" for t, v in zip(targets, values)]
 
-/* Into scratch buffers: u, the rate and the state after ts; or an error code. */
-static int mk_ext_evaluate_{S}(const mk_ext_state_{S} *state, const {T} s[8], const {T} ref[8],
-                             const mk_ext_config_{S} *config, {T} ts, {T} u[2], {T} rate[{N}],
-                             {T} next[{N}])
-{{
-  {T} x[{N}], settings[3], den, eta123;
-  const {T} *eps = config->eps;
-  mk_ext_pack_{S}(state, x);
-  settings[0] = config->torque_limit;
-  settings[1] = config->antiwindup_residual;
-  settings[2] = config->one_sample_delay;
-  if (!(mk_ext_nonfinite_{S}(s, 8) + mk_ext_nonfinite_{S}(x, {N}) + mk_ext_nonfinite_{S}(ref, 8)
-        + mk_ext_nonfinite_{S}(config->gains, 8) + mk_ext_nonfinite_{S}(eps, 2)
-        + mk_ext_nonfinite_{S}(config->observer_bandwidth, 2)
-        + mk_ext_nonfinite_{S}(settings, 3) + (ts - ts) >= {ZERO})) {{
-    return MK_ERR_NONFINITE_INPUT;
-  }}
-  if (eps[0] <= {ZERO} && eps[0] >= {ZERO} && eps[1] <= {ZERO} && eps[1] >= {ZERO}) {{
-    eta123 = s[5] + s[6] + s[7];
-    if (eta123 <= MK_SINGULAR_TOL_{U} && eta123 >= -MK_SINGULAR_TOL_{U}) {{
-      return MK_ERR_SINGULAR;
-    }}
-  }} else if (!(eps[0] > {ZERO} && eps[1] > {ZERO})) {{
-    return MK_ERR_INVALID_EPS;
-  }}
-  mk_kernel_ext_control_{S}(s, x, ref, config->gains, eps, config->observer_bandwidth, settings,
-                          &ts, u, rate, next, &den);
-  if (mk_input_map_singular_{S}(x[0], den)) {{
-    return MK_ERR_INPUT_MAP_SINGULAR;
-  }}
-  if (!(mk_ext_nonfinite_{S}(u, 2) + mk_ext_nonfinite_{S}(rate, {N})
-        + mk_ext_nonfinite_{S}(next, {N}) >= {ZERO})) {{
-    return MK_ERR_NONFINITE_OUTPUT;
-  }}
-  return MK_OK;
-}}
 
-int mk_ext_step_{S}(mk_ext_state_{S} *state, const {T} s[8], const {T} ref[8],
-                    const mk_ext_config_{S} *config, {T} ts, {T} u[2])
-{{
-  {T} uv[2], rate[{N}], next[{N}];
-  int code;
-  if (u) {{
-    u[0] = u[1] = {ZERO};
-  }}
-  if (!state || !s || !ref || !config || !u) {{
-    return MK_ERR_NULL;
-  }}
-  code = mk_ext_evaluate_{S}(state, s, ref, config, ts, uv, rate, next);
-  if (code == MK_OK) {{
-    u[0] = uv[0];
-    u[1] = uv[1];
-    mk_ext_unpack_{S}(next, state);
-  }}
-  return code;
-}}
-
-int mk_ext_rate_{S}(const mk_ext_state_{S} *state, const {T} s[8], const {T} ref[8],
-                    const mk_ext_config_{S} *config, {T} u[2], mk_ext_state_{S} *rate)
-{{
-  {T} uv[2], rv[{N}], next[{N}];
-  int code, i;
-  if (u) {{
-    u[0] = u[1] = {ZERO};
-  }}
-  if (rate) {{
-    for (i = 0; i < {N}; ++i) {{
-      rv[i] = {ZERO};
-    }}
-    mk_ext_unpack_{S}(rv, rate);
-  }}
-  if (!state || !s || !ref || !config || !u || !rate) {{
-    return MK_ERR_NULL;
-  }}
-  code = mk_ext_evaluate_{S}(state, s, ref, config, {ZERO}, uv, rv, next);
-  if (code == MK_OK) {{
-    u[0] = uv[0];
-    u[1] = uv[1];
-    mk_ext_unpack_{S}(rv, rate);
-  }}
-  return code;
-}}
-"""
+def wrappers_text(precision: str, guard: str) -> str:
+    """The ``mk_ext_*`` functions of one precision (single exit, no loops; after the file's
+    kernels). ``guard``: the C condition of the input map's refusal in ``den`` and ``q``."""
+    real = EmitOptions(precision).real
+    T, S, U, N = real.c_type, precision, precision.upper(), law.STATE_SIZE
+    zero = format_literal(0.0, real)
+    x = [f"x[{i}]" for i in range(N)]
+    pack = _assign(x, _state_fields("state"), "  ")
+    unpack = _assign(_state_fields("state"), x, "  ")
+    inputs = nonfinite_sum(elements([("s", 8)]) + x + elements([("ref", 8)]) + _config_values()
+                           + ["ts"], indent=12)
+    outputs = nonfinite_sum(elements([("u", 2), ("rate", N), ("next", N)]), indent=12)
+    x_guard = guard.replace("(q <", "(x[0] <").replace("(q >", "(x[0] >")
+    nulls = " || ".join(f"({n} == NULL)" for n in ("state", "s", "ref", "config", "u"))
+    init = join_lines(
+        f"int mk_ext_init_{S}(mk_ext_state_{S} *state, const {T} s[8], {T} q0)", "{",
+        "  int code = MK_OK;",
+        "  if (state == NULL) {", "    code = MK_ERR_NULL;", "  } else {",
+        f"    {T} x[{N}];",
+        _assign(_state_fields("state"), [zero] * N, "    "),
+        "    if (s == NULL) {", "      code = MK_ERR_NULL;",
+        f"    }} else if (!(({nonfinite_sum(elements([('s', 8), ('q0', 0)]), indent=14)})"
+        f" >= {zero})) {{",
+        "      code = MK_ERR_NONFINITE_INPUT;", "    } else {",
+        f"      mk_ext_kernel_init_{S}(s, &q0, x);",
+        f"      if (!(({nonfinite_sum(x, indent=16)}) >= {zero})) {{",
+        "        code = MK_ERR_NONFINITE_OUTPUT;", "      } else {",
+        _assign(_state_fields("state"), x, "        "), "      }", "    }", "  }",
+        "  return code;", "}")
+    evaluate = join_lines(
+        "/* Into scratch buffers: u, the rate and the state after ts; or an error code. */",
+        f"static int mk_ext_evaluate_{S}(const mk_ext_state_{S} *state, const {T} s[8], "
+        f"const {T} ref[8],",
+        f"                             const mk_ext_config_{S} *config, {T} ts, {T} u[2], "
+        f"{T} rate[{N}],",
+        f"                             {T} next[{N}])", "{",
+        f"  {T} x[{N}];", f"  {T} settings[3];", f"  {T} den = {zero};",
+        f"  const {T} *eps = config->eps;", "  int code = MK_OK;",
+        pack,
+        "  settings[0] = config->torque_limit;",
+        "  settings[1] = config->antiwindup_residual;",
+        "  settings[2] = config->one_sample_delay;",
+        f"  if (!(({inputs}) >= {zero})) {{",
+        "    code = MK_ERR_NONFINITE_INPUT;",
+        f"  }} else if ((eps[0] <= {zero}) && (eps[0] >= {zero}) && (eps[1] <= {zero}) "
+        f"&& (eps[1] >= {zero})) {{",
+        f"    {T} eta123 = (s[5] + s[6]) + s[7];",
+        f"    if ((eta123 <= MK_SINGULAR_TOL_{U}) && (eta123 >= -MK_SINGULAR_TOL_{U})) {{",
+        "      code = MK_ERR_SINGULAR;", "    } else {", "      /* the original law */",
+        "    }",
+        f"  }} else if (!((eps[0] > {zero}) && (eps[1] > {zero}))) {{",
+        "    code = MK_ERR_INVALID_EPS;", "  } else {", "    /* the robust law */", "  }",
+        "  if (code == MK_OK) {",
+        f"    mk_ext_kernel_control_{S}(s, x, ref, config->gains, eps, "
+        "config->observer_bandwidth, settings,",
+        "                              &ts, u, rate, next, &den);",
+        f"    if ({x_guard}) {{",
+        "      code = MK_ERR_INPUT_MAP_SINGULAR;",
+        f"    }} else if (!(({outputs}) >= {zero})) {{",
+        "      code = MK_ERR_NONFINITE_OUTPUT;", "    } else {",
+        "      /* MK_OK: every output finite */", "    }", "  }",
+        "  return code;", "}")
+    step = join_lines(
+        f"int mk_ext_step_{S}(mk_ext_state_{S} *state, const {T} s[8], const {T} ref[8],",
+        f"                    const mk_ext_config_{S} *config, {T} ts, {T} u[2])", "{",
+        "  int code = MK_OK;",
+        "  if (u != NULL) {", f"    u[0] = {zero};", f"    u[1] = {zero};", "  }",
+        f"  if ({nulls}) {{", "    code = MK_ERR_NULL;", "  } else {",
+        f"    {T} uv[2];", f"    {T} rate[{N}];", f"    {T} next[{N}];",
+        f"    code = mk_ext_evaluate_{S}(state, s, ref, config, ts, uv, rate, next);",
+        "    if (code == MK_OK) {", "      u[0] = uv[0];", "      u[1] = uv[1];",
+        _assign(_state_fields("state"), [f"next[{i}]" for i in range(N)], "      "),
+        "    }", "  }", "  return code;", "}")
+    rate = join_lines(
+        f"int mk_ext_rate_{S}(const mk_ext_state_{S} *state, const {T} s[8], "
+        f"const {T} ref[8],",
+        f"                    const mk_ext_config_{S} *config, {T} u[2], "
+        f"mk_ext_state_{S} *rate)", "{",
+        "  int code = MK_OK;",
+        "  if (u != NULL) {", f"    u[0] = {zero};", f"    u[1] = {zero};", "  }",
+        "  if (rate != NULL) {", _assign(_state_fields("rate"), [zero] * N, "    "), "  }",
+        f"  if ({nulls} || (rate == NULL)) {{", "    code = MK_ERR_NULL;", "  } else {",
+        f"    {T} uv[2];", f"    {T} rv[{N}];", f"    {T} next[{N}];",
+        f"    code = mk_ext_evaluate_{S}(state, s, ref, config, {zero}, uv, rv, next);",
+        "    if (code == MK_OK) {", "      u[0] = uv[0];", "      u[1] = uv[1];",
+        _assign(_state_fields("rate"), [f"rv[{i}]" for i in range(N)], "      "),
+        "    }", "  }", "  return code;", "}")
+    return "\n/* ---- the extended law ---- */\n\n" + "\n".join([init, evaluate, step, rate])
 
 
 def _field_slots():
@@ -322,19 +295,3 @@ def _field_slots():
         for k in range(size):
             yield slot, name if size == 1 else f"{name}[{k}]"
             slot += 1
-
-
-def source_text(model: RobotModel, precision: str, emitted: list[Kernel] | None = None) -> str:
-    """The extended law's part of ``mk_controller_<precision>.c``: the static kernels
-    (``emitted``, default :func:`kernels`) and the ``mk_ext_*`` wrappers (after the file's
-    other kernels and wrappers)."""
-    options = EmitOptions(precision=precision, prefix="mk_kernel_", static=True)
-    real = options.real
-    emitted = kernels(model) if emitted is None else emitted
-    suffixed = [Kernel(f"{k.name}_{precision}", k.function) for k in emitted]
-    pack = "".join(f"  x[{i}] = state->{field};\n" for i, field in _field_slots())
-    unpack = "".join(f"  state->{field} = x[{i}];\n" for i, field in _field_slots())
-    return "\n" + emit_kernels(suffixed, options) + _WRAPPERS.format(
-        S=precision, U=precision.upper(), T=real.c_type, F=real.math_suffix, N=law.STATE_SIZE,
-        ZERO=format_literal(0.0, real), ONE=format_literal(1.0, real), PACK=pack,
-        UNPACK=unpack)
