@@ -305,9 +305,10 @@ def test_every_valid_robot_has_finite_representable_constants_and_a_positive_def
     assert condition.max() <= P.INERTIA_CONDITION_MAX * (1 + 1e-9)
     from mkrobot.emission.capi import generated_files
     files = generated_files(MKModel(p))
-    f32 = [c for c in emitted_constants(files["mk_controller_f32.c"]) if c != 0]
-    assert f32 and all(P.FLOAT32_TINY <= abs(c) <= P.FLOAT32_MAX for c in f32)
-    assert all(np.isfinite(emitted_constants(files["mk_controller_f64.c"])))
+    for law in ("controller", "extended"):
+        f32 = [c for c in emitted_constants(files[f"mk_{law}_f32.c"]) if c != 0]
+        assert f32 and all(P.FLOAT32_TINY <= abs(c) <= P.FLOAT32_MAX for c in f32), law
+        assert all(np.isfinite(emitted_constants(files[f"mk_{law}_f64.c"]))), law
 
 
 GROUPS = {"lengths": ("R", "d", "l", "lc", "rc"), "masses": ("mc", "mo", "mk"),

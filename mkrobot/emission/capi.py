@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -435,7 +436,13 @@ endif()
 
 
 def generated_files(model: MKModel) -> dict[str, str]:
-    """Every file of ``generated/`` by name."""
+    """Every file of ``generated/`` by name (a new dict each call; the texts of a model are
+    emitted once per process: emission is deterministic)."""
+    return dict(_generated_files(model))
+
+
+@lru_cache(maxsize=8)
+def _generated_files(model: MKModel) -> tuple[tuple[str, str], ...]:
     kernels = exported_kernels(model)
     files = {HEADER: header(model)}
     for precision in ("f32", "f64"):
@@ -446,4 +453,4 @@ def generated_files(model: MKModel) -> dict[str, str]:
     from mkrobot.emission import fused
 
     files.update(fused.generated_files(model))
-    return files
+    return tuple(files.items())
