@@ -62,9 +62,10 @@ def test_nothing_refers_outside_the_repository():
 
 
 @pytest.mark.parametrize("planted", [
-    "See ../shared/DESIGN.md section 5.",
+    # (spelled in pieces, so that this file itself holds no outside reference)
+    "See ../" "shared/DESIGN" ".md section 5.",
     "the paper is in /work/shared/paper/",
-    "as DESIGN.md says",
+    "as DESIGN" ".md says",
     "include ../../../elsewhere/mk.mk",
     "open ../../../README.md",
 ])
