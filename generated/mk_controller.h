@@ -89,7 +89,8 @@ int mk_dynamics_f32(const float s[8], const float u[2], float sdot[8]);
 
 /*
  * The extended law: dynamic linearization with integral action and a disturbance observer
- * (docs/extended-law.md). Its state lives in a caller-owned mk_ext_state_*:
+ * (docs/extended-law.md), defined in mk_extended_f32.c and mk_extended_f64.c (link them only
+ * where mk_ext_* is called). Its state lives in a caller-owned mk_ext_state_*:
  *   mk_ext_init_*  starts it from a measurement s: q = q0, no integral, each observer at the
  *                  measured y' and the model's y'', no disturbance, no last command;
  *   mk_ext_step_*  gives the torque u for the measurement s and advances the state by the

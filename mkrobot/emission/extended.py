@@ -155,7 +155,8 @@ def header_text() -> str:
 HEADER_DOC = """
 /*
  * The extended law: dynamic linearization with integral action and a disturbance observer
- * (docs/extended-law.md). Its state lives in a caller-owned mk_ext_state_*:
+ * (docs/extended-law.md), defined in mk_extended_f32.c and mk_extended_f64.c (link them only
+ * where mk_ext_* is called). Its state lives in a caller-owned mk_ext_state_*:
  *   mk_ext_init_*  starts it from a measurement s: q = q0, no integral, each observer at the
  *                  measured y' and the model's y'', no disturbance, no last command;
  *   mk_ext_step_*  gives the torque u for the measurement s and advances the state by the
@@ -201,7 +202,8 @@ def _assign(targets: list[str], values: list[str], indent: str) -> list[str]:
 
 def wrappers_text(precision: str, guard: str) -> str:
     """The ``mk_ext_*`` functions of one precision (single exit, no loops; after the file's
-    kernels). ``guard``: the C condition of the input map's refusal in ``den`` and ``q``."""
+    kernels). ``guard``: the C condition of the input map's refusal in ``den`` and the state's
+    ``x[0]`` (``capi.guard_condition``)."""
     real = EmitOptions(precision).real
     T, S, U, N = real.c_type, precision, precision.upper(), law.STATE_SIZE
     zero = format_literal(0.0, real)
@@ -211,7 +213,6 @@ def wrappers_text(precision: str, guard: str) -> str:
     inputs = nonfinite_sum(elements([("s", 8)]) + x + elements([("ref", 8)]) + _config_values()
                            + ["ts"], indent=12)
     outputs = nonfinite_sum(elements([("u", 2), ("rate", N), ("next", N)]), indent=12)
-    x_guard = guard.replace("(q <", "(x[0] <").replace("(q >", "(x[0] >")
     nulls = " || ".join(f"({n} == NULL)" for n in ("state", "s", "ref", "config", "u"))
     init = join_lines(
         f"int mk_ext_init_{S}(mk_ext_state_{S} *state, const {T} s[8], {T} q0)", "{",
@@ -255,7 +256,7 @@ def wrappers_text(precision: str, guard: str) -> str:
         f"    mk_ext_kernel_control_{S}(s, x, ref, config->gains, eps, "
         "config->observer_bandwidth, settings,",
         "                              &ts, u, rate, next, &den);",
-        f"    if ({x_guard}) {{",
+        f"    if ({guard}) {{",
         "      code = MK_ERR_INPUT_MAP_SINGULAR;",
         f"    }} else if (!(({outputs}) >= {zero})) {{",
         "      code = MK_ERR_NONFINITE_OUTPUT;", "    } else {",
