@@ -52,7 +52,8 @@
  *
  * Build: compile mk_controller_f32.c (float, for a single-precision FPU; it needs no
  * library, its sine and cosine are its own) and/or mk_controller_f64.c (double; -lm for
- * sin and cos beyond |x| = 2^19); or add this folder with one line:
+ * sin and cos beyond |x| = 2^19), and, to call mk_ext_*, mk_extended_f32.c and/or
+ * mk_extended_f64.c (-lm: expf and fmaxf in float); or add this folder with one line:
  *   CMake: add_subdirectory(generated) and link the target mk_controller;
  *   Make:  include generated/mk_controller.mk and add $(MK_CONTROLLER_SRCS).
  */
