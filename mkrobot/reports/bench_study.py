@@ -74,22 +74,24 @@ def _cpu() -> float:
 
 
 def python_overhead(runs: int = 200, t_end: float = 25.0) -> dict:
-    """CPU seconds per run of a study's worker in this process (CPU time, so that other jobs
-    on the machine do not count): the Python around the C loop, from runs of two steps (the
-    same spec, draws and calls; the Python work does not depend on the run's length), and a
-    whole run of ``t_end``."""
+    """Seconds per run of a study's worker in this process, all on the wall clock of the C
+    loop's own timer (``time.perf_counter``), so that each part lies inside the whole.
+
+    The Python around the C loop comes from runs of two steps (the same spec, draws and calls;
+    the Python work does not depend on the run's length): their time less their C loops'.
+    The C loop and the whole run come from runs of ``t_end``, measured directly, so the C loop
+    is never larger than the whole run it is part of."""
     short = spec_from_toml(throughput_spec(runs, 0.002))
     whole = spec_from_toml(throughput_spec(runs, t_end))
     run_row(short, 0), run_row(whole, 0)             # build, load, fill the caches
-    start = time.process_time()
+    start = time.perf_counter()
     loop_s = sum(run_row(short, i)["sim_wall_s"] for i in range(runs))
-    overhead = (time.process_time() - start - loop_s) / runs
+    overhead = (time.perf_counter() - start - loop_s) / runs
     count = max(1, runs // 10)
-    start = time.process_time()
-    for i in range(count):
-        run_row(whole, i)
-    per_run = (time.process_time() - start) / count
-    return {"runs": runs, "whole_s_per_run": per_run, "c_loop_s_per_run": per_run - overhead,
+    start = time.perf_counter()
+    whole_loop_s = sum(run_row(whole, i)["sim_wall_s"] for i in range(count))
+    per_run = (time.perf_counter() - start) / count
+    return {"runs": runs, "whole_s_per_run": per_run, "c_loop_s_per_run": whole_loop_s / count,
             "overhead_s_per_run": overhead, "overhead_target_s": OVERHEAD_TARGET,
             "overhead_met": overhead <= OVERHEAD_TARGET}
 
@@ -134,7 +136,7 @@ def format_lines(result: dict) -> list[str]:
                   if r["target_s"] else "")
         lines.append(f"  {n} worker{'s' if n != '1' else ''}: {r['wall_s']:.1f} s, "
                      f"{r['runs_per_s']:.1f} runs/s, {r['cpu_s']:.1f} CPU s{target}")
-    lines.append(f"  per run (CPU time): C loop {per['c_loop_s_per_run'] * 1e3:.2f} ms, Python around it "
+    lines.append(f"  per run (wall clock): C loop {per['c_loop_s_per_run'] * 1e3:.2f} ms, Python around it "
                  f"{per['overhead_s_per_run'] * 1e3:.3f} ms (target "
                  f"{per['overhead_target_s'] * 1e3:g} ms: "
                  f"{'met' if per['overhead_met'] else 'MISSED'})")
