@@ -98,7 +98,8 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
     1. sums, differences and constant multiples are re-expressed from their exact linear
        forms where that saves operations, ``if_else`` becomes one selection
        (``fold.OP_SELECT``; :mod:`codegen.fold`), the arguments of sin and cos computed in
-       time for paired calls (:mod:`codegen.schedule`), work slots reassigned;
+       time for paired calls, the program ordered depth first for fewer live values
+       (:mod:`codegen.schedule`), work slots reassigned;
     2. a division by a constant becomes a multiplication by its reciprocal
        (``OP_MUL`` with ``ins = (a,)`` and the reciprocal in ``constant``);
     3. divisions by the same value share one reciprocal (``OP_INV``), held in a fresh slot;
@@ -113,9 +114,9 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
     if not as_emitted:
         return raw
     from codegen.fold import fold_linear, from_ssa, fuse_selects, to_ssa
-    from codegen.schedule import hoist_trig_arguments
+    from codegen.schedule import depth_first, hoist_trig_arguments
 
-    nodes = hoist_trig_arguments(fuse_selects(fold_linear(to_ssa(raw))))
+    nodes = depth_first(hoist_trig_arguments(fuse_selects(fold_linear(to_ssa(raw)))))
     folded = from_ssa(nodes, Instruction)
     slots = 1 + max((ins.outs[0] for ins in folded if ins.op != ca.OP_OUTPUT), default=-1)
     return _drop_dead(_share_reciprocals(_fold_constant_divisions(folded), slots))

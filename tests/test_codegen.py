@@ -665,3 +665,81 @@ def test_fold_value_check_sees_a_broken_fold(monkeypatch):
     monkeypatch.setattr(fold, "_add", lambda a, b, sign=1: add(a, b, 1))
     broken = np.asarray(evaluate(fn, [X], np.longdouble, as_emitted=True)[0], dtype=float)
     assert np.abs(raw - broken).max() > 0.1
+
+
+# --- scheduling (codegen/schedule.py) -----------------------------------------------------------
+
+def _run_nodes(nodes, x):
+    """Values of the outputs of an SSA program of inputs, +, * (Python floats)."""
+    from codegen.fold import Node  # noqa: F401
+    value, out = [], {}
+    for node in nodes:
+        if node.op == ca.OP_INPUT:
+            value.append(x[node.args[1]])
+        elif node.op == ca.OP_OUTPUT:
+            out[node.args[2]] = value[node.args[0]]
+            value.append(None)
+        else:
+            a, b = (value[k] for k in node.args)
+            value.append(a + b if node.op == ca.OP_ADD else a * b)
+    return [out[k] for k in sorted(out)]
+
+
+def _peak_live(nodes):
+    """Most values computed and still to be read at once."""
+    from codegen.fold import operands
+    last = {a: k for k, node in enumerate(nodes) for a in operands(node)}
+    live, peak = set(), 0
+    for k, node in enumerate(nodes):
+        live -= {a for a in operands(node) if last[a] == k}
+        if k in last:
+            live.add(k)
+        peak = max(peak, len(live))
+    return peak
+
+
+def test_depth_first_keeps_the_operations_and_lowers_the_live_values():
+    """Eight products computed first, then summed pairwise: the depth-first order sums as it
+    goes (at most 5 values live instead of 9, inputs included), with the same operations on the same operands,
+    so the outputs are equal bit for bit."""
+    from codegen.fold import Node
+    from codegen.schedule import depth_first
+    nodes = [Node(ca.OP_INPUT, (0, i)) for i in range(9)]
+    layer = []
+    for i in range(8):
+        nodes.append(Node(ca.OP_MUL, (i, i + 1)))
+        layer.append(len(nodes) - 1)
+    while len(layer) > 1:
+        nxt = []
+        for a, b in zip(layer[::2], layer[1::2]):
+            nodes.append(Node(ca.OP_ADD, (a, b)))
+            nxt.append(len(nodes) - 1)
+        layer = nxt
+    nodes.append(Node(ca.OP_OUTPUT, (layer[0], 0, 0)))
+    nodes.append(Node(ca.OP_OUTPUT, (8, 0, 1)))
+    ordered = depth_first(nodes)
+    assert sorted(n.op for n in ordered) == sorted(n.op for n in nodes)
+    x = list(np.random.default_rng(3).uniform(-1, 1, 9))
+    assert _run_nodes(ordered, x) == _run_nodes(nodes, x)
+    assert _peak_live(nodes) == 9 and _peak_live(ordered) <= 5
+
+
+def _late_partner():
+    z = ca.SX.sym("z", 4)
+    chain = z[3]
+    for _ in range(6):
+        chain = chain * z[2] + 0.5
+    return ca.Function("late", [z], [ca.vertcat(ca.sin(z[0]) * z[1] + z[2] * z[3],
+                                                ca.cos(chain) + ca.sin(z[0]))])
+
+
+def test_depth_first_keeps_the_trigonometric_pairing(monkeypatch):
+    """Two arguments, the second one's computed late: one paired call after the schedule;
+    a schedule that ignores the pairing (no partner dependencies) gives two calls."""
+    from codegen import schedule
+    from codegen.emit import _trig_calls, program
+    calls, _ = _trig_calls(program(_late_partner()))
+    assert list(calls.values()) == [(0, 1)]
+    monkeypatch.setattr(schedule, "_trig_partners", lambda nodes: {})
+    calls, _ = _trig_calls(program(_late_partner()))
+    assert list(calls.values()) == [(0,), (1,)]
