@@ -21,6 +21,11 @@ columns, joint eigenvectors of the permutation matrices) puts ``V^T M V`` in blo
 form; the off-block zeros are then proven like any zero entry, and blocks split further along
 proven zeros. :class:`BlockSolve` solves ``M x = b`` as ``x = V K^-1 V^T b`` with ``K = V^T M
 V``, each block by its adjugate: one division per block, or one for all.
+
+A matrix without a symmetric permutation may still have a **near symmetry**: with ``e_i +
+e_j, e_i - e_j`` in place of ``e_i, e_j``, entries of ``V^T M V`` can be proven constant (e.g.
+``M_ii - M_jj``); the pair whose basis proves the most zero, then constant entries is taken
+(constant pivots first), the identity when none gains.
 """
 from __future__ import annotations
 
@@ -33,7 +38,7 @@ import casadi as ca
 import numpy as np
 
 from codegen.interpret import evaluate
-from codegen.canonical import Algebra, SimplifyOptions, _add
+from codegen.canonical import Algebra, Poly, SimplifyOptions, _add
 from codegen.simplify import rebuild, simplify
 
 #: Verdicts of :meth:`MatrixStructure.relation`.
@@ -154,6 +159,8 @@ def analyze(matrix: ca.SX, symbols: Sequence[ca.SX],
                          if p != tuple(range(n))
                          and all(equal((p[i], p[j]), (i, j)) for i, j in cells))
     basis, groups = _adapted_basis(n, permutations)
+    if symmetric and not permutations:
+        basis = _pair_basis(matrix, symbols, options, basis)
     blocks = _split_blocks(matrix, symbols, basis, groups, options) if symmetric else (
         tuple(range(n)),)
     order = [c for block in blocks for c in block]
@@ -213,6 +220,48 @@ def _adapted_basis(n: int, permutations) -> tuple[np.ndarray, list[list[int]]]:
             columns.extend(cols)
     basis = np.array([[int(c[i]) for c in columns] for i in range(n)], dtype=np.int64)
     return basis, groups
+
+
+def _constant_entries(matrix, symbols, basis, options) -> list[list[Poly | None]]:
+    """The entries of ``V^T M V`` proven constant (canonical form without atoms; ``{}`` for
+    zero), None for the others."""
+    V = ca.DM(basis.astype(float))
+    entries = _Entries(ca.mtimes(ca.mtimes(V.T, matrix), V), symbols, options)
+    n = basis.shape[1]
+    forms = [[entries.algebra.trig_normal_form(entries.poly(i, j)) for j in range(n)]
+             for i in range(n)]
+    return [[p if all(m == () for m in p) else None for p in row] for row in forms]
+
+
+def _pair_basis(matrix, symbols, options, identity) -> np.ndarray:
+    """For a matrix without a symmetric permutation: of the bases that replace ``e_i, e_j``
+    by ``e_i + e_j, e_i - e_j`` (one pair ``i < j``), the one whose ``V^T M V`` has the most
+    entries proven zero, then the most proven constant (upper triangle), if that is more
+    than ``M`` has (so a zero pattern is never traded for constants); its columns
+    with constant diagonal entries first (a factorization that pivots on them divides by
+    constants). A near symmetry, e.g. ``M11 - M22`` constant: the pair's entries of ``V^T M
+    V`` are constants. Else ``identity`` as given. Any invertible ``V`` gives ``M^-1 = V
+    (V^T M V)^-1 V^T`` exactly: the choice changes the cost only."""
+    n = identity.shape[0]
+
+    def score(basis):
+        const = _constant_entries(matrix, symbols, basis, options)
+        upper = [const[i][j] for i in range(n) for j in range(i, n)]
+        return (sum(c == {} for c in upper), sum(c is not None for c in upper)), const
+
+    best, (best_score, best_const) = identity, score(identity)
+    for i, j in itertools.combinations(range(n), 2):
+        basis = np.eye(n, dtype=np.int64)
+        basis[:, i] = 0
+        basis[:, j] = 0
+        basis[i, i], basis[j, i], basis[i, j], basis[j, j] = 1, 1, 1, -1
+        got, const = score(basis)
+        if got > best_score:
+            best, best_score, best_const = basis, got, const
+    if best is identity:
+        return identity
+    order = sorted(range(n), key=lambda k: (best_const[k][k] is None, k))
+    return best[:, order]
 
 
 def _split_blocks(matrix, symbols, basis, groups, options) -> tuple[tuple[int, ...], ...]:

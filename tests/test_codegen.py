@@ -365,6 +365,30 @@ def test_broken_symmetry_is_not_detected():
     assert s.blocks == ((0, 1, 2),)
 
 
+def _near_pair(extra=0):
+    w = ca.sin(t) ** 2
+    return ca.blockcat([[2.1 + w + extra, 0.5 - w, 0.3 * ca.cos(t)],
+                        [0.5 - w, 2 + w, 0.2 * ca.cos(t)],
+                        [0.3 * ca.cos(t), 0.2 * ca.cos(t), 1.5 + 0.2 * ca.cos(t)]])
+
+
+def test_near_symmetry_found_as_a_pair_basis():
+    """M11 - M22 and M11 + 2 M12 + M22 constant, no symmetric permutation: the basis (e1 + e2,
+    e1 - e2, e3), constant pivot first, puts constants in V^T M V (2.6 + 2.6 and 0.1 exactly);
+    with M11 - M22 not constant (0.001 cos t added) nothing is gained and the basis is I."""
+    s = structure.analyze(_near_pair(), [t])
+    assert s.permutations == () and s.blocks == ((0, 1, 2),)
+    assert s.basis.tolist() == [[1, 1, 0], [1, -1, 0], [0, 0, 1]]
+    V = ca.DM(s.basis.astype(float))
+    K = ca.Function("K", [t], [ca.mtimes(ca.mtimes(V.T, _near_pair()), V)])
+    first, second = np.array(K(0.3)), np.array(K(1.9))
+    np.testing.assert_allclose(first[:2, 0], [5.1, 0.1], rtol=1e-15)
+    np.testing.assert_allclose(second[:2, 0], [5.1, 0.1], rtol=1e-15)
+    assert not np.isclose(first[2, 2], second[2, 2])
+    broken = structure.analyze(_near_pair(1e-3 * ca.cos(t)), [t])
+    assert broken.basis.tolist() == np.eye(3, dtype=int).tolist()
+
+
 def test_equal_entries_written_differently_are_proven_equal():
     m = ca.blockcat([[1 + ca.sin(t) ** 2, 0.2], [0.2, 2 - ca.cos(t) ** 2]])
     s = structure.analyze(m, [t])

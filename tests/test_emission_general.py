@@ -99,6 +99,8 @@ def test_structure_of_the_two_models():
     assert lateral.symmetric and lateral.permutations == ()
     assert lateral.relation((0, 0), (1, 1)) == "different"
     assert lateral.blocks == ((0, 1, 2),)
+    # M11 - M22 = 4 e and M11 + 2 M12 + M22 are constants: the pair basis (e1 + e2, e1 - e2, e3)
+    assert lateral.basis.tolist() == [[1, 1, 0], [1, -1, 0], [0, 0, 1]]
 
 
 # ------------------------------------------------------------------ kernels against the reference

@@ -31,7 +31,9 @@ The derivation is that of ``decoupling.py`` (``y = (x, y)``, ``T = [P; Q]`` of i
    (the derivative of a solve), with ``n~'`` and ``K'`` by ``jtimes`` of the simplified ``n~``
    and ``K``.
 
-Nothing else is special-cased: a model without ``M``'s symmetry gets one 3x3 block and both
+Nothing else is special-cased: a model without ``M``'s symmetry gets one 3x3 block (in the
+pair basis ``e_i + e_j, e_i - e_j`` of ``structure.analyze`` where that proves entries of
+``K`` constant: a constant pivot, no division by it) and both
 columns of ``G`` divided by ``den``; a model whose outputs do not factor through ``T`` gets
 ``dF/deta eta'`` in full.
 """
