@@ -241,6 +241,41 @@ def test_a_column_is_regular_only_with_the_symmetry_that_makes_it_so():
     assert general_terms(Dragged()).singular == (True, False)
 
 
+def test_an_entry_proportional_to_den_is_written_as_its_ratio_times_den():
+    """In the lateral model's pair basis the (e1 - e2) entry of Omega's v2 column is proven
+    to be a constant times den (so it is written that way: its ratio to den is exact where
+    den is near 0); the other entries are not, and a form off by one coefficient is not
+    proportional."""
+    from fractions import Fraction
+
+    from codegen.structure import BlockSolve, analyze
+    from mkrobot.emission.general import _constant_matrix, _input_map_forms, _proportional
+    from mkrobot.derivation.decoupling import P_ROW, Q_ROW
+    model = MODELS["lateral_offset"]
+    alpha = ca.SX.sym("alpha")
+    structure = analyze(model.inertia(alpha), [alpha])
+    K = BlockSolve.build(model.inertia(alpha), structure, [alpha]).adapted_matrix()
+    symbols, named = ca.SX(3, 3), {}
+    for i in range(3):
+        for j in range(3):
+            pair = (min(i, j), max(i, j))
+            named.setdefault(pair, ca.SX.sym(f"k{pair[0]}{pair[1]}"))
+            symbols[i, j] = K[i, j] if K[i, j].is_constant() else named[pair]
+    T = ca.vertcat(ca.DM(P_ROW).T, ca.DM(Q_ROW).T / model.half_track)
+    forms, _ = _input_map_forms(symbols, structure.basis,
+                                _constant_matrix(model.input_matrix(), "B"),
+                                _constant_matrix(T, "T"))
+    assert forms.constant == (None, None)
+    ratios = forms.ratios[1]
+    assert [r is not None for r in ratios] == [False, True, False]
+    numerator = forms.numerators[1][1]
+    assert numerator == {k: ratios[1] * c for k, c in forms.denominator.items()}
+    key = next(iter(numerator))
+    off = dict(numerator)
+    off[key] = numerator[key] * (1 + Fraction(1, 10**9))
+    assert _proportional(off, forms.denominator) is None
+
+
 def test_the_paper_input_map_is_the_printed_one_in_general_form():
     """den = (2 beta^2 / d) (M33 - M13) for the paper's model (w_B = beta^2 e3, w_T = (-1, -1,
     2)/d), its constant column Omega[:, 1] = d/2 (-1, 1, 0), and q = 0 gives an exactly zero

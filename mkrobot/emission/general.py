@@ -231,13 +231,16 @@ def _proportional(form: dict, base: dict) -> Fraction | None:
 class _InputMapForms:
     """The input map in the adapted basis, exactly: ``Omega~ = [L0, L1] / den~`` with
     ``den~ = det(V)^2 den``; ``constant[j]`` is ``L_j / den~`` when that is a constant vector
-    (the column never divides by ``den``), else None; ``pseudo_inverse`` is ``B~^+``."""
+    (the column never divides by ``den``), else None; ``ratios[j][i]`` is the constant
+    ``L_ij / den~`` of an entry proportional to ``den~``, else None; ``pseudo_inverse`` is
+    ``B~^+``."""
 
     numerators: tuple[list[dict], list[dict]]
     denominator: dict
     constant: tuple[list[Fraction] | None, list[Fraction] | None]
     basis_scale: Fraction
     pseudo_inverse: list[list[Fraction]]
+    ratios: tuple[list[Fraction | None], list[Fraction | None]] = ((), ())
 
 
 def _input_map_forms(K: ca.SX, V: np.ndarray, B, T) -> tuple[_InputMapForms, dict]:
@@ -269,9 +272,10 @@ def _input_map_forms(K: ca.SX, V: np.ndarray, B, T) -> tuple[_InputMapForms, dic
     w_t = _cross_const(t1, t2)
     den = _lin_combination((w_t[i], normal[i]) for i in range(n))
     l0, l1 = _cross_forms(t2, normal), _cross_forms(normal, t1)
-    constant = []
+    constant, entry_ratios = [], []
     for column in (l0, l1):
         ratios = [_proportional(f, den) if den else None for f in column]
+        entry_ratios.append(ratios)
         constant.append(ratios if all(r is not None for r in ratios) else None)
     det_v = Fraction(int(round(np.linalg.det(V.astype(float)))))
     gram = [[sum(Bt[k][a] * Bt[k][b] for k in range(n)) for b in range(2)] for a in range(2)]
@@ -280,7 +284,8 @@ def _input_map_forms(K: ca.SX, V: np.ndarray, B, T) -> tuple[_InputMapForms, dic
         raise ValueError("input_matrix: must have full column rank")
     g_inv = [[gram[1][1] / g_det, -gram[0][1] / g_det], [-gram[1][0] / g_det, gram[0][0] / g_det]]
     pinv = [[sum(g_inv[a][b] * Bt[k][b] for b in range(2)) for k in range(n)] for a in range(2)]
-    return _InputMapForms((l0, l1), den, tuple(constant), det_v * det_v, pinv), symbols
+    return _InputMapForms((l0, l1), den, tuple(constant), det_v * det_v, pinv,
+                          tuple(entry_ratios)), symbols
 
 
 def _form_sx(form: dict, symbols: dict, scale: Fraction = Fraction(1)) -> ca.SX:
@@ -423,8 +428,11 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
             columns.append(ca.DM([float(c) for c in forms.constant[j]]))
             scaled.append(lead_j)
         else:
-            columns.append(ca.vertcat(*(_form_sx(f, k_symbols, forms.basis_scale)
-                                        for f in forms.numerators[j])))
+            # an entry proportional to den as (L_ij / den~) den: its ratio to den is then
+            # that constant whatever den's rounding, also where den is near 0
+            columns.append(ca.vertcat(*(
+                _form_sx(f, k_symbols, forms.basis_scale) if r is None else float(r) * den
+                for f, r in zip(forms.numerators[j], forms.ratios[j]))))
             scaled.append(q_per_den if j == 0 else v[1] / den)
     omega_value = ca.horzcat(*columns)         # Omega~ with den taken out of its columns
     omega = stages.define("Om", stages.collected(omega_value, ("K",)) if options.collect_linear
