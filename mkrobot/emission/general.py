@@ -363,6 +363,7 @@ def _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N,
     ``Z' = T M^-1 (N' - M' X) = gamma eta' + (rows of R) (dn~/dalpha - K' y_N) alpha'`` with
     ``gamma = d(R n~)/deta``: one gradient for both parts of ``eta' = eta'_0 + eta'_v v2``,
     with ``eta'_v = v_scale eta_rate_v`` (``v_scale`` applied after the product with gamma).
+    ``d(R n~)/dalpha`` is the derivative of ``n~`` as simplified (its factors shared).
     """
     alpha, eta, position = s[4], s[5:8], s[0:5]
     dF2_dZ = ca.jacobian(F2, Z)
@@ -371,8 +372,11 @@ def _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N,
     projected = ca.mtimes(rows, n_alpha)
     gamma = stages.define("gam", ca.jacobian(projected, eta))
     K_prime = ca.jacobian(ca.vec(K_alpha), alpha).reshape(K_alpha.shape)
-    slope = stages.define("slope", ca.jacobian(projected, alpha)
-                          - ca.mtimes(rows, ca.mtimes(K_prime, y_N)))
+    # d(R n~)/dalpha by differentiating n~ as factored (not simplified again: it shares n~'s
+    # own factors), R K' y_N simplified on its own
+    solve_rate = stages.define("slopeb", ca.mtimes(rows, ca.mtimes(K_prime, y_N)))
+    slope = ca.jacobian(projected, alpha) - solve_rate
+    slope = ca.vertcat(*(stages.keep(f"slope_{i}_0", slope[i]) for i in range(slope.numel())))
     eta_rate0 = stages.define("etad", ca.substitute(eta_rate, v, ca.DM.zeros(2)))
     eta_rate_v = stages.define("etav", eta_rate_v)
     Z_rate0 = ca.mtimes(gamma, eta_rate0) + slope * kin[4]
