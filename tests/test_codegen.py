@@ -695,7 +695,6 @@ def test_fold_value_check_sees_a_broken_fold(monkeypatch):
 
 def _run_nodes(nodes, x):
     """Values of the outputs of an SSA program of inputs, +, * (Python floats)."""
-    from codegen.fold import Node  # noqa: F401
     value, out = [], {}
     for node in nodes:
         if node.op == ca.OP_INPUT:
@@ -724,8 +723,8 @@ def _peak_live(nodes):
 
 def test_depth_first_keeps_the_operations_and_lowers_the_live_values():
     """Eight products computed first, then summed pairwise: the depth-first order sums as it
-    goes (at most 5 values live instead of 9, inputs included), with the same operations on the same operands,
-    so the outputs are equal bit for bit."""
+    goes (at most 5 values live instead of 9, inputs included), with the same operations on
+    the same operands, so the outputs are equal bit for bit."""
     from codegen.fold import Node
     from codegen.schedule import depth_first
     nodes = [Node(ca.OP_INPUT, (0, i)) for i in range(9)]
