@@ -31,7 +31,9 @@ The derivation is that of ``decoupling.py`` (``y = (x, y)``, ``T = [P; Q]`` of i
    (the derivative of a solve), with ``n~'`` and ``K'`` by ``jtimes`` of the simplified ``n~``
    and ``K``.
 
-Nothing else is special-cased: a model without ``M``'s symmetry gets one 3x3 block and both
+Nothing else is special-cased: a model without ``M``'s symmetry gets one 3x3 block (in the
+pair basis ``e_i + e_j, e_i - e_j`` of ``structure.analyze`` where that proves entries of
+``K`` constant: a constant pivot, no division by it) and both
 columns of ``G`` divided by ``den``; a model whose outputs do not factor through ``T`` gets
 ``dF/deta eta'`` in full.
 """
@@ -229,13 +231,16 @@ def _proportional(form: dict, base: dict) -> Fraction | None:
 class _InputMapForms:
     """The input map in the adapted basis, exactly: ``Omega~ = [L0, L1] / den~`` with
     ``den~ = det(V)^2 den``; ``constant[j]`` is ``L_j / den~`` when that is a constant vector
-    (the column never divides by ``den``), else None; ``pseudo_inverse`` is ``B~^+``."""
+    (the column never divides by ``den``), else None; ``ratios[j][i]`` is the constant
+    ``L_ij / den~`` of an entry proportional to ``den~``, else None; ``pseudo_inverse`` is
+    ``B~^+``."""
 
     numerators: tuple[list[dict], list[dict]]
     denominator: dict
     constant: tuple[list[Fraction] | None, list[Fraction] | None]
     basis_scale: Fraction
     pseudo_inverse: list[list[Fraction]]
+    ratios: tuple[list[Fraction | None], list[Fraction | None]] = ((), ())
 
 
 def _input_map_forms(K: ca.SX, V: np.ndarray, B, T) -> tuple[_InputMapForms, dict]:
@@ -267,9 +272,10 @@ def _input_map_forms(K: ca.SX, V: np.ndarray, B, T) -> tuple[_InputMapForms, dic
     w_t = _cross_const(t1, t2)
     den = _lin_combination((w_t[i], normal[i]) for i in range(n))
     l0, l1 = _cross_forms(t2, normal), _cross_forms(normal, t1)
-    constant = []
+    constant, entry_ratios = [], []
     for column in (l0, l1):
         ratios = [_proportional(f, den) if den else None for f in column]
+        entry_ratios.append(ratios)
         constant.append(ratios if all(r is not None for r in ratios) else None)
     det_v = Fraction(int(round(np.linalg.det(V.astype(float)))))
     gram = [[sum(Bt[k][a] * Bt[k][b] for k in range(n)) for b in range(2)] for a in range(2)]
@@ -278,7 +284,8 @@ def _input_map_forms(K: ca.SX, V: np.ndarray, B, T) -> tuple[_InputMapForms, dic
         raise ValueError("input_matrix: must have full column rank")
     g_inv = [[gram[1][1] / g_det, -gram[0][1] / g_det], [-gram[1][0] / g_det, gram[0][0] / g_det]]
     pinv = [[sum(g_inv[a][b] * Bt[k][b] for b in range(2)) for k in range(n)] for a in range(2)]
-    return _InputMapForms((l0, l1), den, tuple(constant), det_v * det_v, pinv), symbols
+    return _InputMapForms((l0, l1), den, tuple(constant), det_v * det_v, pinv,
+                          tuple(entry_ratios)), symbols
 
 
 def _form_sx(form: dict, symbols: dict, scale: Fraction = Fraction(1)) -> ca.SX:
@@ -356,6 +363,7 @@ def _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N,
     ``Z' = T M^-1 (N' - M' X) = gamma eta' + (rows of R) (dn~/dalpha - K' y_N) alpha'`` with
     ``gamma = d(R n~)/deta``: one gradient for both parts of ``eta' = eta'_0 + eta'_v v2``,
     with ``eta'_v = v_scale eta_rate_v`` (``v_scale`` applied after the product with gamma).
+    ``d(R n~)/dalpha`` is the derivative of ``n~`` as simplified (its factors shared).
     """
     alpha, eta, position = s[4], s[5:8], s[0:5]
     dF2_dZ = ca.jacobian(F2, Z)
@@ -364,8 +372,11 @@ def _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N,
     projected = ca.mtimes(rows, n_alpha)
     gamma = stages.define("gam", ca.jacobian(projected, eta))
     K_prime = ca.jacobian(ca.vec(K_alpha), alpha).reshape(K_alpha.shape)
-    slope = stages.define("slope", ca.jacobian(projected, alpha)
-                          - ca.mtimes(rows, ca.mtimes(K_prime, y_N)))
+    # d(R n~)/dalpha by differentiating n~ as factored (not simplified again: it shares n~'s
+    # own factors), R K' y_N simplified on its own
+    solve_rate = stages.define("slopeb", ca.mtimes(rows, ca.mtimes(K_prime, y_N)))
+    slope = ca.jacobian(projected, alpha) - solve_rate
+    slope = ca.vertcat(*(stages.keep(f"slope_{i}_0", slope[i]) for i in range(slope.numel())))
     eta_rate0 = stages.define("etad", ca.substitute(eta_rate, v, ca.DM.zeros(2)))
     eta_rate_v = stages.define("etav", eta_rate_v)
     Z_rate0 = ca.mtimes(gamma, eta_rate0) + slope * kin[4]
@@ -421,8 +432,11 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
             columns.append(ca.DM([float(c) for c in forms.constant[j]]))
             scaled.append(lead_j)
         else:
-            columns.append(ca.vertcat(*(_form_sx(f, k_symbols, forms.basis_scale)
-                                        for f in forms.numerators[j])))
+            # an entry proportional to den as (L_ij / den~) den: its ratio to den is then
+            # that constant whatever den's rounding, also where den is near 0
+            columns.append(ca.vertcat(*(
+                _form_sx(f, k_symbols, forms.basis_scale) if r is None else float(r) * den
+                for f, r in zip(forms.numerators[j], forms.ratios[j]))))
             scaled.append(q_per_den if j == 0 else v[1] / den)
     omega_value = ca.horzcat(*columns)         # Omega~ with den taken out of its columns
     omega = stages.define("Om", stages.collected(omega_value, ("K",)) if options.collect_linear
