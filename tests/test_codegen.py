@@ -691,6 +691,53 @@ def test_fold_value_check_sees_a_broken_fold(monkeypatch):
     assert np.abs(raw - broken).max() > 0.1
 
 
+# --- values numbered by their exact forms (codegen/share.py) ------------------------------------
+
+def _reordered():
+    y = ca.SX.sym("y", 3)
+    s1, s2 = (y[0] + y[1]) + y[2], (y[1] + y[2]) + y[0]
+    p1, p2 = (2.0 * y[0]) * y[1], 2.0 * (y[1] * y[0])
+    return y, ca.Function("r", [y], [ca.vertcat(s1 * ca.sin(s2), p1 * ca.cos(p2),
+                                                y[0] - y[1], ca.sin(y[1] - y[0]))])
+
+
+def test_equal_forms_written_in_another_order_are_computed_once():
+    """(y0 + y1) + y2 and (y1 + y2) + y0 are one sum, (2 y0) y1 and 2 (y1 y0) one product:
+    CasADi keeps both, the emitted program one (a difference and its negation stay two)."""
+    _, fn = _reordered()
+    raw, emitted = count_operations(fn, as_emitted=False), count_operations(fn)
+    # CasADi writes 2 y0 and 2 (y1 y0) as additions (x + x): the sums and differences 6,
+    # those 2; the products (2 y0) y1, y1 y0 and the two by the sine and the cosine
+    assert (raw["add"], raw["mul"]) == (8, 4)
+    assert (emitted["add"], emitted["mul"]) == (5, 3)
+    from codegen.interpret import evaluate
+    X = np.random.default_rng(1).uniform(-2, 2, (30, 3))
+    shared = np.asarray(evaluate(fn, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    # to rounding (the shared sum and product are the other order's, within a few ulps)
+    np.testing.assert_allclose(shared, np.array([np.array(fn(x)).ravel() for x in X]),
+                               rtol=1e-13, atol=1e-13)
+
+
+def test_share_value_check_sees_a_broken_key(monkeypatch):
+    """The control: keys that forget a difference's sign share y0 - y1 with y1 - y0."""
+    from codegen import share
+    from codegen.interpret import evaluate
+    _, fn = _reordered()
+    X = np.random.default_rng(1).uniform(-2, 2, (30, 3))
+    raw = np.asarray(evaluate(fn, [X], np.longdouble)[0], dtype=float)
+    add = share._add
+    monkeypatch.setattr(share, "_add", lambda a, b, sign=1: _sign_forgetting(add, a, b, sign))
+    broken = np.asarray(evaluate(fn, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    assert np.abs(raw - broken).max() > 0.1
+
+
+def _sign_forgetting(add, a, b, sign):
+    """A broken linear form: a difference formed as the difference of its sorted atoms."""
+    if sign < 0 and a[1] and b[1] and a[1][0][0] > b[1][0][0]:
+        a, b = b, a
+    return add(a, b, sign)
+
+
 # --- scheduling (codegen/schedule.py) -----------------------------------------------------------
 
 def _run_nodes(nodes, x):
