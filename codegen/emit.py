@@ -97,8 +97,9 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
 
     1. sums, differences and constant multiples are re-expressed from their exact linear
        forms where that saves operations, a value whose exact linear form or monomial an
-       earlier value has is read from that one (:mod:`codegen.share`), ``if_else`` becomes one
-       selection
+       earlier value has is read from that one (:mod:`codegen.share`), sums ``x (a + b) +- y (a
+       - b)`` over the same ``x, y`` written over ``x + y`` and ``x - y`` (:mod:`codegen.pairs`),
+       ``if_else`` becomes one selection
        (``fold.OP_SELECT``; :mod:`codegen.fold`), the arguments of sin and cos computed in
        time for paired calls, the program ordered depth first for fewer live values
        (:mod:`codegen.schedule`), work slots reassigned;
@@ -117,9 +118,10 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
         return raw
     from codegen.fold import fold_linear, from_ssa, fuse_selects, to_ssa
     from codegen.schedule import depth_first, hoist_trig_arguments
+    from codegen.pairs import collect_pairs
     from codegen.share import share_equal_forms
 
-    nodes = fuse_selects(share_equal_forms(fold_linear(to_ssa(raw))))
+    nodes = fuse_selects(collect_pairs(share_equal_forms(fold_linear(to_ssa(raw)))))
     nodes = depth_first(hoist_trig_arguments(nodes))
     folded = from_ssa(nodes, Instruction)
     slots = 1 + max((ins.outs[0] for ins in folded if ins.op != ca.OP_OUTPUT), default=-1)

@@ -738,6 +738,41 @@ def _sign_forgetting(add, a, b, sign):
     return add(a, b, sign)
 
 
+# --- sums over a sum and a difference (codegen/pairs.py) -----------------------------------------
+
+def _pair_sums(count):
+    z = ca.SX.sym("z", 2 + 2 * count)
+    x, y = z[0], z[1]
+    outs = [x * (z[2 + 2 * i] + z[3 + 2 * i]) + (-1) ** i * y * (z[2 + 2 * i] - z[3 + 2 * i])
+            for i in range(count)]
+    return ca.Function("pairs", [z], [ca.vertcat(*outs)])
+
+
+def test_sums_over_the_same_pair_share_x_plus_y_and_x_minus_y():
+    """x (a + b) - y (a - b) and x (c + d) + y (c - d): 10 operations as written, 8 as
+    a (x - y) + b (x + y) and c (x + y) + d (x - y); one such sum alone stays as it is."""
+    from codegen.interpret import evaluate
+    assert _ops(_pair_sums(1)) == 5
+    fn = _pair_sums(2)
+    assert _ops(fn, as_emitted=False) == 10 and _ops(fn) == 8
+    X = np.random.default_rng(2).uniform(-2, 2, (30, 6))
+    emitted = np.asarray(evaluate(fn, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    np.testing.assert_allclose(emitted, np.array([np.array(fn(x)).ravel() for x in X]),
+                               rtol=1e-13, atol=1e-13)
+
+
+def test_pairs_value_check_sees_wrong_signs(monkeypatch):
+    """The control: taking x + s y as x + y whatever the sign s changes the values."""
+    from codegen import pairs
+    from codegen.interpret import evaluate
+    fn = _pair_sums(2)
+    X = np.random.default_rng(2).uniform(-2, 2, (30, 6))
+    raw = np.asarray(evaluate(fn, [X], np.longdouble)[0], dtype=float)
+    monkeypatch.setattr(pairs, "_sums", lambda pair, x, s: ((0, 1), (1, 1)))
+    broken = np.asarray(evaluate(fn, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    assert np.abs(raw - broken).max() > 0.1
+
+
 # --- scheduling (codegen/schedule.py) -----------------------------------------------------------
 
 def _run_nodes(nodes, x):
