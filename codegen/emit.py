@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from codegen.fold import OP_SELECT
+from codegen.passes.fold import OP_SELECT
 from codegen.options import EmitOptions, Precision
 
 _BINARY = {ca.OP_ADD: "{a} + {b}", ca.OP_SUB: "{a} - {b}", ca.OP_MUL: "{a} * {b}",
@@ -97,12 +97,12 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
 
     1. sums, differences and constant multiples are re-expressed from their exact linear
        forms where that saves operations, a value whose exact linear form or monomial an
-       earlier value has is read from that one (:mod:`codegen.share`), sums ``x (a + b) +- y (a
-       - b)`` over the same ``x, y`` written over ``x + y`` and ``x - y`` (:mod:`codegen.pairs`),
+       earlier value has is read from that one (:mod:`codegen.passes.share`), sums ``x (a + b) +- y (a
+       - b)`` over the same ``x, y`` written over ``x + y`` and ``x - y`` (:mod:`codegen.passes.pairs`),
        ``if_else`` becomes one selection
-       (``fold.OP_SELECT``; :mod:`codegen.fold`), the arguments of sin and cos computed in
+       (``fold.OP_SELECT``; :mod:`codegen.passes.fold`), the arguments of sin and cos computed in
        time for paired calls, the program ordered depth first for fewer live values
-       (:mod:`codegen.schedule`), work slots reassigned;
+       (:mod:`codegen.passes.schedule`), work slots reassigned;
     2. a division by a constant becomes a multiplication by its reciprocal
        (``OP_MUL`` with ``ins = (a,)`` and the reciprocal in ``constant``);
     3. divisions by the same value share one reciprocal (``OP_INV``), held in a fresh slot;
@@ -116,10 +116,10 @@ def program(fn: ca.Function, as_emitted: bool = True) -> list[Instruction]:
                                tuple(fn.instruction_output(k)), value))
     if not as_emitted:
         return raw
-    from codegen.fold import fold_linear, from_ssa, fuse_selects, to_ssa
-    from codegen.schedule import depth_first, hoist_trig_arguments
-    from codegen.pairs import collect_pairs
-    from codegen.share import share_equal_forms
+    from codegen.passes.fold import fold_linear, from_ssa, fuse_selects, to_ssa
+    from codegen.passes.schedule import depth_first, hoist_trig_arguments
+    from codegen.passes.pairs import collect_pairs
+    from codegen.passes.share import share_equal_forms
 
     nodes = fuse_selects(collect_pairs(share_equal_forms(fold_linear(to_ssa(raw)))))
     nodes = depth_first(hoist_trig_arguments(nodes))

@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 
 from codegen.emit import Instruction, program
-from codegen.fold import OP_SELECT
+from codegen.passes.fold import OP_SELECT
 
 
 def _select(condition, value):

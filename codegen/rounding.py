@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 
 from codegen.emit import Instruction, program
-from codegen.fold import OP_SELECT
+from codegen.passes.fold import OP_SELECT
 from codegen.interpret import as_inputs, run_program
 from codegen.options import EmitOptions
 

@@ -231,8 +231,8 @@ def test_rounding_bound_of_the_compiled_toy(toy_library):
 
 # ---------------------------------------------------------------- simplification passes (simplify.py)
 
-from codegen import simplify as simp  # noqa: E402
-from codegen import structure  # noqa: E402
+from codegen.passes import simplify as simp  # noqa: E402
+from codegen.passes import structure  # noqa: E402
 from codegen.interpret import evaluate  # noqa: E402
 
 v = ca.SX.sym("v", 4)
@@ -597,7 +597,7 @@ def test_compiled_sincos_kernel_within_its_bound(trig_library, precision, real):
     assert np.all(np.abs(got - exact) <= bound)
 
 
-# --- linear folding (codegen/fold.py) -----------------------------------------------------------
+# --- linear folding (codegen/passes/fold.py) -----------------------------------------------------------
 
 def _ops(fn, as_emitted=True):
     counts = count_operations(fn, as_emitted)
@@ -679,7 +679,7 @@ def test_fold_keeps_the_value_and_never_adds_operations(first, second):
 
 def test_fold_value_check_sees_a_broken_fold(monkeypatch):
     """The control for the test above: a fold that loses a negation changes the values."""
-    from codegen import fold
+    from codegen.passes import fold
     from codegen.interpret import evaluate
     y = ca.SX.sym("y", 3)
     fn = ca.Function("h", [y], [ca.cse(3.0 * (y[0] - 2.0 * y[1]) + 0.5 * (y[2] - y[0]))])
@@ -691,7 +691,7 @@ def test_fold_value_check_sees_a_broken_fold(monkeypatch):
     assert np.abs(raw - broken).max() > 0.1
 
 
-# --- values numbered by their exact forms (codegen/share.py) ------------------------------------
+# --- values numbered by their exact forms (codegen/passes/share.py) ------------------------------------
 
 def _reordered():
     y = ca.SX.sym("y", 3)
@@ -720,7 +720,7 @@ def test_equal_forms_written_in_another_order_are_computed_once():
 
 def test_share_value_check_sees_a_broken_key(monkeypatch):
     """The control: keys that forget a difference's sign share y0 - y1 with y1 - y0."""
-    from codegen import share
+    from codegen.passes import share
     from codegen.interpret import evaluate
     _, fn = _reordered()
     X = np.random.default_rng(1).uniform(-2, 2, (30, 3))
@@ -738,7 +738,7 @@ def _sign_forgetting(add, a, b, sign):
     return add(a, b, sign)
 
 
-# --- sums over a sum and a difference (codegen/pairs.py) -----------------------------------------
+# --- sums over a sum and a difference (codegen/passes/pairs.py) -----------------------------------------
 
 def _pair_sums(count):
     z = ca.SX.sym("z", 2 + 2 * count)
@@ -763,7 +763,7 @@ def test_sums_over_the_same_pair_share_x_plus_y_and_x_minus_y():
 
 def test_pairs_value_check_sees_wrong_signs(monkeypatch):
     """The control: taking x + s y as x + y whatever the sign s changes the values."""
-    from codegen import pairs
+    from codegen.passes import pairs
     from codegen.interpret import evaluate
     fn = _pair_sums(2)
     X = np.random.default_rng(2).uniform(-2, 2, (30, 6))
@@ -773,7 +773,7 @@ def test_pairs_value_check_sees_wrong_signs(monkeypatch):
     assert np.abs(raw - broken).max() > 0.1
 
 
-# --- scheduling (codegen/schedule.py) -----------------------------------------------------------
+# --- scheduling (codegen/passes/schedule.py) -----------------------------------------------------------
 
 def _run_nodes(nodes, x):
     """Values of the outputs of an SSA program of inputs, +, * (Python floats)."""
@@ -792,7 +792,7 @@ def _run_nodes(nodes, x):
 
 def _peak_live(nodes):
     """Most values computed and still to be read at once."""
-    from codegen.fold import operands
+    from codegen.passes.fold import operands
     last = {a: k for k, node in enumerate(nodes) for a in operands(node)}
     live, peak = set(), 0
     for k, node in enumerate(nodes):
@@ -807,8 +807,8 @@ def test_depth_first_keeps_the_operations_and_lowers_the_live_values():
     """Eight products computed first, then summed pairwise: the depth-first order sums as it
     goes (at most 5 values live instead of 9, inputs included), with the same operations on
     the same operands, so the outputs are equal bit for bit."""
-    from codegen.fold import Node
-    from codegen.schedule import depth_first
+    from codegen.passes.fold import Node
+    from codegen.passes.schedule import depth_first
     nodes = [Node(ca.OP_INPUT, (0, i)) for i in range(9)]
     layer = []
     for i in range(8):
@@ -841,7 +841,7 @@ def _late_partner():
 def test_depth_first_keeps_the_trigonometric_pairing(monkeypatch):
     """Two arguments, the second one's computed late: one paired call after the schedule;
     a schedule that ignores the pairing (no partner dependencies) gives two calls."""
-    from codegen import schedule
+    from codegen.passes import schedule
     from codegen.emit import _trig_calls, program
     calls, _ = _trig_calls(program(_late_partner()))
     assert list(calls.values()) == [(0, 1)]

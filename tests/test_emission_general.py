@@ -14,7 +14,7 @@ from codegen.emit import emit_function
 from codegen.interpret import evaluate
 from codegen.load import Arg, CFunction, load_library
 from codegen.options import EmitOptions
-from codegen.structure import analyze
+from codegen.passes.structure import analyze
 from mkrobot.control import laws as control
 from mkrobot.derivation.decoupling import P_ROW, Q_ROW, derive_expressions
 from mkrobot.emission.exports import KERNEL_NAMES, exported_kernels, reference_functions
@@ -248,7 +248,7 @@ def test_an_entry_proportional_to_den_is_written_as_its_ratio_times_den():
     proportional."""
     from fractions import Fraction
 
-    from codegen.structure import BlockSolve, analyze
+    from codegen.passes.structure import BlockSolve, analyze
     from mkrobot.emission.general import _constant_matrix, _input_map_forms, _proportional
     from mkrobot.derivation.decoupling import P_ROW, Q_ROW
     model = MODELS["lateral_offset"]

@@ -31,7 +31,7 @@ from codegen.emit import count_operations, emit_function  # noqa: E402
 from codegen.interpret import evaluate  # noqa: E402
 from codegen.options import EmitOptions  # noqa: E402
 from mkrobot.emission.exports import KERNEL_NAMES, exported_kernels, reference_functions  # noqa: E402
-from codegen.simplify import SimplifyOptions  # noqa: E402
+from codegen.passes.simplify import SimplifyOptions  # noqa: E402
 from mkrobot.emission.general import GeneralOptions  # noqa: E402
 from mkrobot.model import MKModel  # noqa: E402
 from mkrobot.model.lateral import LateralOffsetModel  # noqa: E402

@@ -4,9 +4,9 @@ general passes of ``codegen``. No expression of a particular model is typed in h
 
 The derivation is that of ``decoupling.py`` (``y = (x, y)``, ``T = [P; Q]`` of its rows,
 ``u = G (q, v2)`` with ``G = (T M^-1 B)^-1``), computed in stages whose values are simplified
-(``codegen.simplify``) in terms of the symbols of the stages before, and substituted at the end:
+(``codegen.passes.simplify``) in terms of the symbols of the stages before, and substituted at the end:
 
-1. ``M``'s structure is found from its expressions (``codegen.structure.analyze``): in the
+1. ``M``'s structure is found from its expressions (``codegen.passes.structure.analyze``): in the
    adapted basis ``V``, ``K = V^T M V`` is block diagonal and ``M^-1 b = V K^-1 V^T b``.
 2. ``N`` is used as ``n~ = V^T N``, collected and factored (N's basis found by the emitter);
    ``B~ = V^T B`` and ``T~ = T V``.
@@ -48,8 +48,8 @@ import casadi as ca
 import numpy as np
 
 from codegen.emit import count_operations
-from codegen.simplify import Simplifier, SimplifyOptions
-from codegen.structure import BlockSolve, StructureOptions, analyze, factor_through
+from codegen.passes.simplify import Simplifier, SimplifyOptions
+from codegen.passes.structure import BlockSolve, StructureOptions, analyze, factor_through
 from mkrobot.derivation.decoupling import P_ROW, Q_ROW
 from mkrobot.model import STATE_SIZE, RobotModel
 
@@ -63,7 +63,7 @@ class GeneralOptions:
     shared_division : one division for all blocks of ``M`` (else one per block).
     simplify : limits of the canonical form used by every stage.
     structure : how ``M``'s entries are compared.
-    passes : apply ``codegen.simplify`` to the stages (else each stage is only cse'd).
+    passes : apply ``codegen.passes.simplify`` to the stages (else each stage is only cse'd).
     adapted_basis : use M's symmetry-adapted basis and blocks (else one block, ``V = I``).
     through_t : use ``dF/deta = L T`` where it is proven (else ``dF/deta eta'`` in full).
     ldl_from : blocks of ``K`` of at least this size are solved by ``L D L^T`` (one division
@@ -162,7 +162,7 @@ def _arithmetic(value: ca.SX) -> int:
 
 def _single_term(entry: ca.SX) -> bool:
     """Whether ``entry`` is one term ``c prod(x_i^k_i)`` of its free symbols."""
-    from codegen.simplify import Algebra
+    from codegen.passes.simplify import Algebra
 
     algebra = Algebra()
     ((value,),) = algebra.convert([entry], ca.symvar(entry))

@@ -3,7 +3,7 @@
 What is decided, and how:
 
 * **equal** (and **zero**) entries: the difference of the two entries has the zero canonical
-  form of :mod:`codegen.simplify` (exact rational coefficients, reduced modulo ``sin^2 + cos^2
+  form of :mod:`codegen.passes.simplify` (exact rational coefficients, reduced modulo ``sin^2 + cos^2
   = 1``). This is a proof: every step of the canonical form is an identity of real
   arithmetic, so the entries agree wherever both are defined. With ``coefficient_rtol > 0`` entries also count as
   equal when every coefficient of the difference is at most ``coefficient_rtol`` times the
@@ -38,8 +38,8 @@ import casadi as ca
 import numpy as np
 
 from codegen.interpret import evaluate
-from codegen.canonical import Algebra, Poly, SimplifyOptions, _add
-from codegen.simplify import rebuild, simplify
+from codegen.passes.canonical import Algebra, Poly, SimplifyOptions, _add
+from codegen.passes.simplify import rebuild, simplify
 
 #: Verdicts of :meth:`MatrixStructure.relation`.
 EQUAL, DIFFERENT, UNDECIDED = "equal", "different", "undecided"

@@ -1,6 +1,6 @@
 """Algebraic simplification of CasADi SX expressions, independent of what they describe.
 
-The passes work on the canonical form of :mod:`codegen.canonical` (polynomials over atoms with
+The passes work on the canonical form of :mod:`codegen.passes.canonical` (polynomials over atoms with
 exact rational coefficients), not on SX directly, and rebuild SX from it.
 
 Passes, all exact in real arithmetic:
@@ -39,7 +39,7 @@ from typing import Sequence
 
 import casadi as ca
 
-from codegen.canonical import (_ONE, Algebra, Monomial, Poly, SimplifyError, SimplifyOptions,
+from codegen.passes.canonical import (_ONE, Algebra, Monomial, Poly, SimplifyError, SimplifyOptions,
                                _from_key, _key, _mono_mul, content)
 from codegen.emit import count_operations
 

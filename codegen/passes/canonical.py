@@ -1,4 +1,4 @@
-"""The canonical form of :mod:`codegen.simplify`: SX values as polynomials over atoms.
+"""The canonical form of :mod:`codegen.passes.simplify`: SX values as polynomials over atoms.
 
 Every value of an expression is a *polynomial over atoms* with exact rational coefficients
 (:class:`fractions.Fraction`, the exact value of each float constant).

@@ -1,4 +1,4 @@
-"""Scheduling of a straight-line program in SSA form (:class:`codegen.fold.Node`) for the
+"""Scheduling of a straight-line program in SSA form (:class:`codegen.passes.fold.Node`) for the
 emitted sincos: the sines and cosines are grouped by argument, the groups taken in order of
 first use, and each second group's argument computed before its partner's first use, so
 that the emitter can evaluate the trigonometry of two arguments in one call
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from codegen.fold import Node, operands, remap
+from codegen.passes.fold import Node, operands, remap
 
 _TRIG = (ca.OP_SIN, ca.OP_COS)
 

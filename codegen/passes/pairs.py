@@ -6,14 +6,14 @@ Each such sum costs its two factors ``a + b`` and ``a - b`` and two products; wr
 all the sums over the same pair. So ``n`` such sums over one pair cost ``2 n - 2`` operations
 fewer (``a +- b`` read nowhere else). This is what a 2x2 change of basis does: a symmetric
 system solved in the basis ``(e1 + e2, e1 - e2)`` and its solution combined again gives such
-sums, one for each right-hand side (:mod:`codegen.structure`'s pair basis).
+sums, one for each right-hand side (:mod:`codegen.passes.structure`'s pair basis).
 
-A *candidate* is a term ``c p`` of a linear root's form (:mod:`codegen.fold`: forms over the
+A *candidate* is a term ``c p`` of a linear root's form (:mod:`codegen.passes.fold`: forms over the
 tree's leaves) with ``p = x A`` read only there and ``A = +-(a +- b)`` read only by ``p``; two
 candidates of one root with equal ``|c|``, the same ``a, b``, one over ``a + b`` and one over
 ``a - b``, are an *instance* over the pair ``{x, y}``. Instances are rewritten, pair by pair,
 only when that takes fewer operations (counted exactly: the root's tree against its new form,
-:func:`codegen.fold._form_cost`). Exact in real arithmetic; the rounding differs as a
+:func:`codegen.passes.fold._form_cost`). Exact in real arithmetic; the rounding differs as a
 re-association's does, and :mod:`codegen.rounding` analyses the result.
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ from fractions import Fraction
 
 import casadi as ca
 
-from codegen.fold import (Node, _emit_form, _form_cost, _forms, _live, _tree_cost, operands,
+from codegen.passes.fold import (Node, _emit_form, _form_cost, _forms, _live, _tree_cost, operands,
                           remap)
 
 _ONE = Fraction(1)

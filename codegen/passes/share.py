@@ -3,12 +3,12 @@ computed once.
 
 CasADi's common-subexpression elimination shares a value only when it is built from the same
 operations on the same operands in the same order. After simplification and linear folding
-(:mod:`codegen.fold`) a program often computes the same sum or product twice in another
+(:mod:`codegen.passes.fold`) a program often computes the same sum or product twice in another
 order: ``(a + b) + c`` and ``(b + c) + a``, ``x y`` and ``y x``, ``(c x) y`` and ``c (x y)``.
 :func:`share_equal_forms` gives each value a key and keeps only the first value of each key:
 
 * a *linear* value (``+ - neg twice``, products and quotients with a constant) is keyed by its
-  exact linear form over atoms (:func:`codegen.fold` forms: rational coefficients of the
+  exact linear form over atoms (:func:`codegen.passes.fold` forms: rational coefficients of the
   program's constants), seen through every other linear value;
 * a *product* ``x y`` (or ``x^2``) of non-constant values, and a linear value that is one term
   ``c a``, by its exact monomial ``c a1 a2 ... an``: the coefficient times the multiset of
@@ -27,7 +27,7 @@ from fractions import Fraction
 
 import casadi as ca
 
-from codegen.fold import Node, _add, _live, _scale, remap
+from codegen.passes.fold import Node, _add, _live, _scale, remap
 
 #: A monomial: (coefficient, sorted atom indices with repetition).
 Monomial = tuple[Fraction, tuple[int, ...]]
