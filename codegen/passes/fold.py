@@ -185,9 +185,13 @@ def _tree_cost(k: int, nodes: list[Node], inner: set[int]) -> int:
     return cost + sum(_tree_cost(a, nodes, inner) for a in operands(nodes[k]) if a in inner)
 
 
-def fold_linear(nodes: list[Node]) -> list[Node]:
-    """``nodes`` with every root emitted in its cheapest form (module docstring), dead
-    nodes removed."""
+def linear_roots(nodes: list[Node]) -> tuple[dict[int, Form], set[int], set[int], dict[int, Form], Counter]:
+    """The linear structure of ``nodes``: ``(full, roots, inner, tree, readers)``.
+
+    ``full``: each linear node's exact form over the non-linear nodes; ``roots``: the linear
+    nodes that must stay values (read by a non-linear node, or by other than exactly one
+    node); ``inner``: the other linear nodes; ``tree``: each linear node's form over the
+    roots and the non-linear nodes; ``readers``: how many nodes read each node."""
     full = _forms(nodes, lambda k: False)
     readers: Counter = Counter()
     nonlinear_read: set[int] = set()
@@ -199,6 +203,13 @@ def fold_linear(nodes: list[Node]) -> list[Node]:
     roots = {k for k in full if k in nonlinear_read or readers[k] != 1}
     inner = set(full) - roots
     tree = _forms(nodes, lambda k: k in roots)
+    return full, roots, inner, tree, readers
+
+
+def fold_linear(nodes: list[Node]) -> list[Node]:
+    """``nodes`` with every root emitted in its cheapest form (module docstring), dead
+    nodes removed."""
+    full, roots, inner, tree, _ = linear_roots(nodes)
     result: list[Node] = []
     index: dict[int, int] = {}      # old node -> new node
 

@@ -23,8 +23,7 @@ from fractions import Fraction
 
 import casadi as ca
 
-from codegen.passes.fold import (Node, _emit_form, _form_cost, _forms, _live, _tree_cost, operands,
-                          remap)
+from codegen.passes.fold import Node, _emit_form, _form_cost, _live, _tree_cost, linear_roots, remap
 
 _ONE = Fraction(1)
 #: placeholders of the two new products in a root's new form (node indices are >= 0)
@@ -34,17 +33,7 @@ _AU, _BV = -1, -2
 def collect_pairs(nodes: list[Node]) -> list[Node]:
     """``nodes`` with the instances (module docstring) of each pair rewritten where that saves
     operations; nodes no longer read are removed."""
-    full = _forms(nodes, lambda k: False)
-    readers: Counter = Counter()
-    nonlinear_read: set[int] = set()
-    for k, node in enumerate(nodes):
-        for a in operands(node):
-            readers[a] += 1
-            if k not in full:
-                nonlinear_read.add(a)
-    roots = {k for k in full if k in nonlinear_read or readers[k] != 1}
-    inner = set(full) - roots
-    tree = _forms(nodes, lambda k: k in roots)
+    full, roots, inner, tree, readers = linear_roots(nodes)
 
     def split(k):
         """Each ``(x, a, b, sign, lead)`` with node ``k = x lead (a + sign b)``."""

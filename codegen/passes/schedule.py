@@ -52,12 +52,7 @@ def hoist_trig_arguments(nodes: list[Node]) -> list[Node]:
         moved = set(moving)
         order = order[:first] + moving + [k for k in order[first:] if k not in moved]
         g += 2
-    index: dict[int, int] = {}
-    result = []
-    for k in order:
-        index[k] = len(result)
-        result.append(remap(nodes[k], index))
-    return result
+    return reordered(nodes, order)
 
 
 def _trig_partners(nodes: list[Node]) -> dict[int, int]:
@@ -118,6 +113,11 @@ def depth_first(nodes: list[Node]) -> list[Node]:
             for a in sorted(set(deps[k]), key=lambda a: (need[a], -a)):
                 if not done[a]:
                     stack.append((a, False))
+    return reordered(nodes, order)
+
+
+def reordered(nodes: list[Node], order: list[int]) -> list[Node]:
+    """``nodes`` in the order ``order`` (a topological order of all of them), operands renumbered."""
     index: dict[int, int] = {}
     result = []
     for k in order:

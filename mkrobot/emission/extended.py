@@ -209,7 +209,6 @@ def wrappers_text(precision: str, guard: str) -> str:
     zero = format_literal(0.0, real)
     x = [f"x[{i}]" for i in range(N)]
     pack = _assign(x, _state_fields("state"), "  ")
-    unpack = _assign(_state_fields("state"), x, "  ")
     inputs = nonfinite_sum(elements([("s", 8)]) + x + elements([("ref", 8)]) + _config_values()
                            + ["ts"], indent=12)
     outputs = nonfinite_sum(elements([("u", 2), ("rate", N), ("next", N)]), indent=12)
