@@ -90,8 +90,9 @@ def _mono_mul(a: Monomial, b: Monomial, power: int = 1) -> Monomial:
     return tuple(sorted(exps.items()))
 
 
-def _add(p: Poly, q: Poly, scale: Fraction = Fraction(1)) -> Poly:
-    """``p + scale q``."""
+def add_scaled(p: dict, q: dict, scale: Fraction = Fraction(1)) -> dict:
+    """``p + scale q`` for maps of exact coefficients (a polynomial's monomials, or any keys),
+    zero coefficients dropped."""
     out = dict(p)
     for m, c in q.items():
         v = out.get(m, 0) + scale * c
@@ -283,8 +284,8 @@ class Algebra:
                 for m in high:
                     c = p[m]
                     lower = _mono_mul(m, ((sin_id, 2),), -1)
-                    p = _add(p, {m: c}, Fraction(-1))
-                    p = _add(p, {lower: c, _mono_mul(lower, ((cos_id, 2),)): -c})
+                    p = add_scaled(p, {m: c}, Fraction(-1))
+                    p = add_scaled(p, {lower: c, _mono_mul(lower, ((cos_id, 2),)): -c})
         return p
 
     # Pythagorean collection ----------------------------------------------------
@@ -314,8 +315,8 @@ class Algebra:
                     if p[m] != p[partner]:
                         continue  # c sin^2 + c' cos^2: rewriting keeps two terms, not done
                     c = p[m]
-                    p = _add(p, {m: c, partner: c}, Fraction(-1))
-                    p = _add(p, {rest: c})
+                    p = add_scaled(p, {m: c, partner: c}, Fraction(-1))
+                    p = add_scaled(p, {rest: c})
                     changed = True
         return p
 
@@ -368,9 +369,9 @@ class Algebra:
         if op == ca.OP_ASSIGN:
             return a
         if op == ca.OP_ADD:
-            return _add(a, b)
+            return add_scaled(a, b)
         if op == ca.OP_SUB:
-            return _add(a, b, Fraction(-1))
+            return add_scaled(a, b, Fraction(-1))
         if op == ca.OP_NEG:
             return _scale(a, Fraction(-1))
         if op == ca.OP_TWICE:

@@ -38,7 +38,7 @@ import casadi as ca
 import numpy as np
 
 from codegen.interpret import evaluate
-from codegen.passes.canonical import Algebra, Poly, SimplifyOptions, _add
+from codegen.passes.canonical import Algebra, Poly, SimplifyOptions, add_scaled
 from codegen.passes.simplify import rebuild, simplify
 
 #: Verdicts of :meth:`MatrixStructure.relation`.
@@ -123,7 +123,7 @@ class _Entries:
     def compare(self, a: tuple[int, int], b: tuple[int, int]) -> str:
         """Verdict on ``M[a] = M[b]``."""
         p, q = self.poly(*a), self.poly(*b)
-        diff = _add(p, q, Fraction(-1))
+        diff = add_scaled(p, q, Fraction(-1))
         if self.algebra.is_zero(diff):
             return EQUAL
         rtol = self.options.coefficient_rtol
@@ -536,12 +536,12 @@ def factor_through(J: ca.SX, T: ca.DM, symbols, options: StructureOptions = Stru
         for b in range(k):
             for j in range(n):
                 if pinv[j][b]:
-                    L[i][b] = _add(L[i][b], entry(i, j), pinv[j][b])
+                    L[i][b] = add_scaled(L[i][b], entry(i, j), pinv[j][b])
         for j in range(n):
             residual = dict(entry(i, j))
             for b in range(k):
                 if t[b][j]:
-                    residual = _add(residual, L[i][b], -t[b][j])
+                    residual = add_scaled(residual, L[i][b], -t[b][j])
             if not algebra.is_zero(residual):
                 return None
     flat = [L[i][b] for b in range(k) for i in range(m)]  # column-major

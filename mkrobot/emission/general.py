@@ -48,6 +48,7 @@ import casadi as ca
 import numpy as np
 
 from codegen.emit import count_operations
+from codegen.passes.canonical import add_scaled
 from codegen.passes.simplify import Simplifier, SimplifyOptions
 from codegen.passes.structure import BlockSolve, StructureOptions, analyze, factor_through
 from mkrobot.derivation.decoupling import P_ROW, Q_ROW
@@ -184,23 +185,12 @@ def _constant_matrix(value, name: str) -> list[list[Fraction]]:
     return [[Fraction(float(x)) for x in row] for row in array]
 
 
-def _lin_add(a: dict, b: dict, scale: Fraction = Fraction(1)) -> dict:
-    out = dict(a)
-    for k, c in b.items():
-        v = out.get(k, 0) + scale * c
-        if v:
-            out[k] = v
-        else:
-            out.pop(k, None)
-    return out
-
-
 def _lin_combination(terms) -> dict:
     """``sum c_k form_k`` of ``(c_k, form_k)`` pairs."""
     out: dict = {}
     for c, form in terms:
         if c:
-            out = _lin_add(out, form, c)
+            out = add_scaled(out, form, c)
     return out
 
 
@@ -213,9 +203,9 @@ def _cross_forms(a, b) -> list[dict]:
     """``a x b`` of a constant 3-vector and a 3-vector of linear forms (either order)."""
     def mul(x, y):
         return _lin_combination([(x, y)]) if isinstance(y, dict) else _lin_combination([(y, x)])
-    return [_lin_add(mul(a[1], b[2]), mul(a[2], b[1]), Fraction(-1)),
-            _lin_add(mul(a[2], b[0]), mul(a[0], b[2]), Fraction(-1)),
-            _lin_add(mul(a[0], b[1]), mul(a[1], b[0]), Fraction(-1))]
+    return [add_scaled(mul(a[1], b[2]), mul(a[2], b[1]), Fraction(-1)),
+            add_scaled(mul(a[2], b[0]), mul(a[0], b[2]), Fraction(-1)),
+            add_scaled(mul(a[0], b[1]), mul(a[1], b[0]), Fraction(-1))]
 
 
 def _proportional(form: dict, base: dict) -> Fraction | None:
@@ -224,7 +214,7 @@ def _proportional(form: dict, base: dict) -> Fraction | None:
         return Fraction(0)
     key = next(iter(base))
     c = form.get(key, Fraction(0)) / base[key]
-    return c if _lin_add(form, base, -c) == {} else None
+    return c if add_scaled(form, base, -c) == {} else None
 
 
 @dataclass(frozen=True)
