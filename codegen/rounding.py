@@ -15,6 +15,11 @@ emitted through :mod:`codegen.sincos`, its proven absolute error instead (:class
 flips a comparison is outside this first-order bound). A folded division
 by a constant carries both its product's rounding and the rounding of the reciprocal.
 
+One second-order term is kept: a sine or cosine whose argument carries the absolute error
+``e`` (a first-order forward bound, accumulated like (1) from the inputs on) is off by up to
+``|f'| e + e**2 / 2``, since ``|f''| <= 1``. Where ``f' = 0`` (a cosine near +-1) and the argument
+is large (its rounding ``u |x|`` is then large), the second term is all there is.
+
 :func:`error_bound` evaluates (1) at points by reverse mode: the sensitivities ``dy/dw_k``
 are accumulated backwards through the program.
 """
@@ -154,12 +159,48 @@ def error_bound(fn: ca.Function, args, unit_roundoff: float, model: RoundingMode
     for start in range(0, n, chunk):
         part = [x[start:start + chunk] for x in inputs]
         total[start:start + chunk] = _reverse(fn.name(), instructions, part, n_out, offsets,
-                                              model, dtype)
+                                              model, dtype, unit_roundoff)
     total = np.where(np.isnan(total), np.inf, total)     # inf - inf: no finite bound
     return [total[:, offsets[i]:offsets[i + 1]] * unit_roundoff for i in range(len(n_out))]
 
 
-def _reverse(name, instructions, inputs, n_out, offsets, model, dtype) -> np.ndarray:
+def _local_error(ins: Instruction, model: RoundingModel, a, value):
+    """The first-order error [u] that instruction ``ins`` itself adds, or None."""
+    local = model.absolute(ins, a, value)
+    if local is None:
+        factor = model.factor(ins)
+        local = factor * np.abs(value) if factor else None
+    return local
+
+
+def _forward_trig_terms(instructions, values, before, model, unit_roundoff) -> dict[int, np.ndarray]:
+    """For each sin and cos (by its index in ``instructions``): ``e**2 / 2`` [u], with ``e``
+    [u] a first-order bound of its argument's absolute error, accumulated forward."""
+    error: dict[int, np.ndarray] = {}        # slot -> first-order absolute error [u]
+    terms: dict[int, np.ndarray] = {}
+    with np.errstate(all="ignore"):
+        for k, (ins, value, seen) in enumerate(zip(instructions, values, before)):
+            if ins.op == ca.OP_OUTPUT:
+                continue
+            if ins.op in (ca.OP_INPUT, ca.OP_CONST):
+                factor = model.factor(ins)
+                error[ins.outs[0]] = factor * np.abs(value)
+                continue
+            a = seen[ins.ins[0]]
+            b = seen[ins.ins[1]] if len(ins.ins) > 1 else None
+            e = np.zeros_like(value)
+            for source, partial in zip(ins.ins, _partials(ins, a, b, value)):
+                if partial is not None:
+                    e = e + np.where(error[source] == 0, 0, np.abs(partial) * error[source])
+            if ins.op in (ca.OP_SIN, ca.OP_COS):
+                terms[k] = 0.5 * unit_roundoff * error[ins.ins[0]] ** 2
+                e = e + terms[k]
+            local = _local_error(ins, model, a, value)
+            error[ins.outs[0]] = e if local is None else e + local
+    return terms
+
+
+def _reverse(name, instructions, inputs, n_out, offsets, model, dtype, unit_roundoff) -> np.ndarray:
     _, values = run_program(name, instructions, inputs, n_out, dtype, keep=True)
     n, width = len(inputs[0]), int(offsets[-1])
     adjoint: dict[int, np.ndarray] = {}
@@ -172,8 +213,11 @@ def _reverse(name, instructions, inputs, n_out, offsets, model, dtype) -> np.nda
                       (ca.OP_INPUT, ca.OP_CONST, ca.OP_OUTPUT) else {})
         if ins.op != ca.OP_OUTPUT:
             work[ins.outs[0]] = value
+    second = _forward_trig_terms(instructions, values, before, model, unit_roundoff)
+    last = len(instructions) - 1
     with np.errstate(all="ignore"):
-        for ins, value, seen in zip(reversed(instructions), reversed(values), reversed(before)):
+        for back, (ins, value, seen) in enumerate(zip(reversed(instructions), reversed(values),
+                                                      reversed(before))):
             if ins.op == ca.OP_OUTPUT:
                 column = offsets[ins.outs[0]] + ins.outs[1]
                 adj = adjoint.setdefault(ins.ins[0], np.zeros((n, width), dtype=dtype))
@@ -189,10 +233,9 @@ def _reverse(name, instructions, inputs, n_out, offsets, model, dtype) -> np.nda
                     bound += factor * np.where(adj == 0, 0, np.abs(adj) * np.abs(value)[:, None])
                 continue
             a = seen[ins.ins[0]]
-            local = model.absolute(ins, a, value)
-            if local is None:
-                factor = model.factor(ins)
-                local = factor * np.abs(value) if factor else None
+            local = _local_error(ins, model, a, value)
+            if last - back in second:
+                local = second[last - back] if local is None else local + second[last - back]
             if local is not None:   # an unused infinite value (a branch not taken) adds nothing
                 bound += np.where(adj == 0, 0, np.abs(adj) * local[:, None])
             b = seen[ins.ins[1]] if len(ins.ins) > 1 else None

@@ -202,7 +202,7 @@ def test_rounding_bound_holds_and_is_not_vacuous(real):
     u = float(np.finfo(real).eps / 2)
     rng = np.random.default_rng(1)
     X = rng.uniform(-3, 3, (20000, 3)).astype(real).astype(float)
-    exact = np.asarray(evaluate(ROUNDED, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    exact = np.asarray(evaluate(ROUNDED, [X], np.longdouble, as_emitted=True)[0], dtype=np.longdouble)
     got = np.asarray(evaluate(ROUNDED, [X], real, as_emitted=True)[0], dtype=float)
     bound = error_bound(ROUNDED, [X], u)[0]
     ratio = np.abs(got - exact) / bound
@@ -224,7 +224,7 @@ def test_rounding_bound_of_the_compiled_toy(toy_library):
                         Arg("y", "out", (4,), np.dtype(real).name)], restype=None)
         X = rng.uniform(-3, 3, (2000, 3)).astype(real).astype(float)
         got = np.array([fn(xv)[1]["y"] for xv in X], dtype=float)
-        exact = np.asarray(evaluate(TOY, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+        exact = np.asarray(evaluate(TOY, [X], np.longdouble, as_emitted=True)[0], dtype=np.longdouble)
         bound = error_bound(TOY, [X], float(np.finfo(real).eps / 2))[0]
         assert np.all(np.abs(got - exact) <= bound), precision
 
@@ -591,10 +591,33 @@ def test_compiled_sincos_kernel_within_its_bound(trig_library, precision, real):
     X = np.r_[rng.uniform(-4, 4, (3000, 3)), rng.uniform(-2e4, 2e4, (300, 3))]
     X = X.astype(real).astype(float)
     got = np.array([fn(xv)[1]["y"] for xv in X], dtype=float)
-    exact = np.asarray(evaluate(TRIG, [X], np.longdouble, as_emitted=True)[0], dtype=float)
+    exact = np.asarray(evaluate(TRIG, [X], np.longdouble, as_emitted=True)[0], dtype=np.longdouble)
     u = float(np.finfo(real).eps / 2)
     bound = error_bound(TRIG, [X], u, emitted_model(EmitOptions(precision, sincos=True)))[0]
     assert np.all(np.abs(got - exact) <= bound)
+
+
+
+def test_cosine_of_a_rounded_large_argument_needs_the_second_order_term(trig_library, monkeypatch):
+    """cos(3 x) near -1 with |3 x| near 5e4: the float argument's rounding (about 1e-3 rad) moves
+    the cosine by its square over 2 while its first derivative is near 0. The compiled kernel's
+    error exceeds the first-order bound alone there, and is within it with the e**2 / 2 term."""
+    from codegen import rounding
+    from codegen.interpret import evaluate
+    fn = CFunction(trig_library, "tf32_trig", [Arg("x", "in", (3,), "float32"),
+                                               Arg("y", "out", (3,), "float32")], restype=None)
+    X = np.array([[-19193.8203125, -16628.21679688, -14781.19335938],
+                  [-11772.96191406, -10499.59277344, -17126.91601562],
+                  [-12913.43945312, 10339.03710938, 16670.33789062]], dtype=np.float32).astype(float)
+    got = np.array([fn(xv)[1]["y"] for xv in X], dtype=float)[:, 2]
+    exact = np.asarray(evaluate(TRIG, [X], np.longdouble, as_emitted=True)[0], dtype=np.longdouble)[:, 2]
+    u = float(np.finfo(np.float32).eps / 2)
+    model = rounding.emitted_model(EmitOptions("f32", sincos=True))
+    with_term = rounding.error_bound(TRIG, [X], u, model)[0][:, 2]
+    monkeypatch.setattr(rounding, "_forward_trig_terms", lambda *args: {})
+    first_order = rounding.error_bound(TRIG, [X], u, model)[0][:, 2]
+    assert np.all(np.abs(got - exact) > first_order)
+    assert np.all(np.abs(got - exact) <= with_term)
 
 
 # --- linear folding (codegen/passes/fold.py) -----------------------------------------------------------
