@@ -176,10 +176,13 @@ def _local_error(ins: Instruction, model: RoundingModel, a, value):
 def _forward_trig_terms(instructions, values, before, model, unit_roundoff) -> dict[int, np.ndarray]:
     """For each sin and cos (by its index in ``instructions``): ``e**2 / 2`` [u], with ``e``
     [u] a first-order bound of its argument's absolute error, accumulated forward."""
+    trig = [k for k, ins in enumerate(instructions) if ins.op in (ca.OP_SIN, ca.OP_COS)]
     error: dict[int, np.ndarray] = {}        # slot -> first-order absolute error [u]
     terms: dict[int, np.ndarray] = {}
-    with np.errstate(all="ignore"):
-        for k, (ins, value, seen) in enumerate(zip(instructions, values, before)):
+    if not trig:
+        return terms
+    with np.errstate(all="ignore"):            # forward only as far as the last sin or cos
+        for k, (ins, value, seen) in enumerate(zip(instructions[:trig[-1] + 1], values, before)):
             if ins.op == ca.OP_OUTPUT:
                 continue
             if ins.op in (ca.OP_INPUT, ca.OP_CONST):
