@@ -19,7 +19,9 @@ class Arg:
     ----------
     name : the argument's name, used in error messages and for the outputs.
     kind : ``"in"`` (const array), ``"out"`` (array written), ``"scalar"`` (by value),
-        ``"out_scalar"`` (pointer to one value written).
+        ``"out_scalar"`` (pointer to one value written), ``"inout"`` (an array read and
+        written: given as an input, returned among the outputs; the caller's array is left
+        as it was).
     shape : the array's shape (``()`` for scalars).
     dtype : numpy dtype of the elements.
     """
@@ -49,7 +51,7 @@ class CFunction:
         self._fn.argtypes = argtypes
 
     def __call__(self, *values):
-        inputs = [a for a in self.args if a.kind in ("in", "scalar")]
+        inputs = [a for a in self.args if a.kind in ("in", "scalar", "inout")]
         if len(values) != len(inputs):
             raise ValueError(f"{self.name}: expected {len(inputs)} inputs "
                              f"({', '.join(a.name for a in inputs)}), got {len(values)}")
@@ -67,6 +69,10 @@ class CFunction:
                 arr = _as_input(self.name, a, given[a.name])
                 call.append(arr.ctypes.data_as(ctypes.POINTER(ctype)))
                 outputs.setdefault("_keep", []).append(arr)
+            elif a.kind == "inout":
+                arr = np.array(_as_input(self.name, a, given[a.name]), dtype=dtype, order="C")
+                outputs[a.name] = arr
+                call.append(arr.ctypes.data_as(ctypes.POINTER(ctype)))
             else:
                 arr = np.zeros(a.shape if a.kind == "out" else (1,), dtype=dtype)
                 outputs[a.name] = arr

@@ -368,14 +368,21 @@ class Damping:
 ORIGINAL = Damping(0.0, 0.0)
 
 
+#: A table of the controller's configuration in a parameter file (``mkrobot.outputs.design``),
+#: not a parameter.
+CONTROLLER_TABLE = "controller"
+
+
 def params_from_mapping(values: dict) -> RobotParams:
-    """Build parameters from a mapping; missing keys keep the paper's values.
+    """Build parameters from a mapping; missing keys keep the paper's values (a
+    ``[controller]`` table, the controller's configuration, is not a parameter: skipped).
 
     Raises
     ------
     ParamsError
         For an unknown key or a value that breaks its rule.
     """
+    values = {k: v for k, v in values.items() if k != CONTROLLER_TABLE}
     unknown = sorted(set(values) - set(PARAM_KEYS))
     if unknown:
         raise ParamsError(f"{unknown[0]}: unknown key (known keys: {' '.join(PARAM_KEYS)})")

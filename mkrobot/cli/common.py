@@ -76,6 +76,44 @@ def model_of(args):
     return MKModel(params_of(args))
 
 
+def add_output_option(parser: argparse.ArgumentParser) -> None:
+    """``--output {axle,body_point}``."""
+    from mkrobot.outputs.tracked import OUTPUT_NAMES
+
+    parser.add_argument("--output", choices=OUTPUT_NAMES,
+                        help="the tracked output (docs/outputs.md): axle, the paper's (the "
+                             "default with --params), or body_point, whose internal dynamics "
+                             "are stable on a rigid robot (the default with --robot); its "
+                             "parameters and gains from the file's [controller] table, else "
+                             "computed for the robot")
+
+
+def design_of(args, model):
+    """The controller's design (``mkrobot.outputs.design.ControllerDesign``): the
+    ``[controller]`` table of the ``--robot`` or ``--params`` file and ``--output``, over the
+    model's defaults.
+
+    Raises
+    ------
+    UsageError
+        For a table or value that breaks a rule (one line naming the file and the key).
+    """
+    from mkrobot.outputs.design import (controller_table, design_from_mapping,
+                                        require_stable_point)
+    from mkrobot.outputs.tracked import OutputError
+
+    source = getattr(args, "robot", None) or getattr(args, "params", None)
+    where = f"{'--robot' if getattr(args, 'robot', None) else '--params'} {source}"
+    try:
+        table = controller_table(source) if source else {}
+        design = design_from_mapping(model, table, getattr(args, "output", None))
+        require_stable_point(model, design.output)
+    except OutputError as exc:
+        prefix = f"{where}: [controller] " if source and not str(exc).startswith(str(source)) else ""
+        raise UsageError(f"{prefix}{exc}") from None
+    return design
+
+
 def model_label(args) -> str:
     """How a command names its model in progress lines."""
     if getattr(args, "robot", None):

@@ -3,13 +3,18 @@ from __future__ import annotations
 
 import sys
 
-from mkrobot.cli.common import (add_model_options, model_label, model_of, progress,
-                                require_emittable)
+from mkrobot.cli.common import (UsageError, add_model_options, add_output_option, design_of,
+                                model_label, model_of, progress, require_emittable)
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("generate", help="write the C API into a folder")
     add_model_options(p)
+    add_output_option(p)
+    p.add_argument("--allow-unstable-internal-dynamics", action="store_true",
+                   help="emit an output whose internal dynamics are unstable (refused "
+                        "otherwise: a robot tracking it exactly falls; mkrobot check shows "
+                        "the zeros)")
     p.add_argument("--out", metavar="DIR", default="generated",
                    help="folder (default generated/); only the files listed in its manifest "
                         "DIR/.mkrobot-generated are replaced, nothing else is touched")
@@ -19,6 +24,20 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+def require_stable_internal_dynamics(model, output, label: str) -> None:
+    """UsageError (one line with the rate) when ``output``'s internal dynamics on ``model``
+    are unstable (``mkrobot.outputs.checks``)."""
+    from mkrobot.outputs.checks import internal_dynamics_report
+
+    table, _ = internal_dynamics_report(model, output, screen=False)
+    if not table["stable"]:
+        raise UsageError(
+            f"{label}: the output {output.name} has unstable internal dynamics (rate "
+            f"{table['unstable_rate']:.3g} 1/s: tracking it makes the body an "
+            f"{table['rest']['kind']}); choose --output body_point, or pass "
+            "--allow-unstable-internal-dynamics")
+
+
 def run(args) -> int:
     from codegen.build import BuildError
     from mkrobot.emission.generate import generate
@@ -26,12 +45,18 @@ def run(args) -> int:
 
     output_dir(args.out, "--out", own_folder=True)
     model = model_of(args)
-    require_emittable(model, f"--robot {args.robot}")
+    design = design_of(args, model)
+    label = f"--robot {args.robot}" if args.robot else (f"--params {args.params}" if args.params
+                                                        else "the paper's parameters")
+    require_emittable(model, label)
+    if not args.allow_unstable_internal_dynamics:
+        require_stable_internal_dynamics(model, design.output, label)
     force = getattr(args, "force", False)
-    generate(model, args.out, force=force, dry_run=True)
-    progress(f"generating C for {model_label(args)} into {args.out}/")
+    output = design.output
+    generate(model, args.out, force=force, dry_run=True, output=output)
+    progress(f"generating C for {model_label(args)} (output {output.name}) into {args.out}/")
     try:
-        report = generate(model, args.out, force=force)
+        report = generate(model, args.out, force=force, output=output)
     except BuildError as exc:
         print(f"mkrobot: generate failed, {args.out}/ left as it was: {exc}", file=sys.stderr)
         return 1

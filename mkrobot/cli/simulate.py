@@ -6,8 +6,8 @@ import json
 import sys
 from pathlib import Path
 
-from mkrobot.cli.common import (UsageError, add_model_options, finite, model_of, progress,
-                                require_emittable)
+from mkrobot.cli.common import (UsageError, add_model_options, add_output_option, design_of,
+                                finite, model_of, progress, require_emittable)
 
 #: Formats of --plot, by extension.
 PLOT_FORMATS = ("png", "svg", "pdf")
@@ -62,7 +62,8 @@ def add_run_options(p) -> None:
     p.add_argument("--initial-state", action=Given, nargs=8, type=finite, metavar="S",
                    help="x y phi1 phi2 alpha eta1 eta2 eta3 (default: the paper's)")
     p.add_argument("--gains", action=Given, nargs=6, type=finite, metavar="K",
-                   help="k10 k11 k12 k20 k21 k22 (default 7 20 20 7 20 20)")
+                   help="k10 k11 k12 k20 k21 k22 (default: the output's design; the paper's "
+                        "7 20 20 7 20 20 for the axle)")
     p.add_argument("--backend", action=Given, choices=["c", "casadi"], default="c",
                    help="c (default) or casadi")
     p.add_argument("--precision", action=Given, choices=["f64", "f32"], default="f64",
@@ -76,6 +77,7 @@ def add_run_options(p) -> None:
     p.add_argument("--t-end", action=Given, type=finite, default=25.0,
                    help="duration [s] (default 25)")
     add_model_options(p, "; other values generate and build their own C in the cache")
+    add_output_option(p)
     e = p.add_argument_group("the extended law (docs/extended-law.md): either or both augment "
                              "--law original or robust")
     e.add_argument("--integral", action=GivenSwitch, default=None,
@@ -92,8 +94,10 @@ def add_run_options(p) -> None:
                         "for the paper's gains)")
     g = p.add_argument_group("the plant and the conditions of a real robot")
     g.add_argument("--plant-params", metavar="F.toml",
-                   help="parameters of the plant (keys as --params; missing keys are the "
-                        "controller's); default: the controller's model is the plant")
+                   help="parameters of the plant (keys as --params, or with --robot the "
+                        "description's quantities as mkrobot derive prints them: m_body, "
+                        "z_body ...; missing keys are the controller's); default: the "
+                        "controller's model is the plant")
     g.add_argument("--torque-limit", action=Given, type=finite, metavar="U", help="|u_i| <= U [N m]")
     g.add_argument("--torque-rate-limit", action=Given, type=finite, metavar="R",
                    help="|u_i(t_k) - u_i(t_k-1)| <= R TS [N m/s] (needs --sample-time)")
@@ -193,35 +197,40 @@ def run_from_args(args):
         missing = [_flag(k) for k in ("trajectory", "law") if getattr(args, k) is None]
         if missing:
             raise UsageError(f"the following arguments are required: {', '.join(missing)}")
+    if not source or getattr(args, "output", None):
+        from mkrobot.simulation.options import output_value
+
+        design = design_of(args, model)
+        values["output"] = output_value(design.output)
+        values["gains"] = list(design.gains.as_tuple())
     given = {k: getattr(args, k) for k in _KEYS if k in getattr(args, "given", ())}
     if given.get("law", values.get("law")) == "original" and args.eps is not None:
         raise UsageError("--eps applies to the robust law only (the original law is eps = 0)")
     values.update(given)
     if getattr(args, "plant_params", None):
-        values["plant_params"] = given["plant_params"] = _plant_table(args.plant_params)
+        values["plant_params"] = given["plant_params"] = _plant_table(args.plant_params, model)
     try:
         options = options_from_mapping(
-            values, model.params if isinstance(model, MKModel) else RobotParams())
+            values, model.params if isinstance(model, MKModel) else model)
         options.check_memory()
     except OptionError as exc:
         where = (_flag(exc.key) if exc.key in given or not source
                  else f"--from-json {source}: {exc.key}")
         raise UsageError(exc.message(where, rename=_flag)) from None
-    if not isinstance(model, MKModel) and (options.plant is not None
-                                           or options.conditions.disturbed):
-        raise UsageError("--robot: another plant (--plant-params) or a disturbance needs the "
-                         "paper's model family (--params); a described robot is its own plant")
     if options.backend == "c":
         require_emittable(model, f"--robot {robot}")
     return options, model
 
 
-def _plant_table(path: str) -> dict:
-    """The keys of a ``--plant-params`` file (validated against the controller's later)."""
+def _plant_table(path: str, model) -> dict:
+    """The keys of a ``--plant-params`` file (validated against the controller's later): the
+    paper's parameters, or the quantities of the controller's description."""
     import tomllib
 
     from mkrobot.params import PARAM_KEYS
 
+    if hasattr(model, "quantity_values"):
+        PARAM_KEYS = tuple(model.quantity_values())  # noqa: N806
     label = f"--plant-params {path}"
     try:
         values = tomllib.loads(Path(path).read_bytes().decode("utf-8"))

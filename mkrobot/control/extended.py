@@ -11,7 +11,9 @@ The controller's state is ``xc = (q, z1, z2, p1, p2, a1, a2, d1, d2, j1, j2, h1,
   unmodelled jerk ``delta_i``;
 * ``j_i``, ``h_i`` [m/s^3]: the model-predicted jerk of the last sample's command and its
   part that acts during a sample (``g + D[:, 2] v2``), for a sampled controller whose torque
-  is applied one sample late.
+  is applied one sample late;
+* for an output with states of its own (``mkrobot.outputs``, e.g. the body point's ``xi``),
+  those states after them, advanced with their rate (Euler over a sample).
 
 The regulator, with the gains of ``e'''' + k_i3 e''' + k_i2 e'' + k_i1 e' + k_i0 e = 0``,
 
@@ -86,7 +88,9 @@ def default_bandwidth(gains: tuple[float, ...]) -> float:
 class ChainTerms:
     """The decoupling terms at the controller's symbols: ``position`` y (2), the measured
     output velocity ``velocity`` y' (2), the model's ``acceleration`` y'' (2, from s and q),
-    ``drift`` g (2), ``decoupling`` D (2x2) and ``torque(v2)`` u [N m]."""
+    ``drift`` g (2), ``decoupling`` D (2x2) and ``torque(v2)`` u [N m]; for an output with
+    states of its own, their rate ``own_rate`` and their value at the start ``own_start``
+    (from the measured s)."""
 
     position: ca.SX
     velocity: ca.SX
@@ -94,6 +98,13 @@ class ChainTerms:
     drift: ca.SX
     decoupling: ca.SX
     torque: Callable[[ca.SX], ca.SX]
+    own_rate: ca.SX = None
+    own_start: ca.SX = None
+
+    @property
+    def own(self) -> ca.SX:
+        """The rate of the output's own states (0 x 1 when it has none)."""
+        return self.own_rate if self.own_rate is not None else ca.SX(0, 1)
 
 
 #: ``law(D, g, w) -> v``: the original or the robust law.
@@ -148,7 +159,7 @@ def extended_law(terms: ChainTerms, xc, ref, gains, bandwidth, settings, law: La
         p_rate.append(ca.if_else(on[i], a[i] + 3 * b * innovation[i], 0))
         a_rate.append(ca.if_else(on[i], jerk[i] + d[i] + 3 * b * b * innovation[i], 0))
         d_rate.append(ca.if_else(on[i] * free, b * b * b * innovation[i], 0))
-    rate = ca.vertcat(v[0], *z_rate, *p_rate, *a_rate, *d_rate, ca.DM.zeros(4))
+    rate = ca.vertcat(v[0], *z_rate, *p_rate, *a_rate, *d_rate, ca.DM.zeros(4), terms.own)
     return Evaluation(u, rate, jerk, held, innovation, free)
 
 
@@ -186,16 +197,18 @@ def advance(xc, ev: Evaluation, bandwidth, settings, ts):
         nxt_a.append(ca.if_else(on, a[i] + ts * (jerk + d[i]) + l2 * e, a[i]))
         nxt_d.append(ca.if_else(on * ev.free, d[i] + l3 * e, d[i]))
     rate = ev.rate
+    own = [xc[STATE_SIZE + k] + ts * rate[STATE_SIZE + k] for k in range(rate.numel() - STATE_SIZE)]
     return ca.vertcat(xc[0] + ts * rate[0], xc[1] + ts * rate[1], xc[2] + ts * rate[2],
-                      *nxt_p, *nxt_a, *nxt_d, ev.jerk, ev.held)
+                      *nxt_p, *nxt_a, *nxt_d, ev.jerk, ev.held, *own)
 
 
 def initial_state(terms: ChainTerms, q) -> ca.SX:
     """``xc(0)``: ``q``, no integral, each observer at the measured ``y'`` and the model's
     ``y''`` with no disturbance (a plant equal to the model gives no observer transient), no
-    last command."""
+    last command; the output's own states at their start."""
     v, a = terms.velocity, terms.acceleration
-    return ca.vertcat(q, 0, 0, v[0], v[1], a[0], a[1], 0, 0, 0, 0, 0, 0)
+    own = terms.own_start if terms.own_start is not None else ca.SX(0, 1)
+    return ca.vertcat(q, 0, 0, v[0], v[1], a[0], a[1], 0, 0, 0, 0, 0, 0, own)
 
 
 def selected(eps, det=None) -> Law:

@@ -24,6 +24,7 @@ from mkrobot.derivation.decoupling import derive_expressions
 from mkrobot.emission.c_text import elements, join_lines, nonfinite_sum
 from mkrobot.emission.general import GeneralTerms, general_terms
 from mkrobot.model import STATE_SIZE, RobotModel
+from mkrobot.outputs.tracked import AXLE, Output
 
 KERNEL_NAMES = ("ext_init", "ext_control")
 #: Fields of ``mk_ext_state_*`` in the order of ``xc``: name, length, meaning.
@@ -35,11 +36,28 @@ STATE_FIELDS = (("q", 1, "extra state of dynamic linearization, q' = v1 [m/s^2]"
                 ("last_jerk", 2, "model-predicted jerk g + D v of the last step's command [m/s^3]"),
                 ("last_held_jerk", 2, "its part that acts during a sample, g + D[:, 2] v2 "
                                       "[m/s^3]"))
+#: The field of an output's own states (``mkrobot.outputs``), after those of every law.
+OWN_FIELD = ("point", 2, "the tracked point xi of the output: y = xi [m]")
 
 
-def _symbols():
+def state_fields(output: Output = AXLE) -> tuple:
+    """Fields of ``mk_ext_state_*`` for ``output``: those of :data:`STATE_FIELDS`, then the
+    output's own states."""
+    if not output.state_names:
+        return STATE_FIELDS
+    if len(output.state_names) != OWN_FIELD[1]:
+        raise ValueError(f"{output.name}: the extended law's state holds 2 own states")
+    return STATE_FIELDS + (OWN_FIELD,)
+
+
+def state_size(output: Output = AXLE) -> int:
+    """Entries of ``xc`` for ``output``."""
+    return law.STATE_SIZE + len(output.state_names)
+
+
+def _symbols(output: Output = AXLE):
     return {"s": ca.SX.sym("s", STATE_SIZE), "q": ca.SX.sym("q"),
-            "xc": ca.SX.sym("xc", law.STATE_SIZE), "ref": ca.SX.sym("ref", REF_SIZE),
+            "xc": ca.SX.sym("xc", state_size(output)), "ref": ca.SX.sym("ref", REF_SIZE),
             "gains": ca.SX.sym("gains", law.GAINS_SIZE), "eps": ca.SX.sym("eps", 2),
             "bandwidth": ca.SX.sym("bandwidth", law.BANDWIDTH_SIZE),
             "settings": ca.SX.sym("settings", law.SETTINGS_SIZE), "ts": ca.SX.sym("ts")}
@@ -48,8 +66,12 @@ def _symbols():
 def _functions(x: dict, init_terms, terms, det=None, guard=None,
                simplify: bool = False) -> dict:
     """The Functions at the symbols ``x``: ``init_terms`` at ``q``, ``terms`` at ``xc[0]``
-    (:class:`~mkrobot.control.extended.ChainTerms`); ``det`` of D for the original law."""
+    (:class:`~mkrobot.control.extended.ChainTerms`); ``det`` of D for the original law (and,
+    for an output with states of its own, an output of ``ext_control`` beside the guard's
+    ``input_map_den``: its wrapper compares it with MK_SINGULAR_TOL)."""
     extra, extra_names = ([guard], ["input_map_den"]) if guard is not None else ([], [])
+    if guard is not None and terms.own_rate is not None:
+        extra, extra_names = extra + [det], extra_names + ["det"]
     result = {"ext_init": ([x["s"], x["q"]], ["s", "q"],
                            [law.initial_state(init_terms, x["q"])], ["xc"])}
     ev = law.extended_law(terms, x["xc"], x["ref"], x["gains"], x["bandwidth"], x["settings"],
@@ -69,43 +91,58 @@ def _functions(x: dict, init_terms, terms, det=None, guard=None,
 _INPUTS = ("s", "xc", "ref", "gains", "eps", "bandwidth", "settings", "ts")
 
 
-def _general_chain(s, t: GeneralTerms) -> law.ChainTerms:
-    return law.ChainTerms(s[0:2], t.output_velocity, t.output_acceleration, t.drift,
-                          t.decoupling_matrix, t.torque)
+def _general_chain(s, xi, t: GeneralTerms, model, output: Output,
+                   start: bool = False) -> law.ChainTerms:
+    own = bool(output.state_names)
+    return law.ChainTerms(output.position(s, xi, model), t.output_velocity,
+                          t.output_acceleration, t.drift, t.decoupling_matrix, t.torque,
+                          own_rate=t.xi_rate if own else None,
+                          own_start=xi if own and start else None)
 
 
-def kernels(model: RobotModel) -> list[Kernel]:
-    """The extended law's kernels, in :data:`KERNEL_NAMES` order.
+def _own(x: dict, output: Output) -> ca.SX:
+    """The output's own states within ``xc`` (0 x 1 for the axle)."""
+    return x["xc"][law.STATE_SIZE:]
+
+
+def kernels(model: RobotModel, output: Output = AXLE) -> list[Kernel]:
+    """The extended law's kernels for ``output``, in :data:`KERNEL_NAMES` order.
 
     Raises
     ------
     ValueError
         When the general path cannot emit ``model`` (``general.general_terms``).
     """
-    x = _symbols()
+    x = _symbols(output)
     s, u = x["s"], ca.SX.sym("u", 2)
-    at_q = general_terms(model, s, x["q"], u)
-    t = general_terms(model, s, x["xc"][0], u)
-    fns = _functions(x, _general_chain(s, at_q), _general_chain(s, t), det=t.det,
+    start = ca.densify(output.initial_state(s, model))
+    at_q = general_terms(model, s, x["q"], u, output=output, xi=start)
+    t = general_terms(model, s, x["xc"][0], u, output=output, xi=_own(x, output))
+    fns = _functions(x, _general_chain(s, start, at_q, model, output, start=True),
+                     _general_chain(s, _own(x, output), t, model, output), det=t.det,
                      guard=t.input_map_den, simplify=True)
     return [Kernel(name, fns[name]) for name in KERNEL_NAMES]
 
 
-def reference_functions(model: RobotModel) -> dict[str, ca.Function]:
+def reference_functions(model: RobotModel, output: Output = AXLE) -> dict[str, ca.Function]:
     """The same mappings from the plain derivation (no guard output)."""
-    expr = derive_expressions(model)
-    terms = ca.Function("terms", [expr.s, expr.q],
+    expr = derive_expressions(model, output)
+    terms = ca.Function("terms", [expr.s, expr.xi, expr.q],
                         [expr.output_velocity, expr.output_acceleration, expr.drift,
-                         expr.decoupling_matrix, expr.input_map])
-    x = _symbols()
+                         expr.decoupling_matrix, expr.input_map, expr.position, expr.xi_rate])
+    x = _symbols(output)
     s = x["s"]
+    own = bool(output.state_names)
 
-    def chain(q):
-        velocity, acceleration, drift, D, input_map = terms(s, q)
-        return law.ChainTerms(s[0:2], velocity, acceleration, drift, D,
-                              lambda v2: ca.mtimes(input_map, ca.vertcat(q, v2)))
+    def chain(q, xi, start=False):
+        velocity, acceleration, drift, D, input_map, position, rate = terms(s, xi, q)
+        return law.ChainTerms(position, velocity, acceleration, drift, D,
+                              lambda v2: ca.mtimes(input_map, ca.vertcat(q, v2)),
+                              own_rate=rate if own else None,
+                              own_start=xi if own and start else None)
 
-    return _functions(x, chain(x["q"]), chain(x["xc"][0]))
+    start = ca.densify(output.initial_state(s, model))
+    return _functions(x, chain(x["q"], start, start=True), chain(x["xc"][0], _own(x, output)))
 
 
 # ---- header ------------------------------------------------------------------------------
@@ -133,11 +170,11 @@ CONFIG_FIELDS = (
 )
 
 
-def header_text() -> str:
+def header_text(output: Output = AXLE) -> str:
     """The extended law's part of ``mk_controller.h``: documentation, structs, prototypes."""
     structs = []
     for precision, real in (("f64", "double"), ("f32", "float")):
-        structs.append(_struct(f"mk_ext_state_{precision}", STATE_FIELDS, real))
+        structs.append(_struct(f"mk_ext_state_{precision}", state_fields(output), real))
         structs.append(_struct(f"mk_ext_config_{precision}", CONFIG_FIELDS, real))
     protos = []
     for precision, real in (("f64", "double"), ("f32", "float")):
@@ -186,9 +223,9 @@ HEADER_DOC = """
 
 # ---- source ------------------------------------------------------------------------------
 
-def _state_fields(name: str) -> list[str]:
+def _state_fields(name: str, output: Output = AXLE) -> list[str]:
     """``name->field`` for every value of ``mk_ext_state_*``, in the order of ``xc``."""
-    return [f"{name}->{field}" for _, field in _field_slots()]
+    return [f"{name}->{field}" for _, field in _field_slots(output)]
 
 
 def _config_values() -> list[str]:
@@ -200,15 +237,18 @@ def _assign(targets: list[str], values: list[str], indent: str) -> list[str]:
     return [f"{indent}{t} = {v};" for t, v in zip(targets, values)]
 
 
-def wrappers_text(precision: str, guard: str) -> str:
+def wrappers_text(precision: str, guard: str, output: Output = AXLE) -> str:
     """The ``mk_ext_*`` functions of one precision (single exit, no loops; after the file's
     kernels). ``guard``: the C condition of the input map's refusal in ``den`` and the state's
-    ``x[0]`` (``capi.guard_condition``)."""
+    ``x[0]`` (``capi.guard_condition``). For an output with states of its own, the original
+    law's ``det D`` comes from the kernel (for the axle it is ``eta123``, from s)."""
     real = EmitOptions(precision).real
-    T, S, U, N = real.c_type, precision, precision.upper(), law.STATE_SIZE
+    T, S, U, N = real.c_type, precision, precision.upper(), state_size(output)
+    own = bool(output.state_names)
     zero = format_literal(0.0, real)
     x = [f"x[{i}]" for i in range(N)]
-    pack = _assign(x, _state_fields("state"), "  ")
+    fields = lambda name: _state_fields(name, output)  # noqa: E731
+    pack = _assign(x, fields("state"), "  ")
     inputs = nonfinite_sum(elements([("s", 8)]) + x + elements([("ref", 8)]) + _config_values()
                            + ["ts"], indent=12)
     outputs = nonfinite_sum(elements([("u", 2), ("rate", N), ("next", N)]), indent=12)
@@ -218,7 +258,7 @@ def wrappers_text(precision: str, guard: str) -> str:
         "  int code = MK_OK;",
         "  if (state == NULL) {", "    code = MK_ERR_NULL;", "  } else {",
         f"    {T} x[{N}];",
-        _assign(_state_fields("state"), [zero] * N, "    "),
+        _assign(fields("state"), [zero] * N, "    "),
         "    if (s == NULL) {", "      code = MK_ERR_NULL;",
         f"    }} else if (!(({nonfinite_sum(elements([('s', 8), ('q0', 0)]), indent=14)})"
         f" >= {zero})) {{",
@@ -226,7 +266,7 @@ def wrappers_text(precision: str, guard: str) -> str:
         f"      mk_ext_kernel_init_{S}(s, &q0, x);",
         f"      if (!(({nonfinite_sum(x, indent=16)}) >= {zero})) {{",
         "        code = MK_ERR_NONFINITE_OUTPUT;", "      } else {",
-        _assign(_state_fields("state"), x, "        "), "      }", "    }", "  }",
+        _assign(fields("state"), x, "        "), "      }", "    }", "  }",
         "  return code;", "}")
     evaluate = join_lines(
         "/* Into scratch buffers: u, the rate and the state after ts; or an error code. */",
@@ -236,6 +276,7 @@ def wrappers_text(precision: str, guard: str) -> str:
         f"{T} rate[{N}],",
         f"                             {T} next[{N}])", "{",
         f"  {T} x[{N}];", f"  {T} settings[3];", f"  {T} den = {zero};",
+        *([f"  {T} det = {zero};", "  int original = 0;"] if own else []),
         f"  const {T} *eps = config->eps;", "  int code = MK_OK;",
         pack,
         "  settings[0] = config->torque_limit;",
@@ -245,17 +286,21 @@ def wrappers_text(precision: str, guard: str) -> str:
         "    code = MK_ERR_NONFINITE_INPUT;",
         f"  }} else if ((eps[0] <= {zero}) && (eps[0] >= {zero}) && (eps[1] <= {zero}) "
         f"&& (eps[1] >= {zero})) {{",
-        f"    {T} eta123 = (s[5] + s[6]) + s[7];",
-        f"    if ((eta123 <= MK_SINGULAR_TOL_{U}) && (eta123 >= -MK_SINGULAR_TOL_{U})) {{",
-        "      code = MK_ERR_SINGULAR;", "    } else {", "      /* the original law */",
-        "    }",
+        *(["    original = 1; /* the original law: det D from the kernel */"] if own else [
+            f"    {T} eta123 = (s[5] + s[6]) + s[7];",
+            f"    if ((eta123 <= MK_SINGULAR_TOL_{U}) && (eta123 >= -MK_SINGULAR_TOL_{U})) {{",
+            "      code = MK_ERR_SINGULAR;", "    } else {", "      /* the original law */",
+            "    }"]),
         f"  }} else if (!((eps[0] > {zero}) && (eps[1] > {zero}))) {{",
         "    code = MK_ERR_INVALID_EPS;", "  } else {", "    /* the robust law */", "  }",
         "  if (code == MK_OK) {",
         f"    mk_ext_kernel_control_{S}(s, x, ref, config->gains, eps, "
         "config->observer_bandwidth, settings,",
-        "                              &ts, u, rate, next, &den);",
-        f"    if ({guard}) {{",
+        "                              &ts, u, rate, next, &den" + (", &det);" if own else ");"),
+        *([f"    if ((original != 0) && (det <= MK_SINGULAR_TOL_{U}) "
+           f"&& (det >= -MK_SINGULAR_TOL_{U})) {{",
+           "      code = MK_ERR_SINGULAR;", f"    }} else if ({guard}) {{"] if own
+          else [f"    if ({guard}) {{"]),
         "      code = MK_ERR_INPUT_MAP_SINGULAR;",
         f"    }} else if (!(({outputs}) >= {zero})) {{",
         "      code = MK_ERR_NONFINITE_OUTPUT;", "    } else {",
@@ -270,7 +315,7 @@ def wrappers_text(precision: str, guard: str) -> str:
         f"    {T} uv[2];", f"    {T} rate[{N}];", f"    {T} next[{N}];",
         f"    code = mk_ext_evaluate_{S}(state, s, ref, config, ts, uv, rate, next);",
         "    if (code == MK_OK) {", "      u[0] = uv[0];", "      u[1] = uv[1];",
-        _assign(_state_fields("state"), [f"next[{i}]" for i in range(N)], "      "),
+        _assign(fields("state"), [f"next[{i}]" for i in range(N)], "      "),
         "    }", "  }", "  return code;", "}")
     rate = join_lines(
         f"int mk_ext_rate_{S}(const mk_ext_state_{S} *state, const {T} s[8], "
@@ -279,19 +324,19 @@ def wrappers_text(precision: str, guard: str) -> str:
         f"mk_ext_state_{S} *rate)", "{",
         "  int code = MK_OK;",
         "  if (u != NULL) {", f"    u[0] = {zero};", f"    u[1] = {zero};", "  }",
-        "  if (rate != NULL) {", _assign(_state_fields("rate"), [zero] * N, "    "), "  }",
+        "  if (rate != NULL) {", _assign(fields("rate"), [zero] * N, "    "), "  }",
         f"  if ({nulls} || (rate == NULL)) {{", "    code = MK_ERR_NULL;", "  } else {",
         f"    {T} uv[2];", f"    {T} rv[{N}];", f"    {T} next[{N}];",
         f"    code = mk_ext_evaluate_{S}(state, s, ref, config, {zero}, uv, rv, next);",
         "    if (code == MK_OK) {", "      u[0] = uv[0];", "      u[1] = uv[1];",
-        _assign(_state_fields("rate"), [f"rv[{i}]" for i in range(N)], "      "),
+        _assign(fields("rate"), [f"rv[{i}]" for i in range(N)], "      "),
         "    }", "  }", "  return code;", "}")
     return "\n/* ---- the extended law ---- */\n\n" + "\n".join([init, evaluate, step, rate])
 
 
-def _field_slots():
+def _field_slots(output: Output = AXLE):
     slot = 0
-    for name, size, _ in STATE_FIELDS:
+    for name, size, _ in state_fields(output):
         for k in range(size):
             yield slot, name if size == 1 else f"{name}[{k}]"
             slot += 1

@@ -32,6 +32,7 @@ from mkrobot.emission.capi import FAST_MATH_GUARD, banner, emit_options
 from mkrobot.emission.capi import HEADER as API_HEADER
 from mkrobot.emission.exports import exported_kernels
 from mkrobot.model import STATE_SIZE, MKModel
+from mkrobot.outputs.tracked import AXLE, Output
 from mkrobot.simulation.plant import DISTURBANCE_NAMES, PAPER_FAMILY
 
 SOURCE = "mk_fused_f64.c"
@@ -48,46 +49,60 @@ def _clip(u, limit):
                         for i in range(u.numel())])
 
 
-def fused_functions(model: MKModel) -> dict[str, ca.Function]:
+def size(output: Output = AXLE) -> int:
+    """Entries of the fused kernels' ``z``: s, q and the output's own states."""
+    return STATE_SIZE + 1 + len(output.state_names)
+
+
+def fused_functions(model: MKModel, output: Output = AXLE) -> dict[str, ca.Function]:
     """The fused Functions by name ``{law}`` (the controller's model as the plant) and
     ``{law}_paper`` (the paper family's plant, parameters ``p`` and disturbance ``w`` as
-    inputs): ``(z[9], ref[8], gains[6], [eps[2],] limit[, p, w]) -> (dz[9], u[2], den)``."""
-    kernels = {k.name: k.function for k in exported_kernels(model)}
+    inputs): ``(z[n], ref[8], gains[6], [eps[2],] limit[, p, w]) -> (dz[n], u[2], den,
+    det)`` with ``z = (s, q, xi)`` (``n = 9`` for the axle) and ``det = det D`` (``eta123``
+    for the axle)."""
+    kernels = {k.name: k.function for k in exported_kernels(model, output=output)}
     plant = PAPER_FAMILY.function()
-    z, ref = ca.SX.sym("z", STATE_SIZE + 1), ca.SX.sym("ref", 8)
+    z, ref = ca.SX.sym("z", size(output)), ca.SX.sym("ref", 8)
     gains, eps, limit = ca.SX.sym("gains", 6), ca.SX.sym("eps", 2), ca.SX.sym("limit")
     p = ca.SX.sym("p", len(PAPER_FAMILY.parameter_names))
     w = ca.SX.sym("w", len(DISTURBANCE_NAMES))
-    s, q = z[:STATE_SIZE], z[STATE_SIZE]
+    s, q, xi = z[:STATE_SIZE], z[STATE_SIZE], z[STATE_SIZE + 1:]
+    own = xi.numel() > 0
     result = {}
     for law in _LAWS:
         control = kernels[f"control_{law}"]
-        args = [s, q, ref, gains] + ([eps] if law == "robust" else [])
-        u_cmd, qdot, den = control(*args)
+        args = [s, *([xi] if own else []), q, ref, gains] + ([eps] if law == "robust" else [])
+        if own:
+            u_cmd, qdot, xidot, den, det = control(*args)
+            guards, guard_names = [den, det], ["den", "det"]
+        else:
+            (u_cmd, qdot, den), xidot = control(*args), ca.SX(0, 1)
+            guards, guard_names = [den], ["den"]
         u = _clip(u_cmd, limit)
         inputs = [z, ref, gains] + ([eps] if law == "robust" else []) + [limit]
         names = ["z", "ref", "gains"] + (["eps"] if law == "robust" else []) + ["limit"]
         for suffix, sdot, extra, extra_names in (
                 ("", kernels["dynamics"](s, u), [], []),
                 ("_paper", plant(s, u, p, w), [p, w], ["p", "w"])):
-            outs = [ca.densify(o) for o in (ca.vertcat(sdot, qdot), u, den)]
+            outs = [ca.densify(o) for o in (ca.vertcat(sdot, qdot, xidot), u, *guards)]
             result[law + suffix] = ca.Function(
                 law + suffix, inputs + extra, list(ca.cse(outs)), names + extra_names,
-                ["dz", "u", "den"])
+                ["dz", "u", *guard_names])
     return result
 
 
-def step_functions(model: MKModel) -> dict[str, ca.Function]:
+def step_functions(model: MKModel, output: Output = AXLE) -> dict[str, ca.Function]:
     """One RK4 step of each fused stage (names as :func:`fused_functions`):
-    ``(z[9], refs[24], gains[6], [eps[2],] limit, h[, p, w[9]]) -> (z_next[9], u0[2],
+    ``(z[n], refs[24], gains[6], [eps[2],] limit, h[, p, w[9]]) -> (z_next[n], u0[2],
     guard[12])``; ``refs`` = ref at t, t + h/2, t + h; ``w`` = the disturbance at the same
-    three times; ``u0`` the torque applied at the step's start; ``guard`` = (den, q, eta123)
+    three times; ``u0`` the torque applied at the step's start; ``guard`` = (den, q, det D)
     of each stage's state, for the wrapper's checks."""
-    stages = fused_functions(model)
+    stages = fused_functions(model, output)
+    n = size(output)
     result = {}
     for name, stage in stages.items():
         law_inputs = stage.n_in() - (2 if name.endswith("_paper") else 0)
-        z, refs, h = ca.SX.sym("z", 9), ca.SX.sym("refs", 24), ca.SX.sym("h")
+        z, refs, h = ca.SX.sym("z", n), ca.SX.sym("refs", 24), ca.SX.sym("h")
         fixed = [ca.SX.sym(stage.name_in(i), stage.nnz_in(i)) for i in range(2, law_inputs)]
         paper = name.endswith("_paper")
         p = ca.SX.sym("p", len(PAPER_FAMILY.parameter_names)) if paper else None
@@ -95,8 +110,8 @@ def step_functions(model: MKModel) -> dict[str, ca.Function]:
 
         def f(zi, k):
             extra = [p, w[3 * min(k, 2):3 * min(k, 2) + 3]] if paper else []
-            dz, u, den = stage(zi, refs[8 * min(k, 2):8 * min(k, 2) + 8], *fixed, *extra)
-            return dz, u, ca.vertcat(den, zi[8], ca.sum1(zi[5:8]))
+            dz, u, den, *det = stage(zi, refs[8 * min(k, 2):8 * min(k, 2) + 8], *fixed, *extra)
+            return dz, u, ca.vertcat(den, zi[8], det[0] if det else ca.sum1(zi[5:8]))
 
         half = 0.5 * h
         k1, u0, g1 = f(z, 0)
@@ -113,18 +128,20 @@ def step_functions(model: MKModel) -> dict[str, ca.Function]:
     return result
 
 
-def fused_kernels(model: MKModel) -> list[Kernel]:
+def fused_kernels(model: MKModel, output: Output = AXLE) -> list[Kernel]:
     """The emitted kernels (RK4 steps of the fused stages), in a fixed order."""
-    functions = step_functions(model)
+    functions = step_functions(model, output)
     return [Kernel(f"step_{name}", functions[name]) for name in
             ("robust", "original", "robust_paper", "original_paper")]
 
 
-def header() -> str:
+def header(output: Output = AXLE) -> str:
     """The text of ``mk_fused.h``."""
+    n = size(output)
+    zs = "z = (s, q)" if n == 9 else "z = (s, q, xi)"
     return f"""/* Generated by mkrobot: DO NOT EDIT (see mk_controller.h).
  * Fused simulation kernels for the closed loop (host only; not part of the C API): one
- * classical RK4 step of h from t of z = (s, q), the controller (original law for
+ * classical RK4 step of h from t of {zs}, the controller (original law for
  * eps = (0, 0), robust for eps > 0) and the plant evaluated together at each stage's state,
  * the torque clipped to |u_i| <= torque_limit; refs[24] = ref at t, t + h/2, t + h.
  * Each returns 0 (z_next, and u0 = the torque applied at t, written), or MK_FUSED_SEPARATE
@@ -135,17 +152,17 @@ def header() -> str:
 
 #define MK_FUSED_SEPARATE {SEPARATE}
 #define MK_FUSED_PAPER_PARAMS {len(PAPER_FAMILY.parameter_names)}
-
+{"" if n == 9 else f"#define MK_FUSED_Z {n}{chr(10)}"}
 /* The controller's own model as the plant. */
-int mk_fused_step_f64(const double z[9], const double refs[24], const double gains[6],
-                      const double eps[2], double torque_limit, double h, double z_next[9],
+int mk_fused_step_f64(const double z[{n}], const double refs[24], const double gains[6],
+                      const double eps[2], double torque_limit, double h, double z_next[{n}],
                       double u0[2]);
 /* The paper family's plant: p[MK_FUSED_PAPER_PARAMS] its parameters
  * ({' '.join(PAPER_FAMILY.parameter_names)}), w[9] the disturbance torques
  * ({', '.join(DISTURBANCE_NAMES)}) [N m] at t, t + h/2, t + h. */
-int mk_fused_step_paper_f64(const double z[9], const double refs[24], const double gains[6],
+int mk_fused_step_paper_f64(const double z[{n}], const double refs[24], const double gains[6],
                             const double eps[2], double torque_limit, double h,
-                            const double p[11], const double w[9], double z_next[9],
+                            const double p[11], const double w[9], double z_next[{n}],
                             double u0[2]);
 
 #endif /* MK_FUSED_H */
@@ -173,9 +190,9 @@ def _unproven(kernels: list[Kernel]) -> list[str]:
 
 
 def _wrapper(name: str, kernel: str, extra_params: str, extra_args: str,
-             unproven: list[str]) -> str:
+             unproven: list[str], n: int = 9) -> str:
     zero = format_literal(0.0, emit_options("f64").real)
-    check = " + ".join([f"next[{i}]" for i in range(9)] + ["u[0]", "u[1]"]
+    check = " + ".join([f"next[{i}]" for i in range(n)] + ["u[0]", "u[1]"]
                        + [f"({v} - {v})" for v in unproven])
     stages = "\n".join(
         f"    if (((guard[{3 * k}] < MK_INPUT_MAP_TOL_F64) && (guard[{3 * k}] > -MK_INPUT_MAP_TOL_F64))\n"
@@ -187,11 +204,11 @@ def _wrapper(name: str, kernel: str, extra_params: str, extra_args: str,
         f"      code = MK_FUSED_SEPARATE;\n"
         f"    }}" for k in range(4))
     return f"""
-int {name}(const double z[9], const double refs[24], const double gains[6],
-           const double eps[2], double torque_limit, double h,{extra_params} double z_next[9],
+int {name}(const double z[{n}], const double refs[24], const double gains[6],
+           const double eps[2], double torque_limit, double h,{extra_params} double z_next[{n}],
            double u0[2])
 {{
-  double next[9];
+  double next[{n}];
   double u[2];
   double guard[12];
   int original = 0;
@@ -213,7 +230,7 @@ int {name}(const double z[9], const double refs[24], const double gains[6],
 {stages}
   }}
   if (code == 0) {{
-    for (i = 0; i < 9; ++i) {{
+    for (i = 0; i < {n}; ++i) {{
       z_next[i] = next[i];
     }}
     u0[0] = u[0];
@@ -224,22 +241,24 @@ int {name}(const double z[9], const double refs[24], const double gains[6],
 """
 
 
-def source(model: MKModel) -> str:
+def source(model: MKModel, output: Output = AXLE) -> str:
     """The text of ``mk_fused_f64.c``."""
     options = replace(emit_options("f64"), prefix="mk_fused_")
-    fused = fused_kernels(model)
+    fused = fused_kernels(model, output)
     kernels = [Kernel(f"{k.name}_f64", k.function) for k in fused]
-    return (banner(model) + "/* Fused simulation kernels (host, double): see mk_fused.h. */\n\n"
+    n = size(output)
+    return (banner(model, output)
+            + "/* Fused simulation kernels (host, double): see mk_fused.h. */\n\n"
             + FAST_MATH_GUARD + "\n"
             + "".join(f"#include {h}\n" for h in includes(kernels, options))
             + f'\n#include "{API_HEADER}"\n#include "{HEADER}"\n\n'
             + emit_kernels(kernels, options)
-            + _wrapper("mk_fused_step_f64", "", "", "", _unproven(fused[:2]))
+            + _wrapper("mk_fused_step_f64", "", "", "", _unproven(fused[:2]), n)
             + _wrapper("mk_fused_step_paper_f64", "_paper",
                        "\n           const double p[11], const double w[9],", " p, w,",
-                       _unproven(fused[2:])))
+                       _unproven(fused[2:]), n))
 
 
-def generated_files(model: MKModel) -> dict[str, str]:
+def generated_files(model: MKModel, output: Output = AXLE) -> dict[str, str]:
     """The fused kernels' files of the generated folder."""
-    return {SOURCE: source(model), HEADER: header()}
+    return {SOURCE: source(model, output), HEADER: header(output)}

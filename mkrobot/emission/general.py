@@ -51,8 +51,8 @@ from codegen.emit import count_operations
 from codegen.passes.canonical import add_scaled
 from codegen.passes.simplify import Simplifier, SimplifyOptions
 from codegen.passes.structure import BlockSolve, StructureOptions, analyze, factor_through
-from mkrobot.derivation.decoupling import P_ROW, Q_ROW
 from mkrobot.model import STATE_SIZE, RobotModel
+from mkrobot.outputs.tracked import AXLE, P_ROW, Q_ROW, Output
 
 
 @dataclass(frozen=True)
@@ -303,10 +303,13 @@ class GeneralTerms:
     torque_q : ``G[:, 0] q`` [N m], the torque's part from ``q`` (exactly 0 for ``q = 0``).
     torque_gain_v2 : ``G[:, 1]`` [N m per rad/s^2]: ``u = torque_q + torque_gain_v2 v2``.
     state_rate : ``sdot = f(s, u)`` (in ``s``, ``u``).
+    xi_rate : the output's own states' rate ``xi'`` (in ``s``, ``xi``; empty for the axle).
     input_map_den : ``den = w_B^T M w_T`` [kg m^3] (in ``s[4]``): the columns of ``G`` marked
         in :attr:`singular` divide by it.
     singular : whether the ``q`` and the ``v2`` column of ``G`` divide by ``den``.
-    symbols : ``(s, q, u)``.
+    symbols : ``(s, q, u)``; ``xi``: the output's own states (0 x 1 for the axle), which
+        ``output_velocity``, ``output_acceleration``, ``drift`` and ``decoupling_matrix``
+        also take.
     """
 
     output_velocity: ca.SX
@@ -323,6 +326,8 @@ class GeneralTerms:
     torque_force: ca.SX = None
     omega_q: ca.SX = None
     omega_gain_v2: ca.SX = None
+    xi: ca.SX = None
+    xi_rate: ca.SX = None
 
     def torque(self, v2) -> ca.SX:
         """``u = G (q, v2)`` [N m]."""
@@ -347,15 +352,17 @@ def _along_eta(stages, F, s, T, lead, Z, eta_rate, options):
 
 
 def _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N, eta_rate,
-                      eta_rate_v, v_scale, kin, options):
+                      eta_rate_v, v_scale, kin, options, position):
     """The third derivative of the outputs from ``y'' = F2(s, q, Z)``.
 
     ``Z' = T M^-1 (N' - M' X) = gamma eta' + (rows of R) (dn~/dalpha - K' y_N) alpha'`` with
     ``gamma = d(R n~)/deta``: one gradient for both parts of ``eta' = eta'_0 + eta'_v v2``,
     with ``eta'_v = v_scale eta_rate_v`` (``v_scale`` applied after the product with gamma).
     ``d(R n~)/dalpha`` is the derivative of ``n~`` as simplified (its factors shared).
+    ``position`` holds the coordinates whose rate is ``kin`` (s[0:5], then the output's own
+    states).
     """
-    alpha, eta, position = s[4], s[5:8], s[0:5]
+    alpha, eta = s[4], s[5:8]
     dF2_dZ = ca.jacobian(F2, Z)
     needed = [k for k in range(Z.numel()) if dF2_dZ[:, k].nnz() and not Z[k].is_constant()]
     rows = R[needed, :]
@@ -376,13 +383,17 @@ def _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N,
             + ca.mtimes(dF2_dZ[:, needed], Z_rate0 + Z_rate_v * v[1]))
 
 
-def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
-    """:class:`GeneralTerms` of ``model`` in fresh symbols."""
+def _derive(model: RobotModel, options: GeneralOptions, output: Output = AXLE) -> GeneralTerms:
+    """:class:`GeneralTerms` of ``model`` for ``output`` in fresh symbols."""
     s, q, u = ca.SX.sym("s", STATE_SIZE), ca.SX.sym("q"), ca.SX.sym("u", 2)
+    xi = ca.SX.sym("xi", len(output.state_names))
     stages = _Stages(options.simplify, options.passes)
     alpha, eta = s[4], s[5:8]   # the state layout of MKModel, as in decoupling.py
     v = ca.SX.sym("v", 2)
-    T = ca.vertcat(ca.DM(P_ROW).T, ca.DM(Q_ROW).T / model.half_track)
+    if output == AXLE:
+        T = ca.vertcat(ca.DM(P_ROW).T, ca.DM(Q_ROW).T / model.half_track)
+    else:
+        T = ca.DM(output.rows(model))
 
     # 1-2: the structure of M, the adapted basis; N, B and T in it
     M = model.inertia(alpha)
@@ -447,7 +458,10 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
     eta_rate = ca.mtimes(V, ca.mtimes(omega, lead_scaled) - y_N)  # v stays visible
     kin = model.kinematics(s)
     position = s[0:5]
-    F1 = kin[0:2]
+    F1 = kin[0:2] if output == AXLE else output.velocity(s, xi, model)
+    xi_rate = output.state_rate(s, xi, model)
+    if xi.numel():   # the output's own states, with their rate
+        position, kin = ca.vertcat(position, xi), ca.vertcat(kin, xi_rate)
     along, proven = _along_eta(stages, F1, s, T, lead, Z, eta_rate, options)
     F2 = stages.tidy(ca.mtimes(ca.jacobian(F1, position), kin) + along)
     if ca.depends_on(F2, v):   # its coefficient is zero: T Omega = I
@@ -456,11 +470,11 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
     if proven:
         F3 = _third_derivative(stages, F2, s, q, v, T, lead, Z, R, K_alpha, n_alpha, y_N,
                                eta_rate, ca.mtimes(V, omega[:, 1]),
-                               1 / den if singular[1] else 1, kin, options)
+                               1 / den if singular[1] else 1, kin, options, position)
     else:  # y'' holds eta' (Omega, y_N): differentiate it in full, as the plain derivation
         F2, state_rate = (ca.substitute(x, q_per_den, q_part) for x in
-                          stages.expand([F2, ca.vertcat(kin, eta_rate)]))
-        F3 = ca.jtimes(F2, s, state_rate) + ca.jacobian(F2, q) * v[0]
+                          stages.expand([F2, ca.vertcat(kin[0:5], eta_rate, kin[5:])]))
+        F3 = (ca.jtimes(F2, ca.vertcat(s, xi), state_rate) + ca.jacobian(F2, q) * v[0])
     D = stages.tidy(ca.jacobian(F3, v))
     g = stages.tidy(ca.substitute(F3, v, ca.DM.zeros(2)))
     det = stages.tidy(D[0, 0] * D[1, 1] - D[0, 1] * D[1, 0])
@@ -473,26 +487,29 @@ def _derive(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
     omega_gain_v2 = omega[:, 1] / den if singular[1] else omega[:, 1]
 
     # the dynamics: one right-hand side, K^-1 c as adj(K) c / det(K) (no block inverses)
-    rate = ca.vertcat(kin, ca.mtimes(V, plain.solve_adapted(ca.mtimes(B_t, u) - n_t)))
+    rate = ca.vertcat(kin[0:5] if xi.numel() else kin,
+                      ca.mtimes(V, plain.solve_adapted(ca.mtimes(B_t, u) - n_t)))
     expanded = [ca.substitute(x, q_per_den, q_part) for x in
                 stages.expand([F1, F2, g, D, det, torque_q, torque_gain_v2, rate, den,
                                force, omega_q, omega_gain_v2])]
     return GeneralTerms(*expanded[:9], singular=singular, symbols=(s, q, u),
                         torque_force=expanded[9], omega_q=expanded[10],
-                        omega_gain_v2=expanded[11])
+                        omega_gain_v2=expanded[11], xi=xi, xi_rate=xi_rate)
 
 
 @lru_cache(maxsize=32)
-def _cached(model: RobotModel, options: GeneralOptions) -> GeneralTerms:
-    return _derive(model, options)
+def _cached(model: RobotModel, options: GeneralOptions, output: Output = AXLE) -> GeneralTerms:
+    return _derive(model, options, output)
 
 
 def general_terms(model: RobotModel, s: ca.SX | None = None, q: ca.SX | None = None,
                   u: ca.SX | None = None,
-                  options: GeneralOptions = GeneralOptions()) -> GeneralTerms:
-    """The building blocks of ``model``'s kernels (y', y'', g, D, the torque map, the
-    dynamics' rate, the input map's denominator) at symbols ``s`` (8), ``q``, ``u`` (2), or
-    at fresh ones when they are not given.
+                  options: GeneralOptions = GeneralOptions(), *, output: Output = AXLE,
+                  xi: ca.SX | None = None) -> GeneralTerms:
+    """The building blocks of ``model``'s kernels for ``output`` (y', y'', g, D, the torque
+    map, the dynamics' rate, the input map's denominator) at symbols ``s`` (8), ``q``, ``u``
+    (2) and, for an output with states of its own, ``xi``; or at fresh ones when they are not
+    given.
 
     Raises
     ------
@@ -500,32 +517,40 @@ def general_terms(model: RobotModel, s: ca.SX | None = None, q: ca.SX | None = N
         When ``M`` is not proven symmetric, ``B`` is not constant of full rank, or the input
         map is singular at every swing angle.
     """
-    terms = _cached(model, options)
+    terms = _cached(model, options, output)
     given = [x for x in (s, q, u) if x is not None]
     if not given:
         return terms
     if len(given) != 3:
         raise ValueError("s, q, u: give all three symbols or none")
-    old = terms.symbols
+    old, new = list(terms.symbols), [s, q, u]
+    if terms.xi.numel():
+        if xi is None:
+            raise ValueError(f"xi: the output {output.name} has states of its own: give them")
+        old.append(terms.xi)
+        new.append(xi)
     fields = {f.name: ca.substitute(getattr(terms, f.name), ca.vertcat(*old),
-                                    ca.vertcat(s, q, u))
-              for f in dataclasses.fields(terms) if f.name not in ("singular", "symbols")
-              and getattr(terms, f.name) is not None}
-    return GeneralTerms(**fields, singular=terms.singular, symbols=(s, q, u))
+                                    ca.vertcat(*new))
+              for f in dataclasses.fields(terms)
+              if f.name not in ("singular", "symbols", "xi") and getattr(terms, f.name) is not None}
+    return GeneralTerms(**fields, singular=terms.singular, symbols=(s, q, u),
+                        xi=xi if xi is not None else terms.xi)
 
 
 def input_map_denominator(model: RobotModel, alpha: ca.SX,
-                          options: GeneralOptions = GeneralOptions()) -> ca.SX:
+                          options: GeneralOptions = GeneralOptions(),
+                          output: Output = AXLE) -> ca.SX:
     """``den = w_B^T M(alpha) w_T`` [kg m^3] as the kernels compute it, in ``alpha``."""
-    terms = _cached(model, options)
+    terms = _cached(model, options, output)
     s = terms.symbols[0]
     if ca.depends_on(terms.input_map_den, ca.vertcat(s[0:4], s[5:8])):
         raise AssertionError("input map denominator depends on more than alpha")
     return ca.substitute(terms.input_map_den, s[4], alpha)
 
 
-def check_emittable(model: RobotModel, options: GeneralOptions = GeneralOptions()) -> None:
+def check_emittable(model: RobotModel, options: GeneralOptions = GeneralOptions(),
+                    output: Output = AXLE) -> None:
     """Raise ValueError (naming the term and the rule) when the general path cannot emit
-    ``model``: ``M`` not proven symmetric, ``B`` not constant of full rank, the input map
-    singular at every swing angle."""
-    _cached(model, options)
+    ``model`` with ``output``: ``M`` not proven symmetric, ``B`` not constant of full rank,
+    the input map singular at every swing angle."""
+    _cached(model, options, output)

@@ -20,6 +20,7 @@ from mkrobot import __version__
 from mkrobot.emission.capi import SOURCES, generated_files
 from mkrobot.emission.manifest import MANIFEST, GenerateError, Report, install
 from mkrobot.model import MKModel
+from mkrobot.outputs.tracked import AXLE, Output
 
 #: Recorded in the manifest.
 GENERATOR = f"mkrobot {__version__}"
@@ -35,12 +36,13 @@ def syntax_check(folder: Path) -> None:
 
 
 def generate(model: MKModel, out: str | Path, *, force: bool = False, dry_run: bool = False,
-             fault: Callable[[str], None] | None = None) -> Report:
+             fault: Callable[[str], None] | None = None, output: Output = AXLE) -> Report:
     """Write every generated file for ``model`` into ``out`` and update its manifest.
 
     Parameters
     ----------
     model : the robot.
+    output : the tracked output (``mkrobot.outputs``; the paper's axle by default).
     out : the folder (created with its parents when missing).
     force : replace generated files edited since, and same-named files the manifest does
         not list.
@@ -60,7 +62,7 @@ def generate(model: MKModel, out: str | Path, *, force: bool = False, dry_run: b
         For a file that must not be replaced without ``force`` or a failed write (``out`` is
         left as it was, or, after a failure in the middle of the update, completed).
     """
-    return install(out, generated_files(model), generator=GENERATOR, force=force,
+    return install(out, generated_files(model, output), generator=GENERATOR, force=force,
                    check=lambda folder: syntax_check(folder), dry_run=dry_run, fault=fault)
 
 

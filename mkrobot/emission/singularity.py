@@ -27,6 +27,7 @@ import numpy as np
 from codegen.rounding import RoundingModel, error_bound
 from mkrobot.emission.general import general_terms, input_map_denominator
 from mkrobot.model import RobotModel
+from mkrobot.outputs.tracked import AXLE, Output
 
 #: The rounding of the guard's denominator: one ulp for cos, one rounding per literal.
 ROUNDING = RoundingModel(libm_ulps=1.0, constant=1.0)
@@ -36,22 +37,23 @@ _UNIT_ROUNDOFF_F64 = float(np.finfo(np.float64).eps / 2)
 
 
 @lru_cache(maxsize=None)
-def denominator_function(model: RobotModel) -> ca.Function:
+def denominator_function(model: RobotModel, output: Output = AXLE) -> ca.Function:
     """``alpha -> den`` [kg m^3] as an SX Function: the expression the kernels compute."""
     alpha = ca.SX.sym("alpha")
     return ca.Function("input_map_denominator", [alpha],
-                       [input_map_denominator(model, alpha)], ["alpha"], ["den"])
+                       [input_map_denominator(model, alpha, output=output)], ["alpha"], ["den"])
 
 
-def refuses_q_zero(model: RobotModel) -> bool:
+def refuses_q_zero(model: RobotModel, output: Output = AXLE) -> bool:
     """Whether the guard refuses also with ``q = 0``: True when the input map's ``v2`` column
     divides by ``den`` too (a model without the paper's symmetry)."""
-    return general_terms(model).singular[1]
+    return general_terms(model, output=output).singular[1]
 
 
-def divided_columns(model: RobotModel) -> tuple[str, ...]:
+def divided_columns(model: RobotModel, output: Output = AXLE) -> tuple[str, ...]:
     """The columns of the input map, of ``("q", "v2")``, that divide by ``den``."""
-    return tuple(name for name, s in zip(("q", "v2"), general_terms(model).singular) if s)
+    return tuple(name for name, s in zip(("q", "v2"),
+                                         general_terms(model, output=output).singular) if s)
 
 
 def _values(den: ca.Function, alpha) -> np.ndarray:
@@ -84,10 +86,11 @@ def _golden_minimum(f, lo: float, hi: float) -> float:
 
 
 @lru_cache(maxsize=None)
-def singular_angles(model: RobotModel, samples: int = SAMPLES) -> tuple[float, ...]:
+def singular_angles(model: RobotModel, samples: int = SAMPLES,
+                    output: Output = AXLE) -> tuple[float, ...]:
     """The swing angles in ``[-pi, pi]`` where ``den`` vanishes [rad] (module docstring);
     empty when the input map is regular at every angle."""
-    den = denominator_function(model)
+    den = denominator_function(model, output)
     grid = np.linspace(-np.pi, np.pi, samples + 1)
     values = _values(den, grid)
     roots = [_bisect_sign(den, float(grid[k]), float(grid[k + 1]))
@@ -97,33 +100,36 @@ def singular_angles(model: RobotModel, samples: int = SAMPLES) -> tuple[float, .
         if size[k] <= size[k - 1] and size[k] <= size[k + 1] and values[k - 1] * values[k + 1] > 0:
             at = _golden_minimum(lambda a: abs(float(den(a))), float(grid[k - 1]),
                                  float(grid[k + 1]))
-            bound = float(error_bound(den, [np.array([at])], _UNIT_ROUNDOFF_F64, ROUNDING)[0][0])
+            bound = float(np.ravel(error_bound(den, [np.array([at])], _UNIT_ROUNDOFF_F64,
+                                               ROUNDING)[0])[0])
             if abs(float(den(at))) <= bound:
                 roots.append(at)
     return tuple(sorted(set(float(r) for r in roots)))
 
 
-def _slope(model: RobotModel) -> ca.Function:
+def _slope(model: RobotModel, output: Output = AXLE) -> ca.Function:
     """``alpha -> d den / d alpha`` [kg m^3/rad]."""
     alpha = ca.SX.sym("alpha")
-    return ca.Function("slope", [alpha], [ca.jacobian(denominator_function(model)(alpha), alpha)])
+    return ca.Function("slope", [alpha],
+                       [ca.jacobian(denominator_function(model, output)(alpha), alpha)])
 
 
 @lru_cache(maxsize=None)
 def input_map_tolerance(model: RobotModel, unit_roundoff: float,
-                        rounding: RoundingModel = ROUNDING, samples: int = 257) -> float:
+                        rounding: RoundingModel = ROUNDING, samples: int = 257,
+                        output: Output = AXLE) -> float:
     """``sqrt(u) E*`` [kg m^3]: the guard refuses ``|den|`` below it (module docstring).
 
     ``E*`` is the largest first-order error bound of the computed ``den`` (in units of ``u``)
     on windows around each singular angle that contain the whole guarded band, with the
     emitted code's ``rounding`` (default: one ulp for cos); 0 when there is no singular angle.
     """
-    den, slope = denominator_function(model), _slope(model)
+    den, slope = denominator_function(model, output), _slope(model, output)
     grid = np.linspace(-np.pi, np.pi, SAMPLES + 1)
     worst = float(error_bound(den, [grid], 1.0, rounding)[0].max())
     reach = np.sqrt(unit_roundoff) * worst      # no |den| above this is ever refused
     largest = 0.0
-    for root in singular_angles(model):
+    for root in singular_angles(model, output=output):
         steep = abs(float(slope(root)))
         if steep <= reach:            # a flat root: the window is the whole period
             window = grid
@@ -150,12 +156,13 @@ def _edge(den: ca.Function, root: float, tolerance: float, direction: float) -> 
     return outside
 
 
-def band_half_width(model: RobotModel, tolerance: float) -> float:
+def band_half_width(model: RobotModel, tolerance: float, output: Output = AXLE) -> float:
     """The largest distance from a singular angle to the edge of the guarded band ``|den| <
     tolerance`` about it [rad] (about ``tolerance / |d den/d alpha|`` at a simple root); 0
     without a singular angle or with a zero tolerance."""
     if tolerance <= 0:
         return 0.0
-    den = denominator_function(model)
-    return float(max((_edge(den, root, tolerance, side) for root in singular_angles(model)
+    den = denominator_function(model, output)
+    return float(max((_edge(den, root, tolerance, side)
+                      for root in singular_angles(model, output=output)
                       for side in (-1.0, 1.0)), default=0.0))

@@ -116,10 +116,13 @@ def _turnaround_inset(ax, result: SimulationResult, ref: np.ndarray, theta: np.n
 
 def _singularity_panel(ax, result: SimulationResult, sig: RunSignals) -> None:
     """``|det D| = |eta123|`` and ``sigma_min(D)`` on a log scale, with the level that matters."""
-    t = result.t
-    eta = np.abs(result.states[:, 5:8].sum(axis=1))
+    if result.options.tracked.state_names:   # det D of the output's own D, at the signals' rows
+        t, eta, label = sig.t, np.abs(sig.eta123), "|det D| [m/s]"
+    else:
+        t, label = result.t, "|det D| = |eta123| [m/s]"
+        eta = np.abs(result.states[:, 5:8].sum(axis=1))
     positive = np.where(eta > 0, eta, np.nan)
-    _series(ax, t, positive, "C0", lw=1.4, label="|det D| = |eta123| [m/s]")
+    _series(ax, t, positive, "C0", lw=1.4, label=label)
     _series(ax, sig.t, np.where(sig.sigma_min > 0, sig.sigma_min, np.nan), "C1", lw=1.0,
             ls=(0, (3, 2)), label="sigma_min(D)")
     options = result.options

@@ -34,7 +34,8 @@ class RunSignals:
     ----------
     rows : indices of the rows into the run's arrays.
     t : time [s].
-    eta123 : ``eta1 + eta2 + eta3 = det D`` [m/s].
+    eta123 : ``det D`` [m/s]: ``eta1 + eta2 + eta3`` for the axle output (NaN where the
+        controller refused, for another output).
     sigma_min : smallest singular value of ``D`` [m/s at rest; see module docstring].
     v1 : ``q'`` [m/s^3].
     v2 : ``Q M^-1 B u`` [1/s^2].
@@ -59,12 +60,14 @@ def plot_rows(n: int, max_points: int) -> np.ndarray:
     return np.unique(np.r_[np.linspace(0, n - 1, max_points).round().astype(int), n - 1])
 
 
-def input_projections(model, alphas: np.ndarray) -> np.ndarray:
-    """``[P; Q] M(alpha)^-1 B`` per alpha for ``model`` (a RobotModel, or the RobotParams of
-    the paper's model), shape ``(n, 2, 2)``; rows map u to (q, v2)."""
+def input_projections(model, alphas: np.ndarray, output=None) -> np.ndarray:
+    """``T M(alpha)^-1 B`` per alpha for ``model`` (a RobotModel, or the RobotParams of the
+    paper's model) and the output's rows ``T`` (the axle's ``[P; Q]`` by default), shape
+    ``(n, 2, 2)``; rows map u to (q, v2)."""
     model = MKModel(model) if isinstance(model, RobotParams) else model
     alpha = ca.SX.sym("alpha")
-    rows = ca.vertcat(ca.DM(P_ROW).T, ca.DM(Q_ROW).T / model.half_track)
+    rows = (ca.vertcat(ca.DM(P_ROW).T, ca.DM(Q_ROW).T / model.half_track) if output is None
+            else ca.DM(output.rows(model)))
     fn = ca.Function("pq_inv_m_b", [alpha],
                      [ca.mtimes(rows, ca.solve(model.inertia(alpha), model.input_matrix()))])
     values = np.array(fn.map(alphas.size)(alphas.reshape(1, -1)))  # (2, 2 n), column blocks
@@ -78,22 +81,30 @@ def run_signals(result: SimulationResult, max_points: int = 2500) -> RunSignals:
     options = result.options
     rows = plot_rows(len(result.t), max_points)
     s, q, u, ref = result.states[rows], result.q[rows], result.u[rows], result.ref[rows]
-    controller = load_controller(options.precision, generated_for(model))
+    controller = load_controller(options.precision, generated_for(model, options.output))
     gains, eps = np.array(options.gains.as_tuple()), np.array(options.damping)
+    state = result.controller_states[rows]
+    if controller.states == 1:
+        state = state[:, 0]
     v1 = np.full(rows.size, np.nan)
     sigma = np.full(rows.size, np.nan)
+    own = controller.states > 1
+    det = np.full(rows.size, np.nan) if own else s[:, 5:8].sum(axis=1)
     codes = np.zeros(rows.size, dtype=int)
     for i in range(rows.size):
-        code, out = controller.control(s[i], q[i], ref[i], gains, eps)
+        code, out = controller.control(s[i], state[i], ref[i], gains, eps)
         codes[i] = code
         if code == 0:
-            v1[i] = out["qdot"]
-        code, out = controller.decoupling(s[i], q[i])
+            v1[i] = out["qdot"] if controller.states == 1 else out["rate"][0]
+        code, out = controller.decoupling(s[i], state[i])
         if code == 0:
             sigma[i] = np.linalg.svd(out["D"].astype(float), compute_uv=False)[-1]
-    projected = np.einsum("nij,nj->ni", input_projections(model, s[:, 4]), u)
+            if own:
+                det[i] = np.linalg.det(out["D"].astype(float))
+    projected = np.einsum("nij,nj->ni", input_projections(
+        model, s[:, 4], options.output if own else None), u)
     v2 = np.where(codes == 0, projected[:, 1], np.nan)
-    return RunSignals(rows, result.t[rows], s[:, 5:8].sum(axis=1), sigma, v1, v2,
+    return RunSignals(rows, result.t[rows], det, sigma, v1, v2,
                       np.where(codes == 0, projected[:, 0], np.nan), codes)
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -26,6 +27,7 @@ from mkrobot.emission.generate import generate
 from mkrobot.emission.manifest import JOURNAL, MANIFEST
 from mkrobot.files import OutputError, probe_writable
 from mkrobot.model import MKModel
+from mkrobot.outputs.tracked import AXLE, Output
 from mkrobot.params import RobotParams
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
@@ -94,7 +96,7 @@ def require_cache() -> Path:
 
 #: What the generated C is made from: a change in any of these makes new C.
 GENERATOR_SOURCES = ("codegen", "mkrobot/emission", "mkrobot/model", "mkrobot/derivation",
-                     "mkrobot/control", "mkrobot/params.py")
+                     "mkrobot/control", "mkrobot/outputs", "mkrobot/params.py")
 
 
 @lru_cache(maxsize=1)
@@ -115,8 +117,41 @@ def generator_fingerprint() -> str:
     return digest.hexdigest()
 
 
-def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ...] = ()) -> Path:
-    """Build (or find in the cache) the host library of ``generated`` and the simulation loop.
+def family_folder(family) -> Path:
+    """The cache folder of a plant family emitted at run time (a description's; written once
+    per family and :func:`generator_fingerprint`), with ``mk_plant_family.c`` and ``.h``.
+
+    Raises
+    ------
+    CacheError
+        When the cache folder cannot be written.
+    """
+    from mkrobot.files import write_atomic
+    from mkrobot.runtime.plant_source import family_sources
+
+    key = hashlib.sha256(json.dumps({"family": [family.name, list(family.parameter_names),
+                                                family.key],
+                                     "generator": generator_fingerprint()},
+                                    sort_keys=True).encode()).hexdigest()[:16]
+    folder = cache_dir() / f"plant-{key}"
+    files = family_sources(family)
+    if all((folder / name).is_file() for name in files):
+        return folder
+    require_cache()
+    try:
+        folder.mkdir(exist_ok=True)
+        for name in sorted(files, key=lambda n: not n.endswith(".h")):
+            write_atomic(folder / name, files[name])
+    except OSError as exc:
+        raise CacheError(f"{_cache_label()}: {folder.name}: {_reason(exc)}") from None
+    return folder
+
+
+def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ...] = (),
+                 family=None) -> Path:
+    """Build (or find in the cache) the host library of ``generated`` and the simulation loop
+    (with the plant kernel of ``family``, a family emitted at run time, when given: the
+    loop's plant 2).
 
     Raises
     ------
@@ -130,8 +165,16 @@ def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ..
         raise FileNotFoundError(f"generated C missing: {', '.join(missing)} "
                                 f"(run: mkrobot generate --out {generated})")
     sources.extend(SIMULATION_SOURCES)
-    options = BuildOptions(flags=WARNINGS + ("-O2",) + tuple(extra_flags),
-                           include_dirs=(generated, CSRC_DIR))
+    include_dirs = (generated, CSRC_DIR)
+    flags = WARNINGS + ("-O2",) + tuple(extra_flags)
+    if family is not None:
+        from mkrobot.runtime.plant_source import FAMILY_SOURCE
+
+        plants = family_folder(family)
+        sources.append(plants / FAMILY_SOURCE)
+        include_dirs += (plants,)
+        flags += ("-DMK_SIM_FAMILY_PLANT",)
+    options = BuildOptions(flags=flags, include_dirs=include_dirs)
     try:
         return cached_shared_library(sources, cache_dir(), "mkrobot", options)
     except OSError as exc:
@@ -141,10 +184,11 @@ def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ..
         raise
 
 
-def generated_for(params) -> Path:
+def generated_for(params, output: Output = AXLE) -> Path:
     """A ``generated/`` folder for ``params`` (a :class:`RobotParams`, or a model such as a
-    :class:`~mkrobot.model.mechanics.DerivedModel`) in the cache, written once per model and
-    :func:`generator_fingerprint` (so a changed emitter never reuses stale C).
+    :class:`~mkrobot.model.mechanics.DerivedModel`) and the tracked ``output`` in the cache,
+    written once per model, output and :func:`generator_fingerprint` (so a changed emitter
+    never reuses stale C).
 
     The paper's parameters use the checked-in ``generated/``. The folder is written by
     :func:`mkrobot.emission.generate.generate` (manifest, atomic, safe against concurrent
@@ -156,17 +200,18 @@ def generated_for(params) -> Path:
         When the cache folder cannot be written.
     """
     model = MKModel(params) if isinstance(params, RobotParams) else params
-    if model == MKModel():
+    if model == MKModel() and output == AXLE:
         return DEFAULT_GENERATED
-    key = hashlib.sha256(json.dumps({"model": model.cache_key(),
-                                     "generator": generator_fingerprint()},
-                                    sort_keys=True).encode()).hexdigest()[:16]
+    identity = {"model": model.cache_key(), "generator": generator_fingerprint()}
+    if output != AXLE:
+        identity["output"] = output.cache_key()
+    key = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
     folder = cache_dir() / f"generated-{key}"
     if (folder / MANIFEST).is_file() and not (folder / JOURNAL).exists():
         return folder
     require_cache()
     try:
-        generate(model, folder)
+        generate(model, folder, output=output)
     except OSError as exc:  # includes GenerateError
         raise CacheError(f"{_cache_label()}: {folder.name}: {_reason(exc)}") from None
     return folder
@@ -176,10 +221,37 @@ def _reason(exc: OSError | ValueError) -> str:
     return getattr(exc, "strerror", None) or str(exc)
 
 
-def _api(library, precision: str) -> dict[str, CFunction]:
+def controller_state_size(generated: Path) -> int:
+    """Entries of the controller's state of the C in ``generated``: 1 (``q``) for the axle,
+    else ``MK_CONTROLLER_STATE_SIZE`` of its header (``q`` and the output's own states)."""
+    text = (Path(generated) / HEADER).read_text(encoding="utf-8")
+    match = re.search(r"^#define MK_CONTROLLER_STATE_SIZE (\d+)$", text, re.MULTILINE)
+    return int(match.group(1)) if match else 1
+
+
+def _api(library, precision: str, states: int = 1) -> dict[str, CFunction]:
     dt = "float32" if precision == "f32" else "float64"
     vec = lambda name, kind, n: Arg(name, kind, (n,), dt)  # noqa: E731
     scalar = lambda name, kind="scalar": Arg(name, kind, (), dt)  # noqa: E731
+    if states > 1:   # mk_controller_state_* is layout-equal to an array of its reals
+        return {
+            "init": CFunction(library, f"mk_controller_init_{precision}",
+                              [vec("c", "out", states), vec("s", "in", 8), scalar("q0")]),
+            "decoupling": CFunction(library, f"mk_controller_decoupling_{precision}",
+                                    [vec("c", "in", states), vec("s", "in", 8),
+                                     vec("g", "out", 2), vec("D", "out", 4)]),
+            "control": CFunction(library, f"mk_controller_rate_{precision}",
+                                 [vec("c", "in", states), vec("s", "in", 8),
+                                  vec("ref", "in", 8), vec("gains", "in", 6),
+                                  vec("eps", "in", 2), vec("u", "out", 2),
+                                  vec("rate", "out", states)]),
+            "step": CFunction(library, f"mk_controller_step_{precision}",
+                              [vec("c", "inout", states), vec("s", "in", 8),
+                               vec("ref", "in", 8), vec("gains", "in", 6), vec("eps", "in", 2),
+                               scalar("ts"), vec("u", "out", 2)]),
+            "dynamics": CFunction(library, f"mk_dynamics_{precision}",
+                                  [vec("s", "in", 8), vec("u", "in", 2), vec("sdot", "out", 8)]),
+        }
     return {
         "decoupling": CFunction(library, f"mk_decoupling_{precision}",
                                 [vec("s", "in", 8), scalar("q"), vec("g", "out", 2),
@@ -198,20 +270,35 @@ class CompiledController:
     """The C API of one precision, callable with numpy arrays.
 
     Each call returns ``(code, outputs)``: ``decoupling(s, q) -> {g, D}`` (D 2x2),
-    ``control(s, q, ref, gains, eps) -> {u, qdot}``, ``dynamics(s, u) -> {sdot}``.
+    ``control(s, q, ref, gains, eps) -> {u, qdot}``, ``dynamics(s, u) -> {sdot}``. For an
+    output with controller states of its own (``states > 1``) ``q`` is the controller's state
+    ``c = (q, xi)`` (as an array), ``control`` gives ``{u, rate}`` (``mk_controller_rate``),
+    and ``init(s, q0) -> {c}``, ``step(c, s, ref, gains, eps, ts) -> {c, u}`` are there too.
     """
 
     precision: str
     path: Path
     library: object
     functions: dict
+    states: int = 1
 
     def decoupling(self, s, q):
-        code, out = self.functions["decoupling"](s, q)
+        args = (q, s) if self.states > 1 else (s, q)
+        code, out = self.functions["decoupling"](*args)
         return code, {"g": out["g"], "D": out["D"].reshape(2, 2)}
 
     def control(self, s, q, ref, gains, eps):
+        if self.states > 1:
+            return self.functions["control"](q, s, ref, gains, eps)
         return self.functions["control"](s, q, ref, gains, eps)
+
+    def init(self, s, q0):
+        """``(code, {c})``: the controller's state at the start (``states > 1``)."""
+        return self.functions["init"](s, q0)
+
+    def step(self, c, s, ref, gains, eps, ts):
+        """``(code, {c, u})``: the torque and the state advanced over ``ts`` (``states > 1``)."""
+        return self.functions["step"](c, s, ref, gains, eps, ts)
 
     def dynamics(self, s, u):
         return self.functions["dynamics"](s, u)
@@ -223,10 +310,12 @@ def _loaded(path: Path):
 
 
 def load_controller(precision: str = "f64", generated: Path = DEFAULT_GENERATED,
-                    extra_flags: tuple[str, ...] = ()) -> CompiledController:
-    """Build if needed and load the C API of ``precision`` (``"f64"`` or ``"f32"``)."""
+                    extra_flags: tuple[str, ...] = (), family=None) -> CompiledController:
+    """Build if needed and load the C API of ``precision`` (``"f64"`` or ``"f32"``); the
+    library holds the loop too, with the plant kernel of ``family`` when given."""
     if precision not in ("f64", "f32"):
         raise ValueError(f"precision: must be f64 or f32, got {precision!r}")
-    path = library_path(Path(generated), tuple(extra_flags))
+    path = library_path(Path(generated), tuple(extra_flags), family)
     library = _loaded(path)
-    return CompiledController(precision, path, library, _api(library, precision))
+    states = controller_state_size(Path(generated))
+    return CompiledController(precision, path, library, _api(library, precision, states), states)

@@ -78,12 +78,14 @@ def make_config(**values) -> SimConfig:
 
 @dataclass
 class Rows:
-    """Rows copied out of a run: step index, state, q, applied torque."""
+    """Rows copied out of a run: step index, state, q, applied torque, and the tracked
+    output's own controller states (``xi``; no columns for the axle)."""
 
     k: np.ndarray
     s: np.ndarray
     q: np.ndarray
     u: np.ndarray
+    xi: np.ndarray = None
 
 
 class Loop:
@@ -104,7 +106,10 @@ class Loop:
         self._advance.restype = ctypes.c_int64
         self._advance.argtypes = [ctypes.POINTER(SimConfig), ctypes.c_void_p, _c_double_p,
                                   ctypes.c_int64, _c_int64_p, _c_double_p, _c_double_p,
-                                  _c_double_p, ctypes.c_int64]
+                                  _c_double_p, _c_double_p, ctypes.c_int64]
+        own = library.mk_sim_own_states
+        own.restype, own.argtypes = ctypes.c_int, []
+        self.own_states = int(own())
         self._read = library.mk_sim_read
         self._read.restype = None
         self._read.argtypes = [ctypes.c_void_p, ctypes.POINTER(SimMetrics)]
@@ -132,7 +137,8 @@ class Loop:
         rows = None
         if capacity:
             rows = Rows(np.zeros(capacity, np.int64), np.zeros((capacity, 8)),
-                        np.zeros(capacity), np.zeros((capacity, 2)))
+                        np.zeros(capacity), np.zeros((capacity, 2)),
+                        np.zeros((capacity, self.own_states)))
         written, n, wall = 0, config.n_steps, 0.0
         for k0, count in _chunks(n):
             table = reference(k0, count)
@@ -142,12 +148,14 @@ class Loop:
                 raise ValueError(f"reference: needs a C-contiguous float64 table of "
                                  f"({rows_needed}, 8), got {table.dtype} {table.shape}")
             if rows is None:
-                out = (None, None, None, None, 0)
+                out = (None, None, None, None, None, 0)
             else:
                 out = (rows.k[written:].ctypes.data_as(_c_int64_p),
                        rows.s[written:].ctypes.data_as(_c_double_p),
                        rows.q[written:].ctypes.data_as(_c_double_p),
-                       rows.u[written:].ctypes.data_as(_c_double_p), capacity - written)
+                       rows.u[written:].ctypes.data_as(_c_double_p),
+                       rows.xi[written:].ctypes.data_as(_c_double_p) if self.own_states
+                       else None, capacity - written)
             start = time.perf_counter()
             written += self._advance(ctypes.byref(config), state,
                                      table.ctypes.data_as(_c_double_p), count, *out)
@@ -159,7 +167,8 @@ class Loop:
             if metrics.finished:
                 break
         if rows is not None:
-            rows = Rows(rows.k[:written], rows.s[:written], rows.q[:written], rows.u[:written])
+            rows = Rows(rows.k[:written], rows.s[:written], rows.q[:written], rows.u[:written],
+                        rows.xi[:written])
         return metrics, rows, wall
 
 
@@ -172,9 +181,10 @@ def _chunks(n: int) -> Iterator[tuple[int, int]]:
 
 
 @lru_cache(maxsize=None)
-def loop_for(generated=DEFAULT_GENERATED) -> Loop:
-    """The :class:`Loop` of the library built from ``generated`` (built and loaded once)."""
-    return Loop(load_controller("f64", generated).library)
+def loop_for(generated=DEFAULT_GENERATED, family=None) -> Loop:
+    """The :class:`Loop` of the library built from ``generated`` (with the plant kernel of
+    ``family``, a family emitted at run time, when given; built and loaded once)."""
+    return Loop(load_controller("f64", generated, family=family).library)
 
 
 __all__ = ["Loop", "Rows", "SimConfig", "SimMetrics", "make_config", "loop_for", "CHUNK_STEPS"]

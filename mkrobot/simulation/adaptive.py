@@ -10,6 +10,7 @@ import numpy as np
 
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
+from mkrobot.simulation.options import resolved
 from mkrobot.simulation.simulate import SimulationOptions, closed_loop_function
 from mkrobot.control.trajectories import get_trajectory
 
@@ -34,30 +35,38 @@ class AdaptiveResult:
 
 def integrate_cvodes(options: SimulationOptions, reltol: float = 1e-10, abstol: float = 1e-12,
                      output_step: float = 0.01, params: RobotParams | None = None,
-                     plant_model=None) -> AdaptiveResult:
+                     plant_model=None, model=None) -> AdaptiveResult:
     """Integrate the continuous closed loop (controller as an expression of t) with CVODES.
 
-    The controller is the model of ``params``; the plant is the same model, or
-    ``plant_model`` when given (any model of the interface, e.g. one derived from a
-    description). Output every ``output_step``. When CVODES fails over the horizon,
-    ``completed`` is False with its message, and the rows are those of a restart per output
-    interval (kept up to where that fails too).
+    The controller is ``model``, or the printed model of ``params``, with the options'
+    output (its default when None); the plant is the same model, or ``plant_model`` when
+    given (any model of the interface, e.g. one derived from a description). Output every
+    ``output_step``. When CVODES fails over the horizon, ``completed`` is False with its
+    message, and the rows are those of a restart per output interval (kept up to where that
+    fails too).
     """
     if options.sample_time is not None:
         raise ValueError("CVODES integrates the continuous loop: no sample time")
-    model = MKModel(params or RobotParams())
-    loop = closed_loop_function(model, options.law)
-    t, z = ca.SX.sym("t"), ca.SX.sym("z", 9)
+    model = model if model is not None else MKModel(params or RobotParams())
+    options = resolved(options, model)
+    output = options.tracked
+    loop = closed_loop_function(model, options.law, output=output)
+    n = 9 + len(output.state_names)
+    t, z = ca.SX.sym("t"), ca.SX.sym("z", n)
     ref = get_trajectory(options.trajectory).reference_expression(t)
-    sdot, qdot, u = loop(z[:8], z[8], ref, ca.DM(options.gains.as_tuple()), ca.DM(options.damping))
+    sdot, cdot, u = loop(z[:8], z[8:], ref, ca.DM(options.gains.as_tuple()),
+                         ca.DM(options.damping))
     if plant_model is not None:
         sdot = plant_model.dynamics(z[:8], u)
-    ode = ca.vertcat(sdot, qdot)
+    ode = ca.vertcat(sdot, cdot)
     grid = np.arange(0.0, options.t_end + output_step / 2, output_step)
     integ = ca.integrator("closed_loop", "cvodes", {"t": t, "x": z, "ode": ode}, 0.0, grid[1:],
                           {"reltol": reltol, "abstol": abstol, "max_num_steps": 100000,
                            "disable_internal_warnings": True})
     z0 = np.r_[options.start, options.q0]
+    if output.state_names:
+        start = ca.Function("start", [s := ca.SX.sym("s", 8)], [output.initial_state(s, model)])
+        z0 = np.r_[z0, np.array(start(options.start)).ravel()]
     start = time.perf_counter()
     try:
         out = np.array(integ(x0=z0)["xf"]).T

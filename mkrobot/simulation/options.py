@@ -18,6 +18,7 @@ import numpy as np
 from mkrobot.control import extended
 from mkrobot.control.trajectories import OMEGA, TRAJECTORIES, Trajectory, get_trajectory, initial_state
 from mkrobot.model import STATE_NAMES
+from mkrobot.outputs.tracked import AXLE, OUTPUT_NAMES, AxleOutput, BodyPointOutput, Output, OutputError
 from mkrobot.params import ORIGINAL, Damping, Gains, ParamsError, RobotParams, params_from_mapping
 from mkrobot.simulation.conditions import Conditions, require_sampling
 from mkrobot.simulation.validate import OptionError, integer, non_negative, positive, real, vector
@@ -96,7 +97,11 @@ class SimulationOptions:
         [s] (zero-order hold on u, q advanced by Euler once per sample).
     backend : ``"c"`` or ``"casadi"`` (the Python reference loop).
     precision : controller precision, ``"f64"`` or ``"f32"`` (f32 needs backend c).
-    gains : a :class:`Gains` or six numbers ``(k10, k11, k12, k20, k21, k22)``.
+    output : the tracked output (``mkrobot.outputs``): an :class:`~mkrobot.outputs.Output`,
+        ``"axle"``, or ``{"output": "body_point", "rho": .., "nu": .., "kappa": ..}``; None:
+        the controller model's default (:func:`mkrobot.outputs.design.default_design`).
+    gains : a :class:`Gains` or six numbers ``(k10, k11, k12, k20, k21, k22)``; None: the
+        default design's (the paper's for the axle).
     divergence_limit : a run fails when any |s_i| or |q| exceeds it.
     error_limit : a run fails when the tracking error exceeds it [m] (it has lost the path).
     metrics_after : the ``*_after`` metrics use the rows with t > this [s].
@@ -111,7 +116,9 @@ class SimulationOptions:
     antiwindup_residual : the integral is frozen while ``|D v - (w - g)| > r |w - g|`` (and
         while a torque is at ``torque_limit``). Needs ``integral`` when not the default.
     conditions : the real robot's :class:`Conditions` (or a mapping of them).
-    plant : parameters of the plant; None: the controller's model is the plant.
+    plant : the plant: :class:`RobotParams` of the paper's printed model, or a model derived
+        from a description (``DerivedModel``, its quantities at their values); None: the
+        controller's model is the plant.
     """
 
     trajectory: object = "wide_ellipse"
@@ -124,7 +131,8 @@ class SimulationOptions:
     sample_time: float | None = None
     backend: str = "c"
     precision: str = "f64"
-    gains: Gains = field(default_factory=Gains)
+    output: Output | None = None
+    gains: Gains | None = None
     divergence_limit: float = 1e6
     error_limit: float = 10.0
     metrics_after: float = 10.0
@@ -135,7 +143,7 @@ class SimulationOptions:
     observer_bandwidth: float | None = None
     antiwindup_residual: float = extended.ANTIWINDUP_RESIDUAL
     conditions: Conditions = field(default_factory=Conditions)
-    plant: RobotParams | None = None
+    plant: object = None
 
     def __post_init__(self) -> None:
         def put(name, value):
@@ -160,9 +168,10 @@ class SimulationOptions:
             put("initial_state", vector("initial_state", self.initial_state, 8, real,
                                         f" ({' '.join(STATE_NAMES)})"))
         put("q0", real("q0", self.q0))
-        if not isinstance(self.gains, Gains):
+        if self.gains is not None and not isinstance(self.gains, Gains):
             put("gains", Gains(*vector("gains", self.gains, 6, real,
                                        " (k10 k11 k12 k20 k21 k22)")))
+        put("output", output_of(self.output))
         for name in ("t_end", "step", "divergence_limit", "error_limit"):
             put(name, positive(name, getattr(self, name)))
         if self.sample_time is not None:
@@ -178,8 +187,10 @@ class SimulationOptions:
         if self.observer and self.conditions.delay_samples > 1:
             raise OptionError("delay_samples", self.conditions.delay_samples,
                               "the observer compensates at most 1 sample of delay")
-        if self.plant is not None and not isinstance(self.plant, RobotParams):
-            raise OptionError("plant_params", self.plant, "must be RobotParams")
+        if self.plant is not None and not (isinstance(self.plant, RobotParams)
+                                           or hasattr(self.plant, "quantity_values")):
+            raise OptionError("plant_params", self.plant,
+                              "must be RobotParams or a model derived from a description")
         self.grid()
 
     def _check_extended(self, put) -> None:
@@ -202,7 +213,15 @@ class SimulationOptions:
         return self.integral or self.observer
 
     def _cubic(self, axis: int) -> tuple[float, float, float]:
+        if self.gains is None:
+            raise OptionError("gains", None, "not resolved: give gains, or resolve the options "
+                              "for a model (mkrobot.simulation.options.resolved)")
         return self.gains.as_tuple()[3 * axis: 3 * axis + 3]
+
+    @property
+    def tracked(self) -> Output:
+        """The tracked output (the axle when it is not resolved)."""
+        return self.output if self.output is not None else AXLE
 
     @property
     def integral_poles(self) -> tuple[float, float]:
@@ -284,6 +303,53 @@ class SimulationOptions:
                           f"record_every >= {needed}, or a coarser step")
 
 
+def output_of(value) -> Output | None:
+    """An output from its key value: None, an :class:`~mkrobot.outputs.Output`, ``"axle"``,
+    or a table ``{"output": name, ...its parameters}``."""
+    if value is None or isinstance(value, (AxleOutput, BodyPointOutput)):
+        return value
+    if isinstance(value, str):
+        if value == "axle":
+            return AXLE
+        raise OptionError("output", value, f"unknown, or needs its parameters (valid: "
+                          f"{', '.join(OUTPUT_NAMES)}; body_point as {{output = "
+                          f"\"body_point\", rho = .., nu = .., kappa = ..}})")
+    if isinstance(value, Mapping):
+        table = dict(value)
+        name = table.pop("output", None)
+        try:
+            if name == "axle" and not table:
+                return AXLE
+            if name == "body_point" and set(table) == {"rho", "nu", "kappa"}:
+                return BodyPointOutput(**table)
+        except OutputError as exc:
+            raise OptionError("output", dict(value), str(exc)) from None
+        raise OptionError("output", dict(value), "must be {output = \"axle\"} or {output = "
+                          "\"body_point\", rho = .., nu = .., kappa = ..}")
+    raise OptionError("output", value, "must be a name or a table")
+
+
+def output_value(output: Output | None):
+    """The key value of an output (None stays None)."""
+    if output is None:
+        return None
+    return output.name if output == AXLE else output.description()
+
+
+def resolved(options: "SimulationOptions", model) -> "SimulationOptions":
+    """``options`` with the output and the gains that are None replaced by ``model``'s
+    default design (:func:`mkrobot.outputs.design.default_design`; the gains of the design
+    of the output given)."""
+    if options.output is not None and options.gains is not None:
+        return options
+    from mkrobot.outputs.design import default_design
+
+    name = options.output.name if options.output is not None else None
+    design = default_design(model, name)
+    return dataclasses.replace(options, output=options.output or design.output,
+                               gains=options.gains or design.gains)
+
+
 #: The keys of :class:`SimulationOptions` itself, in order.
 OPTION_KEYS = tuple(f.name for f in dataclasses.fields(SimulationOptions)
                     if f.name not in ("conditions", "plant"))
@@ -293,20 +359,42 @@ CONDITION_KEYS = tuple(f.name for f in dataclasses.fields(Conditions))
 RUN_KEYS = OPTION_KEYS + CONDITION_KEYS + ("plant_params",)
 
 
-def plant_from_value(value, controller: RobotParams) -> RobotParams | None:
-    """Plant parameters from a key value: a mapping of parameters (missing ones are the
-    controller's), a :class:`RobotParams`, or None (the controller's model)."""
-    if value is None or isinstance(value, RobotParams):
+def plant_from_value(value, controller):
+    """The plant from a key value: a mapping of parameters (missing ones are the
+    controller's: the :class:`RobotParams` of the paper's printed model, or the quantities of
+    a model derived from a description), a plant as :class:`SimulationOptions` takes it, or
+    None (the controller's model)."""
+    if value is None or isinstance(value, RobotParams) or hasattr(value, "quantity_values"):
         return value
     if not isinstance(value, Mapping):
         raise OptionError("plant_params", value, "must be a table of parameters")
+    if hasattr(controller, "quantity_values"):
+        return _quantities(controller, value)
     try:
         return params_from_mapping({**controller.as_dict(), **value})
     except ParamsError as exc:
         raise OptionError("plant_params", dict(value), str(exc)) from None
 
 
-def options_from_mapping(values: Mapping, controller: RobotParams = RobotParams(),
+def _quantities(model, value: Mapping):
+    """``model`` (derived from a description) with the quantities of ``value``: finite
+    numbers, of the robot's sign but for the parts' centres of mass (``x_ y_ z_<part>``)."""
+    known = model.quantity_values()
+    for name, number in value.items():
+        if name not in known:
+            raise OptionError("plant_params", dict(value), f"{name}: not a quantity of the "
+                              f"robot (its quantities: {' '.join(known)})")
+        if (isinstance(number, bool) or not isinstance(number, (int, float))
+                or not (abs(number) < 1e300)):
+            raise OptionError("plant_params", dict(value), f"{name}: must be a finite number")
+        centre = name.split("_")[0] in ("x", "y", "z")
+        if not centre and known[name] != 0 and number * known[name] <= 0:
+            raise OptionError("plant_params", dict(value),
+                              f"{name}: must keep the sign of the robot's {known[name]:g}")
+    return model.with_quantities(dict(value))
+
+
+def options_from_mapping(values: Mapping, controller=RobotParams(),
                          base: SimulationOptions | None = None) -> SimulationOptions:
     """Options from flat keys (:data:`RUN_KEYS`) over ``base`` (default: the defaults).
 
@@ -345,16 +433,22 @@ def options_to_mapping(options: SimulationOptions) -> dict:
         elif key == "initial_state":
             value = options.start.tolist()
         elif key == "gains":
-            value = list(value.as_tuple())
+            value = None if value is None else list(value.as_tuple())
+        elif key == "output":
+            value = output_value(value)
         values[key] = value
     for key in CONDITION_KEYS:
         value = getattr(options.conditions, key)
         values[key] = list(value) if isinstance(value, tuple) else value
-    values["plant_params"] = None if options.plant is None else options.plant.as_dict()
+    values["plant_params"] = (None if options.plant is None
+                              else dict(options.plant.quantities)
+                              if hasattr(options.plant, "quantity_values")
+                              else options.plant.as_dict())
     return values
 
 
 __all__ = ["SimulationOptions", "Ellipse", "ellipse", "trajectory_of", "trajectory_value",
            "options_from_mapping", "options_to_mapping", "plant_from_value", "OptionError",
+           "output_of", "output_value", "resolved",
            "RUN_KEYS", "OPTION_KEYS", "CONDITION_KEYS", "LAWS", "BACKENDS", "PRECISIONS",
            "MEMORY_LIMIT_BYTES"]

@@ -95,10 +95,22 @@ class PlantFamily:
     parameter_names: tuple[str, ...]
     model_of: Callable[[object], object]
     defaults: object
+    key: str = ""
 
     def vector(self, params) -> np.ndarray:
-        """``p``: the parameters in :attr:`parameter_names` order."""
+        """``p``: the parameters in :attr:`parameter_names` order (``params`` an object with
+        them as attributes, or a model derived from a description: its quantities)."""
+        if hasattr(params, "quantity_values"):
+            values = params.quantity_values()
+            return np.array([float(values[k]) for k in self.parameter_names])
         return np.array([float(getattr(params, k)) for k in self.parameter_names])
+
+    def __hash__(self):
+        return hash((self.name, self.parameter_names, self.key))
+
+    def __eq__(self, other):
+        return (isinstance(other, PlantFamily) and (self.name, self.parameter_names, self.key)
+                == (other.name, other.parameter_names, other.key))
 
     def function(self) -> ca.Function:
         """``(s, u, p, w) -> sdot``; raises ValueError when the model's B is not the
@@ -131,12 +143,32 @@ def _family_function(family: PlantFamily) -> ca.Function:
 PAPER_FAMILY = PlantFamily("paper", PARAM_KEYS, MKModel, RobotParams())
 
 
+@lru_cache(maxsize=32)
+def description_family(robot) -> PlantFamily:
+    """The family of a robot's description: its quantities (``mkrobot derive`` prints them:
+    ``R d m_w m_body z_body k1 ...``) as the parameters, M, N, B derived from its bodies
+    (``model.mechanics.parametric``). Its C kernel is ``mk_plant_robot``, emitted per
+    description into the cache (``runtime.plant_source.family_sources``)."""
+    from mkrobot.model.mechanics import derive_equations
+    from mkrobot.model.mechanics.parametric import QuantityModel
+
+    eq = derive_equations(robot)
+    names = tuple(eq.names)
+    return PlantFamily("robot", names,
+                       lambda symbols: QuantityModel(robot, {k: getattr(symbols, k)
+                                                             for k in names}),
+                       SimpleNamespace(**eq.value_map), key=robot.key())
+
+
 def plant_family(params) -> PlantFamily:
-    """The family of a parameter object (today: :class:`RobotParams` -> the paper's)."""
+    """The family of a parameter object: :class:`RobotParams` -> the paper's printed model;
+    a model derived from a description -> its description's."""
     if isinstance(params, RobotParams):
         return PAPER_FAMILY
+    if hasattr(params, "robot") and hasattr(params, "quantity_values"):
+        return description_family(params.robot)
     raise ValueError(f"no plant family for parameters of type {type(params).__name__}")
 
 
 __all__ = ["PlantFamily", "PAPER_FAMILY", "DISTURBANCE_NAMES", "plant_family", "ldl_solve",
-           "generalized_disturbance", "input_scale"]
+           "generalized_disturbance", "input_scale", "description_family"]

@@ -14,6 +14,7 @@ import numpy as np
 from mkrobot.emission import capi
 from mkrobot.emission import extended
 from mkrobot.emission.singularity import denominator_function, refuses_q_zero
+from mkrobot.emission import exports
 from mkrobot.emission.exports import reference_functions
 from mkrobot.model import MKModel
 from mkrobot.progress import bar
@@ -25,16 +26,28 @@ _MASK = (1 << 64) - 1
 _NOISE_GROUP = (0, 0, 1, 1, 1, 2, 2, 2)
 
 
-def closed_loop_function(model: MKModel, law: str, fns: dict | None = None) -> ca.Function:
-    """``(s, q, ref, gains, eps) -> (sdot, qdot, u)`` from the plain derivation (reference)."""
-    fns = reference_functions(model) if fns is None else fns
-    s, q = ca.SX.sym("s", 8), ca.SX.sym("q")
+def closed_loop_function(model: MKModel, law: str, fns: dict | None = None,
+                         output=None) -> ca.Function:
+    """``(s, c, ref, gains, eps) -> (sdot, cdot, u)`` from the plain derivation (reference):
+    ``c`` the controller's state, ``q`` (and the output's own states, for an ``output`` that
+    has them)."""
+    output = output if output is not None else exports.AXLE
+    fns = reference_functions(model, output) if fns is None else fns
+    k = len(output.state_names)
+    s, c = ca.SX.sym("s", 8), ca.SX.sym("c", 1 + k)
     ref, gains, eps = ca.SX.sym("ref", 8), ca.SX.sym("gains", 6), ca.SX.sym("eps", 2)
+    head = (s, c[1:], c[0]) if k else (s, c[0])
     if law == "original":
-        u, qdot = fns["control_original"](s, q, ref, gains)
+        u, *rate = fns["control_original"](*head, ref, gains)
     else:
-        u, qdot = fns["control_robust"](s, q, ref, gains, eps)
-    return ca.Function("closed_loop", [s, q, ref, gains, eps], [fns["dynamics"](s, u), qdot, u])
+        u, *rate = fns["control_robust"](*head, ref, gains, eps)
+    return ca.Function("closed_loop", [s, c, ref, gains, eps],
+                       [fns["dynamics"](s, u), ca.vertcat(*rate), u])
+
+
+def _det(D_row_major):
+    """``det D`` of the row-major ``D[4]``."""
+    return D_row_major[0] * D_row_major[3] - D_row_major[1] * D_row_major[2]
 
 
 class Xoshiro:
@@ -89,14 +102,19 @@ class _Loop:
 
     def __init__(self, options, model):
         self.o, self.c = options, options.conditions
-        fns = reference_functions(model)
-        self.input_map_denominator = denominator_function(model)
-        self.input_map_tol = capi.input_map_tolerances(model)["f64"]
-        self.refuses_q_zero = refuses_q_zero(model)
+        output = options.tracked
+        self.own = len(output.state_names)
+        fns = reference_functions(model, output)
+        self.input_map_denominator = denominator_function(model, output)
+        self.input_map_tol = capi.input_map_tolerances(model, output)["f64"]
+        self.refuses_q_zero = refuses_q_zero(model, output)
         self.law = fns["control_original" if options.law == "original" else "control_robust"]
         self.gains, self.eps = np.array(options.gains.as_tuple()), np.array(options.damping)
+        if self.own:
+            self.start = exports.initial_function(model, output)
+            self.decoupling = fns["decoupling"]
         if options.extended:
-            ext = extended.reference_functions(model)
+            ext = extended.reference_functions(model, output)
             self.ext_init, self.ext_control = ext["ext_init"], ext["ext_control"]
             limit = sys.float_info.max if self.c.torque_limit is None else self.c.torque_limit
             self.ext_args = (np.array(options.extended_gains), self.eps,
@@ -107,7 +125,9 @@ class _Loop:
         if options.plant is None and not self.c.disturbed:
             self.plant = lambda z, u_, t: np.array(fns["dynamics"](z[:8], u_)).ravel()
         else:
-            model = MKModel(options.plant) if options.plant is not None else model
+            plant = options.plant
+            model = (model if plant is None else plant if hasattr(plant, "quantity_values")
+                     else MKModel(plant))
             force = generalized_disturbance(model, s, w)
             extra = ca.vertcat(ca.DM.zeros(5), ca.solve(model.inertia(s[4]), force))
             fn = ca.Function("plant", [s, u, w], [model.dynamics(s, u) + extra])
@@ -120,19 +140,23 @@ class _Loop:
         self.u_prev = np.zeros(2)
 
     def initial_controller_state(self, s0, q0) -> np.ndarray:
-        """q0, or the extended law's state from mk_ext_init_f64."""
+        """q0 (and the output's own states, mk_controller_init_f64), or the extended law's
+        state from mk_ext_init_f64."""
         if not self.o.extended:
+            if self.own:
+                return np.array(self.start(s0, q0)).ravel()
             return np.array([q0])
         return np.array(self.ext_init(s0, q0)).ravel()
 
     def controller(self, meas, xc, ref, ts=0.0):
-        """``(u, rate of xc, xc after ts, code)`` as mk_control_f64, or mk_ext_rate_f64 and
-        mk_ext_step_f64 for the extended law."""
+        """``(u, rate of xc, xc after ts, code)`` as mk_control_f64 (mk_controller_rate_f64
+        for an output with states of its own), or mk_ext_rate_f64 and mk_ext_step_f64 for
+        the extended law."""
         if not self.o.extended:
-            u, qdot, code = self.control(meas, xc[0], ref)
-            return u, np.array([qdot]), xc + ts * qdot, code
+            u, rate, code = self.control(meas, xc, ref)
+            return u, rate, xc + ts * rate, code
         zero = np.zeros(len(xc))
-        code = self.refusal(meas, xc[0])
+        code = self.refusal(meas, xc)
         if code:
             return np.zeros(2), zero, xc, code
         u, rate, nxt = (np.array(x).ravel() for x in self.ext_control(meas, xc, ref,
@@ -141,27 +165,35 @@ class _Loop:
             return np.zeros(2), zero, xc, 4
         return u, rate, nxt, 0
 
-    def refusal(self, meas, q) -> int:
-        """The code with which the C API refuses before computing (D or the input map
-        singular), else 0."""
-        if self.o.law == "original" and abs(meas[5:8].sum()) <= capi.SINGULAR_TOL["f64"]:
-            return 2
+    def refusal(self, meas, xc) -> int:
+        """The code with which the C API refuses (D or the input map singular), else 0;
+        ``xc`` the controller's state (q first)."""
+        q = xc[0]
+        if self.o.law == "original":
+            det = (_det(np.array(self.decoupling(meas, xc[1:1 + self.own], q)[1]).ravel())
+                   if self.own else meas[5:8].sum())
+            if abs(det) <= capi.SINGULAR_TOL["f64"]:
+                return 2
         if ((q != 0 or self.refuses_q_zero)
                 and abs(float(self.input_map_denominator(meas[4]))) < self.input_map_tol):
             return 6
         return 0
 
-    def control(self, meas, q, ref):
-        """``(u, qdot, code)`` as the C API's mk_control_f64."""
-        code = self.refusal(meas, q)
+    def control(self, meas, xc, ref):
+        """``(u, rate of xc, code)`` as the C API's mk_control_f64 (``rate = (qdot,)``) or
+        mk_controller_rate_f64 (``rate = (qdot, xidot)``)."""
+        code = self.refusal(meas, xc)
+        zero = np.zeros(len(xc))
         if code:
-            return np.zeros(2), 0.0, code
-        args = (meas, q, ref, self.gains) + ((self.eps,) if self.o.law == "robust" else ())
-        u, qdot = self.law(*args)
-        u, qdot = np.array(u).ravel(), float(qdot)
-        if not (np.all(np.isfinite(u)) and math.isfinite(qdot)):
-            return np.zeros(2), 0.0, 4
-        return u, qdot, 0
+            return np.zeros(2), zero, code
+        head = (meas, xc[1:], xc[0]) if self.own else (meas, xc[0])
+        args = head + (ref, self.gains) + ((self.eps,) if self.o.law == "robust" else ())
+        u, qdot, *xidot = self.law(*args)
+        u = np.array(u).ravel()
+        rate = np.r_[float(qdot), *(np.array(x).ravel() for x in xidot)]
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(rate))):
+            return np.zeros(2), zero, 4
+        return u, rate, 0
 
     def clip(self, u):
         return np.minimum(np.maximum(u, -self.limit), self.limit)
@@ -227,17 +259,20 @@ class _Loop:
 
 def run_reference(options, model, table: np.ndarray):
     """Run ``options`` in Python with the controller for ``model`` (a RobotModel):
-    ``(k, states, q, u, outcome)`` of the recorded rows."""
+    ``(k, states, q, u, outcome, xi)`` of the recorded rows (``xi``: the output's own
+    controller states)."""
     loop = _Loop(options, model)
     n, h, substeps = options.grid()
     sampled, ts = options.sample_time is not None, h * substeps
     z = np.r_[options.start, loop.initial_controller_state(options.start, options.q0)]
     S, Q, U = np.zeros((n + 1, 8)), np.zeros(n + 1), np.zeros((n + 1, 2))
+    own = slice(9 + (12 if options.extended else 0), 9 + (12 if options.extended else 0) + loop.own)
+    X = np.zeros((n + 1, loop.own))
     refs = table if sampled else table[::2]
     start = time.perf_counter()
     code, rows = 0, n + 1
     for k in bar(range(n), desc="casadi backend", unit="step"):
-        S[k], Q[k] = z[:8], z[8]
+        S[k], Q[k], X[k] = z[:8], z[8], z[own]
         t = k * h * substeps
         if sampled:
             U[k], xc_next, code = loop.sample_torque(z, table[k], ts)
@@ -261,7 +296,7 @@ def run_reference(options, model, table: np.ndarray):
             break
         z = z_next
     else:
-        S[n], Q[n] = z[:8], z[8]
+        S[n], Q[n], X[n] = z[:8], z[8], z[own]
         if sampled:
             U[n], _, code = loop.sample_torque(z, table[n], ts)
         else:
@@ -274,7 +309,7 @@ def run_reference(options, model, table: np.ndarray):
     outcome = outcome_from_rows(code, k * h * substeps, S[:rows], U[:rows], refs[:rows],
                                 options.metrics_after, wall)
     keep = (k % options.record_every == 0) | (k == rows - 1)
-    return k[keep], S[:rows][keep], Q[:rows][keep], U[:rows][keep], outcome
+    return k[keep], S[:rows][keep], Q[:rows][keep], U[:rows][keep], outcome, X[:rows][keep]
 
 
 __all__ = ["closed_loop_function", "run_reference", "Xoshiro"]

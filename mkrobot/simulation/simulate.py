@@ -16,10 +16,10 @@ import mkrobot
 from mkrobot.model import STATE_NAMES, MKModel, RobotModel
 from mkrobot.params import RobotParams
 from mkrobot.runtime.compiled import generated_for
-from mkrobot.runtime.loop import CHUNK_STEPS, loop_for, make_config
+from mkrobot.runtime.loop import CHUNK_STEPS, MAX_PLANT_PARAMS, loop_for, make_config
 from mkrobot.runtime.plant_source import FAMILIES
 from mkrobot.simulation.options import (BACKENDS, LAWS, PRECISIONS, OptionError,
-                                        SimulationOptions, options_to_mapping)
+                                        SimulationOptions, options_to_mapping, resolved)
 from mkrobot.simulation.outcome import SIM_ERRORS, RunOutcome, failure_kind
 from mkrobot.simulation.plant import plant_family
 from mkrobot.simulation.reference_loop import closed_loop_function, run_reference
@@ -33,7 +33,8 @@ CSV_UNITS = ("s", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "m/s^2", "
 @dataclass(frozen=True)
 class SimulationResult:
     """Rows (every ``record_every``-th step or sample, and the last): t, s, q, u as applied,
-    reference; the outcome over every step."""
+    reference; the outcome over every step; ``xi``, the tracked output's own controller
+    states (no columns for the axle)."""
 
     options: SimulationOptions
     model: RobotModel
@@ -43,6 +44,13 @@ class SimulationResult:
     u: np.ndarray
     ref: np.ndarray
     outcome: RunOutcome
+    xi: np.ndarray = None
+
+    @property
+    def controller_states(self) -> np.ndarray:
+        """``(q, xi)`` per row: the controller's state."""
+        own = self.xi if self.xi is not None else np.zeros((len(self.q), 0))
+        return np.column_stack([self.q, own])
 
     @property
     def params(self) -> RobotParams | None:
@@ -52,7 +60,10 @@ class SimulationResult:
     @property
     def plant_model(self) -> RobotModel:
         """The model the plant was integrated with."""
-        return MKModel(self.options.plant) if self.options.plant is not None else self.model
+        plant = self.options.plant
+        if plant is None:
+            return self.model
+        return MKModel(plant) if isinstance(plant, RobotParams) else plant
 
     @property
     def failure_code(self) -> int:
@@ -90,6 +101,7 @@ class SimulationResult:
         """The JSON summary: the run's settings, its outcome and metrics, and its record."""
         o = self.options
         return {"trajectory": o.trajectory.name, "law": o.law, "eps": list(o.damping),
+                "output": o.tracked.description(),
                 "backend": o.backend, "precision": o.precision, "step": o.step,
                 "sample_time": o.sample_time, "extended": self.extended_summary(),
                 **self.outcome.metrics(),
@@ -155,15 +167,33 @@ def reference_rows(options: SimulationOptions, k: np.ndarray) -> np.ndarray:
 # ---- the C loop ------------------------------------------------------------------------
 
 def _require_plant_family(options: SimulationOptions, model: RobotModel) -> None:
-    """OptionError when a run needs the plant kernel (another plant, or a disturbance) and
-    the controller's model is not of the paper's family (a model from a description)."""
-    if not isinstance(model, MKModel) and (options.plant is not None
-                                           or options.conditions.disturbed):
-        key = "plant_params" if options.plant is not None else "disturbance"
-        raise OptionError(key, getattr(options, "plant", None) if key == "plant_params"
-                          else options.conditions.disturbance,
-                          "needs the controller of the paper's model family (--params); "
-                          "a model from a robot description is its own plant")
+    """OptionError when a run needs a plant kernel (another plant, or a disturbance) that
+    no family provides, or a description's with more quantities than the loop holds."""
+    if options.plant is None and not options.conditions.disturbed:
+        return
+    family = _family(options, model)
+    if len(family.parameter_names) > MAX_PLANT_PARAMS:
+        raise OptionError("plant_params", None, f"the robot has {len(family.parameter_names)} "
+                          f"quantities, more than the loop's {MAX_PLANT_PARAMS}")
+
+
+def _family(options: SimulationOptions, model: RobotModel):
+    """The plant family of the run's plant (the controller's model when none is given)."""
+    plant = options.plant if options.plant is not None else (
+        model.params if isinstance(model, MKModel) else model)
+    try:
+        return plant_family(plant)
+    except ValueError as exc:
+        raise OptionError("plant_params", None, str(exc)) from None
+
+
+def plant_kernel_family(options: SimulationOptions, model: RobotModel):
+    """The family whose kernel the run's library must hold beside the checked-in paper's
+    (a description's), or None."""
+    if options.plant is None and not options.conditions.disturbed:
+        return None
+    family = _family(options, model)
+    return None if family in FAMILIES else family
 
 
 def loop_config(options: SimulationOptions, model: RobotModel):
@@ -182,9 +212,11 @@ def loop_config(options: SimulationOptions, model: RobotModel):
                       antiwindup_residual=options.antiwindup_residual)
     if options.plant is not None or conditions.disturbed:
         _require_plant_family(options, model)
-        plant = options.plant or model.params
+        plant = options.plant if options.plant is not None else (
+            model.params if isinstance(model, MKModel) else model)
         family = plant_family(plant)
-        values.update(plant=FAMILIES.index(family) + 1, plant_params=family.vector(plant))
+        index = FAMILIES.index(family) + 1 if family in FAMILIES else len(FAMILIES) + 1
+        values.update(plant=index, plant_params=family.vector(plant))
     return make_config(**values)
 
 
@@ -204,8 +236,9 @@ def run_c(options: SimulationOptions, model: RobotModel, record: bool = True,
           on_chunk=None):
     """Run the C loop of the controller for ``model``: ``(outcome, rows or None)``;
     ``on_chunk(steps_done)`` after each chunk."""
+    options = resolved(options, model)
     config = loop_config(options, model)
-    loop = loop_for(generated_for(model))
+    loop = loop_for(generated_for(model, options.output), plant_kernel_family(options, model))
     metrics, rows, wall = loop.run(config, lambda k0, count: reference_table(options, k0, count),
                                    options.recorded_rows() if record else 0, on_chunk)
     return _outcome(metrics, wall), rows
@@ -221,6 +254,7 @@ def outcome_of(options: SimulationOptions, params: RobotParams | None = None, *,
                model: RobotModel | None = None) -> RunOutcome:
     """The outcome of a run without its rows (the fast path of a study)."""
     controller = _controller(params, model)
+    options = resolved(options, controller)
     if options.backend != "c":
         return simulate(options, model=controller).outcome
     return run_c(options, controller, record=False)[0]
@@ -239,16 +273,17 @@ def simulate(options: SimulationOptions, params: RobotParams | None = None,
         from a description is asked to run another plant or a disturbance.
     """
     controller = _controller(params, model)
+    options = resolved(options, controller)
     options.check_memory()
     _require_plant_family(options, controller)
     n, h, substeps = options.grid()
     if options.backend == "c":
         outcome, rows = run_c(options, controller, True, on_chunk)
-        k, S, Q, U = rows.k, rows.s, rows.q, rows.u
+        k, S, Q, U, X = rows.k, rows.s, rows.q, rows.u, rows.xi
     else:
-        k, S, Q, U, outcome = run_reference(options, controller, reference_table(options))
+        k, S, Q, U, outcome, X = run_reference(options, controller, reference_table(options))
     return SimulationResult(options, controller, k * h * substeps, S, Q, U,
-                            reference_rows(options, k), outcome)
+                            reference_rows(options, k), outcome, X)
 
 
 __all__ = ["SimulationOptions", "SimulationResult", "RunOutcome", "simulate", "outcome_of",

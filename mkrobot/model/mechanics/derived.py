@@ -96,15 +96,47 @@ class _Functions:
     input_matrix: ca.DM
 
 
-@lru_cache(maxsize=64)
-def _functions(robot: RobotDescription) -> _Functions:
+def quantity_expressions(robot: RobotDescription, alpha, eta, quantities: dict) -> dict:
+    """M, N (velocity, gravity, friction parts), V and B of ``robot`` as SX in ``alpha``,
+    ``eta`` (3) and the entries of ``quantities`` (name -> number or SX) in place of the
+    description's values of those quantities.
+
+    Raises
+    ------
+    ValueError
+        For a name that is not one of the description's quantities.
+    """
+    eq = derive_equations(robot)
+    unknown = sorted(set(quantities) - set(eq.names))
+    if unknown:
+        raise ValueError(f"{unknown[0]}: not a quantity of {robot.name!r} (its quantities: "
+                         f"{' '.join(eq.names)})")
+    fixed = {k: v for k, v in eq.value_map.items() if k not in quantities}
+    symbols = {"alpha": alpha, "eta1": eta[0], "eta2": eta[1], "eta3": eta[2], **quantities}
+
+    def sx(poly):
+        return to_sx(poly.substitute(fixed), symbols)
+
+    def vec(polys):
+        return ca.vertcat(*(sx(p) for p in polys))
+
+    return {"inertia": ca.vertcat(*(ca.horzcat(*(sx(p) for p in row)) for row in eq.inertia)),
+            "velocity": vec(eq.velocity), "gravity": vec(eq.gravity),
+            "friction": vec(eq.friction), "potential": sx(eq.potential),
+            "input_matrix": ca.vertcat(*(ca.horzcat(*(sx(p) for p in row))
+                                         for row in eq.input_matrix))}
+
+
+@lru_cache(maxsize=256)
+def _functions(robot: RobotDescription, quantities: tuple = ()) -> _Functions:
     eq = derive_equations(robot)
     alpha = ca.SX.sym("alpha")
     eta = ca.vertcat(*(ca.SX.sym(f"eta{i}") for i in (1, 2, 3)))
     symbols = {"alpha": alpha, "eta1": eta[0], "eta2": eta[1], "eta3": eta[2]}
+    values = {**eq.value_map, **dict(quantities)}
 
     def sx(poly):
-        return to_sx(eq.numeric(poly), symbols)
+        return to_sx(poly.substitute(values), symbols)
 
     def vec(polys):
         return ca.vertcat(*(sx(p) for p in polys))
@@ -130,10 +162,22 @@ class DerivedModel:
     ----------
     robot : the description.
     with_friction : False drops the viscous friction (:meth:`frictionless`).
+    quantities : ``((name, value), ...)``: these quantities of the description at other
+        values (a perturbed plant: ``mkrobot.outputs.screen``, studies); SI units.
     """
 
     robot: RobotDescription
     with_friction: bool = True
+    quantities: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        names = set(self.equations.names)
+        for name, value in self.quantities:
+            if name not in names:
+                raise ValueError(f"{name}: not a quantity of {self.robot.name!r} (its "
+                                 f"quantities: {' '.join(self.equations.names)})")
+        object.__setattr__(self, "quantities",
+                           tuple((str(k), float(v)) for k, v in self.quantities))
 
     @cached_property
     def equations(self) -> DerivedEquations:
@@ -141,7 +185,17 @@ class DerivedModel:
 
     @property
     def _fns(self) -> _Functions:
-        return _functions(self.robot)
+        return _functions(self.robot, self.quantities)
+
+    def with_quantities(self, values: dict) -> "DerivedModel":
+        """The same description with the quantities of ``values`` (name -> value) at those
+        values (the others as described, or as already overridden)."""
+        merged = {**dict(self.quantities), **{k: float(v) for k, v in values.items()}}
+        return dataclasses.replace(self, quantities=tuple(sorted(merged.items())))
+
+    def quantity_values(self) -> dict[str, float]:
+        """Every quantity's value (SI), overrides included."""
+        return {**self.equations.value_map, **dict(self.quantities)}
 
     @property
     def half_track(self) -> float:
@@ -205,13 +259,13 @@ class DerivedModel:
 
     def description(self) -> dict[str, object]:
         """What the generated C's banner records: the robot's name and every quantity."""
-        eq = self.equations
         values = {"robot": self.robot.name}
-        values.update(zip(eq.names, eq.values))
+        values.update(self.quantity_values())
         if not self.with_friction:
             values.update(k1=0.0, k2=0.0)
         return values
 
     def cache_key(self) -> str:
         """Text that identifies the model: equal for equal descriptions."""
-        return f"robot:{self.robot.key()}:friction={self.with_friction}"
+        overrides = f":quantities={list(self.quantities)}" if self.quantities else ""
+        return f"robot:{self.robot.key()}:friction={self.with_friction}{overrides}"

@@ -156,7 +156,9 @@ class RobotDescription:
         return json.dumps(self.as_dict(), sort_keys=True)
 
 
-_TOP_KEYS = ("name", "gravity", "wheels", "motors", "bodies")
+_TOP_KEYS = ("name", "gravity", "wheels", "motors", "bodies", "controller")
+#: A table of the controller's configuration (``mkrobot.outputs.design``), not of the robot.
+CONTROLLER_TABLE = "controller"
 _WHEEL_KEYS = ("radius", "half_track", "mass", "shape", "inertia")
 _MOTOR_KEYS = ("friction", "rotor_inertia", "gear_ratio")
 _BODY_KEYS = {"name", "shape", "mass", "com", "axis", "swing", "radius", "length", "size",

@@ -114,7 +114,7 @@ int main(int argc, char **argv)
     if (!k_out || !s_out || !q_out || !u_out || mk_sim_start(&c, &st) != 0) {
       return 1;
     }
-    mk_sim_advance(&c, &st, in + 23, n, k_out, s_out, q_out, u_out, n + 2);
+    mk_sim_advance(&c, &st, in + 23, n, k_out, s_out, q_out, u_out, 0, n + 2);
     printf("%.17g %.17g\n", st.z[0], st.z[1]);
     if (st.m.fail_code != 0) {
       return 1;

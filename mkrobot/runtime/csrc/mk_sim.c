@@ -15,8 +15,17 @@
 #include "mk_fused.h"
 #include "mk_plant.h"
 #include "mk_sim.h"
+#ifdef MK_SIM_FAMILY_PLANT
+#include "mk_plant_family.h" /* plant 2: a family emitted at run time (a description's) */
+#endif
 
 #define MK_TWO_PI 6.283185307179586
+
+#ifdef MK_SIM_FAMILY_PLANT
+#define MK_SIM_PLANTS 2
+#else
+#define MK_SIM_PLANTS 1
+#endif
 
 size_t mk_sim_sizeof(int which)
 {
@@ -34,10 +43,84 @@ size_t mk_sim_sizeof(int which)
 
 /* ---- controller step ---------------------------------------------------------------- */
 
-static int controller_step(const mk_sim_config *c, const double meas[8], double q,
-                           const double ref[8], double u[2], double *qdot)
+#if MK_SIM_OWN
+/* The paper's laws for an output with states of its own (mk_controller_rate): u and the
+ * rate of the controller's state xc = (q, xi). */
+static int controller_step(const mk_sim_config *c, const double meas[8], const double *xc,
+                           const double ref[8], double u[2], double *dxc)
 {
   int i, code;
+  if (c->use_f32) {
+    mk_controller_state_f32 st, rate;
+    float sf[8], reff[8], gainsf[6], epsf[2], uf[2];
+    for (i = 0; i < 8; ++i) {
+      sf[i] = (float)meas[i];
+      reff[i] = (float)ref[i];
+    }
+    for (i = 0; i < 6; ++i) {
+      gainsf[i] = (float)c->gains[i];
+    }
+    epsf[0] = (float)c->eps[0];
+    epsf[1] = (float)c->eps[1];
+    st.q = (float)xc[0];
+    for (i = 0; i < MK_SIM_OWN; ++i) {
+      st.xi[i] = (float)xc[1 + i];
+    }
+    code = mk_controller_rate_f32(&st, sf, reff, gainsf, epsf, uf, &rate);
+    u[0] = uf[0];
+    u[1] = uf[1];
+    dxc[0] = rate.q;
+    for (i = 0; i < MK_SIM_OWN; ++i) {
+      dxc[1 + i] = rate.xi[i];
+    }
+    return code;
+  } else {
+    mk_controller_state_f64 st, rate;
+    st.q = xc[0];
+    for (i = 0; i < MK_SIM_OWN; ++i) {
+      st.xi[i] = xc[1 + i];
+    }
+    code = mk_controller_rate_f64(&st, meas, ref, c->gains, c->eps, u, &rate);
+    dxc[0] = rate.q;
+    for (i = 0; i < MK_SIM_OWN; ++i) {
+      dxc[1 + i] = rate.xi[i];
+    }
+    return code;
+  }
+}
+
+/* The controller's state at the start (mk_controller_init on s0, q0). */
+static int controller_init(const mk_sim_config *c, double xc[MK_SIM_NC])
+{
+  int i, code;
+  if (c->use_f32) {
+    mk_controller_state_f32 st;
+    float sf[8];
+    for (i = 0; i < 8; ++i) {
+      sf[i] = (float)c->s0[i];
+    }
+    code = mk_controller_init_f32(&st, sf, (float)c->q0);
+    xc[0] = st.q;
+    for (i = 0; i < MK_SIM_OWN; ++i) {
+      xc[1 + i] = st.xi[i];
+    }
+  } else {
+    mk_controller_state_f64 st;
+    code = mk_controller_init_f64(&st, c->s0, c->q0);
+    xc[0] = st.q;
+    for (i = 0; i < MK_SIM_OWN; ++i) {
+      xc[1 + i] = st.xi[i];
+    }
+  }
+  return code;
+}
+#else
+static int controller_step(const mk_sim_config *c, const double meas[8], const double *xc,
+                           const double ref[8], double u[2], double *dxc)
+{
+  int i, code;
+  double q = xc[0];
+  double *qdot = dxc;
   if (c->use_f32) {
     float sf[8], reff[8], gainsf[6], epsf[2], uf[2], qdf;
     for (i = 0; i < 8; ++i) {
@@ -58,6 +141,13 @@ static int controller_step(const mk_sim_config *c, const double meas[8], double 
   return mk_control_f64(meas, q, ref, c->gains, c->eps, u, qdot);
 }
 
+static int controller_init(const mk_sim_config *c, double xc[MK_SIM_NC])
+{
+  xc[0] = c->q0;
+  return MK_OK;
+}
+#endif
+
 /* ---- the extended law (mk_ext_*): its state is z[8 ..] --------------------------------- */
 
 static void ext_state_f64(const double x[MK_SIM_EXT], mk_ext_state_f64 *st)
@@ -75,6 +165,10 @@ static void ext_state_f64(const double x[MK_SIM_EXT], mk_ext_state_f64 *st)
   st->last_jerk[1] = x[10];
   st->last_held_jerk[0] = x[11];
   st->last_held_jerk[1] = x[12];
+#if MK_SIM_OWN
+  st->point[0] = x[13];
+  st->point[1] = x[14];
+#endif
 }
 
 static void ext_values_f64(const mk_ext_state_f64 *st, double x[MK_SIM_EXT])
@@ -92,6 +186,10 @@ static void ext_values_f64(const mk_ext_state_f64 *st, double x[MK_SIM_EXT])
   x[10] = st->last_jerk[1];
   x[11] = st->last_held_jerk[0];
   x[12] = st->last_held_jerk[1];
+#if MK_SIM_OWN
+  x[13] = st->point[0];
+  x[14] = st->point[1];
+#endif
 }
 
 static void ext_state_f32(const double x[MK_SIM_EXT], mk_ext_state_f32 *st)
@@ -109,6 +207,10 @@ static void ext_state_f32(const double x[MK_SIM_EXT], mk_ext_state_f32 *st)
   st->last_jerk[1] = (float)x[10];
   st->last_held_jerk[0] = (float)x[11];
   st->last_held_jerk[1] = (float)x[12];
+#if MK_SIM_OWN
+  st->point[0] = (float)x[13];
+  st->point[1] = (float)x[14];
+#endif
 }
 
 static void ext_values_f32(const mk_ext_state_f32 *st, double x[MK_SIM_EXT])
@@ -126,6 +228,10 @@ static void ext_values_f32(const mk_ext_state_f32 *st, double x[MK_SIM_EXT])
   x[10] = st->last_jerk[1];
   x[11] = st->last_held_jerk[0];
   x[12] = st->last_held_jerk[1];
+#if MK_SIM_OWN
+  x[13] = st->point[0];
+  x[14] = st->point[1];
+#endif
 }
 
 /* The law's config from the loop's: no torque limit is the precision's largest number. */
@@ -246,13 +352,13 @@ static int controller_rate(const mk_sim_config *c, const double meas[8], const d
   if (c->extended) {
     return ext_rate(c, meas, xc, ref, u, dxc);
   }
-  return controller_step(c, meas, xc[0], ref, u, dxc);
+  return controller_step(c, meas, xc, ref, u, dxc);
 }
 
 /* Entries of z: s and the controller's state. */
 static int z_size(const mk_sim_config *c)
 {
-  return c->extended ? MK_SIM_Z : 9;
+  return c->extended ? MK_SIM_Z : 8 + MK_SIM_NC;
 }
 
 /* ---- plant ---------------------------------------------------------------------------- */
@@ -265,8 +371,16 @@ static int plant_rate(const mk_sim_config *c, const double s[8], const double u[
   if (c->plant == 0) {
     return mk_dynamics_f64(s, u, sdot);
   }
-  mk_plant_paper(s, u, c->plant_params, t >= c->disturbance_start ? c->disturbance : none,
-                 sdot);
+#ifdef MK_SIM_FAMILY_PLANT
+  if (c->plant == 2) {
+    mk_plant_family(s, u, c->plant_params, t >= c->disturbance_start ? c->disturbance : none,
+                    sdot);
+  } else
+#endif
+  {
+    mk_plant_paper(s, u, c->plant_params, t >= c->disturbance_start ? c->disturbance : none,
+                   sdot);
+  }
   for (i = 0; i < 8; ++i) {
     if (!(sdot[i] - sdot[i] == 0.0)) {
       return MK_SIM_PLANT_NONFINITE;
@@ -331,18 +445,22 @@ static void measure(const mk_sim_config *c, mk_sim_state *st, const double s[8],
 
 /* ---- integration ---------------------------------------------------------------------- */
 
-/* Rate of z = (s, q): with the controller (on the true state) when u_held is NULL, else with
- * u_held and q frozen. u: the torque applied. (The extended law: rate_extended.) */
+/* Rate of z = (s, q, xi): with the controller (on the true state) when u_held is NULL, else
+ * with u_held and the controller's state frozen. u: the torque applied. (The extended law:
+ * rate_extended.) */
 static int rate(const mk_sim_config *c, const double z[MK_SIM_Z], double t, const double ref[8],
                 const double *u_held, double dz[MK_SIM_Z], double u[2])
 {
-  int code;
-  double qdot = 0.0;
+  int code, i;
+  double dxc[MK_SIM_NC];
+  for (i = 0; i < MK_SIM_NC; ++i) {
+    dxc[i] = 0.0;
+  }
   if (u_held) {
     u[0] = u_held[0];
     u[1] = u_held[1];
   } else {
-    code = controller_step(c, z, z[8], ref, u, &qdot);
+    code = controller_step(c, z, z + 8, ref, u, dxc);
     if (code != MK_OK) {
       return code;
     }
@@ -350,7 +468,9 @@ static int rate(const mk_sim_config *c, const double z[MK_SIM_Z], double t, cons
     u[1] = clip(u[1], c->torque_limit);
   }
   code = plant_rate(c, z, u, t, dz);
-  dz[8] = qdot;
+  for (i = 0; i < MK_SIM_NC; ++i) {
+    dz[8 + i] = dxc[i];
+  }
   return code;
 }
 
@@ -381,15 +501,18 @@ static int rate_extended(const mk_sim_config *c, const double z[MK_SIM_Z], doubl
   return code;
 }
 
-/* The rate of the first n entries of z: rate (n = 9) or rate_extended (n = MK_SIM_Z). */
+/* The rate of the first n entries of z: rate (n = 8 + MK_SIM_NC) or rate_extended
+ * (n = MK_SIM_Z). */
 static inline int stage_rate(const mk_sim_config *c, int n, const double z[MK_SIM_Z], double t,
                              const double ref[8], const double *u_held, double dz[MK_SIM_Z],
                              double u[2])
 {
-  return n == 9 ? rate(c, z, t, ref, u_held, dz, u) : rate_extended(c, z, t, ref, u_held, dz, u);
+  return n == 8 + MK_SIM_NC ? rate(c, z, t, ref, u_held, dz, u)
+                            : rate_extended(c, z, t, ref, u_held, dz, u);
 }
 
-/* One RK4 step of the first n entries of z (n a constant at each call: 9, or MK_SIM_Z). */
+/* One RK4 step of the first n entries of z (n a constant at each call: 8 + MK_SIM_NC, or
+ * MK_SIM_Z). */
 static inline int rk4_n(const mk_sim_config *c, double z[MK_SIM_Z], double t,
                         const double *ref0, const double *ref_mid, const double *ref1,
                         const double *u_held, double u0[2], int n)
@@ -430,14 +553,14 @@ static inline int rk4_n(const mk_sim_config *c, double z[MK_SIM_Z], double t,
  * path); refs: the step's three reference rows (t, t + h/2, t + h).
  * MK_OK with z advanced and u0 (the torque applied at t) written, or MK_FUSED_SEPARATE
  * where the separate path (rk4) must decide the step, so both paths fail alike. */
-static int fused_step(const mk_sim_config *c, double z[9], double t, const double refs[24],
-                      double u0[2])
+static int fused_step(const mk_sim_config *c, double z[8 + MK_SIM_NC], double t,
+                      const double refs[24], double u0[2])
 {
   static const double none[3] = {0.0, 0.0, 0.0};
   double w[9];
   const double times[3] = {t, t + 0.5 * c->h, t + c->h};
   int i, j;
-  if (c->use_f32 || c->extended) {
+  if (c->use_f32 || c->extended || c->plant > 1) {
     return MK_FUSED_SEPARATE;
   }
   if (c->plant == 0) {
@@ -459,7 +582,7 @@ static int rk4(const mk_sim_config *c, double z[MK_SIM_Z], double t, const doubl
   if (c->extended) {
     return rk4_n(c, z, t, ref0, ref_mid, ref1, u_held, u0, MK_SIM_Z);
   }
-  return rk4_n(c, z, t, ref0, ref_mid, ref1, u_held, u0, 9);
+  return rk4_n(c, z, t, ref0, ref_mid, ref1, u_held, u0, 8 + MK_SIM_NC);
 }
 
 static int bounded(const mk_sim_config *c, const double z[MK_SIM_Z], double limit)
@@ -516,14 +639,21 @@ static int account(const mk_sim_config *c, mk_sim_metrics *m, int64_t k, const d
 
 typedef struct {
   int64_t *k;
-  double *s, *q, *u;
+  double *s, *q, *u, *xi;
   int64_t capacity, written;
+  int32_t extended;
 } rows_out;
 
 static void record(rows_out *out, int64_t k, const double z[MK_SIM_Z], const double u[2])
 {
   int64_t r = out->written;
   int i;
+  if (r < out->capacity && out->xi) {
+    const double *own = z + 8 + (out->extended ? 13 : 1);
+    for (i = 0; i < MK_SIM_OWN; ++i) {
+      out->xi[MK_SIM_OWN * r + i] = own[i];
+    }
+  }
   if (r >= out->capacity) {
     return;
   }
@@ -547,6 +677,11 @@ static void record(rows_out *out, int64_t k, const double z[MK_SIM_Z], const dou
 
 /* ---- the run -------------------------------------------------------------------------- */
 
+int mk_sim_own_states(void)
+{
+  return MK_SIM_OWN;
+}
+
 int mk_sim_start(const mk_sim_config *c, mk_sim_state *st)
 {
   int i;
@@ -554,7 +689,7 @@ int mk_sim_start(const mk_sim_config *c, mk_sim_state *st)
   st->m.finished = 1;
   st->m.fail_code = MK_SIM_BAD_CONFIG;
   if (c->n_steps < 1 || c->record_every < 1 || c->substeps < 1 || !(c->h > 0.0)
-      || c->plant < 0 || c->plant > 1 || c->delay_samples < 0
+      || c->plant < 0 || c->plant > MK_SIM_PLANTS || c->delay_samples < 0
       || c->delay_samples > MK_SIM_MAX_DELAY || c->encoder_counts < 0
       || !(c->torque_limit > 0.0) || !(c->torque_rate_limit > 0.0)) {
     return MK_SIM_BAD_CONFIG;
@@ -568,14 +703,12 @@ int mk_sim_start(const mk_sim_config *c, mk_sim_state *st)
                         || c->disturbance[2] != 0.0)) {
     return MK_SIM_BAD_CONFIG;
   }
-  if (c->extended < 0 || c->extended > 1 || (c->extended && ext_init(c, st->z + 8) != MK_OK)) {
+  if (c->extended < 0 || c->extended > 1 || (c->extended && ext_init(c, st->z + 8) != MK_OK)
+      || (!c->extended && controller_init(c, st->z + 8) != MK_OK)) {
     return MK_SIM_BAD_CONFIG;
   }
   for (i = 0; i < 8; ++i) {
     st->z[i] = c->s0[i];
-  }
-  if (!c->extended) {
-    st->z[8] = c->q0;
   }
   mk_rng_seed(&st->rng, c->noise_seed);
   st->m.min_abs_eta123 = INFINITY;
@@ -585,23 +718,27 @@ int mk_sim_start(const mk_sim_config *c, mk_sim_state *st)
 }
 
 /* The torque of sample k from the true state z: measurement, controller, actuator. The
- * extended law's state xc is advanced here by one sample; q is advanced by the caller with
- * *qdot (0 for the extended law). */
+ * extended law's state xc is advanced here by one sample; the paper's laws' state (q, xi) is
+ * advanced by the caller with dxc (0 for the extended law). */
 static int sample_torque(const mk_sim_config *c, mk_sim_state *st, const double z[MK_SIM_Z],
-                         double *xc, const double ref[8], double u[2], double *qdot)
+                         double *xc, const double ref[8], double u[2], double dxc[MK_SIM_NC])
 {
   double meas[8], cmd[2];
-  int code;
+  int code, i;
   measure(c, st, z, meas);
+  for (i = 0; i < MK_SIM_NC; ++i) {
+    dxc[i] = 0.0;
+  }
   if (c->extended) {
-    *qdot = 0.0;
     code = ext_step(c, meas, xc, ref, c->h * c->substeps, cmd);
   } else {
-    code = controller_step(c, meas, z[8], ref, cmd, qdot);
+    code = controller_step(c, meas, z + 8, ref, cmd, dxc);
   }
   if (code != MK_OK) {
     u[0] = u[1] = 0.0;
-    *qdot = 0.0;
+    for (i = 0; i < MK_SIM_NC; ++i) {
+      dxc[i] = 0.0;
+    }
     return code;
   }
   actuator(c, st, cmd, u);
@@ -616,16 +753,18 @@ static void finish(mk_sim_state *st, int code)
 
 int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *ref,
                        int64_t count, int64_t *k_out, double *s_out, double *q_out,
-                       double *u_out, int64_t capacity)
+                       double *u_out, double *xi_out, int64_t capacity)
 {
   rows_out out;
   int64_t k0 = st->k, end = st->k + count;
-  double zk[MK_SIM_Z], u[2], qdot;
+  double zk[MK_SIM_Z], u[2], dxc[MK_SIM_NC];
   int code, j;
   out.k = k_out;
   out.s = s_out;
   out.q = q_out;
   out.u = u_out;
+  out.xi = MK_SIM_OWN ? xi_out : 0;
+  out.extended = c->extended;
   out.capacity = capacity;
   out.written = 0;
   if (st->m.finished) {
@@ -640,12 +779,14 @@ int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *r
     const double *r = ref + (c->sampled ? 8 : 16) * (k - k0);
     memcpy(zk, st->z, sizeof(double) * (size_t)z_size(c));
     if (c->sampled) {
-      code = sample_torque(c, st, zk, st->z + 8, r, u, &qdot);
+      code = sample_torque(c, st, zk, st->z + 8, r, u, dxc);
       for (j = 0; j < c->substeps && code == MK_OK; ++j) {
         double unused[2];
         code = rk4(c, st->z, t + j * c->h, r, r, r, u, unused);
       }
-      st->z[8] += c->h * c->substeps * qdot;
+      for (j = 0; j < MK_SIM_NC && !c->extended; ++j) {
+        st->z[8 + j] += c->h * c->substeps * dxc[j];
+      }
     } else {
       code = fused_step(c, st->z, t, r, u);
       if (code != MK_OK) {
@@ -672,7 +813,7 @@ int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *r
     const double *r = ref + (c->sampled ? 8 : 16) * (k - k0);
     memcpy(zk, st->z, sizeof zk);
     if (c->sampled) {
-      code = sample_torque(c, st, st->z, zk + 8, r, u, &qdot);
+      code = sample_torque(c, st, st->z, zk + 8, r, u, dxc);
     } else {
       double dxc[MK_SIM_Z - 8];
       code = controller_rate(c, st->z, st->z + 8, r, u, dxc);

@@ -13,6 +13,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "mk_controller.h"
 #include "mk_random.h"
 
 #define MK_SIM_DIVERGED 100        /* non-finite state, or |s_i| or |q| above divergence_limit */
@@ -21,8 +22,16 @@
 #define MK_SIM_BAD_CONFIG 103      /* a configuration the loop cannot run (see mk_sim_start) */
 #define MK_SIM_MAX_DELAY 64        /* samples */
 #define MK_SIM_MAX_PLANT_PARAMS 32
-#define MK_SIM_EXT 13              /* the extended law's state (mk_ext_state) */
-#define MK_SIM_Z (8 + MK_SIM_EXT)  /* s, then the controller's state: q, or the extended law's */
+/* The tracked output's own controller states (mk_controller_state: xi), after q; none for
+ * the axle, whose header does not define MK_CONTROLLER_STATE_SIZE. */
+#ifdef MK_CONTROLLER_STATE_SIZE
+#define MK_SIM_OWN (MK_CONTROLLER_STATE_SIZE - 1)
+#else
+#define MK_SIM_OWN 0
+#endif
+#define MK_SIM_NC (1 + MK_SIM_OWN)       /* the paper's laws' state: q, then the output's own */
+#define MK_SIM_EXT (13 + MK_SIM_OWN)     /* the extended law's state (mk_ext_state) */
+#define MK_SIM_Z (8 + MK_SIM_EXT)  /* s, then the controller's state: q (and xi), or the extended law's */
 
 typedef struct mk_sim_config {
   int64_t n_steps;          /* continuous: RK4 steps of h; sampled: samples of h * substeps */
@@ -91,11 +100,15 @@ int mk_sim_start(const mk_sim_config *c, mk_sim_state *st);
 /* Advance st by up to `count` steps (or samples) from st->k, with ref holding the reference
  * rows of those steps and the next one: continuous 2 count + 1 rows (t_k + j h / 2), sampled
  * count + 1 rows (the sample times); 8 numbers each. When the run reaches n_steps, the last
- * row is written too. Rows go to k_out (index), s_out (8), q_out, u_out (2), each NULL or
- * with room for `capacity` rows from its start. Returns the rows written by this call. */
+ * row is written too. Rows go to k_out (index), s_out (8), q_out, u_out (2), xi_out (the
+ * output's own states, mk_sim_own_states() per row), each NULL or with room for `capacity`
+ * rows from its start. Returns the rows written by this call. */
 int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *ref,
                        int64_t count, int64_t *k_out, double *s_out, double *q_out,
-                       double *u_out, int64_t capacity);
+                       double *u_out, double *xi_out, int64_t capacity);
+
+/* The tracked output's own controller states of this build (0 for the axle). */
+int mk_sim_own_states(void);
 
 /* A copy of the metrics so far. */
 void mk_sim_read(const mk_sim_state *st, mk_sim_metrics *m);
