@@ -28,9 +28,12 @@ def test_check_json_and_progress(tmp_path):
     data = json.loads(out.read_text())
     names = [c["name"] for c in data["checks"]]
     assert names == ["lie_derivative_identity", "closed_form_decoupling", "det_D_equals_eta123",
-                     "energy_balance"]
+                     "energy_balance", "internal_dynamics", "relative_degree"]
     assert all(c["passed"] and c["max_error"] < 1e-8 for c in data["checks"])
-    assert len([line for line in proc.stderr.splitlines() if line.startswith("[ok  ]")]) == 4
+    assert len([line for line in proc.stderr.splitlines() if line.startswith("[ok  ]")]) == 6
+    dynamics = data["internal_dynamics"]
+    assert dynamics["stable"] is True and dynamics["unstable_rate"] is None
+    assert dynamics["output"] == {"output": "axle"}
 
 
 @pytest.mark.parametrize("content,fragment", [

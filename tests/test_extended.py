@@ -528,7 +528,7 @@ def test_an_observer_error_decays_to_the_robust_law(model):
             st = api.state(x)
         for k in range(n):
             if offset is None:
-                code, out = controller.control(s, q, refs[k], np.array(options.gains.as_tuple()),
+                code, out = controller.control(s, q, refs[k], np.array(options.effective_gains.as_tuple()),
                                                np.array([0.01, 0.01]))
                 u, q = out["u"], q + ts * float(out["qdot"])
             else:

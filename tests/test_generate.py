@@ -485,7 +485,7 @@ def test_fingerprint_covers_every_generator_source(tmp_path, monkeypatch):
     assert base == compiled.generator_fingerprint()  # same sources, same digest
     for rel in ("codegen/emit.py", "mkrobot/emission/capi.py", "mkrobot/model/paper.py",
                 "mkrobot/derivation/decoupling.py", "mkrobot/control/laws.py",
-                "mkrobot/params.py"):
+                "mkrobot/outputs/tracked.py", "mkrobot/params.py"):
         original = (copy / rel).read_bytes()
         (copy / rel).write_bytes(original + b"\n# changed\n")
         assert compiled.generator_fingerprint.__wrapped__() != base, rel

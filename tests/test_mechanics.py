@@ -473,7 +473,8 @@ def test_derive_and_generate_a_broken_symmetry_robot(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "y_battery" in proc.stdout
     out = tmp_path / "gen"
-    proc = run_cli("generate", "--robot", robot, "--out", str(out))
+    proc = run_cli("generate", "--robot", robot, "--out", str(out), "--output", "axle",
+                   "--allow-unstable-internal-dynamics")
     assert proc.returncode == 0, proc.stderr
     assert "both columns of G divide by den" in (out / "mk_controller.h").read_text()
     model = DerivedModel(load_robot(robot))
@@ -606,7 +607,7 @@ def test_simulate_robot_through_generated_c():
     """simulate --robot: the controller and plant C generated for the description (cached)."""
     base = run_cli("simulate", "--trajectory", "wide_ellipse", "--law", "robust", "--json", "-")
     mine = run_cli("simulate", "--trajectory", "wide_ellipse", "--law", "robust", "--json", "-",
-                   "--robot", str(ROBOTS / "paper_printed.toml"))
+                   "--robot", str(ROBOTS / "paper_printed.toml"), "--output", "axle")
     assert base.returncode == 0 and mine.returncode == 0, mine.stderr
     a, b = json.loads(mine.stdout), json.loads(base.stdout)
     assert a["final_error"] == pytest.approx(b["final_error"], rel=1e-8)
@@ -614,13 +615,14 @@ def test_simulate_robot_through_generated_c():
 
 
 def test_simulate_broken_symmetry_robot():
-    """The C path (generate, build, run) and the CasADi path run it alike; like every robot of
-    this build, its zero dynamics diverge within a second (docs/mechanics.md), at the same
-    time on both paths (which name the failure by their own checks: the C loop sees the state
-    diverge, the Python loop the torque overflow first)."""
+    """With the axle as its output, the C path (generate, build, run) and the CasADi path run
+    it alike; like every robot of this build, its axle's zero dynamics diverge within a
+    second (docs/mechanics.md), at the same time on both paths (which name the failure by
+    their own checks: the C loop sees the state diverge, the Python loop the torque overflow
+    first). Its default output (the body point) tracks: tests/test_outputs.py."""
     robot = str(ROBOTS / "battery_offset.toml")
     runs = [run_cli("simulate", "--trajectory", "wide_ellipse", "--law", "robust", "--robot",
-                    robot, "--backend", backend, "--t-end", "2", "--json", "-")
+                    robot, "--backend", backend, "--t-end", "2", "--json", "-", "--output", "axle")
             for backend in ("c", "casadi")]
     c_run, casadi_run = (json.loads(p.stdout) for p in runs)
     assert [p.returncode for p in runs] == [1, 1]
@@ -634,6 +636,7 @@ def test_zero_dynamics_at_rest_are_unstable_for_the_physical_robot():
     M33 - M13. The print has d^2 mc (l^2 + rc^2/2 + R l cos)/R^2 > 0; the physical robot
     d^2 mc (l^2 + rc^2/2 - R l cos)/R^2, negative for R l > l^2 + rc^2/2 (the paper's robot):
     its own dynamic linearization diverges within a second, the print's does not."""
+    from mkrobot.outputs import AXLE
     from mkrobot.simulation.simulate import SimulationOptions, simulate
 
     gap = lambda m: float(m.inertia(0.0)[2, 2] - m.inertia(0.0)[0, 2])  # noqa: E731
@@ -642,18 +645,21 @@ def test_zero_dynamics_at_rest_are_unstable_for_the_physical_robot():
     assert gap(MKModel()) == pytest.approx(expected + P.d**2 * P.mc * P.l / P.R, rel=1e-13)
     assert gap(physical) == pytest.approx(expected - P.d**2 * P.mc * P.l / P.R, rel=1e-13)
     assert gap(physical) < 0
-    options = SimulationOptions(trajectory="wide_ellipse", law="robust", t_end=3.0)
+    options = SimulationOptions(trajectory="wide_ellipse", law="robust", t_end=3.0, output=AXLE)
     assert simulate(options, model=MKModel()).completed
     run = simulate(options, model=physical)
     assert not run.completed and run.t[-1] < 1.0
 
 
-def test_check_robot_json_lists_all_eight_checks():
+def test_check_robot_json_lists_all_checks():
+    """check --robot: the four checks of the default output's derivation (the body point's:
+    det D against its own closed form), the four of the derived equations, and the output's
+    internal dynamics and relative degree."""
     proc = run_cli("check", "--robot", str(ROBOTS / "battery_offset.toml"), "--json", "-")
     assert proc.returncode == 0, proc.stderr
     checks = json.loads(proc.stdout)["checks"]
     assert [c["name"] for c in checks] == [
-        "lie_derivative_identity", "closed_form_decoupling", "det_D_equals_eta123",
+        "lie_derivative_identity", "closed_form_decoupling", "det_D_closed_form",
         "energy_balance", "rolling_constraint", "expanded_form", "inertia_positive_definite",
-        "energy_consistency"]
+        "energy_consistency", "internal_dynamics", "relative_degree"]
     assert all(c["passed"] for c in checks)

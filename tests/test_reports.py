@@ -61,7 +61,7 @@ def test_virtual_inputs_match_the_symbolic_law(narrow_robust, terms):
     derivation.decoupling and w from the regulator -- no torque, no input map, no C."""
     sig = run_signals(narrow_robust, max_points=60)
     options = narrow_robust.options
-    gains, eps = options.gains.as_tuple(), options.damping
+    gains, eps = options.effective_gains.as_tuple(), options.damping
     for k, row in enumerate(sig.rows):
         s, q, ref = narrow_robust.states[row], narrow_robust.q[row], narrow_robust.ref[row]
         D = np.array(terms.decoupling_matrix(s))

@@ -11,6 +11,14 @@
  * at their default settings (integral pole 0.5176 1/s, observer bandwidth 75.86 rad/s, no
  * torque limit), its state initialized by mk_ext_init_f32 and advanced by the step itself.
  *
+ * Generated for a robot's description (make ROBOT=F.toml: its header defines
+ * MK_CONTROLLER_STATE_SIZE, the body point's API; docs/outputs.md), the controller is
+ * mk_controller_step_f32 with the design's gains (MK_DESIGN_GAINS_F32), its state (q and the
+ * tracked point xi) initialized by mk_controller_init_f32 and advanced by the step itself;
+ * the plant is that robot's mk_dynamics_f32 (the rigid plant of its bodies); LAW=extended
+ * takes the design's extended law from the header (MK_DESIGN_EXT_GAINS_F32 and
+ * MK_DESIGN_OBSERVER_BANDWIDTH_F32: mkrobot simulate --integral --observer's rule).
+ *
  * With -DMK_COUNT_STEPS=N it runs N steps only, each control call between the markers
  * mk_marker_begin and mk_marker_end, for counting instructions under QEMU.
  *
@@ -157,7 +165,7 @@ static void format_sci(float x, char *out)
   out[12] = '\0';
 }
 
-#ifdef MK_LAW_EXTENDED
+#if defined(MK_LAW_EXTENDED) && !defined(MK_CONTROLLER_STATE_SIZE)
 /* The paper's cubic s^3 + 20 s^2 + 20 s + 7 times (s + 0.5176), and the observer's triple
  * pole at 4 x 18.96 rad/s (mkrobot simulate --integral --observer; the defaults). */
 static const mk_ext_config_f32 EXTENDED = {
@@ -170,11 +178,22 @@ static const mk_ext_config_f32 EXTENDED = {
     0.0f}; /* the torque is applied at once: no sample of delay */
 #endif
 
+#if defined(MK_LAW_EXTENDED) && defined(MK_CONTROLLER_STATE_SIZE)
+/* The design's extended law (mkrobot simulate --integral --observer's rule, in the header). */
+static const mk_ext_config_f32 EXTENDED = {MK_DESIGN_EXT_GAINS_F32, {0.01f, 0.01f},
+                                           MK_DESIGN_OBSERVER_BANDWIDTH_F32, FLT_MAX, 0.5f,
+                                           0.0f};
+#endif
+
 int main(void)
 {
   float s[8] = {0.0f, 0.0f, -1.0f, 1.0f, 0.0f, 0.05f, 0.05f, 0.0f};
 #ifdef MK_LAW_EXTENDED
   mk_ext_state_f32 state;
+#elif defined(MK_CONTROLLER_STATE_SIZE)
+  static const float gains[6] = MK_DESIGN_GAINS_F32;
+  const float eps[2] = {0.01f, 0.01f};
+  mk_controller_state_f32 state;
 #else
   const float gains[6] = {7.0f, 20.0f, 20.0f, 7.0f, 20.0f, 20.0f};
   const float eps[2] = {0.01f, 0.01f};
@@ -196,6 +215,12 @@ int main(void)
     printf("init failed with code %d\n", code);
     return 2;
   }
+#elif defined(MK_CONTROLLER_STATE_SIZE)
+  code = mk_controller_init_f32(&state, s, 0.0f);
+  if (code != MK_OK) {
+    printf("init failed with code %d\n", code);
+    return 2;
+  }
 #endif
   for (k = 0; k < STEPS; ++k) {
     reference((float)k * SAMPLE_TIME, ref);
@@ -210,6 +235,8 @@ int main(void)
     mk_marker_begin();
 #ifdef MK_LAW_EXTENDED
     code = mk_ext_step_f32(&state, s, ref, &EXTENDED, SAMPLE_TIME, u);
+#elif defined(MK_CONTROLLER_STATE_SIZE)
+    code = mk_controller_step_f32(&state, s, ref, gains, eps, SAMPLE_TIME, u);
 #else
     code = mk_control_f32(s, q, ref, gains, eps, u, &qdot);
 #endif
@@ -226,7 +253,7 @@ int main(void)
       printf("plant step %d failed\n", k);
       return 2;
     }
-#ifndef MK_LAW_EXTENDED
+#if !defined(MK_LAW_EXTENDED) && !defined(MK_CONTROLLER_STATE_SIZE)
     q += SAMPLE_TIME * qdot;
 #endif
   }

@@ -53,9 +53,11 @@ def run(args) -> int:
         check_figures_folder(args.out)
     except GenerateError as exc:
         raise GenerateError(str(exc).replace("--force", "mkrobot figures --force")) from None
-    if check.run(argparse.Namespace(params=args.params, robot=None, json=None)) != 0:
+    if check.run(argparse.Namespace(params=args.params, robot=None, json=None, output=None,
+                                    screen_box=0.1)) != 0:
         return 1
     if generate.run(argparse.Namespace(params=args.params, robot=None, out=args.generated,
-                                       force=False)) != 0:
+                                       force=False, output=None,
+                                       allow_unstable_internal_dynamics=False)) != 0:
         return 1
     return figures.run(argparse.Namespace(out=args.out, force=False))

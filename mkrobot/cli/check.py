@@ -29,8 +29,9 @@ def run(args) -> int:
     from mkrobot.outputs.checks import internal_dynamics_report, output_checks
     from mkrobot.outputs.tracked import AXLE
 
-    if not 0 < args.screen_box < 1:
-        raise UsageError(f"--screen-box: must be in (0, 1), got {args.screen_box!r}")
+    box = getattr(args, "screen_box", 0.1)
+    if not 0 < box < 1:
+        raise UsageError(f"--screen-box: must be in (0, 1), got {box!r}")
     target = output_file(args.json, "--json", allow_stdout=True) if args.json else None
     model = model_of(args)
     design = design_of(args, model)
@@ -56,14 +57,13 @@ def run(args) -> int:
         for result in derived_model_checks(model):
             report(result)
             results.append(result)
-    table, dynamics = internal_dynamics_report(model, output, design.gains,
-                                               relative=args.screen_box)
+    table, dynamics = internal_dynamics_report(model, output, design.gains, relative=box)
     for result in dynamics:
         report(result)
         results.append(result)
     screen = table["screen"]
     progress(f"[{'ok  ' if screen['passed'] else 'note'}] robustness_screen: {output.name}, "
-             f"{screen['corners']} of {screen['of']} corners of +-{100 * args.screen_box:g} % "
+             f"{screen['corners']} of {screen['of']} corners of +-{100 * box:g} % "
              f"on {' '.join(screen['parameters'])}: "
              + ("every closed loop stable at straight motion, slowest decay "
                 f"{-screen['worst_real_part']:.3g} 1/s" if screen["passed"] else

@@ -110,7 +110,7 @@ def run(args) -> int:
                   f"{d.max_rel_difference:>14.3e}  {d.model_value:>12.6g}{d.reference_value:>12.6g}"
                   f"  {where}{'' if d.agrees else '  DIFFERS'}", file=out)
 
-    loops = []
+    loops, own = [], []
     if args.closed_loop:
         from mkrobot.model.mechanics.closed_loop import controller_on_plant
 
@@ -123,6 +123,12 @@ def run(args) -> int:
                   file=out, flush=True)
 
         loops = controller_on_plant(model, progress=report)
+        from mkrobot.outputs.design import default_design
+
+        own_output = default_design(model).output
+        print(f"this robot's own controller (output {own_output.name}, its default; docs/"
+              "outputs.md) on this plant (CVODES, reltol 1e-10):", file=out)
+        own = controller_on_plant(model, progress=report, model=model)
         if plot_out:
             from mkrobot.model import MKModel
             from mkrobot.model.mechanics.closed_loop import closed_loop_figure
@@ -130,7 +136,7 @@ def run(args) -> int:
 
             printed = controller_on_plant(MKModel())
             plot_out.write(figure_bytes(closed_loop_figure(
-                loops, printed, f"the paper's controller on {robot.name}"), plot_out.suffix))
+                loops, printed, f"controllers on {robot.name}", own), plot_out.suffix))
 
     if json_out:
         json_out.write(json_text({
@@ -139,7 +145,9 @@ def run(args) -> int:
             "checks": [{"name": r.name, "passed": r.passed, "max_error": r.max_error,
                         "tolerance": r.tolerance, "detail": r.detail} for r in checks],
             "differences": [d.as_json() for d in differences],
-            "closed_loop": [o.as_json() for o in loops]}))
+            "closed_loop": [o.as_json() for o in loops],
+            "closed_loop_own": ([{**o.as_json(), "output": own_output.description()}
+                                 for o in own] if args.closed_loop else [])}))
     if latex_out:
         latex_out.write(_latex(eq, robot.name))
     return 0 if all(r.passed for r in checks) else 1

@@ -53,10 +53,10 @@ def run(args) -> int:
         require_stable_internal_dynamics(model, design.output, label)
     force = getattr(args, "force", False)
     output = design.output
-    generate(model, args.out, force=force, dry_run=True, output=output)
+    generate(model, args.out, force=force, dry_run=True, output=output, gains=design.gains)
     progress(f"generating C for {model_label(args)} (output {output.name}) into {args.out}/")
     try:
-        report = generate(model, args.out, force=force, output=output)
+        report = generate(model, args.out, force=force, output=output, gains=design.gains)
     except BuildError as exc:
         print(f"mkrobot: generate failed, {args.out}/ left as it was: {exc}", file=sys.stderr)
         return 1

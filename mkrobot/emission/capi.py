@@ -152,8 +152,9 @@ def guard_condition(model: MKModel, precision: str, q: str = "q", output: Output
     return f"({below}) && (({q} < {zero}) || ({q} > {zero}))"
 
 
-def header(model: MKModel, output: Output = AXLE) -> str:
-    """The text of ``mk_controller.h``."""
+def header(model: MKModel, output: Output = AXLE, gains=None) -> str:
+    """The text of ``mk_controller.h`` (for an output other than the axle, with the design's
+    ``gains`` as ``MK_DESIGN_GAINS_*`` when given)."""
     codes = "\n".join(f"#define {name} {value}  /* {doc} */" for name, value, doc in ERRORS)
     tolerances = input_map_tolerances(model, output)
     f64, f32 = EmitOptions("f64").real, EmitOptions("f32").real
@@ -165,7 +166,7 @@ def header(model: MKModel, output: Output = AXLE) -> str:
         state = (" *   state    the controller's state mk_controller_state_* (q = T1 M^-1 B u\n"
                  " *            [m/s^2], xi [m]): below\n")
         torque = " *   u[2]     wheel torques (u1, u2) against the body [N m]\n"
-        prototypes = stateful.header_text(output)
+        prototypes = stateful.header_text(output, gains)
     return banner(model, output) + f"""/*
  * MK robot controller: dynamic linearization, original and singularity-robust law.
  *
@@ -474,17 +475,18 @@ endif()
 """
 
 
-def generated_files(model: MKModel, output: Output = AXLE) -> dict[str, str]:
-    """Every file of ``generated/`` by name for ``model`` and the tracked ``output`` (a new
-    dict each call; the texts of a model are emitted once per process: emission is
-    deterministic)."""
-    return dict(_generated_files(model, output))
+def generated_files(model: MKModel, output: Output = AXLE, gains=None) -> dict[str, str]:
+    """Every file of ``generated/`` by name for ``model`` and the tracked ``output`` (and the
+    design's ``gains``, in the header of an output other than the axle) (a new dict each
+    call; the texts of a model are emitted once per process: emission is deterministic)."""
+    return dict(_generated_files(model, output, gains if output != AXLE else None))
 
 
 @lru_cache(maxsize=8)
-def _generated_files(model: MKModel, output: Output = AXLE) -> tuple[tuple[str, str], ...]:
+def _generated_files(model: MKModel, output: Output = AXLE,
+                     gains=None) -> tuple[tuple[str, str], ...]:
     kernels = exported_kernels(model, output=output)
-    files = {HEADER: header(model, output)}
+    files = {HEADER: header(model, output, gains)}
     for precision in ("f32", "f64"):
         files[f"mk_controller_{precision}.c"] = source(model, precision, kernels, output)
         files[f"mk_extended_{precision}.c"] = extended_source(model, precision, output)

@@ -32,8 +32,11 @@ def _state_values(name: str, size: int) -> list[str]:
     return [f"{name}->q"] + [f"{name}->xi[{k}]" for k in range(size - 1)]
 
 
-def header_text(output, precisions=(("f64", "double"), ("f32", "float"))) -> str:
-    """The state struct, the documentation and the prototypes of the header."""
+def header_text(output, gains=None,
+                precisions=(("f64", "double"), ("f32", "float"))) -> str:
+    """The state struct, the documentation and the prototypes of the header; with ``gains``
+    (a :class:`~mkrobot.params.Gains`), the design's gains as initializers
+    ``MK_DESIGN_GAINS_F64`` and ``_F32``."""
     n = 1 + len(output.state_names)
     lines = [f"""
 /*
@@ -54,6 +57,8 @@ def header_text(output, precisions=(("f64", "double"), ("f32", "float"))) -> str
  */
 #define {STATE_MACRO} {n}
 """]
+    if gains is not None:
+        lines.append(_design_text(gains, [p for p, _ in precisions]))
     for precision, real in precisions:
         name = f"mk_controller_state_{precision}"
         lines.append(f"typedef struct {name} {{\n"
@@ -83,6 +88,29 @@ def header_text(output, precisions=(("f64", "double"), ("f32", "float"))) -> str
 #: How the wrappers name each kernel input's values: ``xi`` and ``q`` are in ``c``.
 _ARGUMENT = {"s": "s[{}]", "xi": "c[{}]", "q": "c[0]", "ref": "ref[{}]", "gains": "gains[{}]",
              "eps": "eps[{}]"}
+
+
+def _design_text(gains, precisions) -> str:
+    """The design's gains, and the extended law's configuration by ``mkrobot simulate
+    --integral --observer``'s rule, as initializers (``MK_DESIGN_*``)."""
+    from mkrobot.control import extended
+
+    values = gains.as_tuple()
+    cubics = [values[3 * i:3 * i + 3] for i in range(2)]
+    ext = [k for c in cubics for k in extended.integral_gains(c, extended.default_integral_pole(c))]
+    bandwidth = [extended.default_bandwidth(ext[4 * i:4 * i + 4]) for i in range(2)]
+
+    def init(name, numbers):
+        return "".join(f"#define {name}_{p.upper()} {{"
+                       + ", ".join(format_literal(v, EmitOptions(p).real) for v in numbers)
+                       + "}\n" for p in precisions)
+
+    return ("/* The regulator's gains of this output's design (docs/outputs.md), an initializer "
+            "of gains[6];\n * the extended law's of the same design by mkrobot simulate "
+            "--integral --observer's rule:\n * mk_ext_config gains[8] (the cubic times (s + "
+            "its slowest decay rate)) and observer_bandwidth[2]\n * (4 x the fastest error "
+            "pole). */\n" + init("MK_DESIGN_GAINS", values) + init("MK_DESIGN_EXT_GAINS", ext)
+            + init("MK_DESIGN_OBSERVER_BANDWIDTH", bandwidth))
 
 
 def _unproven(kernels) -> list[str]:

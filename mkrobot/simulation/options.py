@@ -213,10 +213,13 @@ class SimulationOptions:
         return self.integral or self.observer
 
     def _cubic(self, axis: int) -> tuple[float, float, float]:
-        if self.gains is None:
-            raise OptionError("gains", None, "not resolved: give gains, or resolve the options "
-                              "for a model (mkrobot.simulation.options.resolved)")
-        return self.gains.as_tuple()[3 * axis: 3 * axis + 3]
+        return self.effective_gains.as_tuple()[3 * axis: 3 * axis + 3]
+
+    @property
+    def effective_gains(self) -> Gains:
+        """The gains; unresolved (None), the paper's (what the axle's design gives: resolve the
+        options for a model for its own, :func:`resolved`)."""
+        return self.gains if self.gains is not None else Gains()
 
     @property
     def tracked(self) -> Output:

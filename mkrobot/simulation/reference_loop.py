@@ -101,6 +101,9 @@ class _Loop:
     """Controller, actuator, sensor and plant of one run, each a small method."""
 
     def __init__(self, options, model):
+        from mkrobot.simulation.options import resolved
+
+        options = resolved(options, model)
         self.o, self.c = options, options.conditions
         output = options.tracked
         self.own = len(output.state_names)
@@ -167,7 +170,8 @@ class _Loop:
 
     def refusal(self, meas, xc) -> int:
         """The code with which the C API refuses (D or the input map singular), else 0;
-        ``xc`` the controller's state (q first)."""
+        ``xc`` the controller's state (q first; or q alone, a number)."""
+        xc = np.atleast_1d(np.asarray(xc, dtype=float))
         q = xc[0]
         if self.o.law == "original":
             det = (_det(np.array(self.decoupling(meas, xc[1:1 + self.own], q)[1]).ravel())
@@ -181,7 +185,8 @@ class _Loop:
 
     def control(self, meas, xc, ref):
         """``(u, rate of xc, code)`` as the C API's mk_control_f64 (``rate = (qdot,)``) or
-        mk_controller_rate_f64 (``rate = (qdot, xidot)``)."""
+        mk_controller_rate_f64 (``rate = (qdot, xidot)``); ``xc`` may be q alone, a number."""
+        xc = np.atleast_1d(np.asarray(xc, dtype=float))
         code = self.refusal(meas, xc)
         zero = np.zeros(len(xc))
         if code:
@@ -262,6 +267,7 @@ def run_reference(options, model, table: np.ndarray):
     ``(k, states, q, u, outcome, xi)`` of the recorded rows (``xi``: the output's own
     controller states)."""
     loop = _Loop(options, model)
+    options = loop.o
     n, h, substeps = options.grid()
     sampled, ts = options.sample_time is not None, h * substeps
     z = np.r_[options.start, loop.initial_controller_state(options.start, options.q0)]

@@ -51,19 +51,21 @@ def run_row(spec: StudySpec, run_id: int) -> dict:
         row[f"delta.{name}"] = inputs.drawn["state"][name]
     if spec.draws.noise_seed:
         row["noise_seed"] = inputs.drawn["noise_seed"]
+    controller = spec.controller if spec.robot else spec.params
     try:
-        options = inputs.options(spec.params)
+        options = inputs.options(controller)
     except (OptionError, ParamsError) as exc:
         row.update({m: None for m in METRICS}, completed=False, failure_kind=INVALID_DRAW,
                    failure=str(exc), survived=False)
         return row
-    plant = options.plant or spec.params
+    plant = options.plant or controller
+    values = plant.quantity_values() if hasattr(plant, "quantity_values") else None
     for name in spec.draws.drawn_parameters:
-        row[f"plant.{name}"] = getattr(plant, name)
+        row[f"plant.{name}"] = values[name] if values is not None else getattr(plant, name)
     for i, name in enumerate(STATE_NAMES):
         if name in spec.draws.drawn_states:
             row[f"s0.{name}"] = float(options.start[i])
-    metrics = outcome_of(options, spec.params).metrics()
+    metrics = outcome_of(options, model=spec.controller).metrics()
     row.update({m: metrics[m] for m in METRICS}, failure=metrics["failure"])
     after = row["max_error_after"]
     row["survived"] = bool(row["completed"] and after is not None

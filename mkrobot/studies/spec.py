@@ -33,7 +33,7 @@ class SpecError(ValueError):
 
 #: Study-level keys beside the tables.
 TOP_KEYS = ("runs", "seed", "survival_max_error", "survival_after", "chunk_size", "params",
-            "title", "scenario", "plant", "initial_state", "grid", "cases")
+            "robot", "title", "scenario", "plant", "initial_state", "grid", "cases")
 #: Keys of a scenario, a case and a grid beside the run options: a plant parameter's factor.
 PLANT_SCALE = "plant_scale"
 #: The value of ``noise_seed`` that draws a seed per run.
@@ -115,6 +115,26 @@ class StudySpec:
     params: RobotParams = field(default_factory=RobotParams)
     chunk_size: int = 0
     title: str = ""
+    robot: str = ""
+
+    @cached_property
+    def controller(self):
+        """The controller's model: the paper's printed model of ``params``, or the model
+        derived from the description of ``robot`` (its canonical JSON)."""
+        if not self.robot:
+            from mkrobot.model import MKModel
+
+            return MKModel(self.params)
+        from mkrobot.model.mechanics import DerivedModel
+        from mkrobot.model.mechanics.description import description_from_dict
+
+        return DerivedModel(description_from_dict(json.loads(self.robot)))
+
+    @property
+    def plant_names(self) -> tuple[str, ...]:
+        """The names a plant table and the plant draws take: the paper's parameters, or the
+        quantities of the robot's description."""
+        return plant_names(self.controller)
 
     @cached_property
     def points(self) -> tuple[Point, ...]:
@@ -183,7 +203,7 @@ class StudySpec:
                 "axes": [[k, list(v)] for k, v in self.axes],
                 "cases": [[n, [list(kv) for kv in o], r] for n, o, r in self.cases],
                 "params": self.params.as_dict(), "chunk_size": self.chunk_size,
-                "title": self.title}
+                "title": self.title, "robot": self.robot}
 
 
 def spec_from_dict(data: dict) -> StudySpec:
@@ -198,7 +218,7 @@ def spec_from_dict(data: dict) -> StudySpec:
         axes=tuple((k, tuple(v)) for k, v in data["axes"]),
         cases=tuple((n, tuple((k, v) for k, v in o), r) for n, o, r in data["cases"]),
         params=RobotParams(**data["params"]), chunk_size=data["chunk_size"],
-        title=data.get("title", ""))
+        title=data.get("title", ""), robot=data.get("robot", ""))
 
 
 @dataclass(frozen=True)
@@ -213,18 +233,25 @@ class RunInputs:
     drawn: dict
     bases: dict = field(default_factory=dict, repr=False, compare=False)
 
-    def plant(self, controller: RobotParams) -> RobotParams | None:
-        """The plant: the controller's parameters, then ``plant_params``, ``plant_scale`` and
-        the drawn factors; None when nothing changes the plant (the controller's model)."""
+    def plant(self, controller):
+        """The plant: the controller's parameters (``RobotParams``, or a model derived from a
+        description: its quantities), then ``plant_params``, ``plant_scale`` and the drawn
+        factors; None when nothing changes the plant (the controller's model)."""
         given = self.values.get("plant_params")
         if given is None and not self.plant_scale and not self.drawn["factor"]:
             return None
-        values = {**controller.as_dict(), **(given or {})}
+        derived = hasattr(controller, "quantity_values")
+        values = {**(controller.quantity_values() if derived else controller.as_dict()),
+                  **(given or {})}
         for name, factor in (*self.plant_scale.items(), *self.drawn["factor"].items()):
             values[name] = values[name] * factor
+        if derived:
+            from mkrobot.simulation.options import plant_from_value
+
+            return plant_from_value(values, controller)
         return params_from_mapping(values)
 
-    def options(self, controller: RobotParams) -> SimulationOptions:
+    def options(self, controller) -> SimulationOptions:
         """The run's options (OptionError or ParamsError for an invalid draw). The grid
         point's options are built once; a run replaces only what it draws."""
         key = (self.point, controller)
@@ -275,7 +302,8 @@ def _integer(value, where: str, low: int) -> int:
     return value
 
 
-def _run_values(table: dict, where: str, base: Path, allow_random_seed: bool = False) -> dict:
+def _run_values(table: dict, where: str, base: Path, allow_random_seed: bool = False,
+                names: tuple[str, ...] = PARAM_KEYS) -> dict:
     """Run option values of a scenario or case table (plant_params files read)."""
     values = {}
     for key, value in table.items():
@@ -283,18 +311,27 @@ def _run_values(table: dict, where: str, base: Path, allow_random_seed: bool = F
             _fail(f"{where}.{key}", f"unknown key (known: {' '.join(RUN_KEYS)} {PLANT_SCALE})")
         if key == "metrics_after":
             _fail(f"{where}.{key}", "set by survival_after in a study")
-        values[key] = _value(key, value, f"{where}.{key}", base, allow_random_seed)
+        values[key] = _value(key, value, f"{where}.{key}", base, allow_random_seed, names)
     return values
 
 
-def _value(key: str, value, where: str, base: Path, allow_random_seed: bool = False):
+def plant_names(controller) -> tuple[str, ...]:
+    """The parameter names of ``controller``'s plant family: the paper's, or the quantities
+    of a model derived from a description."""
+    if hasattr(controller, "quantity_values"):
+        return tuple(controller.quantity_values())
+    return PARAM_KEYS
+
+
+def _value(key: str, value, where: str, base: Path, allow_random_seed: bool = False,
+           names: tuple[str, ...] = PARAM_KEYS):
     if key == "plant_params":
-        return _plant_params(value, where, base)
+        return _plant_params(value, where, base, names)
     if key == PLANT_SCALE:
         scale = _table(value, where)
         for name, factor in scale.items():
-            if name not in PARAM_KEYS:
-                _fail(f"{where}.{name}", f"unknown parameter (known: {' '.join(PARAM_KEYS)})")
+            if name not in names:
+                _fail(f"{where}.{name}", f"unknown parameter (known: {' '.join(names)})")
             _number(factor, f"{where}.{name}", "positive")
         return {k: float(v) for k, v in scale.items()}
     if key == "noise_seed" and value == RANDOM:
@@ -303,7 +340,7 @@ def _value(key: str, value, where: str, base: Path, allow_random_seed: bool = Fa
     return value
 
 
-def _plant_params(value, where: str, base: Path) -> dict:
+def _plant_params(value, where: str, base: Path, names: tuple[str, ...] = PARAM_KEYS) -> dict:
     if isinstance(value, str):
         path = (base / value) if not Path(value).is_absolute() else Path(value)
         try:
@@ -313,9 +350,9 @@ def _plant_params(value, where: str, base: Path) -> dict:
         except tomllib.TOMLDecodeError as exc:
             _fail(where, f"{path}: malformed TOML ({exc})")
     table = _table(value, where)
-    unknown = sorted(set(table) - set(PARAM_KEYS))
+    unknown = sorted(set(table) - set(names))
     if unknown:
-        _fail(f"{where}.{unknown[0]}", f"unknown parameter (known: {' '.join(PARAM_KEYS)})")
+        _fail(f"{where}.{unknown[0]}", f"unknown parameter (known: {' '.join(names)})")
     return dict(table)
 
 
@@ -372,16 +409,25 @@ def spec_from_toml(data: dict, base: Path = Path(".")) -> StudySpec:
     if not isinstance(title, str):
         _fail("title", "must be a string")
     params = RobotParams()
+    if "params" in data and "robot" in data:
+        _fail("robot", "give params (the paper's printed model) or robot (a description), "
+                       "not both")
     if "params" in data:
         try:
             params = params_from_mapping(_plant_params(data["params"], "params", base))
         except ParamsError as exc:
             _fail("params", str(exc))
-    scenario = _run_values(_table(data.get("scenario", {}), "scenario"), "scenario", base, True)
+    robot, design = _robot(data, base)
+    names = PARAM_KEYS if not robot else tuple(design[0].quantity_values())
+    scenario = _run_values(_table(data.get("scenario", {}), "scenario"), "scenario", base, True,
+                           names)
+    if robot:   # the description's [controller] design, unless the scenario sets its own
+        for key, value in design[1].items():
+            scenario.setdefault(key, value)
     random_seed = scenario.get("noise_seed") == RANDOM
     if random_seed:
         del scenario["noise_seed"]
-    plant = _spreads(data.get("plant", {}), "plant", PARAM_KEYS)
+    plant = _spreads(data.get("plant", {}), "plant", names)
     state = _spreads(data.get("initial_state", {}), "initial_state", STATE_NAMES)
     draws = Draws(plant.get("relative_uniform", ()), plant.get("relative_normal", ()),
                   state.get("additive_uniform", ()), state.get("additive_normal", ()),
@@ -396,7 +442,7 @@ def spec_from_toml(data: dict, base: Path = Path(".")) -> StudySpec:
             _fail(f"grid.{key}", f"must be a list of values, got {show(values)}")
         if not values:
             _fail(f"grid.{key}", "empty list (a grid axis needs at least one value)")
-        axes.append((key, tuple(_value(key, v, f"grid.{key}[{i}]", base)
+        axes.append((key, tuple(_value(key, v, f"grid.{key}[{i}]", base, names=names)
                                 for i, v in enumerate(values))))
     cases = []
     raw_cases = data.get("cases", [])
@@ -408,15 +454,39 @@ def spec_from_toml(data: dict, base: Path = Path(".")) -> StudySpec:
         if not isinstance(name, str) or not name:
             _fail(f"cases[{i}].name", "missing (each case needs a name)")
         case_runs = _integer(case.pop("runs", runs), f"cases[{i}].runs", 1)
-        overrides = _run_values(case, f"cases[{i}]", base)
+        overrides = _run_values(case, f"cases[{i}]", base, names=names)
         cases.append((name, tuple(overrides.items()), case_runs))
     names = [c[0] for c in cases]
     if len(set(names)) != len(names):
         _fail("cases", "names must differ")
     spec = StudySpec(runs, seed, survival_max_error, survival_after, tuple(scenario.items()),
-                     draws, tuple(axes), tuple(cases), params, chunk_size, title)
+                     draws, tuple(axes), tuple(cases), params, chunk_size, title, robot)
     _check_points(spec)
     return spec
+
+
+def _robot(data: dict, base: Path) -> tuple[str, tuple]:
+    """``(the description's canonical JSON, (its model, its [controller] design as run
+    values))`` of the spec's ``robot`` (a path relative to the spec), or ``("", ())``."""
+    if "robot" not in data:
+        return "", ()
+    value = data["robot"]
+    if not isinstance(value, str) or not value:
+        _fail("robot", "must be the path of a robot description (TOML)")
+    path = (base / value) if not Path(value).is_absolute() else Path(value)
+    from mkrobot.model.mechanics import DerivedModel, DescriptionError, load_robot
+    from mkrobot.outputs.design import controller_table, design_from_mapping
+    from mkrobot.outputs.tracked import OutputError
+    from mkrobot.simulation.options import output_value
+
+    try:
+        description = load_robot(path)
+        model = DerivedModel(description)
+        design = design_from_mapping(model, controller_table(path))
+    except (DescriptionError, OutputError) as exc:
+        _fail("robot", str(exc))
+    values = {"output": output_value(design.output), "gains": list(design.gains.as_tuple())}
+    return json.dumps(description.as_dict(), sort_keys=True), (model, values)
 
 
 def _check_points(spec: StudySpec) -> None:
@@ -425,7 +495,7 @@ def _check_points(spec: StudySpec) -> None:
     for point in spec.points:
         inputs = spec.run(point.first_run)
         try:
-            inputs.options(spec.params)
+            inputs.options(spec.controller if spec.robot else spec.params)
         except (OptionError, ParamsError) as exc:
             where = _where(spec, point, getattr(exc, "key", ""))
             _fail(where, str(exc))

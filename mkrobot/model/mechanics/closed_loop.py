@@ -1,9 +1,11 @@
-"""The paper's controller on a derived plant: the closed loop when the robot's equations of
-motion are not the ones the controller was built from.
+"""Controllers on a derived plant: the closed loop when the robot's equations of motion are
+not the ones the controller was built from, and with the controller built from them.
 
-The controller is the printed model's (``MKModel``, the paper's parameters); the plant is any
-model of the interface. CVODES integrates the continuous loop (``integrate_cvodes`` with
-``plant_model``) on the paper's five scenarios (Figs. 3-7).
+The controller is the printed model's (``MKModel``, the paper's parameters, the axle output),
+or the model derived from the robot's description with its default output (the body point,
+``mkrobot.outputs``); the plant is any model of the interface. CVODES integrates the
+continuous loop (``integrate_cvodes`` with ``plant_model``) on the paper's five scenarios
+(Figs. 3-7).
 """
 from __future__ import annotations
 
@@ -39,10 +41,11 @@ class LoopOutcome:
 
 
 def controller_on_plant(plant, scenarios=PAPER_SCENARIOS, controller: RobotParams | None = None,
-                        reltol: float = 1e-10, abstol: float = 1e-12, progress=None
-                        ) -> list[LoopOutcome]:
-    """The printed model's controller (for ``controller``, default the paper's parameters) on
-    ``plant``, per scenario; ``progress(outcome)`` after each run."""
+                        reltol: float = 1e-10, abstol: float = 1e-12, progress=None,
+                        model=None) -> list[LoopOutcome]:
+    """The printed model's controller (for ``controller``, default the paper's parameters),
+    or the controller of ``model`` with its default output, on ``plant``, per scenario;
+    ``progress(outcome)`` after each run."""
     from mkrobot.progress import bar
     from mkrobot.simulation.adaptive import integrate_cvodes
     from mkrobot.simulation.simulate import SimulationOptions
@@ -52,7 +55,7 @@ def controller_on_plant(plant, scenarios=PAPER_SCENARIOS, controller: RobotParam
         options = SimulationOptions(trajectory=trajectory, law=law,
                                     eps=ORIGINAL if law == "original" else Damping())
         run = integrate_cvodes(options, reltol=reltol, abstol=abstol, params=controller,
-                               plant_model=plant)
+                               plant_model=plant, model=model)
         error = run.error
         outcome = LoopOutcome(trajectory, law, run.completed, float(run.t[-1]),
                               float(error[-1]), float(error.max()),
@@ -64,9 +67,11 @@ def controller_on_plant(plant, scenarios=PAPER_SCENARIOS, controller: RobotParam
     return out
 
 
-def closed_loop_figure(outcomes: list[LoopOutcome], references: list[LoopOutcome], title: str):
-    """Tracking error and swing vs time per scenario: on the plant (solid) and on the
-    printed model (dashed, the paper's closed loop)."""
+def closed_loop_figure(outcomes: list[LoopOutcome], references: list[LoopOutcome], title: str,
+                       own: list[LoopOutcome] | None = None):
+    """Tracking error and swing vs time per scenario: the paper's controller on the plant
+    (solid) and on the printed model (dashed, the paper's closed loop); with ``own``, the
+    robot's own controller on the plant (dotted)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -81,12 +86,16 @@ def closed_loop_figure(outcomes: list[LoopOutcome], references: list[LoopOutcome
         axes[0].semilogy(paper.t, paper.error + 1e-12, color=f"C{i}", lw=0.8, ls="--")
         axes[1].plot(mine.t, mine.alpha, color=f"C{i}", lw=1.2)
         axes[1].plot(paper.t, paper.alpha, color=f"C{i}", lw=0.8, ls="--")
+        if own is not None:
+            axes[0].semilogy(own[i].t, own[i].error + 1e-12, color=f"C{i}", lw=1.4, ls=":")
+            axes[1].plot(own[i].t, own[i].alpha, color=f"C{i}", lw=1.4, ls=":")
     axes[0].set(ylabel="tracking error [m]", title=title)
     axes[0].set_ylim(bottom=1e-7)
     axes[1].set(xlabel="t [s]", ylabel="alpha [rad]")
     axes[0].legend(fontsize=8, loc="lower left")
     for ax in axes:
         ax.grid(alpha=0.3)
-    fig.text(0.99, 0.005, "solid: this plant; dashed: the printed model", ha="right",
-             fontsize=8)
+    fig.text(0.99, 0.005, "solid: the paper's controller on this plant; dashed: on the printed "
+             "model" + ("; dotted: this robot's own controller (its default output) on it"
+                        if own is not None else ""), ha="right", fontsize=8)
     return fig

@@ -272,6 +272,26 @@ def description_from_mapping(values: dict) -> RobotDescription:
         gravity=_number("gravity", values.get("gravity", 9.81)))
 
 
+def description_from_dict(data: dict) -> RobotDescription:
+    """The inverse of :meth:`RobotDescription.as_dict` (a study's manifest keeps its robot
+    this way)."""
+    w, m = data["wheels"], data["motors"]
+    return RobotDescription(
+        name=data["name"], gravity=data["gravity"],
+        wheels=Wheels(w["radius"], w["half_track"], w["mass"], w["shape"],
+                      tuple(w["inertia"]) if w["inertia"] is not None else None),
+        motors=Motors(tuple(m["friction"]), m["rotor_inertia"], m["gear_ratio"]),
+        bodies=tuple(RigidBody(b["name"], b["mass"], tuple(b["com"]), b["shape"],
+                               tuple((k, _dim(b["dims"][k])) for k in SHAPES[b["shape"]]),
+                               b["axis"], b["swing"])
+                     for b in data["bodies"]))
+
+
+def _dim(value):
+    """A dimension from JSON: a number, or a tensor (lists of lists) as nested tuples."""
+    return tuple(_dim(v) for v in value) if isinstance(value, list) else value
+
+
 def load_robot(path: str | Path) -> RobotDescription:
     """Load and validate a robot description (TOML).
 

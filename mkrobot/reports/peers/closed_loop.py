@@ -132,7 +132,7 @@ def compare(folder: Path, options: SimulationOptions | None = None, repeats: int
     peer = build_peer(model, options, folder)
     refs = stage_references(options)
     args = [ca.DM(a) for a in (np.r_[options.start, options.q0], refs,
-                               np.array(options.gains.as_tuple()), np.array(options.damping))]
+                               np.array(options.effective_gains.as_tuple()), np.array(options.damping))]
     peer_times, ours_times = [], []
     for _ in range(repeats):
         start = time.thread_time()
@@ -175,11 +175,11 @@ def instructions(folder: Path, options: SimulationOptions, model: MKModel
                               BuildOptions(flags=("-std=c99", "-O2", "-DMK_PEER")))
     config = loop_config(options, model)
     head = [n, h, config.divergence_limit, config.error_limit, config.metrics_after,
-            config.torque_limit, *options.start, options.q0, *options.gains.as_tuple(),
+            config.torque_limit, *options.start, options.q0, *options.effective_gains.as_tuple(),
             *options.damping]
     ours_data, peer_data = folder / "mkrobot.bin", folder / "peer.bin"
     np.r_[np.array(head, dtype=float), reference_table(options).ravel()].tofile(ours_data)
-    np.r_[np.array([n, *options.start, options.q0, *options.gains.as_tuple(), *options.damping],
+    np.r_[np.array([n, *options.start, options.q0, *options.effective_gains.as_tuple(), *options.damping],
                    dtype=float), stage_references(options).T.ravel()].tofile(peer_data)
     return (_count(theirs, peer_data, "mk_peer_run") / n,
             _count(ours, ours_data, "mk_sim_advance") / n)
