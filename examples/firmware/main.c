@@ -13,8 +13,9 @@
  *
  * Generated for a robot's description (make ROBOT=F.toml: its header defines
  * MK_CONTROLLER_STATE_SIZE, the body point's API; docs/outputs.md), the controller is
- * mk_controller_step_f32 with the design's gains (MK_DESIGN_GAINS_F32), its state (q and the
- * tracked point xi) initialized by mk_controller_init_f32 and advanced by the step itself;
+ * mk_controller_rate_f32 with the design's gains (MK_DESIGN_GAINS_F32), its state (q and the
+ * tracked point xi) initialized by mk_controller_init_f32 and advanced here by Euler (what
+ * mk_controller_step_f32 does; outside the counted call, as q is for mk_control_f32);
  * the plant is that robot's mk_dynamics_f32 (the rigid plant of its bodies); LAW=extended
  * takes the design's extended law from the header (MK_DESIGN_EXT_GAINS_F32 and
  * MK_DESIGN_OBSERVER_BANDWIDTH_F32: mkrobot simulate --integral --observer's rule).
@@ -193,7 +194,8 @@ int main(void)
 #elif defined(MK_CONTROLLER_STATE_SIZE)
   static const float gains[6] = MK_DESIGN_GAINS_F32;
   const float eps[2] = {0.01f, 0.01f};
-  mk_controller_state_f32 state;
+  mk_controller_state_f32 state, rate;
+  int i;
 #else
   const float gains[6] = {7.0f, 20.0f, 20.0f, 7.0f, 20.0f, 20.0f};
   const float eps[2] = {0.01f, 0.01f};
@@ -236,7 +238,7 @@ int main(void)
 #ifdef MK_LAW_EXTENDED
     code = mk_ext_step_f32(&state, s, ref, &EXTENDED, SAMPLE_TIME, u);
 #elif defined(MK_CONTROLLER_STATE_SIZE)
-    code = mk_controller_step_f32(&state, s, ref, gains, eps, SAMPLE_TIME, u);
+    code = mk_controller_rate_f32(&state, s, ref, gains, eps, u, &rate);
 #else
     code = mk_control_f32(s, q, ref, gains, eps, u, &qdot);
 #endif
@@ -253,7 +255,12 @@ int main(void)
       printf("plant step %d failed\n", k);
       return 2;
     }
-#if !defined(MK_LAW_EXTENDED) && !defined(MK_CONTROLLER_STATE_SIZE)
+#if defined(MK_CONTROLLER_STATE_SIZE) && !defined(MK_LAW_EXTENDED)
+    state.q += SAMPLE_TIME * rate.q; /* Euler, as mk_controller_step_f32 does */
+    for (i = 0; i < MK_CONTROLLER_STATE_SIZE - 1; ++i) {
+      state.xi[i] += SAMPLE_TIME * rate.xi[i];
+    }
+#elif !defined(MK_LAW_EXTENDED)
     q += SAMPLE_TIME * qdot;
 #endif
   }
