@@ -150,6 +150,10 @@ def test_guide_own_robot(tmp_path):
 
 @pytest.mark.skipif(not all(shutil.which(t) for t in ("cmake", "arm-none-eabi-gcc")),
                     reason="needs cmake, gcc-arm-none-eabi and libnewlib-arm-none-eabi (apt)")
+def test_guide_rigid_robot(tmp_path):
+    run_walkthrough(GUIDE / "rigid-robot.md", tmp_path)
+
+
 def test_guide_firmware(tmp_path):
     outputs = run_walkthrough(GUIDE / "firmware.md", tmp_path)
     assert any("MK_ERR_SINGULAR" in out for out in outputs)
@@ -160,7 +164,7 @@ def test_guide_firmware(tmp_path):
 
 def test_guide_index_links_every_page():
     index = (GUIDE / "README.md").read_text()
-    for page in ("own-robot.md", "firmware.md", "hand-derived.md"):
+    for page in ("own-robot.md", "rigid-robot.md", "firmware.md", "hand-derived.md"):
         assert f"]({page})" in index
 
 

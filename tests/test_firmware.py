@@ -291,3 +291,38 @@ def test_timing_reports_a_path_that_returns_another_code(tmp_path):
                           "enable=on,target=native", "-kernel", str(tmp_path / "b" / "timing.elf")],
                          capture_output=True, text=True, timeout=180)
     assert run.returncode == 1 and "FAULT: path 4" in run.stdout + run.stderr
+
+
+@pytest.fixture(scope="module")
+def robot_run(tmp_path_factory):
+    """The firmware built for the rigid robot's description (make ROBOT=): its default output,
+    the body point, against its own mk_dynamics_f32 (the rigid plant)."""
+    build = tmp_path_factory.mktemp("fw-robot")
+    mkrobot = str(Path(sys.executable).with_name("mkrobot"))
+    return build, make("qemu", build, f"ROBOT={ROOT / 'examples' / 'robots' / 'paper.toml'}",
+                       f"GENERATED={build / 'generated'}", f"MKROBOT={mkrobot}").stdout
+
+
+@needs_arm
+def test_qemu_tracks_the_rigid_plant_with_the_body_point(robot_run):
+    """25 s at 1 kHz on the emulated M4F: the same run as mkrobot simulate --robot in f32, and
+    within the rigid plant's targets (docs/outputs.md); no double arithmetic in the image."""
+    build, out = robot_run
+    final, worst, steps = parse(out)
+    assert steps == 25000 and final <= 3e-3
+    sim = subprocess.run([sys.executable, "-m", "mkrobot", "simulate", "--robot",
+                          str(ROOT / "examples" / "robots" / "paper.toml"), "--trajectory",
+                          "narrow_ellipse", "--law", "robust", "--precision", "f32",
+                          "--sample-time", "0.001"], capture_output=True, text=True, timeout=300)
+    values = dict(kv.split("=") for kv in sim.stdout.split() if "=" in kv)
+    for a, b in zip((final, worst), (float(values["final_error"]), float(values["max_error"]))):
+        assert abs(a - b) <= max(1e-4, 0.01 * abs(b)), (final, worst, values)
+    header = (build / "generated" / "mk_controller.h").read_text()
+    assert "#define MK_CONTROLLER_STATE_SIZE 3" in header
+    names = subprocess.run(["arm-none-eabi-nm", str(build / "firmware.elf")], capture_output=True,
+                           text=True, check=True).stdout.split()
+    bad = [n for n in names if re.fullmatch(r"__aeabi_(d\w+|f2d|l2d|i2d|ui2d)|sin|cos|sqrt|pow", n)]
+    assert not bad, bad
+    assert "mk_controller_rate_f32" in names and "mk_control_f32" not in names
+    count = int(re.search(r"instructions_per_control_step=(\d+)", out).group(1))
+    assert count > 100

@@ -111,3 +111,43 @@ def test_enable_all_needs_the_whole_program():
     alone = misra.report(DEFAULT_GENERATED, callers=None)
     rules = {rule for cats in alone["enable_all"].values() for r in cats.values() for rule in r}
     assert rules == {"unusedFunction"}
+
+
+@pytest.fixture(scope="module")
+def body_point_report():
+    """The C of the rigid robot's default output (the body point), its fuzz harness as the
+    program that calls it."""
+    from pathlib import Path
+
+    from mkrobot.model.mechanics import DerivedModel, load_robot
+    from mkrobot.outputs.design import default_design
+    from mkrobot.runtime.compiled import generated_for
+
+    root = Path(__file__).resolve().parent.parent
+    model = DerivedModel(load_robot(root / "examples" / "robots" / "paper.toml"))
+    folder = generated_for(model, default_design(model).output)
+    return misra.report(folder, callers=(root / "tests" / "c" / "fuzz_state.c",
+                                         root / "tests" / "c" / "fuzz_api_ext.c"))
+
+
+def test_body_point_has_no_mandatory_or_required_finding(body_point_report):
+    if "skipped" in body_point_report:
+        pytest.skip(body_point_report["skipped"])
+    bad = [f for f in body_point_report["findings"]
+           if f["tool"] == "misra" and f["category"] in ("mandatory", "required", "unclassified")]
+    assert bad == [], bad
+
+
+def test_body_point_advisory_findings_are_recorded(body_point_report):
+    from pathlib import Path
+    import re
+
+    if "skipped" in body_point_report:
+        pytest.skip(body_point_report["skipped"])
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "firmware.md").read_text()
+    record = doc[doc.index("## MISRA C:2012 deviation record"):]
+    listed = set(re.findall(r"^\| (\d+\.\d+) \| advisory \|", record, re.MULTILINE))
+    reported = {f["rule"] for f in body_point_report["findings"]
+                if f["tool"] == "misra" and f["category"] == "advisory"}
+    assert reported <= listed, reported - listed
+    assert body_point_report["enable_all"] == {}, body_point_report["enable_all"]

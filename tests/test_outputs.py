@@ -387,3 +387,85 @@ def test_rigid_plant_falls_with_the_axle(rigid):
         run = simulate(SimulationOptions("wide_ellipse", law, sample_time=0.001, output=AXLE),
                        model=rigid)
         assert not run.completed and run.t[-1] < 1.0
+
+
+# ---- the body point's C under an adversary -----------------------------------------------
+
+HERE = __import__("pathlib").Path(__file__).resolve().parent
+
+
+def _build_state_fuzz(folder, generated, sanitize=False):
+    from codegen.build import run_compiler
+
+    flags = (["-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
+             if sanitize else ["-O2"])
+    exe = folder / ("fuzz_state_san" if sanitize else "fuzz_state")
+    run_compiler(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", *flags,
+                  f"-I{generated}", f"-I{HERE / 'c'}", str(HERE / "c" / "fuzz_state.c"),
+                  str(generated / "mk_controller_f32.c"), str(generated / "mk_controller_f64.c"),
+                  "-o", str(exe), "-lm"])
+    return exe
+
+
+def _run_state_fuzz(exe, seed=1, calls=100_000):
+    import subprocess
+
+    proc = subprocess.run([str(exe), f"seed={seed}", f"calls={calls}"], capture_output=True,
+                          text=True, timeout=600)
+    violations = int(proc.stdout.split("violations")[1].split()[0])
+    codes = {line.split()[1]: line.split()[4:] for line in proc.stdout.splitlines()
+             if line.startswith("calls")}
+    return proc, violations, codes
+
+
+@pytest.mark.parametrize("sanitize", [False, True], ids=["plain", "asan-ubsan"])
+def test_body_point_api_fuzz_finds_no_violation(body_api, tmp_path, sanitize):
+    """1e5 adversarial calls (2e4 sanitized) of each function of both precisions, the contract
+    checked on every one (tests/c/fuzz_state.c)."""
+    from mkrobot.runtime.compiled import generated_for
+
+    generated = generated_for(DerivedModel(load_robot(ROBOTS / "paper.toml")), body_api[1].output)
+    exe = _build_state_fuzz(tmp_path, generated, sanitize)
+    proc, violations, codes = _run_state_fuzz(exe, calls=20_000 if sanitize else 100_000)
+    assert proc.returncode == 0 and violations == 0, proc.stderr
+    assert "runtime error" not in proc.stderr
+    rate = " ".join(codes["mk_controller_rate_f32"])
+    for code in ("0:", "1:", "2:", "3:", "5:"):   # OK, non-finite, singular, eps, NULL
+        assert f" {code}" in f" {rate}", rate
+
+
+def test_body_point_api_fuzz_catches_a_planted_bug(body_api, tmp_path):
+    """The control: a step that integrates a negative ts too (ts > -1 for ts > 0 in
+    mk_controller_step_f64: the header promises ts <= 0 leaves the state as it is) is found."""
+    import shutil
+
+    from mkrobot.runtime.compiled import generated_for
+
+    source = generated_for(DerivedModel(load_robot(ROBOTS / "paper.toml")), body_api[1].output)
+    planted = tmp_path / "planted"
+    shutil.copytree(source, planted)
+    text = (planted / "mk_controller_f64.c").read_text()
+    assert text.count("(ts > 0.0) ? (") == 3
+    (planted / "mk_controller_f64.c").write_text(text.replace("(ts > 0.0) ? (", "(ts > (-1.0)) ? ("))
+    proc, violations, _ = _run_state_fuzz(_build_state_fuzz(tmp_path, planted))
+    assert violations > 0 and "ts <= 0 changed the state" in proc.stderr
+
+
+def test_body_point_extended_law_fuzz_finds_no_violation(body_api, tmp_path):
+    """tests/c/fuzz_api_ext.c on the body point's extended law (its state holds point[2]):
+    the contract on 2e4 adversarial calls of each function, 2 threads bit-identical."""
+    import subprocess
+
+    from codegen.build import run_compiler
+    from mkrobot.runtime.compiled import generated_for
+
+    generated = generated_for(DerivedModel(load_robot(ROBOTS / "paper.toml")), body_api[1].output)
+    exe = tmp_path / "fuzz_ext"
+    run_compiler(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2",
+                  "-pthread", f"-I{generated}", f"-I{HERE / 'c'}", str(HERE / "c" / "fuzz_api_ext.c"),
+                  str(generated / "mk_extended_f32.c"), str(generated / "mk_extended_f64.c"),
+                  "-o", str(exe), "-lm"])
+    proc = subprocess.run([str(exe), "seed=3", "calls=20000", "threads=2"], capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "violations 0" in proc.stdout and "identical 1" in proc.stdout

@@ -296,3 +296,59 @@ def test_scheduler_without_the_cluster_extra_is_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "mkrobot[cluster]" in lines[0]
+
+
+ROBOT_SPECS = __import__("pathlib").Path(__file__).resolve().parent.parent / "examples"
+
+
+def _rigid_spec(runs: int, seed: int = 1):
+    """examples/studies/rigid_monte_carlo.toml with ``runs`` per case (and ``seed``)."""
+    import tomllib
+
+    path = ROBOT_SPECS / "studies" / "rigid_monte_carlo.toml"
+    data = tomllib.loads(path.read_text())
+    data.update(runs=runs, seed=seed)
+    return spec_from_toml(data, path.parent)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_rigid_monte_carlo_survives(tmp_path, seed):
+    """100 runs per case of the +-10 % study on the rigid plant, the controller at nominal
+    (the 1000-run one is in mkrobot bench and docs/outputs.md: 100 %): at least 99 % survive,
+    with and without the observer."""
+    from mkrobot.studies.run import run_study
+
+    spec = _rigid_spec(100, seed)
+    assert spec.robot and set(spec.plant_names) >= {"m_body", "z_body", "mc", "l"}
+    report = run_study(spec, tmp_path / "study", 2, plots=False)
+    groups = {g["point"]["case"]: g for g in report.summary["groups"]}
+    assert set(groups) == {"robust", "robust + observer"}
+    for g in groups.values():
+        assert g["runs"] == 100 and g["survived"] >= 99, g
+    table = pq.read_table(tmp_path / "study" / "runs.parquet").to_pydict()
+    factors = np.array(table["factor.m_body"])
+    assert factors.min() >= 0.9 and factors.max() <= 1.1 and factors.std() > 0.03
+    assert np.allclose(np.array(table["plant.m_body"]), 7.0 * factors)
+
+
+def test_spec_runs_on_a_robot_through_its_aliases(tmp_path):
+    """study SPEC --robot F.toml: a spec in the paper's names (monte_carlo.toml) runs on the
+    description: mc scales m_body, l scales z_body; an alias in absolute plant_params is
+    refused in one line."""
+    robot = ROBOT_SPECS / "robots" / "paper.toml"
+    spec = load_spec(ROBOT_SPECS / "studies" / "monte_carlo.toml", robot)
+    assert spec.robot and spec.quantity("mc") == "m_body" and spec.quantity("l") == "z_body"
+    inputs = spec.run(0)
+    plant = inputs.plant(spec.controller)
+    values = plant.quantity_values()
+    assert values["m_body"] == pytest.approx(7.0 * inputs.drawn["factor"]["mc"], rel=1e-12)
+    assert values["z_body"] == pytest.approx(-0.12 * inputs.drawn["factor"]["l"], rel=1e-12)
+    row = run_row(spec, 0)
+    assert row["plant.mc"] == pytest.approx(values["m_body"], rel=1e-12)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'robot = "{robot}"\nruns = 1\nseed = 1\nsurvival_max_error = 0.1\n'
+                   '[scenario]\ntrajectory = "line"\nplant_params = {mc = 7.5}\n')
+    proc = subprocess.run([sys.executable, "-m", "mkrobot", "study", str(bad), "--out",
+                           str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "an alias takes factors only" in proc.stderr

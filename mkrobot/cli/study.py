@@ -28,6 +28,11 @@ def add_parser(sub) -> None:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="run on this Dask distributed scheduler instead (needs the cluster "
                         "extra: pip install 'mkrobot[cluster]')")
+    p.add_argument("--robot", metavar="F.toml",
+                   help="run the spec on this robot's description instead of its params or "
+                        "robot: the controller of its default output and [controller] table, "
+                        "the plant derived from its bodies; plant names are its quantities or "
+                        "their [aliases] (docs/robustness.md)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(run=run)
 
@@ -39,7 +44,7 @@ def run(args) -> int:
     from mkrobot.studies.spec import SpecError, load_spec
 
     try:
-        spec = load_spec(args.spec)
+        spec = load_spec(args.spec, getattr(args, "robot", None))
     except SpecError as exc:
         raise UsageError(str(exc)) from None
     out = output_dir(args.out, "--out")

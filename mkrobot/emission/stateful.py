@@ -162,7 +162,7 @@ def wrappers_text(output, precision: str, by_name: dict, guard: str) -> str:
         f"int mk_controller_init_{S}({st} *state, const {T} s[8], {T} q0)", "{",
         "  int code = MK_OK;",
         "  if (state == NULL) {", "    code = MK_ERR_NULL;", "  } else {",
-        f"    {T} c[{n}];",
+        f"    {T} c[{STATE_MACRO}];",
         [f"    {t} = {zero};" for t in state_in],
         "    if (s == NULL) {", "      code = MK_ERR_NULL;",
         f"    }} else if (!(({nonfinite_sum(elements([('s', 8), ('q0', 0)]), indent=14)})"
@@ -179,10 +179,10 @@ def wrappers_text(output, precision: str, by_name: dict, guard: str) -> str:
     decoupling = join_lines(
         f"int mk_controller_decoupling_{S}(const {st} *state, const {T} s[8], {T} g[2], "
         f"{T} D[4])", "{",
-        f"  {T} den = {zero};", f"  {T} det = {zero};", f"  {T} c[{n}];", "  int code = MK_OK;",
+        f"  {T} den = {zero};", f"  {T} det = {zero};", f"  {T} c[{STATE_MACRO}];", "  int code = MK_OK;",
         "  if ((state == NULL) || (s == NULL) || (g == NULL) || (D == NULL)) {",
         "    code = MK_ERR_NULL;", "  } else {", f"    {T} acc;", pack("    "),
-        f"    mk_kernel_decoupling_{S}(s, c + 1, &c[0], g, D, &den, &det);",
+        f"    mk_kernel_decoupling_{S}(s, &c[1], &c[0], g, D, &den, &det);",
         f"    acc = {' + '.join(dec_out + [f'({v} - {v})' for v in dec_unproven])};",
         f"    if ({guard}) {{", "      code = MK_ERR_INPUT_MAP_SINGULAR;",
         f"    }} else if (!((acc - acc) >= {zero})) {{", "      code = MK_ERR_NONFINITE_OUTPUT;",
@@ -200,17 +200,17 @@ def wrappers_text(output, precision: str, by_name: dict, guard: str) -> str:
         f"static int mk_controller_evaluate_{S}(const {st} *state, const {T} s[8], "
         f"const {T} ref[8],",
         f"                                 const {T} gains[6], const {T} eps[2], {T} uv[2],"
-        f" {T} cdot[{n}])", "{",
-        f"  {T} den = {zero};", f"  {T} det = {zero};", f"  {T} c[{n}];", "  int original = 0;",
+        f" {T} cdot[{STATE_MACRO}])", "{",
+        f"  {T} den = {zero};", f"  {T} det = {zero};", f"  {T} c[{STATE_MACRO}];", "  int original = 0;",
         "  int code = MK_OK;", pack("  "),
         f"  if ((eps[0] > {zero}) && (eps[1] > {zero})) {{",
-        f"    mk_kernel_control_robust_{S}(s, c + 1, &c[0], ref, gains, eps, uv, &cdot[0], "
-        "cdot + 1, &den, &det);",
+        f"    mk_kernel_control_robust_{S}(s, &c[1], &c[0], ref, gains, eps, uv, &cdot[0], "
+        "&cdot[1], &den, &det);",
         f"  }} else if ((eps[0] <= {zero}) && (eps[0] >= {zero}) && (eps[1] <= {zero}) "
         f"&& (eps[1] >= {zero})) {{",
         "    original = 1;",
-        f"    mk_kernel_control_original_{S}(s, c + 1, &c[0], ref, gains, uv, &cdot[0], "
-        "cdot + 1, &den, &det);",
+        f"    mk_kernel_control_original_{S}(s, &c[1], &c[0], ref, gains, uv, &cdot[0], "
+        "&cdot[1], &den, &det);",
         "  } else {", "    code = MK_ERR_INVALID_EPS;", "  }",
         "  if (code == MK_OK) {", f"    {T} acc;",
         f"    acc = {' + '.join(rate_out + [f'({v} - {v})' for v in ctl_unproven])};",
@@ -233,7 +233,7 @@ def wrappers_text(output, precision: str, by_name: dict, guard: str) -> str:
         "  if (u != NULL) {", f"    u[0] = {zero};", f"    u[1] = {zero};", "  }",
         "  if (rate != NULL) {", [f"    {t} = {zero};" for t in rate_fields], "  }",
         f"  if ({nulls} || (rate == NULL)) {{", "    code = MK_ERR_NULL;", "  } else {",
-        f"    {T} uv[2];", f"    {T} cdot[{n}];",
+        f"    {T} uv[2];", f"    {T} cdot[{STATE_MACRO}];",
         f"    code = mk_controller_evaluate_{S}(state, s, ref, gains, eps, uv, cdot);",
         "    if (code == MK_OK) {", "      u[0] = uv[0];", "      u[1] = uv[1];",
         [f"      {t} = cdot[{k}];" for k, t in enumerate(rate_fields)],
@@ -247,11 +247,11 @@ def wrappers_text(output, precision: str, by_name: dict, guard: str) -> str:
         f"  if ({nulls}) {{", "    code = MK_ERR_NULL;",
         f"  }} else if (!((ts - ts) >= {zero})) {{",
         "    code = MK_ERR_NONFINITE_INPUT;", "  } else {",
-        f"    {T} uv[2];", f"    {T} cdot[{n}];", f"    {T} next[{n}];",
-        f"    {T} h = (ts > {zero}) ? ts : {zero};",
+        f"    {T} uv[2];", f"    {T} cdot[{STATE_MACRO}];", f"    {T} next[{STATE_MACRO}];",
         f"    code = mk_controller_evaluate_{S}(state, s, ref, gains, eps, uv, cdot);",
         "    if (code == MK_OK) {",
-        [f"      next[{k}] = {v} + (h * cdot[{k}]);" for k, v in enumerate(state_in)],
+        [f"      next[{k}] = (ts > {zero}) ? ({v} + (ts * cdot[{k}])) : {v};"
+         for k, v in enumerate(state_in)],
         f"      if (!(({nonfinite_sum([f'next[{k}]' for k in range(n)], indent=16)}) "
         f">= {zero})) {{",
         "        code = MK_ERR_NONFINITE_OUTPUT;", "      } else {",

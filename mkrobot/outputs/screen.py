@@ -94,12 +94,18 @@ def _family(model: RobotModel):
 
 
 def _corners(n: int):
+    """The corners' signs: all ``2^n``, or :data:`MAX_CORNERS` distinct ones in a fixed
+    (seeded) sequence."""
     total = 2 ** n
     if total <= MAX_CORNERS:
         return list(itertools.product((-1, 1), repeat=n)), total
     rng = np.random.default_rng(20261222)
-    signs = {tuple(int(x) for x in row) for row in rng.choice((-1, 1), size=(MAX_CORNERS, n))}
-    return sorted(signs), total
+    chosen = set()
+    while len(chosen) < MAX_CORNERS:
+        chosen.update(int(x) for x in rng.integers(0, total, MAX_CORNERS - len(chosen),
+                                                    dtype=np.uint64))
+    signs = [tuple(1 if (k >> i) & 1 else -1 for i in range(n)) for k in sorted(chosen)]
+    return signs, total
 
 
 def screen(model: RobotModel, output: Output = AXLE, gains: Gains = Gains(),

@@ -21,6 +21,9 @@ Sections (each adds keys to one JSON-ready dictionary; extend :data:`SECTIONS`):
 * ``broken_symmetry`` — a model without the paper's symmetry (``LateralOffsetModel``: M11 !=
   M22) through the same emission, its API and kernels against the paper's, and the control
   step's ratio against the 1.3x target (``bench_symmetry``).
+* ``outputs`` — the body point on the rigid robot against the paper's axle: operations, the
+  M4F control step against the 1.5x target, time per run, the rigid Monte Carlo
+  (``bench_outputs``).
 """
 from __future__ import annotations
 
@@ -200,9 +203,16 @@ def study_section(model: MKModel, result: dict, progress: Progress) -> None:
     result["study"] = bench_study.run(progress)
 
 
+def outputs_section(model: MKModel, result: dict, progress: Progress) -> None:
+    from mkrobot.reports import bench_outputs
+
+    result["outputs"] = bench_outputs.run(progress)
+
+
 SECTIONS: tuple[Callable[[MKModel, dict, Progress], None], ...] = (
     operations_section, peers_section, broken_symmetry_section, python_section,
-    closed_loop_section, process_section, study_section, firmware_section, misra_section)
+    closed_loop_section, process_section, study_section, outputs_section, firmware_section,
+    misra_section)
 
 
 def run_bench(progress: Progress = lambda _: None, sections=SECTIONS,
@@ -290,6 +300,10 @@ def format_table(result: dict) -> str:
         from mkrobot.reports import bench_study
 
         lines += [""] + bench_study.format_lines(result["study"])
+    if result.get("outputs"):
+        from mkrobot.reports import bench_outputs
+
+        lines += [""] + bench_outputs.format_lines(result["outputs"])
     if result.get("firmware_report"):
         lines += ["", "firmware (Cortex-M4F):", result["firmware_report"].rstrip()]
     return "\n".join(lines)

@@ -61,7 +61,8 @@ def run_row(spec: StudySpec, run_id: int) -> dict:
     plant = options.plant or controller
     values = plant.quantity_values() if hasattr(plant, "quantity_values") else None
     for name in spec.draws.drawn_parameters:
-        row[f"plant.{name}"] = values[name] if values is not None else getattr(plant, name)
+        row[f"plant.{name}"] = (values[spec.quantity(name)] if values is not None
+                                else getattr(plant, name))
     for i, name in enumerate(STATE_NAMES):
         if name in spec.draws.drawn_states:
             row[f"s0.{name}"] = float(options.start[i])

@@ -116,6 +116,7 @@ class StudySpec:
     chunk_size: int = 0
     title: str = ""
     robot: str = ""
+    aliases: tuple[tuple[str, str], ...] = ()
 
     @cached_property
     def controller(self):
@@ -133,8 +134,12 @@ class StudySpec:
     @property
     def plant_names(self) -> tuple[str, ...]:
         """The names a plant table and the plant draws take: the paper's parameters, or the
-        quantities of the robot's description."""
-        return plant_names(self.controller)
+        quantities of the robot's description (and, for factors, their aliases)."""
+        return plant_names(self.controller) + tuple(k for k, _ in self.aliases)
+
+    def quantity(self, name: str) -> str:
+        """The plant parameter a name of the spec stands for (an alias's quantity)."""
+        return dict(self.aliases).get(name, name)
 
     @cached_property
     def points(self) -> tuple[Point, ...]:
@@ -167,7 +172,7 @@ class StudySpec:
         replicate = run_id - point.first_run
         values, scale = self._point_values(point.index)
         return RunInputs(run_id, point.index, replicate, values, scale,
-                         self.draws.draw(self.seed, replicate), self._bases)
+                         self.draws.draw(self.seed, replicate), self._bases, self.aliases)
 
     def _point_values(self, index: int) -> tuple[dict, dict]:
         values = {**dict(self.scenario), "metrics_after": self.survival_after}
@@ -203,7 +208,8 @@ class StudySpec:
                 "axes": [[k, list(v)] for k, v in self.axes],
                 "cases": [[n, [list(kv) for kv in o], r] for n, o, r in self.cases],
                 "params": self.params.as_dict(), "chunk_size": self.chunk_size,
-                "title": self.title, "robot": self.robot}
+                "title": self.title, "robot": self.robot,
+                "aliases": [list(a) for a in self.aliases]}
 
 
 def spec_from_dict(data: dict) -> StudySpec:
@@ -218,7 +224,8 @@ def spec_from_dict(data: dict) -> StudySpec:
         axes=tuple((k, tuple(v)) for k, v in data["axes"]),
         cases=tuple((n, tuple((k, v) for k, v in o), r) for n, o, r in data["cases"]),
         params=RobotParams(**data["params"]), chunk_size=data["chunk_size"],
-        title=data.get("title", ""), robot=data.get("robot", ""))
+        title=data.get("title", ""), robot=data.get("robot", ""),
+        aliases=tuple((k, v) for k, v in data.get("aliases", [])))
 
 
 @dataclass(frozen=True)
@@ -232,6 +239,7 @@ class RunInputs:
     plant_scale: dict
     drawn: dict
     bases: dict = field(default_factory=dict, repr=False, compare=False)
+    aliases: tuple[tuple[str, str], ...] = ()
 
     def plant(self, controller):
         """The plant: the controller's parameters (``RobotParams``, or a model derived from a
@@ -243,7 +251,9 @@ class RunInputs:
         derived = hasattr(controller, "quantity_values")
         values = {**(controller.quantity_values() if derived else controller.as_dict()),
                   **(given or {})}
+        alias = dict(self.aliases)
         for name, factor in (*self.plant_scale.items(), *self.drawn["factor"].items()):
+            name = alias.get(name, name)
             values[name] = values[name] * factor
         if derived:
             from mkrobot.simulation.options import plant_from_value
@@ -370,8 +380,9 @@ def _spreads(data: dict, kind: str, names: tuple[str, ...]) -> dict[str, tuple]:
     return out
 
 
-def load_spec(path: str | Path) -> StudySpec:
-    """Read and validate a study spec.
+def load_spec(path: str | Path, robot: str | Path | None = None) -> StudySpec:
+    """Read and validate a study spec (with ``robot``, a description's path, as its
+    controller and plant in place of the spec's ``params`` or ``robot``).
 
     Raises
     ------
@@ -387,13 +398,18 @@ def load_spec(path: str | Path) -> StudySpec:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SpecError(f"{path}: malformed TOML ({exc})") from None
     try:
-        return spec_from_toml(data, path.parent)
+        return spec_from_toml(data, path.parent, robot)
     except SpecError as exc:
         raise SpecError(f"{path}: {exc}") from None
 
 
-def spec_from_toml(data: dict, base: Path = Path(".")) -> StudySpec:
-    """Validate parsed TOML (see :func:`load_spec`); paths relative to ``base``."""
+def spec_from_toml(data: dict, base: Path = Path("."), robot: str | Path | None = None
+                   ) -> StudySpec:
+    """Validate parsed TOML (see :func:`load_spec`); paths relative to ``base``; ``robot``
+    (a description's path) in place of the spec's ``params`` or ``robot``."""
+    if robot is not None:
+        data = {k: v for k, v in data.items() if k not in ("params", "robot")}
+        data["robot"] = str(Path(robot).resolve())
     for key in data:
         if key not in TOP_KEYS:
             _fail(key, f"unknown key (known: {' '.join(TOP_KEYS)})")
@@ -418,7 +434,9 @@ def spec_from_toml(data: dict, base: Path = Path(".")) -> StudySpec:
         except ParamsError as exc:
             _fail("params", str(exc))
     robot, design = _robot(data, base)
-    names = PARAM_KEYS if not robot else tuple(design[0].quantity_values())
+    aliases = design[2] if robot else ()
+    quantities = tuple(design[0].quantity_values()) if robot else ()
+    names = PARAM_KEYS if not robot else quantities + tuple(k for k, _ in aliases)
     scenario = _run_values(_table(data.get("scenario", {}), "scenario"), "scenario", base, True,
                            names)
     if robot:   # the description's [controller] design, unless the scenario sets its own
@@ -459,15 +477,23 @@ def spec_from_toml(data: dict, base: Path = Path(".")) -> StudySpec:
     names = [c[0] for c in cases]
     if len(set(names)) != len(names):
         _fail("cases", "names must differ")
+    for key, value in [*scenario.items(), *((k, v) for _, o, _ in cases for k, v in o)]:
+        if key == "plant_params" and robot:
+            unknown = [n for n in value if n not in quantities]
+            if unknown:
+                _fail(f"plant_params.{unknown[0]}", "an alias takes factors only (plant_scale, "
+                      f"draws); give the quantity (known: {' '.join(quantities)})")
     spec = StudySpec(runs, seed, survival_max_error, survival_after, tuple(scenario.items()),
-                     draws, tuple(axes), tuple(cases), params, chunk_size, title, robot)
+                     draws, tuple(axes), tuple(cases), params, chunk_size, title, robot,
+                     aliases)
     _check_points(spec)
     return spec
 
 
 def _robot(data: dict, base: Path) -> tuple[str, tuple]:
     """``(the description's canonical JSON, (its model, its [controller] design as run
-    values))`` of the spec's ``robot`` (a path relative to the spec), or ``("", ())``."""
+    values, its aliases))`` of the spec's ``robot`` (a path relative to the spec), or
+    ``("", ())``."""
     if "robot" not in data:
         return "", ()
     value = data["robot"]
@@ -475,6 +501,7 @@ def _robot(data: dict, base: Path) -> tuple[str, tuple]:
         _fail("robot", "must be the path of a robot description (TOML)")
     path = (base / value) if not Path(value).is_absolute() else Path(value)
     from mkrobot.model.mechanics import DerivedModel, DescriptionError, load_robot
+    from mkrobot.model.mechanics.description import load_aliases
     from mkrobot.outputs.design import controller_table, design_from_mapping
     from mkrobot.outputs.tracked import OutputError
     from mkrobot.simulation.options import output_value
@@ -483,10 +510,17 @@ def _robot(data: dict, base: Path) -> tuple[str, tuple]:
         description = load_robot(path)
         model = DerivedModel(description)
         design = design_from_mapping(model, controller_table(path))
+        aliases = load_aliases(path)
     except (DescriptionError, OutputError) as exc:
         _fail("robot", str(exc))
+    known = model.quantity_values()
+    for name, quantity in aliases.items():
+        if quantity not in known or name in known:
+            _fail("robot", f"{path}: aliases: {name} = {quantity!r}: must name a quantity "
+                           f"(known: {' '.join(known)}) and not be one")
     values = {"output": output_value(design.output), "gains": list(design.gains.as_tuple())}
-    return json.dumps(description.as_dict(), sort_keys=True), (model, values)
+    return (json.dumps(description.as_dict(), sort_keys=True),
+            (model, values, tuple(sorted(aliases.items()))))
 
 
 def _check_points(spec: StudySpec) -> None:

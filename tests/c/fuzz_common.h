@@ -66,7 +66,7 @@ static double uniform(struct rng *r, double lo, double hi)
 
 static int chance(struct rng *r, double p) { return uniform(r, 0, 1) < p; }
 
-static uint64_t fnv1a(uint64_t h, const void *data, size_t n)
+static inline uint64_t fnv1a(uint64_t h, const void *data, size_t n)
 {
   const unsigned char *p = data;
   size_t i;
@@ -78,7 +78,7 @@ static uint64_t fnv1a(uint64_t h, const void *data, size_t n)
 
 /* Distance of alpha to the nearest singular angle + 2 pi k, reduced in long double; NaN
  * (unknown: no claim is checked) when |alpha| >= 1e6, where the reduction loses digits. */
-static double singular_distance(const struct config *c, double alpha)
+static inline double singular_distance(const struct config *c, double alpha)
 {
   long double best = HUGE_VALL, two_pi = 2 * PI_L;
   int i;

@@ -156,7 +156,7 @@ class RobotDescription:
         return json.dumps(self.as_dict(), sort_keys=True)
 
 
-_TOP_KEYS = ("name", "gravity", "wheels", "motors", "bodies", "controller")
+_TOP_KEYS = ("name", "gravity", "wheels", "motors", "bodies", "controller", "aliases")
 #: A table of the controller's configuration (``mkrobot.outputs.design``), not of the robot.
 CONTROLLER_TABLE = "controller"
 _WHEEL_KEYS = ("radius", "half_track", "mass", "shape", "inertia")
@@ -290,6 +290,34 @@ def description_from_dict(data: dict) -> RobotDescription:
 def _dim(value):
     """A dimension from JSON: a number, or a tensor (lists of lists) as nested tuples."""
     return tuple(_dim(v) for v in value) if isinstance(value, list) else value
+
+
+def load_aliases(path: str | Path) -> dict[str, str]:
+    """The ``[aliases]`` table of a description file: other names of its quantities for
+    relative changes (a study's ``plant_scale`` and factor draws; e.g. the paper's ``mc`` for
+    ``m_body``, ``l`` for ``z_body``), ``{}`` when absent. The quantities are checked where
+    they are used (``studies.spec``).
+
+    Raises
+    ------
+    DescriptionError
+        For a table that is not ``name = "quantity"`` entries of identifiers.
+    """
+    path = Path(path)
+    try:
+        values = tomllib.loads(path.read_bytes().decode("utf-8"))
+    except OSError as exc:
+        raise DescriptionError(f"{path}: cannot read ({exc.strerror})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise DescriptionError(f"{path}: malformed TOML ({exc})") from None
+    table = values.get("aliases", {})
+    if not isinstance(table, dict):
+        raise DescriptionError(f"{path}: aliases: must be a table of name = \"quantity\"")
+    for name, quantity in table.items():
+        if not name.isidentifier() or not isinstance(quantity, str) or not quantity.isidentifier():
+            raise DescriptionError(f"{path}: aliases: {name}: must be name = \"quantity\" "
+                                   f"(identifiers), got {quantity!r}")
+    return dict(table)
 
 
 def load_robot(path: str | Path) -> RobotDescription:
