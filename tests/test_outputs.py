@@ -469,3 +469,19 @@ def test_body_point_extended_law_fuzz_finds_no_violation(body_api, tmp_path):
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert "violations 0" in proc.stdout and "identical 1" in proc.stdout
+
+
+def test_generate_refuses_a_body_point_that_fails_the_screen(tmp_path):
+    """A [controller] table with the paper's slow gains and a far point with a fast filter:
+    stable at nominal, unstable at corners of the box; generate names the worst corner."""
+    text = (ROBOTS / "paper.toml").read_text().split("[aliases]")[0]
+    robot = tmp_path / "robot.toml"
+    robot.write_text(text + "\n[controller]\nrho = 0.0874\nnu = 1.0\nkappa = 1.7\n"
+                            "gains = [7, 20, 20, 7, 20, 20]\n")
+    proc = run_cli("generate", "--robot", str(robot), "--out", str(tmp_path / "a"))
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert "fails the robustness screen" in lines[0] and "corners of +-10 % unstable" in lines[0]
+    proc = run_cli("generate", "--robot", str(robot), "--out", str(tmp_path / "b"),
+                   "--allow-unstable-internal-dynamics")
+    assert proc.returncode == 0, proc.stderr

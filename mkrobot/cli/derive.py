@@ -136,7 +136,7 @@ def run(args) -> int:
 
             printed = controller_on_plant(MKModel())
             plot_out.write(figure_bytes(closed_loop_figure(
-                loops, printed, f"controllers on {robot.name}", own), plot_out.suffix))
+                loops, printed, robot.name, own), plot_out.suffix))
 
     if json_out:
         json_out.write(json_text({

@@ -12,9 +12,10 @@ def add_parser(sub) -> None:
     add_model_options(p)
     add_output_option(p)
     p.add_argument("--allow-unstable-internal-dynamics", action="store_true",
-                   help="emit an output whose internal dynamics are unstable (refused "
-                        "otherwise: a robot tracking it exactly falls; mkrobot check shows "
-                        "the zeros)")
+                   help="emit an output whose internal dynamics are unstable, or a body point "
+                        "whose robustness screen fails (refused otherwise: a robot tracking it "
+                        "exactly falls, or falls with a 10 %% error in a parameter; mkrobot "
+                        "check shows the zeros and the screen)")
     p.add_argument("--out", metavar="DIR", default="generated",
                    help="folder (default generated/); only the files listed in its manifest "
                         "DIR/.mkrobot-generated are replaced, nothing else is touched")
@@ -38,6 +39,24 @@ def require_stable_internal_dynamics(model, output, label: str) -> None:
             "--allow-unstable-internal-dynamics")
 
 
+def require_screen(model, design, label: str) -> None:
+    """UsageError (one line with the worst corner) when a body point's controller is
+    unstable at a corner of the +-10 % box (``mkrobot.outputs.screen``)."""
+    from mkrobot.outputs.screen import screen
+    from mkrobot.outputs.tracked import BodyPointOutput
+
+    if not isinstance(design.output, BodyPointOutput):
+        return
+    result = screen(model, design.output, design.gains)
+    if not result.passed:
+        raise UsageError(
+            f"{label}: the body point's controller fails the robustness screen: "
+            f"{result.unstable} of {result.corners} corners of +-10 % unstable at straight "
+            f"motion, the worst (Re {result.worst:.3g} 1/s) at {result.corner_text()}; choose "
+            "other [controller] values (mkrobot check screens them), or pass "
+            "--allow-unstable-internal-dynamics")
+
+
 def run(args) -> int:
     from codegen.build import BuildError
     from mkrobot.emission.generate import generate
@@ -51,6 +70,7 @@ def run(args) -> int:
     require_emittable(model, label)
     if not args.allow_unstable_internal_dynamics:
         require_stable_internal_dynamics(model, design.output, label)
+        require_screen(model, design, label)
     force = getattr(args, "force", False)
     output = design.output
     generate(model, args.out, force=force, dry_run=True, output=output, gains=design.gains)

@@ -197,7 +197,9 @@ def plant_kernel_family(options: SimulationOptions, model: RobotModel):
 
 
 def loop_config(options: SimulationOptions, model: RobotModel):
-    """The ``mk_sim_config`` of a run of the controller for ``model``."""
+    """The ``mk_sim_config`` of a run of the controller for ``model`` (the options resolved for
+    it: :func:`~mkrobot.simulation.options.resolved`)."""
+    options = resolved(options, model)
     n, h, substeps = options.grid()
     conditions = options.conditions
     values = dict(

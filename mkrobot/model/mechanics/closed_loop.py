@@ -71,31 +71,41 @@ def closed_loop_figure(outcomes: list[LoopOutcome], references: list[LoopOutcome
                        own: list[LoopOutcome] | None = None):
     """Tracking error and swing vs time per scenario: the paper's controller on the plant
     (solid) and on the printed model (dashed, the paper's closed loop); with ``own``, the
-    robot's own controller on the plant (dotted)."""
+    robot's own controller on the plant in a column of its own."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True, constrained_layout=True)
+    columns = 2 if own is not None else 1
+    fig, axes = plt.subplots(2, columns, figsize=(10 if columns == 1 else 14, 7), sharex=True,
+                             sharey="row", constrained_layout=True, squeeze=False)
     for i, (mine, paper) in enumerate(zip(outcomes, references)):
         label = f"{mine.trajectory} / {mine.law}"
         if not mine.completed:
             label += f" (stops at {mine.t_end:.2f} s)"
-        axes[0].semilogy(mine.t, mine.error + 1e-12, color=f"C{i}", lw=1.2, label=label)
-        axes[0].semilogy(paper.t, paper.error + 1e-12, color=f"C{i}", lw=0.8, ls="--")
-        axes[1].plot(mine.t, mine.alpha, color=f"C{i}", lw=1.2)
-        axes[1].plot(paper.t, paper.alpha, color=f"C{i}", lw=0.8, ls="--")
+        axes[0, 0].semilogy(mine.t, mine.error + 1e-12, color=f"C{i}", lw=1.2, label=label)
+        axes[0, 0].semilogy(paper.t, paper.error + 1e-12, color=f"C{i}", lw=0.8, ls="--")
+        axes[1, 0].plot(mine.t, mine.alpha, color=f"C{i}", lw=1.2)
+        axes[1, 0].plot(paper.t, paper.alpha, color=f"C{i}", lw=0.8, ls="--")
         if own is not None:
-            axes[0].semilogy(own[i].t, own[i].error + 1e-12, color=f"C{i}", lw=1.4, ls=":")
-            axes[1].plot(own[i].t, own[i].alpha, color=f"C{i}", lw=1.4, ls=":")
-    axes[0].set(ylabel="tracking error [m]", title=title)
-    axes[0].set_ylim(bottom=1e-7)
-    axes[1].set(xlabel="t [s]", ylabel="alpha [rad]")
-    axes[0].legend(fontsize=8, loc="lower left")
-    for ax in axes:
+            o = own[i]
+            label = f"{o.trajectory} / {o.law}" + ("" if o.completed
+                                                    else f" (stops at {o.t_end:.2f} s)")
+            axes[0, 1].semilogy(o.t, o.error + 1e-12, color=f"C{i}", lw=1.2, label=label)
+            axes[1, 1].plot(o.t, o.alpha, color=f"C{i}", lw=1.2)
+    axes[0, 0].set(ylabel="tracking error [m]",
+                   title=f"the paper's controller on {title}" + "\n(solid; dashed: on the "
+                         "printed model, the paper's closed loop)")
+    if own is not None:
+        axes[0, 1].set(title=f"its own controller on {title}\n(the default output, "
+                             "docs/outputs.md)")
+        axes[0, 1].legend(fontsize=8, loc="lower left")
+    axes[0, 0].set_ylim(bottom=1e-7)
+    for ax in axes[1]:
+        ax.set(xlabel="t [s]")
+    axes[1, 0].set(ylabel="alpha [rad]")
+    axes[0, 0].legend(fontsize=8, loc="lower left")
+    for ax in axes.ravel():
         ax.grid(alpha=0.3)
-    fig.text(0.99, 0.005, "solid: the paper's controller on this plant; dashed: on the printed "
-             "model" + ("; dotted: this robot's own controller (its default output) on it"
-                        if own is not None else ""), ha="right", fontsize=8)
     return fig

@@ -560,7 +560,7 @@ static int fused_step(const mk_sim_config *c, double z[8 + MK_SIM_NC], double t,
   double w[9];
   const double times[3] = {t, t + 0.5 * c->h, t + c->h};
   int i, j;
-  if (c->use_f32 || c->extended || c->plant > 1) {
+  if (c->use_f32 || c->extended) {
     return MK_FUSED_SEPARATE;
   }
   if (c->plant == 0) {
@@ -572,8 +572,20 @@ static int fused_step(const mk_sim_config *c, double z[8 + MK_SIM_NC], double t,
       w[3 * j + i] = d[i];
     }
   }
+#ifdef MK_FUSED_FAMILY_PARAMS
+  /* the fused kernels of a description hold its own family (the loop's plant 2) */
+  if (c->plant != 2) {
+    return MK_FUSED_SEPARATE;
+  }
+  return mk_fused_step_family_f64(z, refs, c->gains, c->eps, c->torque_limit, c->h,
+                                  c->plant_params, w, z, u0);
+#else
+  if (c->plant != 1) {
+    return MK_FUSED_SEPARATE;
+  }
   return mk_fused_step_paper_f64(z, refs, c->gains, c->eps, c->torque_limit, c->h,
                                  c->plant_params, w, z, u0);
+#endif
 }
 
 static int rk4(const mk_sim_config *c, double z[MK_SIM_Z], double t, const double *ref0,
