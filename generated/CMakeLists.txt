@@ -5,6 +5,14 @@
 # the target flags come from the toolchain; the C standard is a property of this target only.
 cmake_minimum_required(VERSION 3.13)
 project(mk_controller C)
+# While mkrobot generate's journal is in this folder, its files may be a mix of two sets.
+set(MK_CONTROLLER_JOURNAL "${CMAKE_CURRENT_SOURCE_DIR}/.mkrobot-generated.journal")
+if(EXISTS "${MK_CONTROLLER_JOURNAL}" OR IS_SYMLINK "${MK_CONTROLLER_JOURNAL}")
+  message(FATAL_ERROR "${CMAKE_CURRENT_SOURCE_DIR}: an update by mkrobot generate is under "
+          "way or was interrupted (.mkrobot-generated.journal is there), its files may be a "
+          "mix of old and new; run mkrobot generate --out ${CMAKE_CURRENT_SOURCE_DIR} to "
+          "complete it")
+endif()
 add_library(mk_controller STATIC mk_controller_f32.c mk_controller_f64.c mk_extended_f32.c
             mk_extended_f64.c)
 target_include_directories(mk_controller PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})

@@ -56,6 +56,11 @@
  * mk_extended_f64.c (-lm: expf and fmaxf in float); or add this folder with one line:
  *   CMake: add_subdirectory(generated) and link the target mk_controller;
  *   Make:  include generated/mk_controller.mk and add $(MK_CONTROLLER_SRCS).
+ * Updates: mkrobot generate replaces this folder's files one rename at a time, under a
+ * journal (.mkrobot-generated.journal). While the journal is there (an update under way, or
+ * one that was killed) the files may be a mix of the old set and the new one: the CMake
+ * and Make fragments and mkrobot's loader refuse the folder then, and the next
+ * mkrobot generate completes the update. Do not build from such a folder by hand.
  */
 #ifndef MK_CONTROLLER_H
 #define MK_CONTROLLER_H

@@ -8,6 +8,10 @@
 # $(CFLAGS) (target flags such as -mcpu pass through), then $(MK_CONTROLLER_OWN_CFLAGS): the
 # flags of these sources only (-std=c99), placed last so that they win.
 MK_CONTROLLER_DIR := $(patsubst %/,%,$(dir $(lastword $(MAKEFILE_LIST))))
+# While mkrobot generate's journal is in this folder, its files may be a mix of two sets.
+ifneq ($(wildcard $(MK_CONTROLLER_DIR)/.mkrobot-generated.journal),)
+$(error $(MK_CONTROLLER_DIR): an update by mkrobot generate is under way or was interrupted (.mkrobot-generated.journal is there), its files may be a mix of old and new; run mkrobot generate --out $(MK_CONTROLLER_DIR) to complete it)
+endif
 MK_CONTROLLER_BUILD ?= mk_controller_build
 MK_CONTROLLER_SRCS_F32 := $(MK_CONTROLLER_DIR)/mk_controller_f32.c $(MK_CONTROLLER_DIR)/mk_extended_f32.c
 MK_CONTROLLER_SRCS_F64 := $(MK_CONTROLLER_DIR)/mk_controller_f64.c $(MK_CONTROLLER_DIR)/mk_extended_f64.c

@@ -239,15 +239,20 @@ def test_dry_run_changes_nothing(old_folder):
     assert tree(old_folder) == before
 
 
-def test_orphaned_staging_folders_cleaned_and_look_alikes_kept(old_folder):
-    orphan = old_folder / ".mkrobot-staging-ab12_x9z"
-    orphan.mkdir()
-    (orphan / "mk_controller.h").write_text("half")
+def test_orphaned_staging_folders_cleaned_and_look_alikes_kept(old_folder, new_params_file):
+    """The staging folder of a run killed before its journal is removed by the next run;
+    entries that only look like one (another name, a file, no marker) are kept."""
+    proc = cli(old_folder, env={"MKROBOT_GENERATE_FAULT": str(STEPS.index("checked") + 1)},
+               params=new_params_file)
+    assert proc.returncode == -9, proc.stderr
+    orphans = sorted(p.name for p in old_folder.iterdir() if STAGING.match(p.name))
+    assert len(orphans) == 1 and not (old_folder / JOURNAL).exists()
     look_alikes = {".mkrobot-staging-notes/keep.txt": b"mine",
-                   ".mkrobot-staging-abcdefgh9": b"a file, 9 characters"}
+                   ".mkrobot-staging-abcdefgh9": b"a file, 9 characters",
+                   ".mkrobot-staging-ab12_x9z/mk_controller.h": b"half, no marker"}
     put(old_folder, look_alikes)
     report = generate(MKModel(), old_folder)
-    assert report.cleaned == (orphan.name,) and not orphan.exists()
+    assert sorted(report.cleaned) == orphans
     assert_complete(old_folder, OLD, foreign={**FOREIGN, **look_alikes})
 
 
@@ -307,8 +312,9 @@ def test_exception_at_each_step_then_next_run_completes(old_folder, step):
     assert_complete(old_folder, THIRD)
 
 
-def cli(folder, *extra, env=None, params=None):
-    args = [sys.executable, "-m", "mkrobot", "generate", "--out", str(folder)]
+def cli(folder, *extra, env=None, params=None, flags=()):
+    """``mkrobot generate --out folder`` as a process (``extra`` before it: a tracer)."""
+    args = [sys.executable, "-m", "mkrobot", "generate", "--out", str(folder), *flags]
     if params is not None:
         args += ["--params", str(params)]
     return subprocess.run([*extra, *args], capture_output=True, text=True, timeout=300,
@@ -322,16 +328,33 @@ def new_params_file(tmp_path):
     return path
 
 
+@pytest.fixture
+def third_params_file(tmp_path):
+    path = tmp_path / "third.toml"
+    path.write_text("R = 0.35\n")
+    return path
+
+
+def completed_by_the_next_run(folder, killed_at, third_params_file):
+    """The run after a kill at step ``killed_at`` (to THIRD, another set: a missing
+    roll-forward would leave the killed run's new files looking edited, and fail) completes
+    the killed update first when its journal was placed, and then the update."""
+    proc = cli(folder, params=third_params_file)
+    assert proc.returncode == 0, proc.stderr
+    recovered = STEPS.index("journal") < killed_at <= STEPS.index("manifest") + 1
+    assert ("an interrupted earlier update completed" in proc.stderr) == recovered, proc.stderr
+    assert_complete(folder, THIRD)
+
+
 @pytest.mark.parametrize("step", range(1, len(STEPS) + 1), ids=lambda k: STEPS[k - 1])
-def test_sigkill_at_each_step_then_next_run_completes(old_folder, new_params_file, step):
+def test_sigkill_at_each_step_then_next_run_completes(old_folder, new_params_file,
+                                                      third_params_file, step):
     proc = cli(old_folder, env={"MKROBOT_GENERATE_FAULT": str(step)}, params=new_params_file)
     assert proc.returncode == -9, proc.stderr
     states = assert_old_or_new(old_folder)
     if step < STEPS.index("replaced:mk_controller.h") + 1:
         assert set(states.values()) == {"old"}
-    proc = cli(old_folder, params=new_params_file)
-    assert proc.returncode == 0, proc.stderr
-    assert_complete(old_folder, NEW)
+    completed_by_the_next_run(old_folder, step, third_params_file)
 
 
 def raise_at(step):
@@ -357,9 +380,12 @@ def test_fault_during_the_recovery_at_each_of_its_steps(tmp_path, first):
         put(folder, FOREIGN)
         with pytest.raises(InjectedFault):
             generate(MKModel(NEW_PARAMS), folder, fault=raise_at(first))
-        if recovery_steps is None:  # the steps of an uninterrupted recovery, once
-            probe = tmp_path / f"probe{first}"
-            shutil.copytree(folder, probe, symlinks=True)
+        if recovery_steps is None:  # the steps of an uninterrupted recovery, once (of a
+            probe = tmp_path / f"probe{first}"  # folder interrupted alike: a copy is refused)
+            generate(MKModel(), probe)
+            put(probe, FOREIGN)
+            with pytest.raises(InjectedFault):
+                generate(MKModel(NEW_PARAMS), probe, fault=raise_at(first))
             recovery_steps = []
             generate(MKModel(NEW_PARAMS), probe, fault=recovery_steps.append)
             assert any(s.startswith("recover:") for s in recovery_steps), recovery_steps
@@ -388,7 +414,7 @@ def renames_of_update(tmp_path, params):
 
 
 @strace
-def test_sigkill_at_each_rename_by_strace(tmp_path, new_params_file):
+def test_sigkill_at_each_rename_by_strace(tmp_path, new_params_file, third_params_file):
     calls = renames_of_update(tmp_path, new_params_file)
     assert all(re.search(r"\brename\(", line) for line in calls), calls  # what Python uses
     # journal, the six changed files, the manifest
@@ -406,8 +432,11 @@ def test_sigkill_at_each_rename_by_strace(tmp_path, new_params_file):
         changed = [name for name in OLD if OLD[name] != NEW[name]]
         expected_new = min(max(n - 2, 0), len(changed))
         assert sum((folder / name).read_text() == NEW[name] for name in changed) == expected_new
-        assert cli(folder, params=new_params_file).returncode == 0
-        assert_complete(folder, NEW)
+        proc = cli(folder, params=third_params_file)
+        assert proc.returncode == 0, proc.stderr
+        # renames 1 .. 8 all come after the journal exists: each kill is rolled forward
+        assert ("an interrupted earlier update completed" in proc.stderr) == (n > 1), proc.stderr
+        assert_complete(folder, THIRD)
 
 
 # -- --out -------------------------------------------------------------------------------
@@ -527,3 +556,160 @@ def test_malformed_journal_refused_unless_forced(old_folder, text):
     assert tree(old_folder) == before
     generate(MKModel(NEW_PARAMS), old_folder, force=True)
     assert_complete(old_folder, NEW)
+
+
+# -- a planted journal, symbolic links, look-alike staging folders (issue 23) --------------
+
+def planted_journal(folder, staging, target=NEW, previous=OLD):
+    """A journal as mkrobot writes one, naming ``staging`` (what a cloned folder can carry:
+    its recorded identity is the folder's device with an inode of the machine it came
+    from, and ``staging`` may be a link)."""
+    ident = [os.lstat(folder).st_dev, 4242]
+    journal = {"generator": GENERATOR, "staging": staging, "staging_id": ident,
+               "target": {n: sha256(t.encode()) for n, t in target.items()},
+               "previous": {n: sha256(t.encode()) for n, t in previous.items()},
+               "over": {n: sha256(previous[n].encode()) for n in target
+                        if target[n] != previous[n]},
+               "remove": {}}
+    (folder / JOURNAL).write_text(json.dumps(journal))
+
+
+def outside_folder(tmp_path, name="outside"):
+    """A folder beside DIR holding a generated set and a manifest of its own."""
+    outside = tmp_path / name
+    put(outside, {n: t.encode() for n, t in NEW.items()})
+    (outside / MANIFEST).write_text(manifest_of(NEW))
+    return outside
+
+
+@pytest.mark.parametrize("force", [False, True], ids=["refused", "forced"])
+def test_planted_journal_with_a_symlinked_staging_folder_moves_nothing_in(old_folder, tmp_path,
+                                                                          force):
+    """A clone can carry a journal and a staging "folder" that is a link to another folder:
+    the journal is refused in one line (exit 2), not followed; with --force it is dropped,
+    still not followed. The other folder is never read from, moved or written."""
+    outside = outside_folder(tmp_path)
+    outside_before = tree(outside)
+    link = old_folder / ".mkrobot-staging-abcdefgh"
+    link.symlink_to(outside, target_is_directory=True)
+    planted_journal(old_folder, link.name)
+    before = tree(old_folder)
+    proc = cli(old_folder, flags=["--force"] if force else [])
+    assert tree(outside) == outside_before
+    if not force:
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and "journal" in lines[0] and "symbolic link" in lines[0], lines
+        assert tree(old_folder) == before and link.is_symlink()
+    else:
+        assert proc.returncode == 0, proc.stderr
+        assert "interrupted earlier update completed" not in proc.stderr
+        assert link.is_symlink() and not (old_folder / JOURNAL).exists()
+        link.unlink()  # the link is the user's (not proven ours): kept
+        assert_complete(old_folder, OLD)
+
+
+def test_planted_journal_with_a_real_staging_folder_is_refused(old_folder):
+    """A staging folder checked out with the journal (a real directory holding a complete
+    staged set) is not one this machine's run made: refused, nothing moved."""
+    staging = old_folder / ".mkrobot-staging-abcdefgh"
+    put(staging, {n: t.encode() for n, t in NEW.items()})
+    (staging / MANIFEST).write_text(manifest_of(NEW))
+    planted_journal(old_folder, staging.name)
+    before = tree(old_folder)
+    with pytest.raises(GenerateError, match=r"\.mkrobot-generated\.journal: .*not made by"):
+        generate(MKModel(), old_folder)
+    assert tree(old_folder) == before
+
+
+def interrupted_after_journal(folder):
+    """An update of ``folder`` to NEW stopped just after its journal was placed."""
+    with pytest.raises(InjectedFault):
+        generate(MKModel(NEW_PARAMS), folder, fault=raise_at(STEPS.index("journal") + 1))
+    (journal,) = [json.loads((folder / JOURNAL).read_text())]
+    return folder / journal["staging"]
+
+
+@pytest.mark.parametrize("tamper", ["link", "content"])
+def test_staged_file_replaced_after_the_journal_is_refused(old_folder, tmp_path, tamper):
+    """A staged file must be the regular file of the journal's hash: a link to an outside
+    file, or other content, stops the recovery before anything moves."""
+    stage = interrupted_after_journal(old_folder)
+    staged = stage / "mk_controller.h"
+    staged.unlink()
+    if tamper == "link":
+        secret = tmp_path / "secret.h"
+        secret.write_text("/* not mkrobot's */\n")
+        staged.symlink_to(secret)
+    else:
+        staged.write_text("/* tampered */\n")
+    before = tree(old_folder)
+    with pytest.raises(GenerateError, match=r"journal: .*mk_controller\.h"):
+        generate(MKModel(NEW_PARAMS), old_folder)
+    assert tree(old_folder) == before
+    if tamper == "link":
+        assert secret.read_text() == "/* not mkrobot's */\n"
+
+
+def test_journal_or_manifest_that_is_a_link_is_refused(old_folder, tmp_path):
+    outside = outside_folder(tmp_path)
+    (old_folder / MANIFEST).unlink()
+    (old_folder / MANIFEST).symlink_to(outside / MANIFEST)
+    with pytest.raises(GenerateError, match=r"\.mkrobot-generated: is a symbolic link"):
+        generate(MKModel(NEW_PARAMS), old_folder)
+    (old_folder / MANIFEST).unlink()
+    (old_folder / MANIFEST).write_text(manifest_of(OLD))
+    planted_journal(outside, ".mkrobot-staging-abcdefgh")
+    (old_folder / JOURNAL).symlink_to(outside / JOURNAL)
+    before = tree(old_folder)
+    with pytest.raises(GenerateError, match=r"\.mkrobot-generated\.journal: is a symbolic link"):
+        generate(MKModel(NEW_PARAMS), old_folder)
+    assert tree(old_folder) == before
+    assert (outside / MANIFEST).read_text() == manifest_of(NEW)
+
+
+def test_user_folder_named_like_a_staging_folder_is_kept(old_folder, new_params_file):
+    """Only staging folders that a marker inside them proves ours are removed: a user's
+    folder of that name (or one with a copied marker) is kept with its contents, while the
+    staging folder of a killed run is removed."""
+    proc = cli(old_folder, env={"MKROBOT_GENERATE_FAULT": str(STEPS.index("checked"))},
+               params=new_params_file)
+    assert proc.returncode == -9, proc.stderr
+    (killed,) = [p for p in old_folder.iterdir() if STAGING.match(p.name)]
+    mine = {".mkrobot-staging-abcdefgh/notes.txt": b"my notes",
+            ".mkrobot-staging-abcdefgh/sub/data.bin": b"\x00\x01"}
+    put(old_folder, mine)
+    copied = old_folder / ".mkrobot-staging-copied00"
+    shutil.copytree(killed, copied)
+    kept = {**FOREIGN, **mine, **{f"{copied.name}/{p.relative_to(copied)}": p.read_bytes()
+                                  for p in copied.rglob("*") if p.is_file()}}
+    report = generate(MKModel(), old_folder)
+    assert report.cleaned == (killed.name,) and not killed.exists()
+    assert_complete(old_folder, OLD, foreign=kept)
+
+
+# -- consumers refuse a folder whose update is under way (the mixed-files window) ----------
+
+def test_loader_refuses_a_folder_with_a_journal(old_folder):
+    interrupted_after_journal(old_folder)
+    with pytest.raises(GenerateError, match=r"journal.*mkrobot generate --out"):
+        compiled.library_path(old_folder)
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make not installed")
+def test_make_fragment_refuses_a_folder_with_a_journal(old_folder, tmp_path):
+    (tmp_path / "Makefile").write_text(f"include {old_folder}/mk_controller.mk\n"
+                                       "all: $(MK_CONTROLLER_OBJS)\n")
+    build = ["make", "-C", str(tmp_path), "MK_CONTROLLER_BUILD=" + str(tmp_path / "b")]
+    assert subprocess.run(build, capture_output=True, text=True).returncode == 0
+    interrupted_after_journal(old_folder)
+    proc = subprocess.run(build + ["-B"], capture_output=True, text=True)
+    assert proc.returncode != 0 and "journal" in proc.stderr and "mkrobot generate" in proc.stderr
+
+
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed")
+def test_cmake_fragment_refuses_a_folder_with_a_journal(old_folder, tmp_path):
+    interrupted_after_journal(old_folder)
+    proc = subprocess.run(["cmake", "-S", str(old_folder), "-B", str(tmp_path / "b")],
+                          capture_output=True, text=True)
+    assert proc.returncode != 0 and "journal" in proc.stderr and "mkrobot generate" in proc.stderr

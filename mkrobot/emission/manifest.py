@@ -5,8 +5,13 @@ The folder belongs to its user; the tool owns only the files its manifest
 
 1. takes an exclusive lock on the folder (``flock`` on the folder itself: no lock file);
 2. completes an earlier update that was interrupted (its journal is still there) and removes
-   staging folders left by killed runs (hidden folders named ``.mkrobot-staging-*``: only
-   those, nothing else);
+   staging folders left by killed runs (hidden folders named ``.mkrobot-staging-*`` that a
+   marker inside them proves ours, :mod:`mkrobot.emission.staging`: only those, nothing
+   else). A journal is followed only when it is a regular file whose staging folder is
+   proven ours by the identity it records and whose staged files have the hashes it
+   records: a journal that fails a check (one a clone or an archive carried in, with a
+   link or a folder of the same name) is refused, or with ``force`` dropped, never
+   followed;
 3. plans, for each file of the new set: *write* (new, or unchanged since the manifest's
    hash), *unchanged* (already the new content, also when the manifest does not list it:
    adopted), or a *conflict* (a file edited since it was written, or one the manifest does
@@ -14,17 +19,22 @@ The folder belongs to its user; the tool owns only the files its manifest
    unless ``force``; a directory in the way stops it always. Files of the old manifest that
    the new set drops are removed if unedited, kept (and no longer listed) if edited;
 4. stages the whole new set in ``.mkrobot-staging-XXXX/`` inside the folder (same filesystem,
-   so every later rename is atomic), synced, and runs ``check`` on it (the staged set has the
-   real file names);
-5. writes the journal ``.mkrobot-generated.journal`` (old and new manifest, staging folder,
-   removals), then renames each staged file over its target, removes obsolete files, renames
-   the new manifest into place, and deletes the journal and the staging folder.
+   so every later rename is atomic; its marker first), synced, and runs ``check`` on it (the
+   staged set has the real file names);
+5. writes the journal ``.mkrobot-generated.journal`` (old and new manifest, staging folder
+   and its identity, removals), then renames each staged file over its target, removes
+   obsolete files, renames the new manifest into place, and deletes the journal and the
+   staging folder.
 
 The folder is never moved, renamed or missing, a file is always wholly old or wholly new,
 and files the manifest does not list are never written, moved or deleted. A kill before the
 journal exists leaves the folder as it was (the staging folder is removed by the next run);
 a kill after it leaves a mix of old and new files that the next run completes
-(roll-forward: the staged set is complete and synced before the journal is written).
+(roll-forward: the staged set is complete and synced before the journal is written). The
+set cannot switch at one rename (the files must keep their names in DIR), so while the
+journal is there DIR may hold a mix: every consumer refuses such a folder
+(:func:`require_settled`, the CMake and Make fragments). A kill between the creation of a
+staging folder and its marker (one system call) leaves an empty folder that is not removed.
 
 For tests, every step calls ``fault(label)``; the environment variable
 ``MKROBOT_GENERATE_FAULT`` set to ``K`` (or ``raise:K``) kills the process with SIGKILL (or
@@ -40,19 +50,21 @@ import re
 import shutil
 import signal
 import stat
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping
 
+from mkrobot.emission import staging as staging_folders
+from mkrobot.emission.staging import NotOurs
+from mkrobot.emission.staging import fsync_dir as _fsync_dir
+from mkrobot.emission.staging import write_synced as _write_synced
 from mkrobot.files import OutputError
 
 MANIFEST = ".mkrobot-generated"
 JOURNAL = ".mkrobot-generated.journal"
-STAGING_PREFIX = ".mkrobot-staging-"
+STAGING_PREFIX = staging_folders.PREFIX
 FAULT_ENV = "MKROBOT_GENERATE_FAULT"
-#: Names ``tempfile.mkdtemp`` gives with STAGING_PREFIX: eight of [a-z0-9_].
-_STAGING_NAME = re.compile(r"\.mkrobot-staging-[a-z0-9_]{8}\Z")
+_STAGING_NAME = staging_folders.NAME
 _SHA256 = re.compile(r"[0-9a-f]{64}\Z")
 _NOTE = ("Written by mkrobot. A run replaces the files listed here (unless edited "
          "since: sha256 differs) and touches no other file in this folder.")
@@ -150,7 +162,13 @@ def _current_hash(path: Path) -> str | None:
 
 
 def _read_json(path: Path, what: str, force: bool) -> dict | None:
-    """The JSON object in ``path``; None when absent (or malformed and ``force``)."""
+    """The JSON object in the regular file ``path`` (never read through a link); None when
+    absent (or malformed, a link or nested too deeply, and ``force``)."""
+    if path.is_symlink():
+        if force:
+            return None
+        raise GenerateError(f"{path}: is a symbolic link, not a {what} of mkrobot generate; "
+                            "move it away or use --force")
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -165,6 +183,11 @@ def _read_json(path: Path, what: str, force: bool) -> dict | None:
         if not isinstance(data, dict):
             raise ValueError("not a JSON object")
         return data
+    except RecursionError:
+        if force:
+            return None
+        raise GenerateError(f"{path}: not a {what} of mkrobot generate (nested too deeply); "
+                            "move it away or use --force") from None
     except ValueError as exc:
         if force:
             return None
@@ -227,73 +250,118 @@ class _Folder:
         os.fsync(self.fd)
 
     # -- recovery -----------------------------------------------------------------------
-    def staging_folders(self) -> list[str]:
-        names = []
-        for entry in os.scandir(self.folder):
-            if _STAGING_NAME.match(entry.name) and entry.is_dir(follow_symlinks=False):
-                names.append(entry.name)
-        return sorted(names)
+    def _journal(self, journal: dict) -> tuple[str, dict, dict, str]:
+        """``(staging, entries, over, generator)`` of a journal, every check passed: the
+        staging folder proven ours by the identity recorded, each staged file still there
+        the regular file of its recorded hash.
+
+        Raises
+        ------
+        KeyError, ValueError, NotOurs, OSError
+            Naming the check that fails.
+        """
+        staging = journal["staging"]
+        if not (isinstance(staging, str) and _STAGING_NAME.match(staging)):
+            raise ValueError("bad staging folder name")
+        entries = {key: _hashes(journal[key]) for key in ("target", "previous", "remove")}
+        over = journal["over"]
+        if not isinstance(over, dict) or not set(over) <= set(entries["target"]) or any(
+                v is not None and not (isinstance(v, str) and _SHA256.match(v))
+                for v in over.values()):
+            raise ValueError("bad 'over'")
+        generator = str(journal["generator"])
+        recorded = journal["staging_id"]
+        if not (isinstance(recorded, list) and len(recorded) == 2
+                and all(type(v) is int for v in recorded)):
+            raise ValueError("bad 'staging_id'")
+        try:
+            stage = staging_folders.check_folder(self.folder, staging, recorded)
+        except FileNotFoundError:
+            raise NotOurs(f"its staging folder {staging} is missing") from None
+        for name in over:
+            staging_folders.check_staged(stage, name, entries["target"][name])
+        return staging, entries, over, generator
+
+    def checked_journal(self, force: bool) -> tuple[str, dict, dict, str] | None:
+        """The journal's ``(staging, entries, over, generator)`` (:meth:`_journal`), or None
+        when there is none (or, with ``force``, when it fails a check: it is not followed).
+
+        Raises
+        ------
+        GenerateError
+            For a journal that fails a check, naming the check (unless ``force``).
+        """
+        journal_path = self.folder / JOURNAL
+        journal = _read_json(journal_path, "journal", force)
+        if journal is None:
+            return None
+        try:
+            return self._journal(journal)
+        except (KeyError, ValueError, OSError) as exc:  # NotOurs is a ValueError
+            if force:
+                return None
+            what = f"{exc.args[0]!r} missing" if isinstance(exc, KeyError) else _reason(exc)
+            raise GenerateError(f"{journal_path}: not a journal of mkrobot generate ({what}); "
+                                "move it away or use --force") from None
 
     def recover(self, force: bool) -> tuple[bool, list[str]]:
         """Complete an interrupted update; remove staging folders of killed runs."""
         journal_path = self.folder / JOURNAL
-        journal = _read_json(journal_path, "journal", force)
+        journal = self.checked_journal(force)
         recovered = False
         keep = None
         if journal is not None:
-            try:
-                staging = journal["staging"]
-                if not (isinstance(staging, str) and _STAGING_NAME.match(staging)):
-                    raise ValueError("bad staging folder name")
-                entries = {key: _hashes(journal[key])
-                           for key in ("target", "previous", "remove")}
-                over = journal["over"]
-                if not isinstance(over, dict) or not set(over) <= set(entries["target"]) or any(
-                        v is not None and not (isinstance(v, str) and _SHA256.match(v))
-                        for v in over.values()):
-                    raise ValueError("bad 'over'")
-                generator = str(journal["generator"])
-            except (KeyError, ValueError) as exc:
-                if not force:
-                    raise GenerateError(f"{journal_path}: not a journal of mkrobot generate "
-                                        f"({exc}); move it away or use --force") from None
-            else:
-                keep = staging
-                self._roll_forward(staging, entries, over, generator)
-                recovered = True
+            staging, entries, over, generator = journal
+            keep = staging
+            self._roll_forward(staging, entries, over, generator)
+            recovered = True
         if journal_path.is_symlink() or journal_path.exists():
             journal_path.unlink()
             self.sync()
             self.step("recover:journal-removed")
         cleaned = []
-        for name in self.staging_folders():
+        names = staging_folders.ours(self.folder)
+        for name in ([keep] if keep and keep not in names else []) + names:
             shutil.rmtree(self.folder / name)
             if name != keep:
                 cleaned.append(name)
         return recovered, cleaned
 
     def _roll_forward(self, staging: str, entries: dict, over: dict, generator: str) -> None:
-        """Redo the renames and removals the journal lists, then place the manifest."""
-        stage = self.folder / staging
-        target, previous = entries["target"], entries["previous"]
-        for name in sorted(over):
-            staged, path = stage / name, self.folder / name
-            if staged.is_file() and _current_hash(path) == over[name]:
-                os.replace(staged, path)
-                self.step(f"recover:{name}")
-        for name, digest in sorted(entries["remove"].items()):
-            if _current_hash(self.folder / name) == digest:
-                (self.folder / name).unlink()
-                self.step(f"recover-remove:{name}")
+        """Redo the renames and removals the journal lists, then place the manifest (every
+        staged file checked by :meth:`_journal`)."""
+        stage, changes = self.folder / staging, self._rolled(staging, entries, over)
+        for name in sorted(n for n in changes if changes[n] is not None):
+            os.replace(stage / name, self.folder / name)
+            self.step(f"recover:{name}")
+        for name in sorted(n for n in changes if changes[n] is None):
+            (self.folder / name).unlink()
+            self.step(f"recover-remove:{name}")
         self.sync()
-        final: dict[str, str] = {}
-        for name in target:
-            current = _current_hash(self.folder / name)
-            if current is not None and current == target[name]:
-                final[name] = current
-            elif current is not None and name in previous:
-                final[name] = previous[name]  # edited meanwhile: still reported as edited
+        final = _final(entries, lambda name: _current_hash(self.folder / name))
         self._place_manifest(stage, generator, final, "recover:manifest")
+
+    def _rolled(self, staging: str, entries: dict, over: dict) -> dict[str, str | None]:
+        """What the roll-forward changes: each file it renames into place (its new sha256)
+        or removes (None)."""
+        stage, changes = self.folder / staging, {}
+        for name in over:
+            staged = stage / name
+            if (staged.is_file() and not staged.is_symlink()
+                    and _current_hash(self.folder / name) == over[name]):
+                changes[name] = entries["target"][name]
+        for name, digest in entries["remove"].items():
+            if _current_hash(self.folder / name) == digest:
+                changes[name] = None
+        return changes
+
+    def after_recovery(self, journal) -> tuple[dict[str, str | None], dict[str, str]]:
+        """What :meth:`recover` would make of the folder, changing nothing: the files it
+        would change (:meth:`_rolled`) and the manifest it would place."""
+        staging, entries, over, _ = journal
+        changes = self._rolled(staging, entries, over)
+        return changes, _final(entries, lambda name: changes[name] if name in changes
+                               else _current_hash(self.folder / name))
 
     def _place_manifest(self, stage: Path, generator: str, files: dict, label: str) -> None:
         stage.mkdir(exist_ok=True)
@@ -304,11 +372,23 @@ class _Folder:
         self.step(label)
 
     # -- planning -----------------------------------------------------------------------
-    def plan(self, files: dict[str, bytes], old: dict[str, str], force: bool) -> _Plan:
-        plan = _Plan()
+    def plan(self, files: dict[str, bytes], old: dict[str, str], force: bool,
+             changes: dict[str, str | None] | None = None) -> _Plan:
+        """The plan of an update to ``files`` over the manifest ``old``; ``changes``: files
+        as a pending recovery would leave them (:meth:`after_recovery`), for a dry run."""
+        plan, changes = _Plan(), changes or {}
         for name in sorted(files):
             path = self.folder / name
             new = sha256(files[name])
+            if name in changes:
+                current = changes[name]
+                if current is None:
+                    plan.write.append(name)
+                elif current == new:
+                    plan.unchanged.append(name)
+                else:
+                    plan.write.append(name)  # the recovered file is the manifest's
+                continue
             try:
                 info = path.lstat()
             except FileNotFoundError:
@@ -334,7 +414,7 @@ class _Folder:
                 plan.conflicts.append(f"{path}: exists, not written by mkrobot generate (not "
                                       "in the manifest) and differs; --force replaces it")
         for name in sorted(set(old) - set(files)):
-            current = _current_hash(self.folder / name)
+            current = changes[name] if name in changes else _current_hash(self.folder / name)
             if current is None:
                 continue
             (plan.remove if current == old[name] else plan.kept).append(name)
@@ -344,7 +424,7 @@ class _Folder:
     def update(self, files: dict[str, bytes], generator: str, old: dict, plan: _Plan,
                check: Callable[[Path], None] | None, created: bool) -> None:
         target = {name: sha256(data) for name, data in files.items()}
-        stage = Path(tempfile.mkdtemp(dir=self.folder, prefix=STAGING_PREFIX))
+        stage = staging_folders.create(self.folder)
         journal_placed = False
         try:
             for name in sorted(files):
@@ -355,7 +435,8 @@ class _Folder:
             if check is not None:
                 check(stage)
             self.step("checked")
-            journal = {"generator": generator, "staging": stage.name, "target": target,
+            journal = {"generator": generator, "staging": stage.name,
+                       "staging_id": staging_folders.identity(stage), "target": target,
                        "previous": {n: h for n, h in old.items() if n in target},
                        "over": {n: _current_hash(self.folder / n) for n in plan.write},
                        "remove": {n: old[n] for n in plan.remove}}
@@ -401,26 +482,38 @@ class _Folder:
             raise
 
 
+def require_settled(folder: str | Path) -> None:
+    """Refuse a folder whose update is under way or was interrupted: while its journal is
+    there, its files may be a mix of the old set and the new one.
+
+    Raises
+    ------
+    GenerateError
+        One line naming the journal and the command that completes the update.
+    """
+    folder = Path(folder)
+    if (folder / JOURNAL).is_symlink() or (folder / JOURNAL).exists():
+        raise GenerateError(f"{folder}: an update by mkrobot generate is under way or was "
+                            f"interrupted ({JOURNAL} is there), its files may be a mix of old "
+                            f"and new; run mkrobot generate --out {folder} to complete it")
+
+
+def _final(entries: dict, current: Callable[[str], str | None]) -> dict[str, str]:
+    """The manifest a roll-forward places, from the files' hashes after it: each file of
+    the new set that has its new content, and each edited meanwhile under its old hash
+    (still reported as edited)."""
+    target, previous, final = entries["target"], entries["previous"], {}
+    for name in target:
+        digest = current(name)
+        if digest is not None and digest == target[name]:
+            final[name] = digest
+        elif digest is not None and name in previous:
+            final[name] = previous[name]
+    return final
+
+
 def _reason(exc: BaseException) -> str:
     return getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
-
-
-def _write_synced(path: Path, data: bytes) -> None:
-    umask = os.umask(0)
-    os.umask(umask)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666 & ~umask)
-    with os.fdopen(fd, "wb") as handle:
-        handle.write(data)
-        handle.flush()
-        os.fsync(handle.fileno())
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _rmdir_if_empty(path: Path) -> None:
@@ -471,13 +564,19 @@ def install(folder: str | Path, files: Mapping[str, str | bytes], *, generator: 
     try:
         with _Folder(folder, fault) as f:
             f.step("locked")
+            changes = {}
             if dry_run:
+                journal = f.checked_journal(force)
                 recovered, cleaned = False, []
+                if journal is not None:
+                    changes, old = f.after_recovery(journal)
+                else:
+                    old = read_manifest(folder, force)
             else:
                 recovered, cleaned = f.recover(force)
                 f.step("recovered")
-            old = read_manifest(folder, force)
-            plan = f.plan(data, old, force)
+                old = read_manifest(folder, force)
+            plan = f.plan(data, old, force, changes)
             if plan.conflicts:
                 more = len(plan.conflicts) - 1
                 raise GenerateError(plan.conflicts[0] + (f" (and {more} more)" if more else ""))

@@ -23,7 +23,7 @@ from codegen.load import Arg, CFunction, load_library
 from mkrobot.emission.capi import HEADER, SOURCES
 from mkrobot.emission.fused import SOURCE as FUSED_SOURCE
 from mkrobot.emission.generate import generate
-from mkrobot.emission.manifest import JOURNAL, MANIFEST
+from mkrobot.emission.manifest import JOURNAL, MANIFEST, require_settled
 from mkrobot.files import OutputError, probe_writable
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
@@ -122,8 +122,12 @@ def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ..
     ------
     CacheError
         When the cache folder cannot be written.
+    mkrobot.emission.manifest.GenerateError
+        When ``generated`` holds the journal of an unfinished update (its files may be a mix
+        of two sets).
     """
     generated = Path(generated)
+    require_settled(generated)
     sources = [generated / name for name in (*SOURCES, FUSED_SOURCE)]
     missing = [str(s) for s in sources if not s.is_file()]
     if missing:
