@@ -25,8 +25,11 @@
  * otherwise a NaN or infinite input gives MK_ERR_NONFINITE_INPUT, whatever else is wrong.
  * No function allocates memory or keeps state; all are reentrant. Every path is
  * straight-line code with a fixed number of branches: no loop depends on the data. The .c
- * files refuse to compile with -ffast-math or -ffinite-math-only (#error): the NaN checks
- * rely on IEEE arithmetic.
+ * files refuse to compile (#error) with -ffast-math, -ffinite-math-only and every flag that
+ * gcc announces by a macro (-funsafe-math-optimizations, -fassociative-math,
+ * -freciprocal-math, -fno-signed-zeros), and restore IEEE semantics under clang's other
+ * flags (#pragma float_control(precise, on): -fno-honor-nans, -fno-honor-infinities, ...):
+ * the NaN checks and the rounding bounds rely on IEEE arithmetic as written.
  *
  * MK_ERR_INPUT_MAP_SINGULAR, derived. The torque is u = G (q, v2) with the input map
  * G = (T M^-1 B)^-1, T = [P; Q] (P eta = eta123, Q eta = theta'). M^-1 B spans the plane

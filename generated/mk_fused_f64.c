@@ -5,8 +5,14 @@
  */
 /* Fused simulation kernels (host, double): see mk_fused.h. */
 
-#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
-#error "mk_controller: do not compile with -ffast-math or -ffinite-math-only: they let the compiler assume that no value is NaN or infinite, which deletes the checks for non-finite inputs and outputs that the API's error codes rely on"
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__) \
+    || defined(__ASSOCIATIVE_MATH__) || defined(__RECIPROCAL_MATH__) || defined(__NO_SIGNED_ZEROS__)
+#error "mk_controller: do not compile with -ffast-math or -ffinite-math-only, nor with -funsafe-math-optimizations, -fassociative-math, -freciprocal-math or -fno-signed-zeros: they let the compiler assume that no value is NaN or infinite, or rewrite the arithmetic, which deletes the checks for non-finite inputs and outputs that the API's error codes rely on and changes the results whose rounding error is bounded"
+#endif
+#if defined(__clang__)
+/* clang defines no macro for -fno-honor-nans, -fno-honor-infinities, -fapprox-func and
+ * others: IEEE semantics for this file whatever the flags. */
+#pragma float_control(precise, on)
 #endif
 
 #include <math.h>

@@ -166,8 +166,11 @@ def header(model: MKModel) -> str:
  * otherwise a NaN or infinite input gives MK_ERR_NONFINITE_INPUT, whatever else is wrong.
  * No function allocates memory or keeps state; all are reentrant. Every path is
  * straight-line code with a fixed number of branches: no loop depends on the data. The .c
- * files refuse to compile with -ffast-math or -ffinite-math-only (#error): the NaN checks
- * rely on IEEE arithmetic.
+ * files refuse to compile (#error) with -ffast-math, -ffinite-math-only and every flag that
+ * gcc announces by a macro (-funsafe-math-optimizations, -fassociative-math,
+ * -freciprocal-math, -fno-signed-zeros), and restore IEEE semantics under clang's other
+ * flags (#pragma float_control(precise, on): -fno-honor-nans, -fno-honor-infinities, ...):
+ * the NaN checks and the rounding bounds rely on IEEE arithmetic as written.
  *
 {_guard_text(model, tolerances)} *
  * Build: compile mk_controller_f32.c (float, for a single-precision FPU; it needs no
@@ -216,10 +219,18 @@ int mk_dynamics_f32(const float s[8], const float u[2], float sdot[8]);
 
 
 FAST_MATH_GUARD = """\
-#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
-#error "mk_controller: do not compile with -ffast-math or -ffinite-math-only: they let \
-the compiler assume that no value is NaN or infinite, which deletes the checks for \
-non-finite inputs and outputs that the API's error codes rely on"
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__) \\
+    || defined(__ASSOCIATIVE_MATH__) || defined(__RECIPROCAL_MATH__) || defined(__NO_SIGNED_ZEROS__)
+#error "mk_controller: do not compile with -ffast-math or -ffinite-math-only, nor with \
+-funsafe-math-optimizations, -fassociative-math, -freciprocal-math or -fno-signed-zeros: they \
+let the compiler assume that no value is NaN or infinite, or rewrite the arithmetic, which \
+deletes the checks for non-finite inputs and outputs that the API's error codes rely on and \
+changes the results whose rounding error is bounded"
+#endif
+#if defined(__clang__)
+/* clang defines no macro for -fno-honor-nans, -fno-honor-infinities, -fapprox-func and
+ * others: IEEE semantics for this file whatever the flags. */
+#pragma float_control(precise, on)
 #endif
 """
 

@@ -20,8 +20,9 @@
  *   - every output is +0.0 on an error and finite on MK_OK; the inputs are never written.
  * Then K threads run the same stream concurrently; their results (a hash of each call's code
  * and output bits) must equal the single-threaded run's bit for bit.
- * Prints "calls FUNCTION N" per function, "violations V", "threads K identical I"; exits 1
- * on any violation or difference.
+ * Prints "calls FUNCTION N" per function, "violations V", "digest D" (a hash of every call's
+ * code and output bits: equal digests, bit-identical results), "threads K identical I";
+ * exits 1 on any violation or difference.
  */
 #include <math.h>
 #include <pthread.h>
@@ -173,6 +174,13 @@ int main(int argc, char **argv)
   }
   printf("null_calls %ld\n", n);
   printf("violations %ld\n", single.violations);
+  {
+    uint64_t digest = 14695981039346656037ULL;
+    for (k = 0; k < n; ++k) {
+      digest = fnv1a(digest, &single.hashes[k], sizeof single.hashes[k]);
+    }
+    printf("digest %016llx\n", (unsigned long long)digest);
+  }
   printf("threads %d identical %d\n", config.threads, identical);
   free(single.hashes);
   free(runs);

@@ -21,7 +21,8 @@
  *     on MK_OK every output and the new state are finite; the inputs are never written.
  * Then K threads run the same stream concurrently; their results (a hash of each call's code,
  * outputs and state) must equal the single-threaded run's bit for bit.
- * Prints "calls FUNCTION N codes ...", "violations V", "threads K identical I"; exits 1 on any
+ * Prints "calls FUNCTION N codes ...", "violations V", "digest D" (a hash of every call's
+ * results: equal digests, bit-identical results), "threads K identical I"; exits 1 on any
  * violation or difference.
  */
 #include <math.h>
@@ -171,6 +172,13 @@ int main(int argc, char **argv)
     printf("\n");
   }
   printf("violations %ld\n", single.violations);
+  {
+    uint64_t digest = 14695981039346656037ULL;
+    for (k = 0; k < n; ++k) {
+      digest = fnv1a(digest, &single.hashes[k], sizeof single.hashes[k]);
+    }
+    printf("digest %016llx\n", (unsigned long long)digest);
+  }
   printf("threads %d identical %d\n", config.threads, identical);
   free(single.hashes);
   free(runs);
