@@ -1010,6 +1010,9 @@ int mk_ext_step_f32(mk_ext_state_f32 *state, const float s[8], const float ref[8
     if (code == MK_OK) {
       u[0] = uv[0];
       u[1] = uv[1];
+    }
+    if ((code == MK_OK) && (ts > 0.0f)) {
+      /* ts <= 0 leaves the state as it is, every byte */
       state->q = next[0];
       state->integral[0] = next[1];
       state->integral[1] = next[2];

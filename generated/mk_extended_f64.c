@@ -958,6 +958,9 @@ int mk_ext_step_f64(mk_ext_state_f64 *state, const double s[8], const double ref
     if (code == MK_OK) {
       u[0] = uv[0];
       u[1] = uv[1];
+    }
+    if ((code == MK_OK) && (ts > 0.0)) {
+      /* ts <= 0 leaves the state as it is, every byte */
       state->q = next[0];
       state->integral[0] = next[1];
       state->integral[1] = next[2];

@@ -222,9 +222,13 @@ def test_step_and_rate_match_the_reference_within_the_rounding_bound(api, refere
                                                                     model):
     """1000 random robot and controller states, both laws, every gate state: u, the rate and
     the next state of the C within their first-order rounding bound of the plain derivation
-    evaluated in long double; code 6 exactly where the input map's guard must refuse."""
+    evaluated in long double (a step of ts = 0, a tenth of them, leaves the state exactly
+    as it was); code 6 exactly where the input map's guard must refuse."""
     rows = draws(1000, seed=21, precision=api.precision)
     got, codes = call_c(api, rows)
+    still = rows[7][:, 0] <= 0
+    assert 50 < still.sum() < 200
+    assert np.array_equal(got["next"][still], rows[1][still])   # exactly, jerks included
     surely, possibly = guard_refuses(model, rows[0][:, 4], rows[1][:, 0], api.precision)
     refused = codes[:, 1] == 6
     assert np.array_equal(codes[:, 0], codes[:, 1])
@@ -234,9 +238,11 @@ def test_step_and_rate_match_the_reference_within_the_rounding_bound(api, refere
     args = tuple(a[keep] for a in rows)
     want = interpret(reference["ext_control"], args, np.longdouble)
     bound = rounding_bound(kernels["ext_control"], reference["ext_control"], args, api.precision)
+    moving = ~still[keep]
     for name, w, b in zip(("u", "rate", "next"), want, bound):
         err = error(got[name][keep], w)
         ratio = np.where(err > 0, err / np.where(b > 0, b, np.inf), 0.0)
+        ratio = ratio[moving] if name == "next" else ratio
         assert ratio.max() <= 1.0, (name, ratio.max())
     # every gate state occurred: integrating or frozen, the estimate frozen or not
     integrating = np.abs(np.asarray(want[1], dtype=float)[:, 1:3]).sum(axis=1) > 0
@@ -394,6 +400,28 @@ def test_error_contract(api, model):
     assert api._init(None, api.vec(s, 8), 0.0) == 5
 
 
+@pytest.mark.parametrize("ts", [0.0, -0.0, -0.001, -np.inf], ids=["0", "-0", "negative", "-inf"])
+def test_a_step_of_ts_at_most_zero_leaves_the_state_exactly(api, ts):
+    """The header: ts <= 0 leaves the state as it is: every byte, including the last
+    command's jerk (which a step of ts > 0 records), and -0.0 staying -0.0; u is still the
+    law's (MK_OK), or for ts = -inf MK_ERR_NONFINITE_INPUT."""
+    s, x, ref, gains = contract_case(api)
+    x = x.copy()
+    x[0] = -0.0
+    config = api.config(gains, (0.01, 0.01), (76.0, 76.0), BIG[api.precision], 0.5, delay=1)
+    moved = api.state(x)
+    code, u_moved = api.step(ctypes.byref(moved), s, ref, config, 0.001)
+    assert code == 0 and not np.array_equal(api.values(moved)[9:], x[9:])  # jerks recorded
+    st = api.state(x)
+    before = bytes(st)
+    code, u = api.step(ctypes.byref(st), s, ref, config, ts)
+    assert bytes(st) == before
+    if np.isfinite(ts):
+        assert code == 0 and np.array_equal(u, u_moved)
+    else:
+        assert code == 1 and not np.any(u)
+
+
 def build_fuzz(folder, generated=DEFAULT_GENERATED, strict=True, sanitize=False):
     flags = (["-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
              if sanitize else ["-O2" if strict else "-O1"])
@@ -442,10 +470,13 @@ def test_fuzz_harness_finds_no_violation(tmp_path, sanitize):
 
 BREAKAGES = {
     "state written on error": (
-        "    if (code == MK_OK) {\n      u[0] = uv[0];\n      u[1] = uv[1];\n      state->q = next[0];",
+        "    if ((code == MK_OK) && (ts > 0.0)) {\n      /* ts <= 0 leaves the state as it is, "
+        "every byte */\n      state->q = next[0];",
         "    state->q = (code == MK_OK) ? next[0] : (state->q + 1.0);\n"
-        "    if (code == MK_OK) {\n      u[0] = uv[0];\n      u[1] = uv[1];",
+        "    if ((code == MK_OK) && (ts > 0.0)) {",
         "an error changed the state"),
+    "state written for ts <= 0": ("    if ((code == MK_OK) && (ts > 0.0)) {",
+                                  "    if (code == MK_OK) {", "ts <= 0 changed the state"),
     "no finite check of the state": ("+ (x[0] - x[0]) + (x[1] - x[1]) + (x[2] - x[2]) + (x[3] - x[3])",
                                      "", "non-finite input misreported"),
     "guard removed": ("((den < MK_INPUT_MAP_TOL_F64) && (den > -MK_INPUT_MAP_TOL_F64)) "

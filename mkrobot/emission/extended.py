@@ -269,7 +269,9 @@ def wrappers_text(precision: str, guard: str) -> str:
         f"  if ({nulls}) {{", "    code = MK_ERR_NULL;", "  } else {",
         f"    {T} uv[2];", f"    {T} rate[{N}];", f"    {T} next[{N}];",
         f"    code = mk_ext_evaluate_{S}(state, s, ref, config, ts, uv, rate, next);",
-        "    if (code == MK_OK) {", "      u[0] = uv[0];", "      u[1] = uv[1];",
+        "    if (code == MK_OK) {", "      u[0] = uv[0];", "      u[1] = uv[1];", "    }",
+        f"    if ((code == MK_OK) && (ts > {zero})) {{",
+        "      /* ts <= 0 leaves the state as it is, every byte */",
         _assign(_state_fields("state"), [f"next[{i}]" for i in range(N)], "      "),
         "    }", "  }", "  return code;", "}")
     rate = join_lines(

@@ -18,6 +18,7 @@
  *   - MK_ERR_INPUT_MAP_SINGULAR only for state q != 0 within 1.1 W of a singular angle, and
  *     always within 0.9 W (finite inputs, valid eps, D not singular);
  *   - on an error u (and the rate) are +0.0 and the state is unchanged (mk_ext_init: +0.0);
+ *     a step of ts <= 0 leaves the state unchanged (every byte) whatever the code;
  *     on MK_OK every output and the new state are finite; the inputs are never written.
  * Then K threads run the same stream concurrently; their results (a hash of each call's code,
  * outputs and state) must equal the single-threaded run's bit for bit.

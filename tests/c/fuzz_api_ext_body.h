@@ -284,6 +284,7 @@ static void FN(step)(struct run *run, const struct FN(inputs) *in, struct rng *r
            "MK_OK with a non-finite output");
     EXPECT(code == 0 || FN(zero)(u, 2), "an error left a nonzero output");
     EXPECT(code == 0 || !memcmp(&st, &in->state, sizeof st), "an error changed the state");
+    EXPECT(!(in->ts <= 0) || !memcmp(&st, &in->state, sizeof st), "ts <= 0 changed the state");
     if (finite) {
       FN(check_law)(run, f, k, code, in);
     }
