@@ -5,7 +5,8 @@
  * the torque clipped to |u_i| <= torque_limit; refs[24] = ref at t, t + h/2, t + h.
  * Each returns 0 (z_next, and u0 = the torque applied at t, written), or MK_FUSED_SEPARATE
  * where the separate path (mk_control_f64, then the plant, stage by stage) must decide the
- * step: an error, the input-map guard, a singular D, a non-finite value. */
+ * step: an error, the input-map guard, a singular D, a non-finite value (any stage's
+ * torque before the clip included: the step fails wherever the separate path fails). */
 #ifndef MK_FUSED_H
 #define MK_FUSED_H
 

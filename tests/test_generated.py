@@ -728,6 +728,48 @@ def test_fused_step_leaves_the_hard_cases_to_the_separate_path():
         assert code == 1 and not np.any(out["z_next"]), (zi, e)
 
 
+def _separate_code(controller, z, refs, gains, eps, limit, h):
+    """The first error code of the separate path's RK4 step (mk_control_f64 on each stage's
+    state, the clipped torque, mk_dynamics_f64), or 0."""
+    def rate(zi, ref):
+        code, out = controller.control(zi[:8], zi[8], ref, gains, eps)
+        if code:
+            return code, None
+        code, dyn = controller.dynamics(zi[:8], np.clip(out["u"], -limit, limit))
+        return code, (None if code else np.r_[dyn["sdot"], out["qdot"]])
+
+    stages, k = [(0.0, refs[:8]), (0.5 * h, refs[8:16]), (0.5 * h, refs[8:16]), (h, refs[16:])], None
+    for weight, ref in stages:
+        code, k = rate(z if k is None else z + weight * k, ref)
+        if code:
+            return code
+    return 0
+
+
+def test_fused_step_fails_where_the_separate_step_fails():
+    """A torque that overflows (a position error of 4e306 m times the gains) was clipped to
+    the limit before the finiteness check: the fused step returned 0 (q = -2.8e304) where
+    mk_control_f64 answers MK_ERR_NONFINITE_OUTPUT. Every stage's torque is now checked
+    before the clip: the fused step declines, the loop's separate path decides, and both
+    fail alike."""
+    controller = load_controller("f64")
+    fused = _fused(controller.library)
+    refs, seen = np.zeros(24), 0
+    with np.errstate(all="ignore"):
+        for x in (4e306, -4e306, 1e307, 1.7e308):
+            for alpha in (0.3, -1.0, 2.5):
+                for eps in ((0.01, 0.01), (0.0, 0.0)):
+                    for limit in (1.0, 200.0, np.inf):
+                        z = np.array([x, 0, -1, 1, alpha, 0.3, 0.9, -1.3, 0.0])
+                        separate = _separate_code(controller, z, refs, GAINS, np.array(eps),
+                                                  limit, 1e-3)
+                        code, out = fused(z, refs, GAINS, np.array(eps), limit, 1e-3)
+                        assert separate == 0 or code == 1, (x, alpha, eps, limit, separate)
+                        assert code == 1 or np.all(np.isfinite(out["z_next"]))
+                        seen += separate == 4 and np.isfinite(limit)
+    assert seen >= 20   # the case occurs, with a finite limit that would hide it
+
+
 def _code(text):
     """C text without comments, string literals and preprocessor lines."""
     text = re.sub(r"/\*.*?\*/", " ", text, flags=re.DOTALL)

@@ -13,7 +13,8 @@ angle. The emitted kernel is one classical RK4 step of the fused stage (the loop
 scheme: stages at t, t + h/2, t + h/2, t + h), so the loop calls one function per step.
 Its wrapper returns 0, or MK_FUSED_SEPARATE where the separate path (``mk_control_f64``
 then the plant, stage by stage) must decide the step: an error, the input-map guard, a
-singular D of the original law, a non-finite value. What it covers: continuous mode (the
+singular D of the original law, a non-finite value (each stage's torque is checked before
+it is clipped, as ``mk_control_f64`` checks it). What it covers: continuous mode (the
 controller sees the plant's state: no noise, no quantization, no delay), the f64
 controller, the original and robust laws, both plants. Everything else keeps the separate
 path.
@@ -51,7 +52,9 @@ def _clip(u, limit):
 def fused_functions(model: MKModel) -> dict[str, ca.Function]:
     """The fused Functions by name ``{law}`` (the controller's model as the plant) and
     ``{law}_paper`` (the paper family's plant, parameters ``p`` and disturbance ``w`` as
-    inputs): ``(z[9], ref[8], gains[6], [eps[2],] limit[, p, w]) -> (dz[9], u[2], den)``."""
+    inputs): ``(z[9], ref[8], gains[6], [eps[2],] limit[, p, w]) -> (dz[9], u[2], den,
+    command[2])``: ``u`` the clipped torque the plant gets, ``command`` the controller's
+    torque before the clip (checked for finiteness as ``mk_control_f64`` checks it)."""
     kernels = {k.name: k.function for k in exported_kernels(model)}
     plant = PAPER_FAMILY.function()
     z, ref = ca.SX.sym("z", STATE_SIZE + 1), ca.SX.sym("ref", 8)
@@ -70,19 +73,20 @@ def fused_functions(model: MKModel) -> dict[str, ca.Function]:
         for suffix, sdot, extra, extra_names in (
                 ("", kernels["dynamics"](s, u), [], []),
                 ("_paper", plant(s, u, p, w), [p, w], ["p", "w"])):
-            outs = [ca.densify(o) for o in (ca.vertcat(sdot, qdot), u, den)]
+            outs = [ca.densify(o) for o in (ca.vertcat(sdot, qdot), u, den, u_cmd)]
             result[law + suffix] = ca.Function(
                 law + suffix, inputs + extra, list(ca.cse(outs)), names + extra_names,
-                ["dz", "u", "den"])
+                ["dz", "u", "den", "command"])
     return result
 
 
 def step_functions(model: MKModel) -> dict[str, ca.Function]:
     """One RK4 step of each fused stage (names as :func:`fused_functions`):
     ``(z[9], refs[24], gains[6], [eps[2],] limit, h[, p, w[9]]) -> (z_next[9], u0[2],
-    guard[12])``; ``refs`` = ref at t, t + h/2, t + h; ``w`` = the disturbance at the same
-    three times; ``u0`` the torque applied at the step's start; ``guard`` = (den, q, eta123)
-    of each stage's state, for the wrapper's checks."""
+    guard[20])``; ``refs`` = ref at t, t + h/2, t + h; ``w`` = the disturbance at the same
+    three times; ``u0`` the torque applied at the step's start; ``guard`` = (den, q, eta123,
+    command[2]) of each stage, for the wrapper's checks (the command before the clip: a
+    torque that overflows is an error there as in ``mk_control_f64``, not the limit)."""
     stages = fused_functions(model)
     result = {}
     for name, stage in stages.items():
@@ -95,8 +99,9 @@ def step_functions(model: MKModel) -> dict[str, ca.Function]:
 
         def f(zi, k):
             extra = [p, w[3 * min(k, 2):3 * min(k, 2) + 3]] if paper else []
-            dz, u, den = stage(zi, refs[8 * min(k, 2):8 * min(k, 2) + 8], *fixed, *extra)
-            return dz, u, ca.vertcat(den, zi[8], ca.sum1(zi[5:8]))
+            dz, u, den, command = stage(zi, refs[8 * min(k, 2):8 * min(k, 2) + 8], *fixed,
+                                        *extra)
+            return dz, u, ca.vertcat(den, zi[8], ca.sum1(zi[5:8]), command)
 
         half = 0.5 * h
         k1, u0, g1 = f(z, 0)
@@ -129,7 +134,8 @@ def header() -> str:
  * the torque clipped to |u_i| <= torque_limit; refs[24] = ref at t, t + h/2, t + h.
  * Each returns 0 (z_next, and u0 = the torque applied at t, written), or MK_FUSED_SEPARATE
  * where the separate path (mk_control_f64, then the plant, stage by stage) must decide the
- * step: an error, the input-map guard, a singular D, a non-finite value. */
+ * step: an error, the input-map guard, a singular D, a non-finite value (any stage's
+ * torque before the clip included: the step fails wherever the separate path fails). */
 #ifndef MK_FUSED_H
 #define MK_FUSED_H
 
@@ -152,6 +158,8 @@ int mk_fused_step_paper_f64(const double z[9], const double refs[24], const doub
 """
 
 
+#: Values of ``guard`` per stage: den, q, eta123, the command before the clip (2).
+_GUARD = 5
 #: C names of the step kernels' inputs in the wrappers.
 _ARGS = {"z": "z", "refs": "refs", "gains": "gains", "eps": "eps", "limit": "torque_limit",
          "h": "h", "p": "p", "w": "w"}
@@ -175,15 +183,17 @@ def _unproven(kernels: list[Kernel]) -> list[str]:
 def _wrapper(name: str, kernel: str, extra_params: str, extra_args: str,
              unproven: list[str]) -> str:
     zero = format_literal(0.0, emit_options("f64").real)
+    # every stage's command before the clip, as mk_control_f64 checks its torque
     check = " + ".join([f"next[{i}]" for i in range(9)] + ["u[0]", "u[1]"]
+                       + [f"guard[{_GUARD * k + j}]" for k in range(4) for j in (3, 4)]
                        + [f"({v} - {v})" for v in unproven])
     stages = "\n".join(
-        f"    if (((guard[{3 * k}] < MK_INPUT_MAP_TOL_F64) && (guard[{3 * k}] > -MK_INPUT_MAP_TOL_F64))\n"
-        f"        && ((guard[{3 * k + 1}] < {zero}) || (guard[{3 * k + 1}] > {zero}))) {{\n"
+        f"    if (((guard[{_GUARD * k}] < MK_INPUT_MAP_TOL_F64) && (guard[{_GUARD * k}] > -MK_INPUT_MAP_TOL_F64))\n"
+        f"        && ((guard[{_GUARD * k + 1}] < {zero}) || (guard[{_GUARD * k + 1}] > {zero}))) {{\n"
         f"      code = MK_FUSED_SEPARATE;\n"
         f"    }}\n"
-        f"    if ((original != 0) && (guard[{3 * k + 2}] <= MK_SINGULAR_TOL_F64)\n"
-        f"        && (guard[{3 * k + 2}] >= -MK_SINGULAR_TOL_F64)) {{\n"
+        f"    if ((original != 0) && (guard[{_GUARD * k + 2}] <= MK_SINGULAR_TOL_F64)\n"
+        f"        && (guard[{_GUARD * k + 2}] >= -MK_SINGULAR_TOL_F64)) {{\n"
         f"      code = MK_FUSED_SEPARATE;\n"
         f"    }}" for k in range(4))
     return f"""
@@ -193,7 +203,7 @@ int {name}(const double z[9], const double refs[24], const double gains[6],
 {{
   double next[9];
   double u[2];
-  double guard[12];
+  double guard[{4 * _GUARD}];
   int original = 0;
   int code = 0;
   int i;
