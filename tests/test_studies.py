@@ -2,6 +2,7 @@
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -48,9 +49,9 @@ eps = [0.01, 0.01]
 """
 
 
-def mkrobot(*args, **kwargs):
+def mkrobot(*args, timeout=600, **kwargs):
     return subprocess.run([sys.executable, "-m", "mkrobot", *args], capture_output=True, text=True,
-                          timeout=600, **kwargs)
+                          timeout=timeout, **kwargs)
 
 
 def write_spec(tmp_path, text=SPEC, name="spec.toml"):
@@ -296,3 +297,245 @@ def test_scheduler_without_the_cluster_extra_is_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "mkrobot[cluster]" in lines[0]
+
+
+# ---- a study folder's links, hangs, tampered manifests and chunks (issue 23) -------------
+
+TINY = """
+runs = 2
+seed = 5
+survival_max_error = 0.5
+survival_after = 0.0
+chunk_size = 1
+[scenario]
+trajectory = "line"
+t_end = 0.2
+[initial_state.additive_uniform]
+x = 0.01
+"""
+
+
+def one_line_exit_2(proc, fragment):
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert fragment in lines[0] and "Traceback" not in proc.stderr, lines[0]
+    return lines[0]
+
+
+def folder_tree(folder):
+    """Every entry under ``folder``: links as their target, files as their bytes."""
+    out = {}
+    for path in sorted(folder.rglob("*")):
+        rel = str(path.relative_to(folder))
+        out[rel] = (("link", os.readlink(path)) if path.is_symlink() else
+                    ("file", path.read_bytes()) if path.is_file() else ("dir",))
+    return out
+
+
+@pytest.mark.parametrize("when,name", [
+    ("new", "summary.json"), ("new", "chunks"), ("new", "study.json"), ("resume", "summary.md"),
+    ("resume", "runs.parquet"), ("resume", "plots"), ("resume", "chunks/chunk-0000001.parquet")])
+def test_links_in_a_study_folder_are_refused(tmp_path, when, name):
+    """A link planted in DIR under a name the study writes (dangling, to an outside file or
+    folder) is refused in one line before any work; nothing outside DIR is created or
+    written, DIR is left as it was."""
+    spec = write_spec(tmp_path, TINY)
+    out = tmp_path / "out"
+    if when == "resume":
+        assert mkrobot("study", str(spec), "--out", str(out), "--workers", "1").returncode == 0
+    else:
+        out.mkdir()
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "mine.txt").write_text("the user's")
+    target = outside / "mine.txt" if name.endswith((".md", ".json", ".parquet")) else outside
+    dangling = outside / "created-through-the-link"
+    if when == "new" and name in ("summary.json", "runs.parquet"):
+        target = dangling
+    path = out / name
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists():
+        path.unlink()
+    path.parent.mkdir(exist_ok=True)
+    path.symlink_to(target)
+    before, outside_before = folder_tree(out), folder_tree(outside)
+    proc = mkrobot("study", str(spec), "--out", str(out), "--workers", "1")
+    one_line_exit_2(proc, "symbolic link")
+    assert folder_tree(out) == before and folder_tree(outside) == outside_before
+    assert not dangling.exists()
+
+
+@pytest.mark.parametrize("text,fragment", [
+    ("runs = 1000000000000000000\n", "runs"),
+    ("runs = 9223372036854775807\n", "runs"),
+    ("runs = 1\n[grid]\n" + "".join(f"{k} = [{', '.join(str(1 + v) for v in range(10))}]\n"
+                                    for k in ("torque_limit", "error_limit", "divergence_limit",
+                                              "disturbance_start", "q0", "noise_seed", "step",
+                                              "t_end", "record_every", "encoder_counts")),
+     "grid"),
+    ("runs = 2\n[scenario]\nt_end = 1e7\n", "rows"),
+    ("runs = 2\n[[cases]]\nname = 'a'\nruns = 9223372036854775807\n", "runs"),
+])
+def test_huge_studies_are_refused_at_once(tmp_path, text, fragment):
+    """A study whose runs, grid or rows cannot fit is refused before any work, in well under
+    a second (they hung: each still ran after 60 s)."""
+    from mkrobot.studies.spec import SpecError
+
+    head = "seed = 1\nsurvival_max_error = 0.1\n"
+    path = write_spec(tmp_path, head + text)
+    start = time.perf_counter()
+    with pytest.raises(SpecError, match=fragment):
+        load_spec(path)
+    assert time.perf_counter() - start < 1.0
+    proc = mkrobot("study", str(path), "--out", str(tmp_path / "out"), timeout=60)
+    one_line_exit_2(proc, fragment)
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_size_limit_counts_every_column_and_admits_a_million_runs():
+    """The limit's column count is the table's, and the documented 1e6-run Monte Carlo
+    (docs/robustness.md: 3 laws) fits where 3e6 runs do not."""
+    import re
+    import tomllib
+    from pathlib import Path
+
+    from mkrobot.studies.results import row_schema
+    from mkrobot.studies.spec import SpecError
+
+    folder = Path(__file__).resolve().parent.parent / "examples" / "studies"
+    for path in sorted(folder.glob("*.toml")):
+        spec = load_spec(path)
+        assert spec.columns == len(row_schema(spec)), path
+    text = (folder / "monte_carlo.toml").read_text()
+
+    def with_runs(runs):
+        changed = re.sub(r"^runs = 1000\b", f"runs = {runs}", text, flags=re.M)
+        assert changed != text
+        return spec_from_toml(tomllib.loads(changed), folder)
+
+    assert with_runs(333_334).total_runs == 1_000_002
+    with pytest.raises(SpecError, match="split the study"):
+        with_runs(1_000_000)
+
+
+@pytest.mark.parametrize("value", ["-3", "0", '"x"', "true", "2.5", None, "[]", "deep"])
+def test_tampered_study_manifest_is_refused(tmp_path, value):
+    """study.json with a chunk_size that is not a positive integer (or missing, or the file
+    not an object, or nested too deeply) is refused in one line; nothing is written (a
+    chunk_size of -3 gave an empty runs.parquet and exit 0)."""
+    spec = write_spec(tmp_path, TINY)
+    out = tmp_path / "out"
+    assert mkrobot("study", str(spec), "--out", str(out), "--workers", "1",
+                   "--no-plots").returncode == 0
+    manifest = out / "study.json"
+    data = json.loads(manifest.read_text())
+    if value == "[]":
+        manifest.write_text("[]\n")
+    elif value == "deep":
+        manifest.write_text("[" * 100000 + "]" * 100000)
+    else:
+        if value is None:
+            del data["chunk_size"]
+        else:
+            data["chunk_size"] = json.loads(value)
+        manifest.write_text(json.dumps(data))
+    before = folder_tree(out)
+    proc = mkrobot("study", str(spec), "--out", str(out), "--workers", "1", "--no-plots")
+    one_line_exit_2(proc, "study.json")
+    assert folder_tree(out) == before
+
+
+def test_chunks_of_other_runs_or_another_spec_are_recomputed(tmp_path):
+    """On resume a chunk is kept only when it holds the run ids it should and the spec's
+    digest: a chunk copied over another, or one of another spec with the same run ids (it
+    was accepted), is computed again; the results equal an uninterrupted study's."""
+    spec = write_spec(tmp_path, TINY.replace("runs = 2", "runs = 3"))
+    other = write_spec(tmp_path, TINY.replace("runs = 2", "runs = 3").replace("seed = 5",
+                                                                            "seed = 6"),
+                       "other.toml")
+    for name, path in (("out", spec), ("other", other), ("whole", spec)):
+        proc = mkrobot("study", str(path), "--out", str(tmp_path / name), "--workers", "1",
+                       "--no-plots")
+        assert proc.returncode == 0, proc.stderr
+    chunks_dir = tmp_path / "out" / "chunks"
+    shutil.copy(chunks_dir / "chunk-0000000.parquet", chunks_dir / "chunk-0000001.parquet")
+    shutil.copy(tmp_path / "other" / "chunks" / "chunk-0000002.parquet",
+                chunks_dir / "chunk-0000002.parquet")
+    kept = (chunks_dir / "chunk-0000000.parquet").stat().st_mtime_ns
+    proc = mkrobot("study", str(spec), "--out", str(tmp_path / "out"), "--workers", "1",
+                   "--no-plots")
+    assert proc.returncode == 0, proc.stderr
+    assert "resuming, 1 of 3 runs" in proc.stderr and "2 computed" in proc.stdout
+    assert (chunks_dir / "chunk-0000000.parquet").stat().st_mtime_ns == kept
+    assert runs_table(tmp_path / "out").equals(runs_table(tmp_path / "whole"))
+    assert not runs_table(tmp_path / "other").equals(runs_table(tmp_path / "whole"))
+
+
+def _children(pid):
+    """Processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                fields = open(f"/proc/{entry}/stat").read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+def _alive(pid):
+    try:
+        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc")
+def test_killed_study_leaves_no_worker_processes(tmp_path):
+    """kill -9 of a --workers 2 study: its pool workers and multiprocessing's resource
+    tracker exit too (they stayed alive, orphaned)."""
+    text = TINY.replace("runs = 2", "runs = 200").replace("t_end = 0.2", "t_end = 5.0")
+    spec = write_spec(tmp_path, text)
+    proc = subprocess.Popen([sys.executable, "-m", "mkrobot", "study", str(spec), "--out",
+                             str(tmp_path / "out"), "--workers", "2", "--no-plots"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    children = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            children = _children(proc.pid)
+            if len(children) >= 3 and list((tmp_path / "out" / "chunks").glob("*.parquet")):
+                break
+            time.sleep(0.05)
+        assert len(children) >= 3, children     # two workers and the resource tracker
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(_alive(c) for c in children):
+            time.sleep(0.05)
+        assert not [c for c in children if _alive(c)]
+    finally:
+        for child in children:    # only what this test started, by pid
+            if _alive(child):
+                os.kill(child, signal.SIGKILL)
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_scatter_plots_draw_a_bounded_number_of_runs(monkeypatch):
+    """The draws and trade-off figures of a study larger than PLOT_ROWS draw every k-th run
+    (their memory stays bounded for a 1e6-run study) and say so in the title."""
+    import pyarrow as pa
+
+    from mkrobot.studies import plots
+
+    monkeypatch.setattr(plots, "PLOT_ROWS", 10)
+    table = pa.table({"point": list(range(35)), "x": [float(i) for i in range(35)]})
+    columns = plots._columns(table, ["x"])
+    assert plots._every(table) == 4 and columns["x"].tolist() == [0, 4, 8, 12, 16, 20, 24, 28, 32]
+    assert plots._sampled(table) == "; every 4th of 35 runs"
+    assert plots._sampled(table.slice(0, 10)) == ""

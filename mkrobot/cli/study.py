@@ -2,8 +2,12 @@
 from __future__ import annotations
 
 import argparse
+import re
 
 from mkrobot.cli.common import UsageError, progress
+
+#: ``tcp://HOST:PORT`` (HOST a name, an IPv4 address or a bracketed IPv6 address).
+_SCHEDULER = re.compile(r"tcp://(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):(\d{1,5})\Z")
 
 
 def _workers(text: str) -> int:
@@ -16,6 +20,15 @@ def _workers(text: str) -> int:
     return value
 
 
+def _scheduler(text: str) -> str:
+    """argparse type: a Dask scheduler's ``tcp://HOST:PORT``, port 1..65535."""
+    match = _SCHEDULER.match(text)
+    if not match or not 1 <= int(match.group(1)) <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a scheduler address "
+                                         "(tcp://HOST:PORT, PORT 1..65535)")
+    return text
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("study", help="Monte Carlo runs and sweeps from a spec (TOML); resumes "
                                      "an interrupted study in the same folder")
@@ -25,7 +38,7 @@ def add_parser(sub) -> None:
                         "chunks/ and study.json; nothing else in DIR is touched")
     p.add_argument("--workers", type=_workers, metavar="N",
                    help="local worker processes (default: all cores; 1: in this process)")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", type=_scheduler,
                    help="run on this Dask distributed scheduler instead (needs the cluster "
                         "extra: pip install 'mkrobot[cluster]')")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
@@ -34,7 +47,8 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from mkrobot.files import output_dir
-    from mkrobot.studies.execute import ClusterUnavailable, default_workers
+    from mkrobot.studies.execute import ClusterUnavailable, chunk_size_of, default_workers
+    from mkrobot.studies.results import StudyFolder
     from mkrobot.studies.run import run_study
     from mkrobot.studies.spec import SpecError, load_spec
 
@@ -52,6 +66,7 @@ def run(args) -> int:
             raise UsageError("--scheduler needs dask distributed: pip install "
                              "'mkrobot[cluster]'") from None
     workers = args.workers or default_workers()
+    StudyFolder(out, spec, chunk_size_of(spec, workers)).check()   # before any line or work
     where = args.scheduler or f"{workers} local worker{'s' if workers > 1 else ''}"
     progress(f"study {args.spec}: {spec.total_runs} runs over {len(spec.points)} grid points "
              f"on {where}")

@@ -9,8 +9,13 @@ millisecond of Python around it.
 from __future__ import annotations
 
 import concurrent.futures
+import ctypes
+import ctypes.util
 import multiprocessing
 import os
+import signal
+import threading
+import time
 from functools import lru_cache
 from typing import Iterable, Iterator
 
@@ -97,8 +102,36 @@ def run_serial(spec: StudySpec, todo: Iterable[tuple[int, range]]) -> Iterator[t
         yield index, [run_row(spec, i) for i in ids]
 
 
-def _warm() -> None:
-    """Worker initializer: build (or find) and load the compiled C once."""
+#: Seconds between a worker's checks that its parent is alive.
+WATCH_PERIOD_S = 0.25
+_PR_SET_PDEATHSIG = 1
+
+
+def _exit_with_parent(parent: int) -> None:
+    """End this process when ``parent`` (the study's process) is gone: at once by a
+    parent-death signal on Linux (``prctl(PR_SET_PDEATHSIG, SIGKILL)``), and elsewhere by a
+    daemon thread that checks ``os.getppid()`` every :data:`WATCH_PERIOD_S` seconds."""
+    if hasattr(os, "sched_getaffinity"):   # Linux
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(WATCH_PERIOD_S)
+        os._exit(1)
+
+    if os.getppid() != parent:   # the parent died before the signal was armed
+        os._exit(1)
+    threading.Thread(target=watch, name="mkrobot-parent-watch", daemon=True).start()
+
+
+def _warm(parent: int) -> None:
+    """Worker initializer: exit with the parent ``parent``; build (or find) and load the
+    compiled C once."""
+    _exit_with_parent(parent)
     from mkrobot.runtime.compiled import DEFAULT_GENERATED
     from mkrobot.runtime.loop import loop_for
 
@@ -107,11 +140,12 @@ def _warm() -> None:
 
 def run_local(spec: StudySpec, todo: list[tuple[int, range]], workers: int
               ) -> Iterator[tuple[int, list[dict]]]:
-    """Chunks on ``workers`` local processes, as they finish."""
+    """Chunks on ``workers`` local processes, as they finish (they exit when this process
+    dies: :func:`_exit_with_parent`)."""
     payload = _spec_payload(spec)
     context = multiprocessing.get_context("spawn")   # workers are our children: their CPU time is ours
-    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context,
-                                                initializer=_warm) as pool:
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context, initializer=_warm,
+                                                initargs=(os.getpid(),)) as pool:
         futures = {pool.submit(run_chunk, *payload, list(ids)): index for index, ids in todo}
         try:
             for future in concurrent.futures.as_completed(futures):
@@ -138,6 +172,9 @@ def run_cluster(spec: StudySpec, todo: list[tuple[int, range]], address: str
         client = Client(address, timeout="10s")
     except (OSError, TimeoutError) as exc:
         raise ClusterUnavailable(f"--scheduler {address}: no scheduler answers ({exc})") from None
+    except ValueError as exc:   # an address distributed cannot parse
+        raise ClusterUnavailable(f"--scheduler {address}: not a scheduler address "
+                                 f"({exc})") from None
     with client:
         payload = _spec_payload(spec)
         data = client.scatter(payload[0], broadcast=True)

@@ -19,6 +19,9 @@ from mkrobot.studies.spec import StudySpec  # noqa: E402
 
 #: Lines in one survival plot; beyond, the other keys' values are pooled.
 MAX_SERIES = 10
+#: Runs drawn in a scatter plot at most; a larger study draws every k-th run (its memory
+#: stays bounded: each drawn point costs matplotlib about 80 bytes per panel).
+PLOT_ROWS = 100_000
 
 
 def _text(value) -> str:
@@ -67,8 +70,21 @@ def survival_figure(spec: StudySpec, groups: list[GroupSummary], key: str):
     return fig
 
 
-def _columns(table: pa.Table) -> dict:
-    return table.to_pydict()
+def _every(table: pa.Table) -> int:
+    """Every how many runs a scatter plot draws one (1: all)."""
+    return -(-table.num_rows // PLOT_ROWS)
+
+
+def _sampled(table: pa.Table) -> str:
+    k = _every(table)
+    return f"; every {k}th of {table.num_rows} runs" if k > 1 else ""
+
+
+def _columns(table: pa.Table, names: list[str]) -> dict:
+    """The columns ``names`` (and ``point``) as numpy arrays (a null number is NaN), of
+    every :func:`_every`-th run: only those, a study's table may hold a million rows."""
+    k = max(1, _every(table))
+    return {name: table.column(name).to_numpy()[::k] for name in dict.fromkeys(["point", *names])}
 
 
 def _groups_of(spec: StudySpec, columns: dict) -> tuple[np.ndarray, list[str]]:
@@ -88,15 +104,17 @@ def _groups_of(spec: StudySpec, columns: dict) -> tuple[np.ndarray, list[str]]:
 
 
 def _as_float(values) -> np.ndarray:
+    if isinstance(values, np.ndarray) and values.dtype.kind == "f":
+        return values
     return np.array([np.nan if v is None else v for v in values], dtype=float)
 
 
 def draws_figure(spec: StudySpec, table: pa.Table):
     """Max error after ``survival_after`` against each drawn plant factor and initial-state
     offset; failed runs as crosses at the top of each panel."""
-    columns = _columns(table)
     names = [f"factor.{n}" for n in spec.draws.drawn_parameters] + [
         f"delta.{n}" for n in spec.draws.drawn_states]
+    columns = _columns(table, ["max_error_after", "completed", *names])
     cols = min(4, len(names))
     rows = -(-len(names) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows), squeeze=False,
@@ -122,14 +140,14 @@ def draws_figure(spec: StudySpec, table: pa.Table):
         fig.legend(handles, texts, fontsize=7, loc="outside lower center",
                    ncol=min(4, len(set(texts))))
     fig.suptitle("max error after {:g} s against each draw (x: failed runs; dashed: survival "
-                 "bound)".format(spec.survival_after))
+                 "bound{})".format(spec.survival_after, _sampled(table)))
     return fig
 
 
 def tradeoff_figure(spec: StudySpec, table: pa.Table):
     """Peak torque against max error after ``survival_after``, per grid point; failed runs
     as crosses at their max error over the whole run."""
-    columns = _columns(table)
+    columns = _columns(table, ["max_error_after", "max_error", "peak_torque", "completed"])
     point, labels = _groups_of(spec, columns)
     error = _as_float(columns["max_error_after"])
     whole = _as_float(columns["max_error"])
@@ -144,7 +162,7 @@ def tradeoff_figure(spec: StudySpec, table: pa.Table):
         ax.loglog(whole[bad], torque[bad], "x", ms=5, color=f"C{g % 10}")
     ax.axvline(spec.survival_max_error, color="k", lw=0.8, ls="--")
     ax.set(xlabel=f"max error after {spec.survival_after:g} s [m] (x: failed, max error of the run)",
-           ylabel="peak torque [N m]", title="peak torque against error")
+           ylabel="peak torque [N m]", title=f"peak torque against error{_sampled(table)}")
     if len(np.unique(point)) > 1:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return fig

@@ -3,13 +3,19 @@
 
 ``DIR/study.json`` names the spec (its digest) whose results the folder holds; a folder with
 results of another spec is refused, and a file of ours that exists without that manifest (a
-user's ``runs.parquet``) is never overwritten. Nothing else in DIR is touched.
+user's ``runs.parquet``) is never overwritten. Nothing else in DIR is touched, and nothing is
+written through a link: a symbolic link under a name the study writes (in DIR, ``chunks/``
+or ``plots/``) is refused before any work. Each chunk carries the spec's digest and its index
+in its parquet metadata; on resume a chunk is kept only when they and its run ids are the
+ones it should hold.
 """
 from __future__ import annotations
 
 import io
 import json
 import math
+import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +33,8 @@ MANIFEST = "study.json"
 CHUNKS = "chunks"
 #: Files and folders a study writes in DIR.
 OWNED = (MANIFEST, CHUNKS, "runs.parquet", "summary.json", "summary.md", "plots")
+#: Keys of a chunk's parquet metadata: the spec's digest and the chunk's index.
+DIGEST_KEY, CHUNK_KEY = b"mkrobot.digest", b"mkrobot.chunk"
 #: z of a two-sided 95 % interval.
 Z95 = 1.959963984540054
 
@@ -95,34 +103,73 @@ class StudyFolder:
     def chunk_path(self, index: int) -> Path:
         return self.chunk_dir / f"chunk-{index:07d}.parquet"
 
-    def open(self) -> None:
-        """Create the folder and its manifest, or check that they are this spec's.
+    def _refuse_links(self, label: str) -> None:
+        """OutputError for a symbolic link under a name the study writes."""
+        for name in OWNED:
+            path = self.folder / name
+            if path.is_symlink():
+                raise OutputError(f"{label}: {name} is a symbolic link; a study writes its "
+                                  "files in DIR itself, not through links: remove it or "
+                                  "choose another folder")
+            if name in (CHUNKS, "plots") and path.is_dir():
+                for entry in os.scandir(path):
+                    if entry.is_symlink():
+                        raise OutputError(f"{label}: {name}/{entry.name} is a symbolic link; "
+                                          "a study writes its files in DIR itself, not "
+                                          "through links: remove it or choose another folder")
+
+    def _manifest(self, label: str) -> dict:
+        """``study.json``, checked: an object whose chunk_size is an integer >= 1."""
+        bad = f"{label}: {MANIFEST} is not a study manifest"
+        try:
+            data = json.loads(self.folder.joinpath(MANIFEST).read_bytes().decode("utf-8"))
+        except (OSError, ValueError, RecursionError):
+            raise OutputError(f"{bad}; choose another folder") from None
+        if not isinstance(data, dict):
+            raise OutputError(f"{bad} (not an object); choose another folder")
+        size = data.get("chunk_size")
+        if type(size) is not int or size < 1:
+            raise OutputError(f"{bad} (chunk_size {size!r}: must be an integer >= 1); "
+                              "choose another folder")
+        return data
+
+    def check(self) -> bool:
+        """Check, changing nothing, that the study can use the folder; whether it holds this
+        spec's study (resume: ``chunk_size`` becomes the manifest's).
 
         Raises
         ------
         OutputError
-            When DIR holds another spec's study, or a file of a study's names without the
-            manifest.
+            When DIR holds another spec's study, a malformed manifest, a file of a study's
+            names without the manifest, or a symbolic link under a name the study writes.
         """
         manifest = self.folder / MANIFEST
         label = f"--out {self.folder}"
+        self._refuse_links(label)
         if manifest.exists():
-            try:
-                data = json.loads(manifest.read_text())
-            except (OSError, json.JSONDecodeError):
-                raise OutputError(f"{label}: {MANIFEST} is not a study manifest; "
-                                  "choose another folder") from None
+            data = self._manifest(label)
             if data.get("digest") != self.spec.digest:
                 raise OutputError(f"{label}: holds the results of another spec (digest "
                                   f"{data.get('digest')}, this one {self.spec.digest}); "
                                   "choose another folder")
-            if data.get("chunk_size") != self.chunk_size:
-                self.chunk_size = int(data["chunk_size"])
-            return
+            if self.spec.chunk_size and data["chunk_size"] != self.spec.chunk_size:
+                raise OutputError(f"{label}: {MANIFEST} is not a study manifest (chunk_size "
+                                  f"{data['chunk_size']}, the spec's {self.spec.chunk_size}); "
+                                  "choose another folder")
+            self.chunk_size = data["chunk_size"]
+            return True
         for name in OWNED:
             if (self.folder / name).exists():
                 raise OutputError(f"{label}: {name} exists and is not a study's "
                                   "(no study.json); choose another folder")
+        return False
+
+    def open(self) -> None:
+        """Create the folder and its manifest, or check that they are this spec's (raises as
+        :meth:`check`)."""
+        if self.check():
+            return
+        manifest = self.folder / MANIFEST
         self.folder.mkdir(parents=True, exist_ok=True)
         self.chunk_dir.mkdir(exist_ok=True)
         write_atomic(manifest, json.dumps({
@@ -131,13 +178,18 @@ class StudyFolder:
             "source": self.source, "spec": self.spec.as_dict()}, indent=2, default=str) + "\n")
 
     def done(self, chunks: list[tuple[int, range]]) -> set[int]:
-        """The chunks already written, complete (their run ids as expected)."""
+        """The chunks already written and complete: a regular file whose metadata names this
+        spec's digest and its index, and whose run ids are the ones it should hold."""
         finished = set()
         for index, ids in chunks:
             path = self.chunk_path(index)
-            if not path.exists():
-                continue
             try:
+                if not stat.S_ISREG(os.lstat(path).st_mode):
+                    continue
+                metadata = pq.read_schema(path).metadata or {}
+                if (metadata.get(DIGEST_KEY) != self.spec.digest.encode()
+                        or metadata.get(CHUNK_KEY) != str(index).encode()):
+                    continue
                 got = pq.read_table(path, columns=["run_id"]).column("run_id").to_pylist()
             except (OSError, pa.ArrowException):
                 continue
@@ -146,15 +198,18 @@ class StudyFolder:
         return finished
 
     def write_chunk(self, index: int, rows: list[dict]) -> None:
-        """Write one chunk's rows atomically."""
+        """Write one chunk's rows atomically, with the spec's digest and its index."""
         table = pa.Table.from_pylist(with_point_columns(self.spec, rows), schema=self.schema)
+        table = table.replace_schema_metadata({DIGEST_KEY: self.spec.digest.encode(),
+                                               CHUNK_KEY: str(index).encode()})
         sink = io.BytesIO()
         pq.write_table(table, sink)
         write_atomic(self.chunk_path(index), sink.getvalue())
 
     def table(self, chunks: list[tuple[int, range]]) -> pa.Table:
         """Every run, sorted by run id."""
-        tables = [pq.read_table(self.chunk_path(i), schema=self.schema) for i, _ in chunks]
+        tables = [pq.read_table(self.chunk_path(i), schema=self.schema).replace_schema_metadata()
+                  for i, _ in chunks]
         table = pa.concat_tables(tables) if tables else self.schema.empty_table()
         return table.sort_by("run_id")
 
@@ -203,7 +258,8 @@ def _quantile(values: np.ndarray, q: float) -> float | None:
 def summarize(spec: StudySpec, table: pa.Table) -> list[GroupSummary]:
     """Per grid point: counts, survival, and the median and 95th percentile of the max error
     after ``survival_after`` and of the peak torque over the completed runs."""
-    columns = table.to_pydict()
+    columns = table.select(["point", "completed", "survived", "max_error_after", "peak_torque",
+                            "failure_kind"]).to_pydict()   # only these: up to 1e6 rows
     point = np.array(columns["point"], dtype=int)
     completed = np.array(columns["completed"], dtype=bool)
     survived = np.array(columns["survived"], dtype=bool)

@@ -23,7 +23,8 @@ import numpy as np
 
 from mkrobot.model import STATE_NAMES
 from mkrobot.params import PARAM_KEYS, ParamsError, RobotParams, params_from_mapping
-from mkrobot.simulation.options import RUN_KEYS, SimulationOptions, options_from_mapping
+from mkrobot.simulation.options import (MEMORY_LIMIT_BYTES, RUN_KEYS, SimulationOptions,
+                                        options_from_mapping)
 from mkrobot.simulation.validate import OptionError, show
 
 
@@ -40,6 +41,17 @@ PLANT_SCALE = "plant_scale"
 RANDOM = "random"
 _DISTRIBUTIONS = {"plant": ("relative_uniform", "relative_normal"),
                   "initial_state": ("additive_uniform", "additive_normal")}
+#: Columns of every row of ``runs.parquet`` besides the grid point's keys and the draws:
+#: run_id, point, replicate, the 12 metrics, failure, survived (``results.row_schema``).
+FIXED_COLUMNS = 17
+#: Memory of the results table per value (the merged arrow table and its sorted copy) and
+#: per run (the summary's lists, the parquet bytes): a study of R runs of C columns holds
+#: about R (16 C + 256) bytes at the end (measured: 390 B per run of 50 columns in arrow,
+#: 145 B in the summary; the plots draw at most 100000 runs).
+BYTES_PER_VALUE = 16
+BYTES_PER_RUN = 256
+#: The largest spread of a uniform draw: ``U(-h, h)`` spans ``2 h``, a finite double.
+UNIFORM_SPREAD_MAX = float(np.finfo(float).max) / 2
 
 
 @dataclass(frozen=True)
@@ -133,6 +145,13 @@ class StudySpec:
     @property
     def total_runs(self) -> int:
         return sum(p.runs for p in self.points)
+
+    @property
+    def columns(self) -> int:
+        """Columns of a row of ``runs.parquet``."""
+        keys = (1 if self.cases else 0) + len(self.axes)
+        draws = len(self.draws.drawn_parameters) + len(self.draws.drawn_states)
+        return FIXED_COLUMNS + keys + 2 * draws + (1 if self.draws.noise_seed else 0)
 
     def point_of(self, run_id: int) -> Point:
         """The grid point of run ``run_id``."""
@@ -307,11 +326,13 @@ def _plant_params(value, where: str, base: Path) -> dict:
     if isinstance(value, str):
         path = (base / value) if not Path(value).is_absolute() else Path(value)
         try:
-            value = tomllib.loads(path.read_text())
+            value = tomllib.loads(path.read_bytes().decode("utf-8"))
         except OSError as exc:
             _fail(where, f"cannot read {path} ({exc.strerror})")
-        except tomllib.TOMLDecodeError as exc:
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             _fail(where, f"{path}: malformed TOML ({exc})")
+        except RecursionError:
+            _fail(where, f"{path}: malformed TOML (nested too deeply)")
     table = _table(value, where)
     unknown = sorted(set(table) - set(PARAM_KEYS))
     if unknown:
@@ -329,6 +350,9 @@ def _spreads(data: dict, kind: str, names: tuple[str, ...]) -> dict[str, tuple]:
             if name not in names:
                 _fail(f"{kind}.{dist}.{name}", f"unknown name (known: {' '.join(names)})")
             _number(spread, f"{kind}.{dist}.{name}")
+            if dist.endswith("uniform") and spread > UNIFORM_SPREAD_MAX:
+                _fail(f"{kind}.{dist}.{name}", f"must be at most {UNIFORM_SPREAD_MAX:.6g} (the "
+                      f"draw spans 2 x {spread!r}, beyond the largest double), got {spread!r}")
         out[dist] = tuple((n, float(spreads[n])) for n in names if n in spreads)
     return out
 
@@ -344,11 +368,13 @@ def load_spec(path: str | Path) -> StudySpec:
     """
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_bytes().decode("utf-8"))
     except OSError as exc:
         raise SpecError(f"{path}: cannot read ({exc.strerror})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SpecError(f"{path}: malformed TOML ({exc})") from None
+    except RecursionError:
+        raise SpecError(f"{path}: malformed TOML (nested too deeply)") from None
     try:
         return spec_from_toml(data, path.parent)
     except SpecError as exc:
@@ -415,17 +441,43 @@ def spec_from_toml(data: dict, base: Path = Path(".")) -> StudySpec:
         _fail("cases", "names must differ")
     spec = StudySpec(runs, seed, survival_max_error, survival_after, tuple(scenario.items()),
                      draws, tuple(axes), tuple(cases), params, chunk_size, title)
+    _check_size(spec)
     _check_points(spec)
     return spec
 
 
+def _check_size(spec: StudySpec) -> None:
+    """Refuse, before anything is built, a study whose results cannot fit the
+    ``MEMORY_LIMIT_BYTES`` that a run's rows have: runs x (columns x BYTES_PER_VALUE +
+    BYTES_PER_RUN) (exact integer arithmetic: no grid point is built for it)."""
+    combos = math.prod(len(values) for _, values in spec.axes)
+    per_combo = sum(r for _, _, r in spec.cases) if spec.cases else spec.runs
+    runs, row = combos * per_combo, spec.columns * BYTES_PER_VALUE + BYTES_PER_RUN
+    if runs * row <= MEMORY_LIMIT_BYTES:
+        return
+    limit = MEMORY_LIMIT_BYTES // row
+    points = combos * max(1, len(spec.cases))
+    if points > limit:
+        where = "grid" if spec.axes else "cases"
+        what = f"{points} grid points"
+    elif spec.cases:
+        where = f"cases[{max(range(len(spec.cases)), key=lambda i: spec.cases[i][2])}].runs"
+        what = f"{runs} runs in all"
+    else:
+        where, what = "runs", f"{runs} runs in all"
+    _fail(where, f"{what}: the results table ({spec.columns} columns, ~{runs * row / 2**30:.3g} "
+                 f"GiB) passes the {MEMORY_LIMIT_BYTES / 2**30:g} GiB limit: at most {limit} "
+                 "runs; split the study")
+
+
 def _check_points(spec: StudySpec) -> None:
-    """Build the options of every grid point's first run: a bad value fails here, not in a
-    worker. The message names the grid point."""
+    """Build the options of every grid point's first run: a bad value, or rows beyond the
+    memory limit of a run (``SimulationOptions.check_memory``), fails here, not in a worker.
+    The message names the grid point."""
     for point in spec.points:
         inputs = spec.run(point.first_run)
         try:
-            inputs.options(spec.params)
+            inputs.options(spec.params).check_memory()
         except (OptionError, ParamsError) as exc:
             where = _where(spec, point, getattr(exc, "key", ""))
             _fail(where, str(exc))
