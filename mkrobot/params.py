@@ -399,6 +399,8 @@ def load_params(path: str | Path) -> RobotParams:
         values = tomllib.loads(text.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ParamsError(f"{path}: malformed TOML ({exc})") from None
+    except RecursionError:
+        raise ParamsError(f"{path}: malformed TOML (nested too deeply)") from None
     try:
         return params_from_mapping(values)
     except ParamsError as exc:

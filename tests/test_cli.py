@@ -402,3 +402,110 @@ def test_all_runs_its_three_steps(tmp_path, monkeypatch, capsys):
     assert (gen / "mk_controller_f32.c").read_bytes() == (
         DEFAULT_GENERATED / "mk_controller_f32.c").read_bytes()
     assert (out / "results.md").is_file() and (out / "conditions.md").read_text().endswith("study\n")
+
+
+# -- hostile inputs that gave tracebacks (issue 23): one line, exit 2 ---------------------
+
+DEEP_TOML = "a = " + "[" * 3000 + "]" * 3000 + "\n"
+DEEP_JSON = "[" * 100000 + "]" * 100000
+
+
+def _recorded_run(tmp, **changes):
+    """A --json record of a short run, with ``changes`` to its run options."""
+    assert main([*SIMULATE, "--t-end", "0.1", "--json", str(tmp / "run.json")]) == 0
+    data = json.loads((tmp / "run.json").read_text())
+    data["run"].update(changes)
+    (tmp / "run.json").write_text(json.dumps(data))
+    return str(tmp / "run.json")
+
+
+def _robot(tmp, old, new):
+    text = (Path(__file__).resolve().parent.parent / "examples" / "robots" / "paper.toml").read_text()
+    assert old in text
+    (tmp / "robot.toml").write_text(text.replace(old, new))
+    return str(tmp / "robot.toml")
+
+
+def _deep(tmp, name, text=DEEP_TOML):
+    (tmp / name).write_text(text)
+    return str(tmp / name)
+
+
+HOSTILE = {
+    "params-deep": (lambda t: ["check", "--params", _deep(t, "p.toml")], "nested too deeply"),
+    "plant-params-deep": (lambda t: [*SIMULATE, "--plant-params", _deep(t, "p.toml")],
+                          "nested too deeply"),
+    "robot-deep": (lambda t: ["derive", "--robot", _deep(t, "r.toml")], "nested too deeply"),
+    "from-json-deep": (lambda t: ["simulate", "--from-json", _deep(t, "r.json", DEEP_JSON)],
+                       "nested too deeply"),
+    "study-spec-deep": (lambda t: ["study", _deep(t, "s.toml"), "--out", str(t / "o")],
+                        "nested too deeply"),
+    "study-plant-params-deep": (lambda t: (
+        _deep(t, "p.toml"), ["study", _deep(t, "s.toml", "runs = 1\nseed = 1\n"
+                                            "survival_max_error = 0.1\n[scenario]\n"
+                                            "plant_params = 'p.toml'\n"),
+                             "--out", str(t / "o")])[1], "nested too deeply"),
+    "generate-manifest-deep": (lambda t: (
+        (t / "g").mkdir(), _deep(t, "g/.mkrobot-generated", DEEP_JSON),
+        ["generate", "--out", str(t / "g")])[2], "nested too deeply"),
+    "scheduler-garbage": (lambda t: ["study", _deep(t, "s.toml", "runs = 1\nseed = 1\n"
+                                                    "survival_max_error = 0.1\n"),
+                                     "--out", str(t / "o"), "--scheduler", "garbage"],
+                          "not a scheduler address"),
+    "scheduler-ipv6-unclosed": (lambda t: ["study", _deep(t, "s.toml", "runs = 1\nseed = 1\n"
+                                                          "survival_max_error = 0.1\n"),
+                                           "--out", str(t / "o"), "--scheduler", "tcp://[::1"],
+                                "not a scheduler address"),
+    "scheduler-inproc": (lambda t: ["study", _deep(t, "s.toml", "runs = 1\nseed = 1\n"
+                                                   "survival_max_error = 0.1\n"),
+                                    "--out", str(t / "o"), "--scheduler", "inproc://x"],
+                         "not a scheduler address"),
+    "step-5e-324": (lambda t: [*SIMULATE, "--step", "5e-324"], "--step 4.94066e-324"),
+    "sample-time-5e-324": (lambda t: [*SIMULATE, "--sample-time", "5e-324"], "--s"),
+    "t-end-1e308": (lambda t: [*SIMULATE, "--t-end", "1e308"], "steps"),
+    "from-json-t-end-1e308": (lambda t: ["simulate", "--from-json", _recorded_run(t, t_end=1e308)],
+                              "t_end"),
+    "study-additive-uniform-1e308": (lambda t: ["study", _deep(
+        t, "s.toml", "runs = 1\nseed = 1\nsurvival_max_error = 0.1\n"
+                     "[initial_state.additive_uniform]\nx = 1e308\n"), "--out", str(t / "o")],
+        "initial_state.additive_uniform.x"),
+    "study-relative-uniform-1e308": (lambda t: ["study", _deep(
+        t, "s.toml", "runs = 1\nseed = 1\nsurvival_max_error = 0.1\n"
+                     "[plant.relative_uniform]\nmc = 1e308\n"), "--out", str(t / "o")],
+        "plant.relative_uniform.mc"),
+    "derive-wheel-radius-1e300": (lambda t: ["derive", "--robot", _robot(
+        t, "radius = 0.254 ", "radius = 1e300 ")], "beyond a double"),
+    "derive-com-1e300": (lambda t: ["derive", "--robot", _robot(
+        t, "com = [0.0, 0.0, -0.12]", "com = [0.0, 0.0, -1e300]")], "beyond a double"),
+    "check-robot-wheel-radius-1e300": (lambda t: ["check", "--robot", _robot(
+        t, "radius = 0.254 ", "radius = 1e300 ")], "beyond a double"),
+}
+
+
+@pytest.mark.parametrize("case", list(HOSTILE))
+def test_hostile_input_is_one_line_exit_2(case, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    make, fragment = HOSTILE[case]
+    argv = make(tmp_path)
+    capsys.readouterr()
+    before = snapshot(tmp_path)
+    code = main(argv)
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert code == 2, (argv, captured.err[-2000:])
+    assert len(lines) == 1 and lines[0].startswith("mkrobot: error: "), captured.err[-2000:]
+    assert fragment in lines[0], lines[0]
+    assert "Traceback" not in captured.err and captured.out == ""
+    assert snapshot(tmp_path) == before      # nothing written, nothing removed
+
+
+def test_trajectory_names_are_named_as_values(tmp_path, capsys):
+    """A recorded run's unknown trajectory lists the valid ones as values (wide_ellipse),
+    not as flags (--wide-ellipse); option keys in messages still read as flags."""
+    source = _recorded_run(tmp_path, trajectory="wide-ellipse")
+    capsys.readouterr()
+    assert main(["simulate", "--from-json", source]) == 2
+    line = capsys.readouterr().err.strip()
+    assert "valid: wide_ellipse, narrow_ellipse, line" in line and "--wide-ellipse" not in line
+    assert main([*SIMULATE, "--t-end", "10", "--sample-time", "3"]) == 2
+    assert "whole number of --sample-time" in capsys.readouterr().err

@@ -146,6 +146,8 @@ def _recorded(path: str) -> tuple[dict, dict]:
         raise UsageError(f"{label}: cannot read ({exc.strerror})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise UsageError(f"{label}: not JSON ({exc})") from None
+    except RecursionError:
+        raise UsageError(f"{label}: not JSON of simulate --json (nested too deeply)") from None
     run = data.get("run") if isinstance(data, dict) else None
     if not isinstance(run, dict):
         raise UsageError(f"{label}: no 'run' record (write one with simulate --json)")
@@ -169,7 +171,7 @@ def run_from_args(args):
     ParamsError) when they break a rule."""
     from mkrobot.model import MKModel
     from mkrobot.params import ParamsError, RobotParams, params_from_mapping
-    from mkrobot.simulation.options import OptionError, options_from_mapping
+    from mkrobot.simulation.options import RUN_KEYS, OptionError, options_from_mapping
 
     values, source = {}, getattr(args, "from_json", None)
     robot = getattr(args, "robot", None)
@@ -206,7 +208,9 @@ def run_from_args(args):
     except OptionError as exc:
         where = (_flag(exc.key) if exc.key in given or not source
                  else f"--from-json {source}: {exc.key}")
-        raise UsageError(exc.message(where, rename=_flag)) from None
+        # option keys named in the rule read as flags; values (wide_ellipse) stay values
+        raise UsageError(exc.message(where, rename=lambda key: _flag(key) if key in RUN_KEYS
+                                     else key)) from None
     if not isinstance(model, MKModel) and (options.plant is not None
                                            or options.conditions.disturbed):
         raise UsageError("--robot: another plant (--plant-params) or a disturbance needs the "
@@ -229,6 +233,8 @@ def _plant_table(path: str) -> dict:
         raise UsageError(f"{label}: cannot read ({exc.strerror})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise UsageError(f"{label}: malformed TOML ({exc})") from None
+    except RecursionError:
+        raise UsageError(f"{label}: malformed TOML (nested too deeply)") from None
     unknown = sorted(set(values) - set(PARAM_KEYS))
     if unknown:
         raise UsageError(f"{label}: {unknown[0]}: unknown key (known keys: {' '.join(PARAM_KEYS)})")

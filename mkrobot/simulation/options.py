@@ -30,6 +30,9 @@ PRECISIONS = ("f64", "f32")
 MEMORY_LIMIT_BYTES = 2 << 30
 #: Bytes per recorded row, rows and their reference kept, with the CSV text when asked.
 BYTES_PER_ROW = 512
+#: The most steps (or samples) of a run: 2^53, up to which every step index is exact in a
+#: double (the loop computes t = k h).
+MAX_STEPS = 2**53
 #: Tolerance of "a whole number of steps" [relative].
 _WHOLE = 1e-9
 
@@ -252,6 +255,12 @@ class SimulationOptions:
         key, period = ("step", self.step) if self.sample_time is None else ("sample_time",
                                                                              self.sample_time)
         count = self.t_end / period
+        if not count <= MAX_STEPS:   # also inf: a step's index and time must be exact
+            culprit = "t_end" if self.t_end / 25.0 > 1e-3 / period else key
+            raise OptionError(culprit, getattr(self, culprit),
+                              f"{self.t_end:g} s in steps of {period:g} s is {count:.3g} "
+                              "steps, more than 2^53 (each index k of t = k h must be "
+                              "exact in a double)")
         n = round(count)
         if n < 1:
             raise OptionError(key, period, f"longer than the run (t_end {self.t_end:g} s)")
@@ -260,7 +269,8 @@ class SimulationOptions:
                               f"{period:g} s ({self.t_end:g} / {period:g} = {count:.6g})")
         if self.sample_time is None:
             return n, self.step, 1
-        substeps = max(1, math.ceil(self.sample_time / self.step - 1e-9))
+        ratio = self.sample_time / self.step
+        substeps = max(1, math.ceil(ratio - 1e-9)) if ratio < 2**31 else 2**31
         if substeps > 2**31 - 1:
             raise OptionError("step", self.step, "too small for the sample time "
                               f"({self.sample_time:g} s)")

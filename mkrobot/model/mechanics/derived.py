@@ -11,12 +11,14 @@ description's values and has the interface of :class:`mkrobot.model.MKModel`.
 from __future__ import annotations
 
 import dataclasses
+import math
+import sys
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
 import casadi as ca
 
-from mkrobot.model.mechanics.description import RobotDescription
+from mkrobot.model.mechanics.description import DescriptionError, RobotDescription
 from mkrobot.model.mechanics.lagrange import ReducedEquations, lagrange_dalembert
 from mkrobot.model.mechanics.placement import CONFIGURATION, RobotSystem, robot_system
 from mkrobot.model.mechanics.polynomial import Poly, expand, to_sx
@@ -84,6 +86,40 @@ def derive_equations(robot: RobotDescription) -> DerivedEquations:
         input_matrix=_matrix(polys(eqs.input_matrix), 3, 2),
         kinetic=polys(eqs.kinetic)[0], potential=polys(eqs.potential)[0],
         raw=eqs, system=placed)
+
+
+#: The range of a normal double: a coefficient outside it cannot be evaluated in double
+#: (overflow, or underflow that loses its digits).
+_NORMAL = (sys.float_info.min, sys.float_info.max)
+
+
+def check_range(robot: RobotDescription) -> None:
+    """Every coefficient of M, N, B and the energies at ``robot``'s values is zero or a
+    normal double (the model is evaluated in double).
+
+    Raises
+    ------
+    DescriptionError
+        Naming the entry and the coefficient's order of magnitude.
+    """
+    eq = derive_equations(robot)
+    entries = [(f"M{i + 1}{j + 1}", p) for i, row in enumerate(eq.inertia)
+               for j, p in enumerate(row)]
+    entries += [(f"N{i + 1}", v + g + f) for i, (v, g, f) in
+                enumerate(zip(eq.velocity, eq.gravity, eq.friction))]
+    entries += [(f"B{i + 1}{j + 1}", p) for i, row in enumerate(eq.input_matrix)
+                for j, p in enumerate(row)]
+    entries += [("the kinetic energy", eq.kinetic), ("the potential energy", eq.potential)]
+    for label, poly in entries:
+        for c in eq.numeric(poly).terms.values():
+            magnitude = abs(c)
+            if not _NORMAL[0] <= magnitude <= _NORMAL[1]:
+                exponent = (math.log10(magnitude.numerator)
+                            - math.log10(magnitude.denominator))
+                raise DescriptionError(
+                    f"{label} has a coefficient of about 1e{exponent:.0f}, beyond a double "
+                    f"(normal doubles span 1e-308 to 1e308): the sizes or masses are out of "
+                    "range")
 
 
 @dataclass(frozen=True)

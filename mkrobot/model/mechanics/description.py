@@ -276,8 +276,9 @@ def load_robot(path: str | Path) -> RobotDescription:
     Raises
     ------
     DescriptionError
-        For a missing or malformed file, or any key or value that breaks its rule; the
-        message starts with the file's name.
+        For a missing or malformed file, any key or value that breaks its rule, or sizes
+        whose equations of motion leave the range of a double; the message starts with the
+        file's name.
     """
     path = Path(path)
     try:
@@ -288,7 +289,13 @@ def load_robot(path: str | Path) -> RobotDescription:
         values = tomllib.loads(text.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise DescriptionError(f"{path}: malformed TOML ({exc})") from None
+    except RecursionError:
+        raise DescriptionError(f"{path}: malformed TOML (nested too deeply)") from None
     try:
-        return description_from_mapping(values)
+        robot = description_from_mapping(values)
+        from mkrobot.model.mechanics.derived import check_range
+
+        check_range(robot)
+        return robot
     except DescriptionError as exc:
         raise DescriptionError(f"{path}: {exc}") from None
