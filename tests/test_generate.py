@@ -690,10 +690,18 @@ def test_user_folder_named_like_a_staging_folder_is_kept(old_folder, new_params_
 
 # -- consumers refuse a folder whose update is under way (the mixed-files window) ----------
 
-def test_loader_refuses_a_folder_with_a_journal(old_folder):
+def test_loader_refuses_a_folder_with_a_journal(old_folder, monkeypatch, capsys):
+    """The simulations' loader and bench (which builds generated/ directly) refuse a folder
+    whose journal is there, in one line."""
     interrupted_after_journal(old_folder)
     with pytest.raises(GenerateError, match=r"journal.*mkrobot generate --out"):
         compiled.library_path(old_folder)
+    from mkrobot.cli import main
+
+    monkeypatch.setattr(compiled, "DEFAULT_GENERATED", old_folder)
+    assert main(["bench"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "journal" in lines[0] and "mkrobot generate --out" in lines[0]
 
 
 @pytest.mark.skipif(shutil.which("make") is None, reason="make not installed")

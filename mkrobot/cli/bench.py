@@ -23,10 +23,12 @@ def run(args) -> int:
         raise UsageError("bench: needs a clone of the mkrobot repository (it builds "
                          "examples/firmware); this mkrobot is an installed package, run "
                          "bench from a clone")
+    from mkrobot.emission.manifest import require_settled
     from mkrobot.reports.bench import format_table, run_bench
-    from mkrobot.runtime.compiled import require_cache
+    from mkrobot.runtime.compiled import DEFAULT_GENERATED, require_cache
 
     target = output_file(args.json, "--json", allow_stdout=True) if args.json else None
+    require_settled(DEFAULT_GENERATED)   # it builds generated/ directly
     require_cache()
     result = run_bench(progress, symforce_sympy=args.symforce_sympy)
     print(format_table(result), file=sys.stderr if target and target.is_stdout else sys.stdout)
