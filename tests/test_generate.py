@@ -721,3 +721,28 @@ def test_cmake_fragment_refuses_a_folder_with_a_journal(old_folder, tmp_path):
     proc = subprocess.run(["cmake", "-S", str(old_folder), "-B", str(tmp_path / "b")],
                           capture_output=True, text=True)
     assert proc.returncode != 0 and "journal" in proc.stderr and "mkrobot generate" in proc.stderr
+
+
+def test_recovery_keeps_a_link_that_appeared_where_the_journal_found_nothing(tmp_path):
+    """A file the interrupted update was creating (absent when the journal was written) is
+    not placed over a link the user made there since; the rest is completed."""
+    folder = tmp_path / "g"
+    generate(MKModel(), folder)
+    (folder / "mk_fused.h").unlink()
+    (folder / MANIFEST).write_text(manifest_of({n: t for n, t in OLD.items() if n != "mk_fused.h"}))
+    with pytest.raises(InjectedFault):
+        generate(MKModel(NEW_PARAMS), folder, fault=raise_at(STEPS.index("journal") + 1))
+    assert json.loads((folder / JOURNAL).read_text())["over"]["mk_fused.h"] is None
+    target = tmp_path / "user.h"
+    target.write_text("/* the user's */\n")
+    (folder / "mk_fused.h").symlink_to(target)
+    with pytest.raises(GenerateError, match=r"mk_fused\.h: is a symbolic link"):
+        generate(MKModel(NEW_PARAMS), folder)   # recovered first, then the link refused
+    assert os.readlink(folder / "mk_fused.h") == str(target)
+    assert target.read_text() == "/* the user's */\n" and not (folder / JOURNAL).exists()
+    for name in set(NEW) - {"mk_fused.h"}:
+        assert (folder / name).read_text() == NEW[name], name
+    report = generate(MKModel(NEW_PARAMS), folder, force=True)   # --force replaces the link
+    assert not report.recovered and not (folder / "mk_fused.h").is_symlink()
+    assert target.read_text() == "/* the user's */\n"
+    assert_complete(folder, NEW, foreign={})

@@ -343,12 +343,14 @@ class _Folder:
 
     def _rolled(self, staging: str, entries: dict, over: dict) -> dict[str, str | None]:
         """What the roll-forward changes: each file it renames into place (its new sha256)
-        or removes (None)."""
+        or removes (None). A file is replaced only while it is what the journal found: the
+        regular file of that hash, or nothing (a link or file that appeared since is kept)."""
         stage, changes = self.folder / staging, {}
         for name in over:
-            staged = stage / name
-            if (staged.is_file() and not staged.is_symlink()
-                    and _current_hash(self.folder / name) == over[name]):
+            staged, path = stage / name, self.folder / name
+            found = (_current_hash(path) == over[name] if over[name] is not None
+                     else not os.path.lexists(path))
+            if staged.is_file() and not staged.is_symlink() and found:
                 changes[name] = entries["target"][name]
         for name, digest in entries["remove"].items():
             if _current_hash(self.folder / name) == digest:
