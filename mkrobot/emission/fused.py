@@ -17,7 +17,9 @@ singular D of the original law, a non-finite value (each stage's torque is check
 it is clipped, as ``mk_control_f64`` checks it). What it covers: continuous mode (the
 controller sees the plant's state: no noise, no quantization, no delay), the f64
 controller, the original and robust laws, both plants. Everything else keeps the separate
-path.
+path. (The fused program and ``mk_control_f64`` are different straight-line programs: for
+states far beyond any divergence limit, e.g. eta = 3e8 m/s, an intermediate value of one can
+overflow where the other's does not, so the two can still disagree there.)
 
 Files: ``mk_fused_f64.c`` and ``mk_fused.h`` in the generated folder (host simulation only;
 not part of the firmware C API, not built by its CMake and Make fragments).
