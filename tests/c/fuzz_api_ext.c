@@ -18,10 +18,12 @@
  *   - MK_ERR_INPUT_MAP_SINGULAR only for state q != 0 within 1.1 W of a singular angle, and
  *     always within 0.9 W (finite inputs, valid eps, D not singular);
  *   - on an error u (and the rate) are +0.0 and the state is unchanged (mk_ext_init: +0.0);
+ *     a step of ts <= 0 leaves the state unchanged (every byte) whatever the code;
  *     on MK_OK every output and the new state are finite; the inputs are never written.
  * Then K threads run the same stream concurrently; their results (a hash of each call's code,
  * outputs and state) must equal the single-threaded run's bit for bit.
- * Prints "calls FUNCTION N codes ...", "violations V", "threads K identical I"; exits 1 on any
+ * Prints "calls FUNCTION N codes ...", "violations V", "digest D" (a hash of every call's
+ * results: equal digests, bit-identical results), "threads K identical I"; exits 1 on any
  * violation or difference.
  */
 #include <math.h>
@@ -171,6 +173,13 @@ int main(int argc, char **argv)
     printf("\n");
   }
   printf("violations %ld\n", single.violations);
+  {
+    uint64_t digest = 14695981039346656037ULL;
+    for (k = 0; k < n; ++k) {
+      digest = fnv1a(digest, &single.hashes[k], sizeof single.hashes[k]);
+    }
+    printf("digest %016llx\n", (unsigned long long)digest);
+  }
   printf("threads %d identical %d\n", config.threads, identical);
   free(single.hashes);
   free(runs);
