@@ -628,6 +628,55 @@ def test_simulate_broken_symmetry_robot():
     assert c_run["t_end"] < 1.0 and c_run["t_end"] == pytest.approx(casadi_run["t_end"], abs=5e-3)
 
 
+def test_robot_without_singular_angle_generates_builds_and_simulates(tmp_path):
+    """The paper's description with a thick body (r_c = 0.20 m): ``det(T M^-1 B)`` keeps its
+    sign over a whole turn of alpha (computed here from M and B alone), so the input map has
+    no singular angle. generate, the build and simulate go through (they raised a TypeError,
+    ``float()`` of a shape-(1,) array, in the root search); the header says the guard never
+    refuses; the C computes the description's own plain derivation."""
+    from mkrobot.emission.exports import reference_functions
+    from mkrobot.emission.singularity import singular_angles
+    from mkrobot.runtime.compiled import load_controller
+
+    text = (ROBOTS / "paper.toml").read_text()
+    assert text.count("radius = 0.035") == 1
+    robot = tmp_path / "thick.toml"
+    robot.write_text(text.replace("radius = 0.035", "radius = 0.20"))
+    model = DerivedModel(load_robot(robot))
+    a = ca.SX.sym("a")
+    M = ca.Function("M", [a], [model.inertia(a)])
+    B, T = np.array(ca.DM(model.input_matrix())), np.array([[1, 1, 1], [-1, 1, 0]])
+    dets = [np.linalg.det(T @ np.linalg.solve(np.array(M(x)), B))
+            for x in np.linspace(-np.pi, np.pi, 721)]
+    assert min(dets) * max(dets) > 0 and singular_angles(model) == ()
+    paper_dets = [np.linalg.det(T @ np.linalg.solve(np.array(M0(x)), B))
+                  for M0 in [ca.Function("M0", [a], [MKModel().inertia(a)])]
+                  for x in np.linspace(-np.pi, np.pi, 721)]
+    assert min(paper_dets) * max(paper_dets) < 0   # the same test sees the paper's roots
+
+    out = tmp_path / "gen"
+    proc = run_cli("generate", "--robot", str(robot), "--out", str(out))
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+    header = (out / "mk_controller.h").read_text()
+    assert "den has no root for this robot" in header
+    assert "#define MK_INPUT_MAP_TOL_F64 0.0\n" in header
+    reference = reference_functions(model)
+    rng = np.random.default_rng(22)
+    gains, eps = np.array([7.0, 20, 20, 7, 20, 20]), np.array([0.01, 0.01])
+    for precision, bound in (("f64", 1e-10), ("f32", 1e-3)):
+        controller = load_controller(precision, out)
+        for _ in range(50):
+            s = np.r_[rng.uniform(-1, 1, 4), rng.uniform(-np.pi, np.pi), rng.uniform(-1, 1, 3)]
+            q, ref = rng.uniform(-1, 1), rng.uniform(-1, 1, 8)
+            code, got = controller.control(s, q, ref, gains, eps)
+            want = np.array(reference["control_robust"](s, q, ref, gains, eps)[0]).ravel()
+            assert code == 0 and np.max(np.abs(got["u"] - want) / (1 + np.abs(want))) <= bound
+    proc = run_cli("simulate", "--trajectory", "wide_ellipse", "--law", "robust", "--robot",
+                   str(robot), "--t-end", "2", "--json", "-")
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+    assert json.loads(proc.stdout)["completed"]
+
+
 def test_zero_dynamics_at_rest_are_unstable_for_the_physical_robot():
     """At rest with the outputs held (eta123 = 0, eta = a (1, 1, -2)), the third row of the
     equations, free of u, gives alpha'' = -N3 / (R (M33 - M13)): a pendulum whose inertia is

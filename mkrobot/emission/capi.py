@@ -87,12 +87,14 @@ def _guard_text(model: MKModel, tolerances: dict[str, float]) -> str:
     angles = singular_angles(model)
     if angles:
         where = ("vanishes at alpha* = " + ", ".join(f"{a:+.4f}" for a in angles)
-                 + " rad for this robot")
+                 + " rad for this robot:\n * there no finite torque realises every (q, v2), "
+                 "and the input map is singular.")
         band = "".join(f" *   {p}: |alpha - alpha*| < "
                        f"{band_half_width(model, tolerances[p]):.1e} rad about each alpha*.\n"
                        for p in ("f64", "f32"))
     else:
-        where = "has no root for this robot"
+        where = ("has no root for this robot: its input map is regular at every alpha, and\n"
+                 " * the guard below never refuses (MK_INPUT_MAP_TOL is 0).")
         band = " *   never, for this robot: its input map is regular at every alpha.\n"
     columns = divided_columns(model)
     if refuses_q_zero(model):
@@ -100,6 +102,10 @@ def _guard_text(model: MKModel, tolerances: dict[str, float]) -> str:
                  " * M13 = M23): near alpha* even q = 0 needs unbounded torque for a finite v2, so\n"
                  " * the guard refuses whatever q is.\n")
         refuse = " mk_control_* and mk_decoupling_* return this code where"
+    elif columns and not angles:
+        which = (" * For this robot only G's q column divides by den (its v2 column is proven free\n"
+                 " * of it); q / den is written as exactly 0 for q = 0.\n")
+        refuse = " With q != 0, mk_control_* and mk_decoupling_* would return this code where"
     elif columns:
         which = (" * For this robot only G's q column divides by den (its v2 column is proven free\n"
                  " * of it): with q = 0 the input map is not used near alpha*, and q / den is\n"
@@ -113,8 +119,7 @@ def _guard_text(model: MKModel, tolerances: dict[str, float]) -> str:
  * normal to M w_B (w_B = b1 x b2, the force direction the torques cannot produce), so G's
  * columns are rational in M with the denominator
  *   den = w_B^T M w_T  [kg m^3],   w_T = P x Q (the velocity direction T does not see),
- * and den {where}:
- * there no finite torque realises every (q, v2), and the input map is singular.
+ * and den {where}
 {which} * The computed den carries an absolute rounding error of at most u E(alpha) to first
  * order (u the unit roundoff, 2^-53 or 2^-24; E the sum over its operations of
  * |d den/d op| |op|, and |d den/d cos| times the emitted cosine's proven absolute

@@ -97,7 +97,7 @@ def singular_angles(model: RobotModel, samples: int = SAMPLES) -> tuple[float, .
         if size[k] <= size[k - 1] and size[k] <= size[k + 1] and values[k - 1] * values[k + 1] > 0:
             at = _golden_minimum(lambda a: abs(float(den(a))), float(grid[k - 1]),
                                  float(grid[k + 1]))
-            bound = float(error_bound(den, [np.array([at])], _UNIT_ROUNDOFF_F64, ROUNDING)[0][0])
+            bound = float(error_bound(den, [np.array([at])], _UNIT_ROUNDOFF_F64, ROUNDING)[0][0, 0])
             if abs(float(den(at))) <= bound:
                 roots.append(at)
     return tuple(sorted(set(float(r) for r in roots)))
