@@ -79,6 +79,48 @@ def test_a_planted_outside_reference_is_found(tmp_path, planted):
     assert found == [f"docs/deep/page.md:4: {planted}"]
 
 
+# --- names of files ------------------------------------------------------------------------------
+
+#: A file named in backticks: ``emission/general.py``, ``mk_controller.h``, ``paper.toml``.
+FILE_NAME = re.compile(r"`([\w./-]+\.(?:py|c|h|toml|md|sh|ld|awk))(?:[:#][^`]*)?`")
+#: Names of what commands write (not files of the repository).
+OUTPUTS = {"summary.md", "DIR/summary.md"}
+#: Modules that are gone, named by the performance log's history, on that page only.
+REMOVED = {"docs/performance.md": {"emission/structured.py", "structured.py"}}
+
+
+def missing_files(root: Path, pages: list[Path]) -> list[str]:
+    """``page:line: name`` for each file a page names that no tracked file is (a name is
+    found when a tracked path equals it or ends with ``/name``)."""
+    tracked = [p.relative_to(root).as_posix() for p in repository_files(root)]
+    found = []
+    for page in pages:
+        removed = REMOVED.get(page.relative_to(root).as_posix(), set())
+        for number, line in enumerate(page.read_text().splitlines(), 1):
+            for name in FILE_NAME.findall(line):
+                if name in OUTPUTS or name in removed or name.startswith("_"):
+                    continue
+                if not any(t == name or t.endswith("/" + name) for t in tracked):
+                    found.append(f"{page.relative_to(root)}:{number}: {name}")
+    return found
+
+
+def test_docs_name_only_files_that_exist():
+    pages = [p for p in repository_files(ROOT) if p.suffix == ".md"]
+    assert len(pages) > 10
+    assert missing_files(ROOT, pages) == []
+
+
+def test_a_named_file_that_is_gone_is_found(tmp_path):
+    (tmp_path / "mkrobot" / "emission").mkdir(parents=True)
+    (tmp_path / "mkrobot" / "emission" / "general.py").write_text("")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "page.md").write_text(
+        "`emission/general.py` and `general.py` exist; `control.py` does not.\n")
+    assert missing_files(tmp_path, [tmp_path / "docs" / "page.md"]) == [
+        "docs/page.md:1: control.py"]
+
+
 # --- walkthroughs ------------------------------------------------------------------------------
 
 FENCE = re.compile(r"^```([^\n]*)\n(.*?)^```[ \t]*$", re.MULTILINE | re.DOTALL)
