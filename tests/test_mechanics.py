@@ -271,7 +271,9 @@ def test_inertia_positive_definite_for_any_physical_description(R, d, m_w, wheel
                                                                  axis, com, box_mass, box_com,
                                                                  alphas):
     """M = d^2 G^T M_q G is positive definite whenever a part has a moment about the axle
-    (a solid cylinder always has): the bodies move for every eta != 0."""
+    (a solid cylinder always has): the bodies move for every eta != 0. Physical: no CoM below
+    the ground at rest (the description refuses one)."""
+    com, box_com = ((x, y, max(z, -R)) for x, y, z in (com, box_com))
     robot = RobotDescription(
         "random", Wheels(R, d, m_w, wheel), bodies=(
             bodies.solid_cylinder("body", m, r, length, axis=axis, com=com),
@@ -511,6 +513,9 @@ def test_derive_and_generate_a_broken_symmetry_robot(tmp_path):
      "shape = 'box'\nmass = 1\n", "size: missing"),
     ("[wheels]\nradius = 0.2\nhalf_track = 0.2\nmass = 1\n[[bodies]]\nname = 'b'\n"
      "shape = 'disc'\nmass = 1\nradius = -1\n", "radius: must be positive"),
+    ("[wheels]\nradius = 0.2\nhalf_track = 0.2\nmass = 1\n[[bodies]]\nname = 'b'\n"
+     "shape = 'point'\nmass = 1\ncom = [0, 0, -0.25]\n",
+     "bodies[0] (b): com: 0.25 m below the axle, more than the wheels' radius 0.2 m"),
 ])
 def test_bad_description_file_one_line_exit_2(tmp_path, content, fragment):
     f = tmp_path / "bad.toml"
@@ -658,6 +663,7 @@ def test_robot_without_singular_angle_generates_builds_and_simulates(tmp_path):
     proc = run_cli("generate", "--robot", str(robot), "--out", str(out))
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     header = (out / "mk_controller.h").read_text()
+    assert header.splitlines()[1].startswith(" *   mkrobot generate --robot F.toml --out DIR")
     assert "den has no root for this robot" in header
     assert "#define MK_INPUT_MAP_TOL_F64 0.0\n" in header
     reference = reference_functions(model)

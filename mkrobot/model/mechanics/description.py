@@ -135,6 +135,12 @@ class RobotDescription:
             if not name.isidentifier():
                 raise DescriptionError(f"bodies: name {name!r}: must be a word "
                                        "(letters, digits, _), it names printed quantities")
+        for index, body in enumerate(self.bodies):
+            if body.com[2] < -self.wheels.radius:
+                raise DescriptionError(
+                    f"bodies[{index}] ({body.name}): com: {-body.com[2]:g} m below the axle, "
+                    f"more than the wheels' radius {self.wheels.radius:g} m: at rest "
+                    "(alpha = 0) it would be below the ground")
 
     def as_dict(self) -> dict:
         """Every value of the description as plain JSON-ready data."""
