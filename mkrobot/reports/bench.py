@@ -18,6 +18,8 @@ Sections (each adds keys to one JSON-ready dictionary; extend :data:`SECTIONS`):
   (worst of 20, and worst of 1000 random inputs on every path: robust, original, each error),
   and instruction counts of ``codegen/sincos.py`` against newlib's sinf + cosf, under QEMU.
 * ``misra`` — cppcheck's MISRA C:2012 addon and ``--enable=all`` on ``generated/``.
+* ``docs`` — the numbers of ``docs/results.md`` and the figure of ``docs/mechanics.md`` that
+  need the long CVODES closed loops, recomputed against the pages (``doc_checks``).
 * ``broken_symmetry`` — a model without the paper's symmetry (``LateralOffsetModel``: M11 !=
   M22) through the same emission, its API and kernels against the paper's, and the control
   step's ratio against the 1.3x target (``bench_symmetry``).
@@ -194,6 +196,13 @@ def broken_symmetry_section(model: MKModel, result: dict, progress: Progress) ->
     result["broken_symmetry"] = bench_symmetry.run(progress)
 
 
+def docs_section(model: MKModel, result: dict, progress: Progress) -> None:
+    """The numbers and figure of the docs that need long runs (``doc_checks``)."""
+    from mkrobot.reports import doc_checks
+
+    result["docs"] = doc_checks.check_long_runs(progress)
+
+
 def study_section(model: MKModel, result: dict, progress: Progress) -> None:
     from mkrobot.reports import bench_study
 
@@ -202,7 +211,8 @@ def study_section(model: MKModel, result: dict, progress: Progress) -> None:
 
 SECTIONS: tuple[Callable[[MKModel, dict, Progress], None], ...] = (
     operations_section, peers_section, broken_symmetry_section, python_section,
-    closed_loop_section, process_section, study_section, firmware_section, misra_section)
+    closed_loop_section, process_section, study_section, firmware_section, misra_section,
+    docs_section)
 
 
 def run_bench(progress: Progress = lambda _: None, sections=SECTIONS,
@@ -292,4 +302,8 @@ def format_table(result: dict) -> str:
         lines += [""] + bench_study.format_lines(result["study"])
     if result.get("firmware_report"):
         lines += ["", "firmware (Cortex-M4F):", result["firmware_report"].rstrip()]
+    if result.get("docs"):
+        from mkrobot.reports import doc_checks
+
+        lines += [""] + doc_checks.format_lines(result["docs"])
     return "\n".join(lines)

@@ -1,0 +1,158 @@
+"""The numbers ``docs/results.md`` quotes, recomputed: each quote is rebuilt from a fresh run
+and must stand in the page word for word.
+
+The tests (``tests/test_results_page.py``) rebuild the quotes of ``mkrobot figures``'s tables
+and of short runs; :func:`check_long_runs` those that need the CVODES closed loops of ``mkrobot
+derive --closed-loop``, with that command's figure (about 10 minutes; ``mkrobot bench``,
+section ``docs``). :func:`unquoted_numbers` lists the numbers of a page that no quote covers.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from mkrobot.runtime.compiled import PACKAGE_DIR
+
+RESULTS_PAGE = PACKAGE_DIR.parent / "docs" / "results.md"
+#: A number as the pages write it (``1.41e-6``, ``0.815``, ``120``), not part of a word nor
+#: an exponent (``m/s^2``).
+NUMBER = re.compile(r"(?<![\w.'^])[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?(?![\w'])")
+
+
+def sci(value: float, digits: int = 3) -> str:
+    """``value`` with ``digits`` significant digits as the page writes small numbers:
+    ``1.39e-6`` (not ``1.39e-06``)."""
+    mantissa, exponent = f"{value:.{digits - 1}e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def g3(value: float) -> str:
+    """``value`` as the figures' tables print it (``.3g``)."""
+    return f"{value:.3g}"
+
+
+def parse_table(text: str, numeric: int) -> dict[str, list[str]]:
+    """The rows of every Markdown table of ``text`` whose last ``numeric`` cells are values:
+    ``{label: [status, *values]}`` (a status may itself hold ``|``, as in ``|s_i|``)."""
+    rows = {}
+    for line in text.splitlines():
+        if not line.startswith("| ") or line.startswith("| run ") or line.startswith("| scenario"):
+            continue
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        rows[cells[0]] = ["|".join(cells[1:-numeric]).strip(), *cells[-numeric:]]
+    return rows
+
+
+def _range(values, digits: int = 2) -> str:
+    return f"{sci(min(values), digits)} to {sci(max(values), digits)}"
+
+
+def _words(text: str) -> str:
+    return " ".join(text.split())
+
+
+def unquoted_numbers(page: str, quotes, exempt, context: int = 0) -> list[str]:
+    """The numbers of ``page`` outside every quote and exempt phrase (each phrase a
+    deliberate non-measurement: a figure number, a parameter, a definition); line breaks
+    count as spaces. ``context``: each with that many characters of what is left around it."""
+    rest = _words(page)
+    for phrase in sorted({_words(p) for p in (*quotes, *exempt)}, key=len, reverse=True):
+        rest = rest.replace(phrase, " ")
+    return [m.group() if not context else rest[max(0, m.start() - context):m.end() + context]
+            for m in NUMBER.finditer(rest)]
+
+
+def missing_quotes(page: str, quotes) -> list[str]:
+    """The quotes that do not stand in ``page`` word for word (line breaks count as
+    spaces)."""
+    text = _words(page)
+    return [q for q in quotes if _words(q) not in text]
+
+
+MECHANICS_FIGURE = PACKAGE_DIR.parent / "docs" / "figures" / "mechanics_closed_loop.png"
+
+
+def long_run_quotes(progress=lambda _: None) -> tuple[list[str], bytes]:
+    """The quotes of results.md's last section that need the CVODES closed loops of the
+    paper's controller on the derived plants (about 10 minutes), and the PNG that ``mkrobot
+    derive --robot examples/robots/paper.toml --closed-loop --plot F.png`` writes."""
+    from mkrobot.model import MKModel
+    from mkrobot.model.mechanics import DerivedModel, load_robot
+    from mkrobot.model.mechanics.closed_loop import closed_loop_figure, controller_on_plant
+    from mkrobot.reports.plots import figure_bytes
+
+    robots = PACKAGE_DIR.parent / "examples" / "robots"
+    progress("docs: the paper's controller on the printed model (CVODES, 5 runs)")
+    printed = controller_on_plant(MKModel())
+    progress("docs: on the plant with the print's swing sign, ablation/printed_sign.toml")
+    moments = controller_on_plant(DerivedModel(load_robot(robots / "ablation" / "printed_sign.toml")))
+    progress("docs: on the plant of the paper's text, paper.toml")
+    text_robot = load_robot(robots / "paper.toml")
+    physical = controller_on_plant(DerivedModel(text_robot))
+    figure = figure_bytes(closed_loop_figure(physical, printed,
+                                             f"the paper's controller on {text_robot.name}"))
+    change = max(abs(a.final_error - b.final_error) for a, b in zip(moments, printed))
+    original = [o.t_end for o in physical if o.law == "original"]
+    robust = [o.t_end for o in physical if o.law == "robust"]
+    if any(o.completed for o in physical) or not all(o.completed for o in moments):
+        return ["(the closed loops no longer fail only on the physical plant)"], figure
+    return [f"the closed loops change by at most {sci(change, 2)} m in final error",
+            f"(at {max(original):.1f} s on the ellipses under the original law, "
+            f"{min(robust):.0f}-{max(robust):.1f} s under the robust law)"], figure
+
+
+#: As :func:`long_run_quotes` writes them in ``docs/results.md`` (checked by ``mkrobot
+#: bench``; the tests only check that they stand in the page).
+LONG_RUN_QUOTES = (
+    "the closed loops change by at most 1.5e-5 m in final error",
+    "(at 6.6 s on the ellipses under the original law, 10-11.6 s under the robust law)",
+)
+
+
+def differing_pixels(png: bytes, path: Path) -> int | None:
+    """How many pixels of ``png`` differ from the image at ``path`` (None: another size)."""
+    import io
+
+    from PIL import Image
+
+    a = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+    b = np.asarray(Image.open(path).convert("RGB"))
+    return int(np.any(a != b, axis=-1).sum()) if a.shape == b.shape else None
+
+
+def check_long_runs(progress=lambda _: None, page: Path = RESULTS_PAGE,
+                    figure: Path = MECHANICS_FIGURE) -> dict:
+    """``{"quotes", "differ", "figure_pixels_differing"}``: the recomputed long-run quotes,
+    those that are not what the page says (empty when it is right), and how many pixels of
+    the regenerated mechanics figure differ from the checked-in one (0 when it is the same;
+    None for another size)."""
+    got, png = long_run_quotes(progress)
+    return {"quotes": got,
+            "differ": [q for q in got if missing_quotes(page.read_text(), [q])
+                       or q not in LONG_RUN_QUOTES],
+            "figure": str(figure.relative_to(PACKAGE_DIR.parent)),
+            "figure_pixels_differing": differing_pixels(png, figure)}
+
+
+def format_lines(report: dict) -> list[str]:
+    """The bench's lines for its ``docs`` section."""
+    lines = [f"docs/results.md, quotes of the long closed loops: "
+             f"{'as the page says' if not report['differ'] else 'DIFFER'}"]
+    lines += [f"  recomputed: {q}" for q in report["differ"]]
+    pixels = report["figure_pixels_differing"]
+    lines.append(f"{report['figure']}: " + ("what mkrobot derive --closed-loop --plot draws"
+                                             if pixels == 0 else f"DIFFERS ({pixels} pixels)"))
+    return lines
+
+
+def first_second_heading(result) -> tuple[float, float]:
+    """``(theta at t = 0, max |theta - pi/2| from t = 1 s on)`` [rad] of a line run."""
+    theta = result.theta
+    return float(theta[0]), float(np.abs(theta[result.t >= 1.0] - np.pi / 2).max())
+
+
+__all__ = ["LONG_RUN_QUOTES", "MECHANICS_FIGURE", "RESULTS_PAGE", "check_long_runs",
+           "differing_pixels", "first_second_heading", "format_lines", "g3", "long_run_quotes",
+           "missing_quotes", "parse_table", "sci", "unquoted_numbers"]
