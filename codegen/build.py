@@ -8,6 +8,7 @@ import subprocess
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 WARNINGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror")
 
@@ -53,8 +54,10 @@ def build_shared_library(sources: list[Path], output: Path, options: BuildOption
 
 
 def cached_shared_library(sources: list[Path], cache_dir: Path, stem: str,
-                          options: BuildOptions = BuildOptions()) -> Path:
-    """Build ``sources`` once per content and options; later calls return the cached library."""
+                          options: BuildOptions = BuildOptions(),
+                          before_build: Callable[[], None] | None = None) -> Path:
+    """Build ``sources`` once per content and options; later calls return the cached library.
+    ``before_build()`` is called when it has to be built."""
     digest = hashlib.sha256()
     for item in (options.compiler, *options.flags, *map(str, options.include_dirs),
                  *options.libraries):
@@ -66,6 +69,8 @@ def cached_shared_library(sources: list[Path], cache_dir: Path, stem: str,
             digest.update(header.name.encode() + b"\0" + header.read_bytes())
     target = Path(cache_dir) / f"{stem}-{digest.hexdigest()[:16]}.so"
     if not target.exists():
+        if before_build is not None:
+            before_build()
         build_shared_library(sources, target, options)
     return target
 

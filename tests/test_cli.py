@@ -402,3 +402,59 @@ def test_all_runs_its_three_steps(tmp_path, monkeypatch, capsys):
     assert (gen / "mk_controller_f32.c").read_bytes() == (
         DEFAULT_GENERATED / "mk_controller_f32.c").read_bytes()
     assert (out / "results.md").is_file() and (out / "conditions.md").read_text().endswith("study\n")
+
+
+# --- conventions -------------------------------------------------------------------------------
+
+def test_version_and_bare_command_list_the_commands():
+    import mkrobot
+    from mkrobot.cli import COMMANDS
+
+    version = run("--version")
+    assert version.returncode == 0 and version.stdout.strip() == f"mkrobot {mkrobot.__version__}"
+    bare = run()
+    assert bare.returncode == 0 and bare.stderr == ""
+    for command in COMMANDS:
+        assert re.search(rf"^\s+{command.__name__.rsplit('.', 1)[1]}\s+\S", bare.stdout,
+                         re.MULTILINE), bare.stdout
+
+
+def test_every_command_help_has_a_description_without_markup():
+    import argparse
+
+    from mkrobot.cli import COMMANDS, build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for command in COMMANDS:
+        name = command.__name__.rsplit(".", 1)[1]
+        text = sub.choices[name].format_help()
+        description = text.split("\n\n")[1]
+        assert len(description.split()) >= 8 and not description.lstrip().startswith(
+            ("options:", "positional")), (name, description)
+        assert "``" not in text and ":class:" not in text and ":func:" not in text, name
+    assert "``" not in parser.format_help()
+
+
+def test_quiet_prints_only_results_and_errors(tmp_path):
+    loud = run("generate", "--out", str(tmp_path / "a"))
+    quiet = run("--quiet", "generate", "--out", str(tmp_path / "b"))
+    after = run("generate", "--out", str(tmp_path / "c"), "--quiet")
+    assert loud.returncode == quiet.returncode == after.returncode == 0
+    assert "generating C" in loud.stderr and quiet.stderr == "" and after.stderr == ""
+    assert quiet.stdout.replace(str(tmp_path / "b"), "X") == loud.stdout.replace(
+        str(tmp_path / "a"), "X")
+    bad = run("--quiet", "simulate", "--trajectory", "nowhere", "--law", "robust")
+    assert bad.returncode == 2 and bad.stderr.startswith("mkrobot: error:")
+
+
+def test_first_simulate_of_new_parameters_says_it_generates_and_compiles(tmp_path):
+    (tmp_path / "p.toml").write_text("k1 = 0.0512\n")
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
+    args = [sys.executable, "-m", "mkrobot", "simulate", "--params", str(tmp_path / "p.toml"),
+            "--trajectory", "line", "--law", "robust", "--t-end", "0.5"]
+    first, second = (subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
+                     for _ in range(2))
+    assert first.returncode == second.returncode == 0, first.stderr
+    assert "generating the C of this robot" in first.stderr and "compiling" in first.stderr
+    assert "generating" not in second.stderr and "compiling" not in second.stderr

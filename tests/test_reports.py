@@ -225,7 +225,7 @@ def test_progress_bar_quiet_without_a_terminal_or_with_quiet():
     piped = _stderr_of(CASADI_RUN, terminal=False)
     assert "simulating wide_ellipse" in piped and "casadi backend" not in piped, piped
     quiet = _stderr_of(("--quiet", *CASADI_RUN), terminal=True)
-    assert "simulating wide_ellipse" in quiet and "casadi backend" not in quiet, quiet
+    assert quiet.strip() == "", quiet          # --quiet: no progress lines either
 
 
 # --- animations -------------------------------------------------------------------------------

@@ -26,8 +26,12 @@ def params_of(args) -> RobotParams:
 
 
 def progress(message: str) -> None:
-    """One progress line on stderr (above any progress bar that is showing)."""
-    tqdm.write(message, file=sys.stderr)
+    """One progress line on stderr (above any progress bar that is showing); none with
+    ``--quiet``."""
+    from mkrobot.progress import silenced
+
+    if not silenced():
+        tqdm.write(message, file=sys.stderr)
 
 
 def finite(text: str) -> float:

@@ -27,6 +27,7 @@ from mkrobot.emission.manifest import JOURNAL, MANIFEST
 from mkrobot.files import OutputError, probe_writable
 from mkrobot.model import MKModel
 from mkrobot.params import RobotParams
+from mkrobot.progress import report
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
 RUNTIME_DIR = Path(__file__).resolve().parent
@@ -133,7 +134,10 @@ def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ..
     options = BuildOptions(flags=WARNINGS + ("-O2",) + tuple(extra_flags),
                            include_dirs=(generated, CSRC_DIR))
     try:
-        return cached_shared_library(sources, cache_dir(), "mkrobot", options)
+        return cached_shared_library(
+            sources, cache_dir(), "mkrobot", options,
+            before_build=lambda: report(f"compiling {generated} with the simulation loop "
+                                        f"(once; cached in {cache_dir()})"))
     except OSError as exc:
         raise CacheError(f"{_cache_label()}: cannot write ({exc.strerror})") from None
     except BuildError:
@@ -165,6 +169,7 @@ def generated_for(params) -> Path:
     if (folder / MANIFEST).is_file() and not (folder / JOURNAL).exists():
         return folder
     require_cache()
+    report(f"generating the C of this robot into {folder} (once per robot; then cached)")
     try:
         generate(model, folder)
     except OSError as exc:  # includes GenerateError
