@@ -712,3 +712,16 @@ def test_check_robot_json_lists_all_eight_checks():
         "energy_balance", "rolling_constraint", "expanded_form", "inertia_positive_definite",
         "energy_consistency"]
     assert all(c["passed"] for c in checks)
+
+
+@pytest.mark.parametrize("robot", sorted(p.relative_to(ROBOTS).as_posix()
+                                         for p in ROBOTS.rglob("*.toml")))
+def test_description_round_trips_through_json(robot):
+    """``description_from_dict(as_dict())`` through JSON (sorted keys, as a study's manifest
+    writes it) is the description again."""
+    from mkrobot.model.mechanics.description import description_from_dict
+
+    original = load_robot(ROBOTS / robot)
+    again = description_from_dict(json.loads(json.dumps(original.as_dict(), sort_keys=True)))
+    assert again == original and again.key() == original.key()
+

@@ -296,3 +296,68 @@ def test_scheduler_without_the_cluster_extra_is_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "mkrobot[cluster]" in lines[0]
+
+
+ROBOT_SPEC = """
+title = "a described robot"
+runs = 2
+seed = 5
+survival_max_error = 0.5
+survival_after = 1.0
+[scenario]
+law = "robust"
+t_end = 2.0
+sample_time = 0.01
+noise_seed = "random"
+noise_std = [1e-3, 1e-3, 1e-3]
+[initial_state.additive_uniform]
+alpha = 0.05
+[grid]
+trajectory = ["wide_ellipse", "line"]
+"""
+
+
+def test_study_robot_is_the_printed_model_for_the_prints_description(tmp_path):
+    """--robot paper_printed.toml (the print's choices: it reproduces the printed model to
+    4e-16) gives the runs of the spec on the printed model with the paper's parameters, to
+    the C's agreement of the two (1e-12 relative), draws and noise alike; a study of another
+    robot differs."""
+    from pathlib import Path
+
+    robots = Path(__file__).resolve().parent.parent / "examples" / "robots"
+    spec = write_spec(tmp_path, ROBOT_SPEC)
+    runs = {}
+    for name, extra in (("paper", ()), ("printed", ("--robot", str(robots / "paper_printed.toml"))),
+                        ("text", ("--robot", str(robots / "paper.toml")))):
+        proc = mkrobot("study", str(spec), "--out", str(tmp_path / name), "--workers", "1",
+                       "--no-plots", *extra)
+        assert proc.returncode == 0, proc.stderr
+        runs[name] = pq.read_table(tmp_path / name / "runs.parquet").to_pydict()
+    a, b, c = (np.array(runs[k]["max_error"]) for k in ("paper", "printed", "text"))
+    assert len(a) == 4 and runs["paper"]["delta.alpha"] == runs["printed"]["delta.alpha"]
+    assert np.max(np.abs(a - b) / (1 + a)) <= 1e-9
+    assert np.max(np.abs(a - c)) > 1e-3
+    from mkrobot.model.mechanics import load_robot
+    from mkrobot.model.mechanics.description import description_from_dict
+
+    manifest = json.loads((tmp_path / "printed" / "study.json").read_text())
+    assert description_from_dict(manifest["spec"]["robot"]) == load_robot(
+        robots / "paper_printed.toml")
+
+
+@pytest.mark.parametrize("addition,fragment", [
+    ("params = {mc = 8.0}\n", "params: given with --robot"),
+    ("[plant.relative_uniform]\nmc = 0.1\n", "plant: draws plant parameters"),
+    ("[[cases]]\nname = 'heavy'\nplant_params = {mc = 8.0}\n", "plant_params"),
+    ("[[cases]]\nname = 'pushed'\ndisturbance = [0.1, 0.0, 0.0]\n", "disturbance"),
+])
+def test_study_robot_refuses_what_needs_another_plant(tmp_path, addition, fragment):
+    from pathlib import Path
+
+    robot = Path(__file__).resolve().parent.parent / "examples" / "robots" / "paper.toml"
+    text = addition + ROBOT_SPEC if addition.startswith("params") else ROBOT_SPEC + addition
+    proc = mkrobot("study", str(write_spec(tmp_path, text)), "--out", str(tmp_path / "o"),
+                   "--robot", str(robot))
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and fragment in lines[0], proc.stderr
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())

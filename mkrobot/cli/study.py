@@ -29,6 +29,10 @@ def add_parser(sub) -> None:
                    help="run on this Dask distributed scheduler instead (needs the cluster "
                         "extra: pip install 'mkrobot[cluster]')")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--robot", metavar="F.toml",
+                   help="a robot's physical description: controller and plant derived from it "
+                        "(docs/mechanics.md) instead of the printed model with the spec's "
+                        "params; runs that need another plant are refused")
     p.set_defaults(run=run)
 
 
@@ -40,6 +44,13 @@ def run(args) -> int:
 
     try:
         spec = load_spec(args.spec)
+        if args.robot:
+            from mkrobot.cli.common import model_of, require_emittable
+            from mkrobot.studies.spec import with_robot
+
+            model = model_of(args)
+            require_emittable(model, f"--robot {args.robot}")
+            spec = with_robot(spec, model.robot, f"--robot {args.robot}")
     except SpecError as exc:
         raise UsageError(str(exc)) from None
     out = output_dir(args.out, "--out")

@@ -63,12 +63,23 @@ def run_row(spec: StudySpec, run_id: int) -> dict:
     for i, name in enumerate(STATE_NAMES):
         if name in spec.draws.drawn_states:
             row[f"s0.{name}"] = float(options.start[i])
-    metrics = outcome_of(options, spec.params).metrics()
+    if spec.robot is not None:
+        metrics = outcome_of(options, model=derived_model(spec.robot)).metrics()
+    else:
+        metrics = outcome_of(options, spec.params).metrics()
     row.update({m: metrics[m] for m in METRICS}, failure=metrics["failure"])
     after = row["max_error_after"]
     row["survived"] = bool(row["completed"] and after is not None
                            and after < spec.survival_max_error)
     return row
+
+
+@lru_cache(maxsize=4)
+def derived_model(robot):
+    """The model derived from a study's robot, once per process."""
+    from mkrobot.model.mechanics import DerivedModel
+
+    return DerivedModel(robot)
 
 
 @lru_cache(maxsize=4)
@@ -153,6 +164,11 @@ def execute(spec: StudySpec, todo: list[tuple[int, range]], workers: int,
             scheduler: str | None = None) -> Iterator[tuple[int, list[dict]]]:
     """The chunks of ``todo`` by the chosen executor: a scheduler address, else ``workers``
     local processes (1: in this process)."""
+    if spec.robot is not None:      # generate and build its C once, before any worker
+        from mkrobot.runtime.compiled import generated_for
+        from mkrobot.runtime.loop import loop_for
+
+        loop_for(generated_for(derived_model(spec.robot)))
     if scheduler:
         return run_cluster(spec, todo, scheduler)
     if workers <= 1 or len(todo) <= 1:

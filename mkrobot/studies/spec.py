@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from mkrobot.model import STATE_NAMES
+from mkrobot.model.mechanics.description import RobotDescription, description_from_dict
 from mkrobot.params import PARAM_KEYS, ParamsError, RobotParams, params_from_mapping
 from mkrobot.simulation.options import RUN_KEYS, SimulationOptions, options_from_mapping
 from mkrobot.simulation.validate import OptionError, show
@@ -115,6 +116,9 @@ class StudySpec:
     params: RobotParams = field(default_factory=RobotParams)
     chunk_size: int = 0
     title: str = ""
+    #: A robot's description (``mkrobot study --robot``): the controller and the plant are
+    #: derived from it, instead of the printed model with ``params``.
+    robot: RobotDescription | None = None
 
     @cached_property
     def points(self) -> tuple[Point, ...]:
@@ -183,7 +187,8 @@ class StudySpec:
                 "axes": [[k, list(v)] for k, v in self.axes],
                 "cases": [[n, [list(kv) for kv in o], r] for n, o, r in self.cases],
                 "params": self.params.as_dict(), "chunk_size": self.chunk_size,
-                "title": self.title}
+                "title": self.title,
+                **({"robot": self.robot.as_dict()} if self.robot is not None else {})}
 
 
 def spec_from_dict(data: dict) -> StudySpec:
@@ -198,7 +203,35 @@ def spec_from_dict(data: dict) -> StudySpec:
         axes=tuple((k, tuple(v)) for k, v in data["axes"]),
         cases=tuple((n, tuple((k, v) for k, v in o), r) for n, o, r in data["cases"]),
         params=RobotParams(**data["params"]), chunk_size=data["chunk_size"],
-        title=data.get("title", ""))
+        title=data.get("title", ""),
+        robot=description_from_dict(data["robot"]) if data.get("robot") else None)
+
+
+def with_robot(spec: StudySpec, robot: RobotDescription, label: str = "--robot") -> StudySpec:
+    """``spec`` run with the controller and plant derived from ``robot``.
+
+    Raises
+    ------
+    SpecError
+        When the spec sets ``params`` (the robot gives the controller), draws or scales plant
+        parameters, or a run needs another plant or a disturbance: a described robot is its
+        own plant (``simulate --robot`` alike).
+    """
+    if spec.params != RobotParams():
+        _fail("params", f"given with {label}: the robot's description is the controller")
+    if spec.draws.plant_uniform or spec.draws.plant_normal:
+        _fail("plant", f"draws plant parameters, which {label} does not have (a described "
+                       "robot is its own plant)")
+    spec = dataclasses.replace(spec, robot=robot)
+    for point in spec.points:
+        inputs = spec.run(point.first_run)
+        options = inputs.options(spec.params)
+        if inputs.plant_scale or options.plant is not None or options.conditions.disturbed:
+            key = ("plant_scale" if inputs.plant_scale else "plant_params"
+                   if options.plant is not None else "disturbance")
+            _fail(_where(spec, point, key), f"needs the paper's model family; with {label} "
+                                             "the described robot is its own plant")
+    return spec
 
 
 @dataclass(frozen=True)
@@ -443,4 +476,4 @@ def _where(spec: StudySpec, point: Point, key: str) -> str:
 
 
 __all__ = ["StudySpec", "SpecError", "Draws", "Point", "RunInputs", "load_spec",
-           "spec_from_toml", "spec_from_dict"]
+           "spec_from_toml", "spec_from_dict", "with_robot"]

@@ -276,6 +276,26 @@ def description_from_mapping(values: dict) -> RobotDescription:
         gravity=_number("gravity", values.get("gravity", 9.81)))
 
 
+def description_from_dict(data: dict) -> RobotDescription:
+    """The inverse of :meth:`RobotDescription.as_dict` (a study's manifest keeps its robot so).
+
+    Raises
+    ------
+    DescriptionError
+        For values that break a rule, as :func:`description_from_mapping`.
+    """
+    w, m = data["wheels"], data["motors"]
+    inertia = tuple(w["inertia"]) if w.get("inertia") else None
+    return RobotDescription(
+        name=data["name"], gravity=data["gravity"],
+        wheels=Wheels(w["radius"], w["half_track"], w["mass"], w["shape"], inertia),
+        motors=Motors(tuple(m["friction"]), m["rotor_inertia"], m["gear_ratio"]),
+        bodies=tuple(RigidBody(b["name"], b["mass"], tuple(b["com"]), b["shape"],
+                               tuple((k, b["dims"][k]) for k in SHAPES[b["shape"]]),
+                               b["axis"], b["swing"])
+                     for b in data["bodies"]))
+
+
 def load_robot(path: str | Path) -> RobotDescription:
     """Load and validate a robot description (TOML).
 
