@@ -725,3 +725,36 @@ def test_description_round_trips_through_json(robot):
     again = description_from_dict(json.loads(json.dumps(original.as_dict(), sort_keys=True)))
     assert again == original and again.key() == original.key()
 
+
+@pytest.mark.slow
+def test_simulate_printed_controller_on_a_described_plant(tmp_path):
+    """simulate --plant-robot: the printed controller on the plant derived from a description
+    (Python loop). On the print's choices (paper_printed.toml, the print to 4e-16) it is the
+    paper's closed loop, to 1e-9; on the robot of the paper's text it diverges, as the CVODES
+    loops of derive --closed-loop do (docs/mechanics.md); --json then --from-json repeats it
+    bit for bit; the C loop and a second plant are refused in one line."""
+    common = ("simulate", "--trajectory", "wide_ellipse", "--law", "original", "--t-end", "10",
+              "--backend", "casadi")
+    base = run_cli(*common, "--json", "-")
+    printed = run_cli(*common, "--plant-robot", str(ROBOTS / "paper_printed.toml"), "--json", "-")
+    record = tmp_path / "run.json"
+    physical = run_cli(*common, "--plant-robot", str(ROBOTS / "paper.toml"), "--json", str(record))
+    assert [base.returncode, printed.returncode, physical.returncode] == [0, 0, 1], physical.stderr
+    a, b = json.loads(base.stdout), json.loads(printed.stdout)
+    assert b["final_error"] == pytest.approx(a["final_error"], rel=1e-9, abs=1e-12)
+    assert b["max_abs_u"] == pytest.approx(a["max_abs_u"], rel=1e-9)
+    first = json.loads(record.read_text())
+    assert not first["completed"] and first["t_end"] < 10
+    assert first["run"]["plant_robot"]["name"] == load_robot(ROBOTS / "paper.toml").name
+    again = run_cli("simulate", "--from-json", str(record), "--json", "-")
+    assert again.returncode == 1
+    assert {k: v for k, v in json.loads(again.stdout).items() if k != "sim_wall_s"} == \
+        {k: v for k, v in first.items() if k != "sim_wall_s"}
+    (tmp_path / "p.toml").write_text("mc = 8.0\n")
+    for extra, fragment in ((("--backend", "c"), "--plant-robot"),
+                            (("--backend", "casadi", "--plant-params", str(tmp_path / "p.toml")),
+                             "one plant")):
+        args = [a for a in common if a not in ("--backend", "casadi")] + list(extra)
+        proc = run_cli(*args, "--plant-robot", str(ROBOTS / "paper.toml"))
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(lines) == 1 and fragment in lines[0], proc.stderr

@@ -94,6 +94,10 @@ def add_run_options(p) -> None:
     g.add_argument("--plant-params", metavar="F.toml",
                    help="parameters of the plant (keys as --params; missing keys are the "
                         "controller's); default: the controller's model is the plant")
+    g.add_argument("--plant-robot", metavar="F.toml",
+                   help="a robot's description as the plant (derived from it, "
+                        "docs/mechanics.md), e.g. the printed controller on the robot of the "
+                        "paper's text; needs --backend casadi")
     g.add_argument("--torque-limit", action=Given, type=finite, metavar="U", help="|u_i| <= U [N m]")
     g.add_argument("--torque-rate-limit", action=Given, type=finite, metavar="R",
                    help="|u_i(t_k) - u_i(t_k-1)| <= R TS [N m/s] (needs --sample-time)")
@@ -199,6 +203,13 @@ def run_from_args(args):
     values.update(given)
     if getattr(args, "plant_params", None):
         values["plant_params"] = given["plant_params"] = _plant_table(args.plant_params)
+    if getattr(args, "plant_robot", None):
+        if args.plant_params:
+            raise UsageError("--plant-params and --plant-robot: one plant")
+        from mkrobot.model.mechanics import load_robot
+
+        values.pop("plant_params", None)
+        values["plant_robot"] = given["plant_robot"] = load_robot(args.plant_robot)
     try:
         options = options_from_mapping(
             values, model.params if isinstance(model, MKModel) else RobotParams())
@@ -207,7 +218,8 @@ def run_from_args(args):
         where = (_flag(exc.key) if exc.key in given or not source
                  else f"--from-json {source}: {exc.key}")
         raise UsageError(exc.message(where, rename=_flag)) from None
-    if not isinstance(model, MKModel) and (options.plant is not None
+    described = type(options.plant).__name__ == "RobotDescription"
+    if not isinstance(model, MKModel) and ((options.plant is not None and not described)
                                            or options.conditions.disturbed):
         raise UsageError("--robot: another plant (--plant-params) or a disturbance needs the "
                          "paper's model family (--params); a described robot is its own plant")

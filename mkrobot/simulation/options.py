@@ -18,6 +18,7 @@ import numpy as np
 from mkrobot.control import extended
 from mkrobot.control.trajectories import OMEGA, TRAJECTORIES, Trajectory, get_trajectory, initial_state
 from mkrobot.model import STATE_NAMES
+from mkrobot.model.mechanics.description import RobotDescription, description_from_dict
 from mkrobot.params import ORIGINAL, Damping, Gains, ParamsError, RobotParams, params_from_mapping
 from mkrobot.simulation.conditions import Conditions, require_sampling
 from mkrobot.simulation.validate import OptionError, integer, non_negative, positive, real, vector
@@ -111,7 +112,9 @@ class SimulationOptions:
     antiwindup_residual : the integral is frozen while ``|D v - (w - g)| > r |w - g|`` (and
         while a torque is at ``torque_limit``). Needs ``integral`` when not the default.
     conditions : the real robot's :class:`Conditions` (or a mapping of them).
-    plant : parameters of the plant; None: the controller's model is the plant.
+    plant : parameters of the plant (the paper's model family), or a robot's description
+        (the plant derived from it, :func:`plant_model`; backend casadi only); None: the
+        controller's model is the plant.
     """
 
     trajectory: object = "wide_ellipse"
@@ -135,7 +138,7 @@ class SimulationOptions:
     observer_bandwidth: float | None = None
     antiwindup_residual: float = extended.ANTIWINDUP_RESIDUAL
     conditions: Conditions = field(default_factory=Conditions)
-    plant: RobotParams | None = None
+    plant: RobotParams | RobotDescription | None = None
 
     def __post_init__(self) -> None:
         def put(name, value):
@@ -178,7 +181,12 @@ class SimulationOptions:
         if self.observer and self.conditions.delay_samples > 1:
             raise OptionError("delay_samples", self.conditions.delay_samples,
                               "the observer compensates at most 1 sample of delay")
-        if self.plant is not None and not isinstance(self.plant, RobotParams):
+        if isinstance(self.plant, RobotDescription):
+            if self.backend != "casadi":
+                raise OptionError(PLANT_ROBOT, self.plant.name,
+                                  "needs backend casadi (the C loop integrates the controller's "
+                                  "own model or the paper's family)")
+        elif self.plant is not None and not isinstance(self.plant, RobotParams):
             raise OptionError("plant_params", self.plant, "must be RobotParams")
         self.grid()
 
@@ -291,6 +299,25 @@ OPTION_KEYS = tuple(f.name for f in dataclasses.fields(SimulationOptions)
 CONDITION_KEYS = tuple(f.name for f in dataclasses.fields(Conditions))
 #: Every key of a run: options, conditions, the plant's parameters.
 RUN_KEYS = OPTION_KEYS + CONDITION_KEYS + ("plant_params",)
+#: The key of a plant derived from a description (a run's JSON; not a study's key).
+PLANT_ROBOT = "plant_robot"
+
+
+@lru_cache(maxsize=8)
+def _derived(description: RobotDescription):
+    from mkrobot.model.mechanics import DerivedModel
+
+    return DerivedModel(description)
+
+
+def plant_model(plant):
+    """The model a plant value integrates: ``MKModel(params)``, or the model derived from a
+    description (once per description)."""
+    if isinstance(plant, RobotDescription):
+        return _derived(plant)
+    from mkrobot.model import MKModel
+
+    return MKModel(plant)
 
 
 def plant_from_value(value, controller: RobotParams) -> RobotParams | None:
@@ -316,7 +343,7 @@ def options_from_mapping(values: Mapping, controller: RobotParams = RobotParams(
         For an unknown key or a value that breaks its rule.
     """
     base = base or SimulationOptions()
-    unknown = [k for k in values if k not in RUN_KEYS]
+    unknown = [k for k in values if k not in RUN_KEYS and k != PLANT_ROBOT]
     if unknown:
         raise OptionError(unknown[0], values[unknown[0]],
                           f"unknown option (known: {' '.join(RUN_KEYS)})")
@@ -329,6 +356,16 @@ def options_from_mapping(values: Mapping, controller: RobotParams = RobotParams(
         direct["conditions"] = Conditions(**merged)
     if "plant_params" in values:
         direct["plant"] = plant_from_value(values["plant_params"], controller)
+    robot = values.get(PLANT_ROBOT)
+    if robot is not None:
+        if direct.get("plant") is not None:
+            raise OptionError(PLANT_ROBOT, robot.get("name") if isinstance(robot, Mapping)
+                              else robot.name, "and plant_params: one plant")
+        try:
+            direct["plant"] = (robot if isinstance(robot, RobotDescription)
+                               else description_from_dict(robot))
+        except (KeyError, TypeError, ParamsError) as exc:
+            raise OptionError(PLANT_ROBOT, "...", f"not a robot description ({exc})") from None
     return dataclasses.replace(base, **direct)
 
 
@@ -350,11 +387,15 @@ def options_to_mapping(options: SimulationOptions) -> dict:
     for key in CONDITION_KEYS:
         value = getattr(options.conditions, key)
         values[key] = list(value) if isinstance(value, tuple) else value
-    values["plant_params"] = None if options.plant is None else options.plant.as_dict()
+    if isinstance(options.plant, RobotDescription):
+        values["plant_params"], values[PLANT_ROBOT] = None, options.plant.as_dict()
+    else:
+        values["plant_params"] = None if options.plant is None else options.plant.as_dict()
     return values
 
 
 __all__ = ["SimulationOptions", "Ellipse", "ellipse", "trajectory_of", "trajectory_value",
-           "options_from_mapping", "options_to_mapping", "plant_from_value", "OptionError",
+           "options_from_mapping", "options_to_mapping", "plant_from_value", "plant_model",
+           "OptionError", "PLANT_ROBOT",
            "RUN_KEYS", "OPTION_KEYS", "CONDITION_KEYS", "LAWS", "BACKENDS", "PRECISIONS",
            "MEMORY_LIMIT_BYTES"]

@@ -17,6 +17,7 @@ from mkrobot.emission.singularity import denominator_function, refuses_q_zero
 from mkrobot.emission.exports import reference_functions
 from mkrobot.model import MKModel
 from mkrobot.progress import bar
+from mkrobot.simulation.options import plant_model
 from mkrobot.simulation.outcome import DIVERGED, LOST_TRACK, PLANT_NONFINITE, outcome_from_rows
 from mkrobot.simulation.plant import generalized_disturbance
 
@@ -107,7 +108,7 @@ class _Loop:
         if options.plant is None and not self.c.disturbed:
             self.plant = lambda z, u_, t: np.array(fns["dynamics"](z[:8], u_)).ravel()
         else:
-            model = MKModel(options.plant) if options.plant is not None else model
+            model = plant_model(options.plant) if options.plant is not None else model
             force = generalized_disturbance(model, s, w)
             extra = ca.vertcat(ca.DM.zeros(5), ca.solve(model.inertia(s[4]), force))
             fn = ca.Function("plant", [s, u, w], [model.dynamics(s, u) + extra])

@@ -19,7 +19,7 @@ from mkrobot.runtime.compiled import generated_for
 from mkrobot.runtime.loop import CHUNK_STEPS, loop_for, make_config
 from mkrobot.runtime.plant_source import FAMILIES
 from mkrobot.simulation.options import (BACKENDS, LAWS, PRECISIONS, OptionError,
-                                        SimulationOptions, options_to_mapping)
+                                        SimulationOptions, options_to_mapping, plant_model)
 from mkrobot.simulation.outcome import SIM_ERRORS, RunOutcome, failure_kind
 from mkrobot.simulation.plant import plant_family
 from mkrobot.simulation.reference_loop import closed_loop_function, run_reference
@@ -52,7 +52,7 @@ class SimulationResult:
     @property
     def plant_model(self) -> RobotModel:
         """The model the plant was integrated with."""
-        return MKModel(self.options.plant) if self.options.plant is not None else self.model
+        return plant_model(self.options.plant) if self.options.plant is not None else self.model
 
     @property
     def failure_code(self) -> int:
