@@ -200,6 +200,26 @@ def test_guide_firmware(tmp_path):
         assert header[:4] == b"\x7fELF" and header[18] == 40  # e_machine EM_ARM
 
 
+def test_library_example_runs_without_the_command_line(tmp_path):
+    """examples/library/walkthrough.py as a script: it derives, checks, generates, loads,
+    simulates, plots and animates a robot of its own through the public API alone."""
+    example = ROOT / "examples" / "library" / "walkthrough.py"
+    source = example.read_text()
+    assert "mkrobot.cli" not in source and "subprocess" not in source
+    imported = set(re.findall(r"^from mkrobot import \(([^)]*)\)", source, re.MULTILINE | re.DOTALL)[0]
+                   .replace("\n", " ").replace(",", " ").split())
+    assert imported <= set(mkrobot.__all__), imported - set(mkrobot.__all__)
+    proc = subprocess.run([sys.executable, str(example)], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    out = tmp_path / "library_output"
+    header = (out / "generated" / "mk_controller.h").read_text()
+    assert "robot = 'heavier body'" in header and "m_body = 8.0" in header
+    assert "completed True" in proc.stdout and proc.stdout.count("[ok]") == 4
+    assert (out / "wide_ellipse.png").stat().st_size > 10_000
+    assert (out / "wide_ellipse.gif").read_bytes()[:6] == b"GIF89a"
+
+
 def test_guide_index_links_every_page():
     index = (GUIDE / "README.md").read_text()
     for page in ("own-robot.md", "firmware.md", "hand-derived.md"):
@@ -256,7 +276,32 @@ def test_public_api_is_lazy_and_complete():
         mkrobot.not_a_name  # noqa: B018
 
 
+def public_modules() -> list[str]:
+    """Every module of mkrobot whose name has no part starting with ``_``."""
+    import pkgutil
+
+    return ["mkrobot"] + sorted(m.name for m in pkgutil.walk_packages(mkrobot.__path__, "mkrobot.")
+                                if not any(p.startswith("_") for p in m.name.split(".")))
+
+
+def reference_problems(api: Path) -> list[str]:
+    """What a built API reference lacks or shows wrongly: a public module without its page,
+    a path of this machine, a docstring role left as text (``:class:`X```)."""
+    problems = [f"no page for {name}" for name in public_modules()
+                if not (api / (name.replace(".", "/") + ".html")).is_file()]
+    places = {str(ROOT), sys.prefix, str(Path.home())}
+    roles = re.compile(r":(?:class|func|meth|mod|data|attr|obj|exc):`")
+    for page in sorted([*api.rglob("*.html"), *api.rglob("*.js")]):
+        text = page.read_text(encoding="utf-8")
+        problems += [f"{page.relative_to(api)}: shows {p}" for p in places if p in text]
+        docstrings = "".join(re.findall(r'<div class="docstring">(.*?)</div>', text, re.DOTALL))
+        if roles.search(docstrings):
+            problems.append(f"{page.relative_to(api)}: a docstring role as text")
+    return problems
+
+
 def test_api_reference_builds_without_warnings(tmp_path):
+    """Every public module, with the top-level API on the first page; no machine path."""
     proc = subprocess.run(["bash", str(ROOT / "tools" / "api-reference.sh"), str(tmp_path / "api")],
                           capture_output=True, text=True, timeout=600,
                           env=dict(os.environ, PYTHON=sys.executable))
@@ -264,6 +309,22 @@ def test_api_reference_builds_without_warnings(tmp_path):
     page = (tmp_path / "api" / "mkrobot.html").read_text()
     for name in mkrobot.__all__:
         assert f'id="{name}"' in page, name
+    assert len(public_modules()) > 60
+    assert reference_problems(tmp_path / "api") == []
+
+
+def test_reference_problems_are_found(tmp_path):
+    """The control: a missing page, a machine path and a raw role are each reported."""
+    api = tmp_path / "api"
+    for name in public_modules():
+        (api / (name.replace(".", "/") + ".html")).parent.mkdir(parents=True, exist_ok=True)
+        (api / (name.replace(".", "/") + ".html")).write_text("<p>ok</p>")
+    assert reference_problems(api) == []
+    (api / "mkrobot" / "params.html").unlink()
+    (api / "mkrobot.html").write_text(f'<div class="docstring">see :class:`X` in {ROOT}</div>')
+    assert sorted(reference_problems(api)) == ["mkrobot.html: a docstring role as text",
+                                               f"mkrobot.html: shows {ROOT}",
+                                               "no page for mkrobot.params"]
 
 
 def test_api_reference_fails_on_a_warning(tmp_path):

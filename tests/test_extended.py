@@ -107,7 +107,7 @@ class ExtAPI:
 
 @pytest.fixture(scope="module", params=["f64", "f32"])
 def api(request):
-    return ExtAPI(load_controller(request.param).library, request.param)
+    return ExtAPI(load_controller(precision=request.param).library, request.param)
 
 
 @pytest.fixture(scope="module")
@@ -266,7 +266,7 @@ def test_the_accuracy_check_catches_a_wrong_constant(tmp_path, reference, kernel
     kernel = text[text.index("static void mk_ext_kernel_control_f32"):]
     assert kernel.count("w0 = 3.0f;") + kernel.count(" = 3.0f;") >= 1
     path.write_text(text.replace(kernel, kernel.replace(" = 3.0f;", " = 3.00003f;", 1)))
-    broken = ExtAPI(load_controller("f32", tmp_path / "g").library, "f32")
+    broken = ExtAPI(load_controller(tmp_path / "g", "f32").library, "f32")
     rows = draws(200, seed=23, precision="f32")
     rows[5][:] = 50.0                       # every observer on
     got, codes = call_c(broken, rows)
@@ -502,7 +502,7 @@ def test_an_observer_error_decays_to_the_robust_law(model):
     """The firmware's loop (mk_ext_step at 1 ms, the plant by RK4 through mk_dynamics) started
     with a wrong disturbance estimate: the difference from the robust law's run grows to
     about 1 mm, then decays below 1e-4 m; without the error it stays below 1e-4 m."""
-    controller = load_controller("f64")
+    controller = load_controller(precision="f64")
     api = ExtAPI(controller.library, "f64")
     ts, n = 1e-3, 20000
     options = SimulationOptions(observer=True)

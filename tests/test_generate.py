@@ -527,3 +527,30 @@ def test_malformed_journal_refused_unless_forced(old_folder, text):
     assert tree(old_folder) == before
     generate(MKModel(NEW_PARAMS), old_folder, force=True)
     assert_complete(old_folder, NEW)
+
+
+def test_load_controller_takes_what_to_load_then_the_precision(tmp_path, monkeypatch):
+    """``load_controller(source, precision)``: nothing (the paper's C), a folder, parameters
+    or a model (generated into the cache once); precision by keyword; the former order
+    (precision first) still works, with a DeprecationWarning."""
+    import warnings
+
+    from mkrobot import load_controller
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    paper = load_controller()
+    assert paper.precision == "f64" and load_controller(precision="f32").precision == "f32"
+    assert load_controller(MKModel()).path == paper.path == load_controller(
+        compiled.DEFAULT_GENERATED, "f64").path
+    heavy = RobotParams(mc=8.0)
+    by_params = load_controller(heavy, precision="f32")
+    folder = compiled.generated_for(heavy)
+    assert by_params.path == load_controller(str(folder), "f32").path != paper.path
+    assert "mc = 8.0" in (folder / "mk_controller.h").read_text()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        old = load_controller("f32", folder)
+    assert [w.category for w in caught] == [DeprecationWarning]
+    assert old.precision == "f32" and old.path == by_params.path
+    with pytest.raises(ValueError, match="precision: must be f64 or f32"):
+        load_controller(folder, "f16")

@@ -122,7 +122,7 @@ def check_guard(model, alpha, refused, precision):
 def test_matches_reference_within_rounding_bound(reference, kernels, precision, law):
     """Every output within its first-order rounding bound of the plain derivation in long
     double (tools/accuracy_sweep.py runs the same check over many seeds)."""
-    ratios, _, _ = accuracy(load_controller(precision), reference, kernels, law,
+    ratios, _, _ = accuracy(load_controller(precision=precision), reference, kernels, law,
                             sample(3000, seed=11, precision=precision))
     worst = {name: float(r.max()) for name, r in ratios.items()}
     assert all(w <= 1.0 for w in worst.values()), worst
@@ -139,7 +139,7 @@ def test_accuracy_check_catches_a_wrong_constant(tmp_path, reference, kernels, p
     text = path.read_text()
     assert literal in text
     path.write_text(text.replace(literal, changed))
-    ratios, _, _ = accuracy(load_controller(precision, tmp_path / "g"), reference, kernels,
+    ratios, _, _ = accuracy(load_controller(tmp_path / "g", precision), reference, kernels,
                             "robust", sample(200, seed=3, precision=precision))
     assert ratios["u"].max() > 10 and ratios["sdot"].max() > 10
 
@@ -171,7 +171,7 @@ def test_no_false_error_across_the_singular_angles(reference, kernels, precision
     """Issue: mk_dynamics returned code 4 at alpha* (a removable 0/0 in the emitted M^-1).
     Walking 2000 ulp either side of each alpha* (and the reported state), the dynamics, and the
     decoupling and control at q = 0, return MK_OK within the rounding bound of the reference."""
-    controller = load_controller(precision)
+    controller = load_controller(precision=precision)
     angles = (*singular_angles(MKModel()), WALK_STATE[4])
     alpha = np.concatenate([ulp_walk(a, precision) for a in angles])
     S = np.tile(WALK_STATE, (len(alpha), 1))
@@ -220,7 +220,7 @@ def test_input_map_guard_band(reference, kernels, precision, law):
         s[4] = rng.choice(angles) + rng.uniform(-3, 3) * width
         rows.append(tuple(np.asarray(x, dtype=DTYPE[precision]).astype(float)
                           for x in (s, q, r, gains, eps)))
-    ratios, refused, _ = accuracy(load_controller(precision), reference, kernels, law, rows)
+    ratios, refused, _ = accuracy(load_controller(precision=precision), reference, kernels, law, rows)
     assert 0.2 * len(rows) < refused < 0.5 * len(rows)
     assert max(r.max() for r in ratios.values()) <= 1.0
 
@@ -244,7 +244,7 @@ def test_other_params_give_other_consistent_code(tmp_path):
     assert "R = 0.3" in (tmp_path / "g" / "mk_controller.h").read_text()
     kernels = {k.name: k.function for k in exported_kernels(model)}
     for precision in ("f64", "f32"):
-        ratios, _, _ = accuracy(load_controller(precision, tmp_path / "g"),
+        ratios, _, _ = accuracy(load_controller(tmp_path / "g", precision),
                                 reference_functions(model), kernels, "robust",
                                 sample(300, seed=4, precision=precision), model)
         assert max(r.max() for r in ratios.values()) <= 1.0
@@ -473,7 +473,7 @@ def nan_cases():
 @pytest.mark.parametrize("precision", ["f64", "f32"])
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite_input_gives_code_1_and_zeros(precision, bad):
-    c = load_controller(precision)
+    c = load_controller(precision=precision)
     s = nan_cases()
     for i in range(8):
         t = s.copy()
@@ -504,7 +504,7 @@ def test_non_finite_input_gives_code_1_and_zeros(precision, bad):
 
 @pytest.mark.parametrize("precision", ["f64", "f32"])
 def test_singular_and_eps_errors(precision):
-    c = load_controller(precision)
+    c = load_controller(precision=precision)
     s = nan_cases()
     stalled = s.copy()
     stalled[5:8] = [0.3, -0.3, 0.0]
@@ -518,7 +518,7 @@ def test_singular_and_eps_errors(precision):
 
 
 def test_overflow_gives_code_4_and_zeros():
-    c = load_controller("f32")
+    c = load_controller(precision="f32")
     s = nan_cases()
     s[5:8] = [3e18, 3e18, 3e18]
     code, out = c.control(s, 0.1, np.zeros(8), GAINS, [0.01, 0.01])
@@ -580,7 +580,7 @@ def test_broken_symmetry_header_states_its_guard(lateral):
 def test_broken_symmetry_matches_reference_within_rounding_bound(lateral, precision, law):
     """The rounding-bound round trip of the paper's C, for the broken-symmetry model's C."""
     model, folder, reference, kernels = lateral
-    ratios, _, _ = accuracy(load_controller(precision, folder), reference, kernels, law,
+    ratios, _, _ = accuracy(load_controller(folder, precision), reference, kernels, law,
                             sample(2000, seed=11, precision=precision), model)
     worst = {name: float(r.max()) for name, r in ratios.items()}
     assert all(w <= 1.0 for w in worst.values()), worst
@@ -600,7 +600,7 @@ def test_broken_symmetry_guard_band_refuses_q_zero_too(lateral, precision):
         s[4] = rng.choice(singular_angles(model)) + rng.uniform(-3, 3) * width
         rows.append(tuple(np.asarray(x, dtype=DTYPE[precision]).astype(float)
                           for x in (s, q * (k % 2), r, gains, eps)))
-    ratios, refused, _ = accuracy(load_controller(precision, folder), reference, kernels,
+    ratios, refused, _ = accuracy(load_controller(folder, precision), reference, kernels,
                                   "robust", rows, model)
     assert 0.2 * len(rows) < refused < 0.5 * len(rows)
     assert max(r.max() for r in ratios.values()) <= 1.0
@@ -680,7 +680,7 @@ def test_fused_step_is_the_separate_step(paper, law):
     from codegen.load import Arg, CFunction
     from mkrobot.simulation.plant import PAPER_FAMILY
 
-    controller = load_controller("f64")
+    controller = load_controller(precision="f64")
     fused = _fused(controller.library, paper)
     params = RobotParams(mc=7.7, l=0.13)
     p = PAPER_FAMILY.vector(params)
@@ -710,7 +710,7 @@ def test_fused_step_leaves_the_hard_cases_to_the_separate_path():
     """MK_FUSED_SEPARATE (1) for every case the separate path answers with an error: invalid
     eps, a singular D of the original law, the input-map guard, a non-finite input; z_next
     untouched then."""
-    controller = load_controller("f64")
+    controller = load_controller(precision="f64")
     fused = _fused(controller.library)
     s, q, r, gains, eps = sample(1, seed=2)[0]
     z = np.r_[s, q]

@@ -480,7 +480,7 @@ def test_derive_and_generate_a_broken_symmetry_robot(tmp_path):
     assert "both columns of G divide by den" in (out / "mk_controller.h").read_text()
     model = DerivedModel(load_robot(robot))
     assert refuses_q_zero(model)
-    mine, paper = load_controller("f64", out), load_controller("f64", DEFAULT_GENERATED)
+    mine, paper = load_controller(out, "f64"), load_controller(DEFAULT_GENERATED, "f64")
     reference = reference_functions(model)
     roots = np.array(singular_angles(model))
     S, Q, V = random_points(3000, 13)
@@ -562,8 +562,8 @@ def test_printed_choices_generate_the_checked_in_results(tmp_path):
     from mkrobot.runtime.compiled import DEFAULT_GENERATED, load_controller
 
     generate(DerivedModel(paper_printed_robot()), tmp_path / "g")
-    mine = load_controller("f64", tmp_path / "g")
-    ours = load_controller("f64", DEFAULT_GENERATED)
+    mine = load_controller(tmp_path / "g", "f64")
+    ours = load_controller(DEFAULT_GENERATED, "f64")
     singular = _input_map_singularity()
     S, Q, V = random_points(3000, 11)
     keep = (np.abs(np.abs(S[:, 4]) - singular) > 0.3) & (np.abs(S[:, 5:8].sum(axis=1)) > 0.1)
@@ -670,7 +670,7 @@ def test_robot_without_singular_angle_generates_builds_and_simulates(tmp_path):
     rng = np.random.default_rng(22)
     gains, eps = np.array([7.0, 20, 20, 7, 20, 20]), np.array([0.01, 0.01])
     for precision, bound in (("f64", 1e-10), ("f32", 1e-3)):
-        controller = load_controller(precision, out)
+        controller = load_controller(out, precision)
         for _ in range(50):
             s = np.r_[rng.uniform(-1, 1, 4), rng.uniform(-np.pi, np.pi), rng.uniform(-1, 1, 3)]
             q, ref = rng.uniform(-1, 1), rng.uniform(-1, 1, 8)

@@ -238,7 +238,7 @@ def test_condition_bound_keeps_the_f32_dynamics_within_1e3(monkeypatch, tmp_path
         states = np.c_[rng.uniform(-5, 5, (300, 4)), worst + rng.uniform(-0.1, 0.1, 300),
                        rng.uniform(-1.5, 1.5, (300, 3))]
         torques = rng.uniform(-2, 2, (300, 2))
-        c64, c32 = load_controller("f64", folder), load_controller("f32", folder)
+        c64, c32 = load_controller(folder, "f64"), load_controller(folder, "f32")
         ref = np.array([c64.dynamics(s, u)[1]["sdot"] for s, u in zip(states, torques)])
         got = np.array([c32.dynamics(s, u)[1]["sdot"] for s, u in zip(states, torques)])
         return (np.abs(got - ref).max(axis=0) / np.abs(ref).max(axis=0)).max()
@@ -344,7 +344,7 @@ def test_robots_at_the_edge_of_validity_run_in_f32(group, direction, tmp_path):
     f32 = [c for c in emitted_constants(generated_files(MKModel(p))["mk_controller_f32.c"]) if c]
     assert all(P.FLOAT32_TINY <= abs(c) <= P.FLOAT32_MAX for c in f32)
     generate(MKModel(p), tmp_path / "g")
-    c64, c32 = load_controller("f64", tmp_path / "g"), load_controller("f32", tmp_path / "g")
+    c64, c32 = load_controller(tmp_path / "g", "f64"), load_controller(tmp_path / "g", "f32")
     rng = np.random.default_rng(3)
     gains = np.array([7.0, 20, 20, 7, 20, 20])
     for _ in range(100):

@@ -567,7 +567,7 @@ def test_reference_loop_refuses_the_input_map_singularity_as_the_c_api_does():
 
     model = MKModel()
     loop = _Loop(SimulationOptions("narrow_ellipse", "robust"), model)
-    c = load_controller("f64")
+    c = load_controller(precision="f64")
     ref = np.zeros(8)
     gains = np.array(loop.gains)
     for alpha_star in singular_angles(model):

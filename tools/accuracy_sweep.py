@@ -54,7 +54,7 @@ def main() -> int:
     print("seed precision law refused worst_ratio(output) fixed_criterion")
     for seed in args.seeds:
         for precision in args.precisions.split(","):
-            controller = load_controller(precision)
+            controller = load_controller(precision=precision)
             rows = sample(args.states, seed=seed, precision=precision)
             for law in ("original", "robust"):
                 ratios, refused, errors = accuracy(controller, reference, kernels, law, rows)

@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from mkrobot.model.paper import MKModel
-from mkrobot.params import ParamsError
+from mkrobot.params import ParamsError, RobotParams  # noqa: F401  (RobotParams: in the inherited annotations)
 
 
 @dataclass(frozen=True)

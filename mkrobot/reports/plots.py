@@ -202,6 +202,28 @@ def scenario_figure(result: SimulationResult, title: str, note: str | None = Non
     return fig
 
 
+def plot_run(result: SimulationResult, path: str | Path | None = None, *,
+             title: str | None = None, note: str | None = None):
+    """The figure of one run, as ``mkrobot simulate --plot`` draws it.
+
+    Parameters
+    ----------
+    result : the run (:func:`mkrobot.simulate`).
+    path : where to write it (.png, .svg or .pdf, by extension; atomically); None: keep it open.
+    title : the title's first line; default the run's scenario (trajectory, law, precision).
+    note : an optional line under the title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or pathlib.Path
+        The open figure, or ``path`` once written (the figure is then closed).
+    """
+    from mkrobot.reports.metrics import scenario_label
+
+    fig = scenario_figure(result, scenario_label(result) if title is None else title, note)
+    return fig if path is None else save_figure(fig, path)
+
+
 def figure_bytes(fig, fmt: str = "png") -> bytes:
     """``fig`` rendered as ``fmt`` (png, svg or pdf); the figure is closed."""
     buffer = io.BytesIO()

@@ -227,11 +227,47 @@ def _loaded(path: Path):
     return load_library(path)
 
 
-def load_controller(precision: str = "f64", generated: Path = DEFAULT_GENERATED,
+def load_controller(source=None, precision: str = "f64", *,
                     extra_flags: tuple[str, ...] = ()) -> CompiledController:
-    """Build if needed and load the C API of ``precision`` (``"f64"`` or ``"f32"``)."""
+    """Build if needed and load the C API of one robot in one precision.
+
+    Parameters
+    ----------
+    source : what the C is for: None (the paper's parameters: the checked-in ``generated/``),
+        a :class:`~mkrobot.params.RobotParams` or a model (``MKModel``, ``DerivedModel``:
+        its C generated once into the cache), or a folder that ``generate`` wrote.
+    precision : ``"f64"`` or ``"f32"``.
+    extra_flags : more compiler flags (e.g. sanitizers); the library is cached per flags.
+
+    Examples
+    --------
+    ``load_controller(precision="f32")``, ``load_controller(RobotParams(mc=8.0))``,
+    ``load_controller("my_generated", "f64")``. The former order ``load_controller("f64",
+    folder)`` still works, with a DeprecationWarning.
+
+    Raises
+    ------
+    ValueError
+        For a precision other than f64 and f32.
+    CacheError
+        When the cache folder cannot be written.
+    """
+    legacy = (isinstance(source, str) and source in ("f64", "f32")
+              and (precision == "f64" or precision not in ("f64", "f32")))
+    if legacy:
+        import warnings
+
+        warnings.warn("load_controller(precision, generated) is deprecated: use "
+                      "load_controller(generated, precision)", DeprecationWarning, stacklevel=2)
+        source, precision = (None if precision == "f64" else precision), source
     if precision not in ("f64", "f32"):
         raise ValueError(f"precision: must be f64 or f32, got {precision!r}")
-    path = library_path(Path(generated), tuple(extra_flags))
+    if source is None:
+        generated = DEFAULT_GENERATED
+    elif isinstance(source, (str, os.PathLike)):
+        generated = Path(source)
+    else:
+        generated = generated_for(source)
+    path = library_path(generated, tuple(extra_flags))
     library = _loaded(path)
     return CompiledController(precision, path, library, _api(library, precision))

@@ -174,7 +174,7 @@ def _chunks(n: int) -> Iterator[tuple[int, int]]:
 @lru_cache(maxsize=None)
 def loop_for(generated=DEFAULT_GENERATED) -> Loop:
     """The :class:`Loop` of the library built from ``generated`` (built and loaded once)."""
-    return Loop(load_controller("f64", generated).library)
+    return Loop(load_controller(generated, "f64").library)
 
 
 __all__ = ["Loop", "Rows", "SimConfig", "SimMetrics", "make_config", "loop_for", "CHUNK_STEPS"]

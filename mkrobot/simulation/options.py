@@ -10,7 +10,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Mapping
+from typing import Callable, Mapping  # noqa: F401  (Callable: in Ellipse's inherited annotations)
 
 import casadi as ca
 import numpy as np
