@@ -1,8 +1,11 @@
-"""Packaging hook: a built package carries a copy of the checked-in ``generated/``.
+"""Packaging hook: a built package carries a copy of the checked-in ``generated/`` and of the
+examples the commands name.
 
 ``generated/`` lives at the top of the repository (firmware projects use it from there);
-the runtime of an installed package finds the paper's C at ``mkrobot/runtime/generated/``.
-Everything else is declared in ``pyproject.toml``.
+the runtime of an installed package finds the paper's C at ``mkrobot/runtime/generated/``,
+and ``examples/robots``, ``examples/studies`` and ``examples/hand_derived`` at
+``mkrobot/examples/`` (where ``examples/...`` on the command line resolves when the current
+folder has no such file). Everything else is declared in ``pyproject.toml``.
 """
 import shutil
 from pathlib import Path
@@ -11,10 +14,14 @@ from setuptools import setup
 from setuptools.command.build_py import build_py
 
 GENERATED = Path(__file__).resolve().parent / "generated"
+EXAMPLES = Path(__file__).resolve().parent / "examples"
+#: The example folders a package carries.
+SHIPPED_EXAMPLES = ("robots", "studies", "hand_derived")
 
 
 class BuildPyWithGenerated(build_py):
-    """``build_py`` that also copies ``generated/*`` into ``mkrobot/runtime/generated/``."""
+    """``build_py`` that also copies ``generated/*`` into ``mkrobot/runtime/generated/`` and
+    the shipped examples into ``mkrobot/examples/``."""
 
     def run(self):
         super().run()
@@ -25,6 +32,9 @@ class BuildPyWithGenerated(build_py):
         for source in sorted(GENERATED.iterdir()):
             if source.is_file():
                 shutil.copyfile(source, target / source.name)
+        for name in SHIPPED_EXAMPLES:
+            shutil.copytree(EXAMPLES / name, Path(self.build_lib) / "mkrobot" / "examples" / name,
+                            ignore=shutil.ignore_patterns("__pycache__"), dirs_exist_ok=True)
 
 
 setup(cmdclass={"build_py": BuildPyWithGenerated})

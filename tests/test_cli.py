@@ -458,3 +458,19 @@ def test_first_simulate_of_new_parameters_says_it_generates_and_compiles(tmp_pat
     assert first.returncode == second.returncode == 0, first.stderr
     assert "generating the C of this robot" in first.stderr and "compiling" in first.stderr
     assert "generating" not in second.stderr and "compiling" not in second.stderr
+
+
+def test_study_without_pyarrow_says_which_extra(tmp_path):
+    """pyarrow is the studies extra: without it, study is one line naming the extra."""
+    (tmp_path / "fake" / "pyarrow").mkdir(parents=True)
+    (tmp_path / "fake" / "pyarrow" / "__init__.py").write_text("raise ImportError('absent')\n")
+    env = dict(os.environ, PYTHONPATH=str(tmp_path / "fake"))
+    proc = subprocess.run([sys.executable, "-m", "mkrobot", "study", "spec.toml", "--out",
+                           str(tmp_path / "o")], capture_output=True, text=True, env=env,
+                          timeout=300)
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
+        "mkrobot: error: study needs pyarrow: pip install 'mkrobot[studies]'"]
+    simulate = subprocess.run([sys.executable, "-m", "mkrobot", "simulate", "--trajectory",
+                               "line", "--law", "robust", "--t-end", "0.1"],
+                              capture_output=True, text=True, env=env, timeout=300)
+    assert simulate.returncode == 0, simulate.stderr      # nothing else needs it

@@ -248,6 +248,16 @@ def test_readme_quick_start_is_two_commands():
         ".venv/bin/python -m pytest -q"]
 
 
+def test_readme_python_examples_run(tmp_path):
+    blocks = [body for info, body in FENCE.findall((ROOT / "README.md").read_text())
+              if info.split()[:1] == ["python"]]
+    assert blocks
+    for body in blocks:
+        proc = subprocess.run([sys.executable, "-c", body], cwd=tmp_path, capture_output=True,
+                              text=True, timeout=600)
+        assert proc.returncode == 0, body + proc.stderr
+
+
 def test_readme_lists_every_command():
     readme = (ROOT / "README.md").read_text()
     from mkrobot.cli import COMMANDS

@@ -73,6 +73,36 @@ def test_wheel_ships_the_paper_c_and_the_loop(wheel):
                 or n.endswith((".so", ".o", ".pyc"))]
 
 
+SHIPPED_EXAMPLES = ("robots", "studies", "hand_derived")
+
+
+def test_wheel_carries_the_examples_the_commands_name(wheel):
+    with zipfile.ZipFile(wheel) as archive:
+        names = set(archive.namelist())
+        for folder in SHIPPED_EXAMPLES:
+            files = [p for p in (ROOT / "examples" / folder).rglob("*")
+                     if p.is_file() and "__pycache__" not in p.parts]
+            assert files, folder
+            for source in files:
+                shipped = f"mkrobot/{source.relative_to(ROOT).as_posix()}"
+                assert shipped in names and archive.read(shipped) == source.read_bytes(), shipped
+
+
+def test_installed_commands_find_the_examples_they_name(installed, tmp_path):
+    """From a folder without examples/, examples/... is the package's copy (and it says so)."""
+    run, _, venv = installed
+    proc = run("derive", "--robot", "examples/robots/battery_offset.toml", "--json", "-",
+               cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["name"] == "MK robot with an offset battery"
+    assert "using mkrobot's copy" in proc.stderr and str(venv) in proc.stderr
+    proc = run("compare", "--hand", "examples/hand_derived/mk_hand.py", "--samples", "20",
+               cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    proc = run("derive", "--robot", "examples/robots/none.toml", cwd=tmp_path)
+    assert proc.returncode == 2 and "examples/robots/none.toml: cannot read" in proc.stderr
+
+
 def test_installed_package_simulates_from_another_folder(installed, tmp_path):
     run, python_run, venv = installed
     where = python_run("import mkrobot, mkrobot.runtime.compiled as c; "

@@ -20,6 +20,23 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
+def input_path(text: str | None) -> str | None:
+    """A file named on the command line; ``examples/...`` that the current folder lacks is
+    the clone's or the installed package's copy (which carries examples/robots, studies and
+    hand_derived), with a progress line saying so."""
+    from pathlib import Path
+
+    if text is None or Path(text).exists() or Path(text).parts[:1] != ("examples",):
+        return text
+    from mkrobot.runtime.compiled import examples_dir
+
+    shipped = examples_dir().joinpath(*Path(text).parts[1:])
+    if not shipped.exists():
+        return text
+    progress(f"{text}: not in this folder, using mkrobot's copy {shipped}")
+    return str(shipped)
+
+
 def params_of(args) -> RobotParams:
     """The robot parameters named by ``--params`` (the paper's when absent)."""
     return load_params(args.params) if getattr(args, "params", None) else RobotParams()
@@ -74,7 +91,7 @@ def model_of(args):
     if robot:
         from mkrobot.model.mechanics import DerivedModel, load_robot
 
-        return DerivedModel(load_robot(robot))
+        return DerivedModel(load_robot(input_path(robot)))
     from mkrobot.model import MKModel
 
     return MKModel(params_of(args))

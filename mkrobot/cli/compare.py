@@ -5,7 +5,7 @@ import argparse
 import math
 import sys
 
-from mkrobot.cli.common import UsageError, add_model_options, model_of
+from mkrobot.cli.common import UsageError, add_model_options, input_path, model_of
 
 #: Same as mkrobot.derivation.compare.MAX_SAMPLES (kept here so that --help needs no CasADi).
 MAX_SAMPLES = 100_000
@@ -51,7 +51,7 @@ def run(args) -> int:
 
     model = model_of(args)
     try:
-        hand = load_hand_module(args.hand) if args.hand else hand_terms(
+        hand = load_hand_module(input_path(args.hand)) if args.hand else hand_terms(
             closed_form_side(model)[0], "built-in closed forms")
     except CompareError as exc:
         raise UsageError(str(exc)) from None

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from mkrobot.cli.common import UsageError
+from mkrobot.cli.common import UsageError, input_path
 
 
 def add_parser(sub) -> None:
@@ -70,7 +70,7 @@ def run(args) -> int:
         raise UsageError("--plot draws the closed loops: add --closed-loop")
     plot_out = (output_file(args.plot, "--plot", suffixes=("png", "svg", "pdf"))
                 if args.plot else None)
-    robot = load_robot(args.robot) if args.robot else paper_robot()
+    robot = load_robot(input_path(args.robot)) if args.robot else paper_robot()
     label = args.robot or "paper"
     model = DerivedModel(robot)
     eq = model.equations

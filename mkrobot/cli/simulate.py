@@ -6,8 +6,8 @@ import json
 import sys
 from pathlib import Path
 
-from mkrobot.cli.common import (UsageError, add_model_options, finite, model_of, progress,
-                                require_emittable)
+from mkrobot.cli.common import (UsageError, add_model_options, finite, input_path, model_of,
+                                progress, require_emittable)
 
 #: Formats of --plot, by extension.
 PLOT_FORMATS = ("png", "svg", "pdf")
@@ -209,7 +209,7 @@ def run_from_args(args):
         from mkrobot.model.mechanics import load_robot
 
         values.pop("plant_params", None)
-        values["plant_robot"] = given["plant_robot"] = load_robot(args.plant_robot)
+        values["plant_robot"] = given["plant_robot"] = load_robot(input_path(args.plant_robot))
     try:
         options = options_from_mapping(
             values, model.params if isinstance(model, MKModel) else RobotParams())

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from mkrobot.cli.common import UsageError, progress
+from mkrobot.cli.common import UsageError, input_path, progress
 
 
 def _workers(text: str) -> int:
@@ -37,13 +37,17 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    try:
+        import pyarrow  # noqa: F401  (the results are parquet tables)
+    except ImportError:
+        raise UsageError("study needs pyarrow: pip install 'mkrobot[studies]'") from None
     from mkrobot.files import output_dir
     from mkrobot.studies.execute import ClusterUnavailable, default_workers
     from mkrobot.studies.run import run_study
     from mkrobot.studies.spec import SpecError, load_spec
 
     try:
-        spec = load_spec(args.spec)
+        spec = load_spec(input_path(args.spec))
         if args.robot:
             from mkrobot.cli.common import model_of, require_emittable
             from mkrobot.studies.spec import with_robot

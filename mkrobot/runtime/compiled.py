@@ -54,6 +54,14 @@ def paper_generated() -> Path:
 
 
 DEFAULT_GENERATED = paper_generated()
+#: The examples inside an installed package (examples/robots, studies, hand_derived).
+SHIPPED_EXAMPLES = PACKAGE_DIR / "examples"
+
+
+def examples_dir() -> Path:
+    """The clone's ``examples/``, else the copy shipped in the package."""
+    root = repository_root()
+    return root / "examples" if root is not None else SHIPPED_EXAMPLES
 #: The closed loop, the plant kernels (parameters as run-time inputs) and the PRNG.
 SIMULATION_SOURCES = (SIMULATION_SOURCE, CSRC_DIR / "mk_plant.c", CSRC_DIR / "mk_random.c")
 
