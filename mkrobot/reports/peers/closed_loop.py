@@ -5,11 +5,14 @@ CasADi's C code generation with ``cse``, gcc -O2, loaded back with ``casadi.exte
 It runs the same closed loop as ``mkrobot simulate`` (backend c, controller in every RK4
 stage): same reference samples (t0 + k h/2), same initial state, gains and damping.
 
-Both are timed in CPU time of this thread (``time.thread_time``: other jobs on a shared
-machine do not count), mkrobot's loop through the same call ``mkrobot simulate`` makes
-(every row recorded, metrics computed), alternating, median of ``repeats``; and, when
-valgrind is installed, both counted in instructions per RK4 step (callgrind, one whole run
-each, ``csrc/closed_loop_count.c``).
+Both are timed by the same C driver (``csrc/closed_loop_count.c``: every buffer allocated and
+touched before, no Python in the timed part, CPU time of the thread, so that other jobs on a
+shared machine do not count), mkrobot's loop as ``mkrobot simulate`` runs it (every row
+recorded, metrics computed in C), in alternating rounds, median; and, when valgrind is
+installed, both counted in instructions per RK4 step (callgrind, one whole run each, the same
+driver). (Called from Python through ``casadi.external`` with DM arguments, the peer takes
+about 1.7 times as long for the same instructions: the call converts and copies its 11 n
+outputs and repeats the per-step gains and damping; that is not the peer's code.)
 """
 from __future__ import annotations
 
@@ -68,7 +71,8 @@ class ClosedLoopComparison:
     """The peer against mkrobot's C loop on the same run.
 
     ``max_state_difference`` is max |z_peer - z_mkrobot| over every step and component of
-    (s, q); times are medians over ``repeats`` runs of the whole loop, CPU time [s];
+    (s, q); times are medians over the runs of the whole loop in the C driver, CPU time [s]
+    (``repeats`` rounds);
     instructions per RK4 step by callgrind (None without valgrind).
     """
 
@@ -122,8 +126,9 @@ def _ours(options: SimulationOptions, model: MKModel):
 
 def compare(folder: Path, options: SimulationOptions | None = None, repeats: int = 5,
             model: MKModel | None = None, count: bool = True) -> ClosedLoopComparison:
-    """Build the peer, run both loops ``repeats`` times (alternating), compare the states;
-    ``count``: also their instructions per step (callgrind, when installed)."""
+    """Build the peer, compare its states with mkrobot's loop's, time both (:func:`cpu_times`,
+    ``repeats`` rounds of 3 runs each); ``count``: also their instructions per step
+    (callgrind, when installed)."""
     options = options or SimulationOptions("wide_ellipse", "robust")
     if options.backend != "c" or options.sample_time is not None:
         raise ValueError("the closed-loop peer mirrors backend c with the controller in every stage")
@@ -133,18 +138,13 @@ def compare(folder: Path, options: SimulationOptions | None = None, repeats: int
     refs = stage_references(options)
     args = [ca.DM(a) for a in (np.r_[options.start, options.q0], refs,
                                np.array(options.gains.as_tuple()), np.array(options.damping))]
-    peer_times, ours_times = [], []
-    for _ in range(repeats):
-        start = time.thread_time()
-        z, _ = peer(*args)
-        peer_times.append(time.thread_time() - start)
-        rows, seconds = _ours(options, model)
-        ours_times.append(seconds)
+    z, _ = peer(*args)
+    rows, _ = _ours(options, model)
     z = np.array(z).T
     mine = np.column_stack([rows.s, rows.q])[1:]
+    peer_s, mkrobot_s = cpu_times(folder, options, model, rounds=repeats)
     counts = instructions(folder, options, model) if count else (None, None)
-    return ClosedLoopComparison(len(z), float(np.abs(z - mine).max()),
-                                statistics.median(peer_times), statistics.median(ours_times),
+    return ClosedLoopComparison(len(z), float(np.abs(z - mine).max()), peer_s, mkrobot_s,
                                 repeats, *counts)
 
 
@@ -156,13 +156,10 @@ def _count(exe: Path, data: Path, symbol: str) -> int:
     return int(re.search(r"^(?:summary|totals):\s+(\d+)", out.read_text(), re.MULTILINE).group(1))
 
 
-def instructions(folder: Path, options: SimulationOptions, model: MKModel
-                 ) -> tuple[float | None, float | None]:
-    """Instructions per RK4 step of the peer and of mkrobot's loop, one whole run of each
-    under callgrind; (None, None) without valgrind. Needs :func:`build_peer`'s source in
-    ``folder``."""
-    if shutil.which("valgrind") is None:
-        return None, None
+def drivers(folder: Path, options: SimulationOptions, model: MKModel):
+    """``((peer exe, its input), (mkrobot exe, its input))``: ``csrc/closed_loop_count.c``
+    built around the peer's generated C (needs :func:`build_peer`'s source in ``folder``)
+    and around mkrobot's loop, and their input files."""
     folder = Path(folder)
     n, h, _ = options.grid()
     generated = generated_for(model)
@@ -181,5 +178,32 @@ def instructions(folder: Path, options: SimulationOptions, model: MKModel
     np.r_[np.array(head, dtype=float), reference_table(options).ravel()].tofile(ours_data)
     np.r_[np.array([n, *options.start, options.q0, *options.gains.as_tuple(), *options.damping],
                    dtype=float), stage_references(options).T.ravel()].tofile(peer_data)
+    return (theirs, peer_data), (ours, ours_data)
+
+
+def instructions(folder: Path, options: SimulationOptions, model: MKModel
+                 ) -> tuple[float | None, float | None]:
+    """Instructions per RK4 step of the peer and of mkrobot's loop, one whole run of each
+    under callgrind; (None, None) without valgrind. Needs :func:`build_peer`'s source in
+    ``folder``."""
+    if shutil.which("valgrind") is None:
+        return None, None
+    n = options.grid()[0]
+    (theirs, peer_data), (ours, ours_data) = drivers(folder, options, model)
     return (_count(theirs, peer_data, "mk_peer_run") / n,
             _count(ours, ours_data, "mk_sim_advance") / n)
+
+
+def cpu_times(folder: Path, options: SimulationOptions, model: MKModel, rounds: int = 5,
+              repeats: int = 3) -> tuple[float, float]:
+    """Median CPU time [s] of a whole run of the peer and of mkrobot's loop, both called from
+    the same C driver with every buffer allocated and touched beforehand (no Python in the
+    timed part): ``rounds`` alternating rounds of ``repeats`` runs each."""
+    (theirs, peer_data), (ours, ours_data) = drivers(folder, options, model)
+    times: dict[Path, list[float]] = {theirs: [], ours: []}
+    for _ in range(rounds):
+        for exe, data in ((theirs, peer_data), (ours, ours_data)):
+            out = subprocess.run([str(exe), str(data), str(repeats)], capture_output=True,
+                                 text=True, check=True, timeout=900).stdout
+            times[exe] += [float(v) for v in out.split()]
+    return statistics.median(times[theirs]), statistics.median(times[ours])

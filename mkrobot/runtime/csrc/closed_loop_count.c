@@ -1,16 +1,21 @@
-/* One whole closed-loop run for instruction counts (mkrobot bench, callgrind): mkrobot's C
- * loop (mk_sim_advance, every row recorded as mkrobot simulate does) or, built with
+/* Whole closed-loop runs for instruction counts and times (mkrobot bench): mkrobot's C loop
+ * (mk_sim_start + mk_sim_advance, every row recorded as mkrobot simulate does) or, built with
  * -DMK_PEER and the CasADi mapaccum peer's generated C, the peer's mk_peer_run.
  *
- *   closed_loop_count INPUT
+ *   closed_loop_count INPUT            one run (callgrind counts it)
+ *   closed_loop_count INPUT REPEATS    one run to touch every buffer, then REPEATS runs,
+ *                                      each timed in CPU time of this thread; prints the
+ *                                      seconds of each, one per line
  *
  * INPUT (doubles): mkrobot: n, h, divergence_limit, error_limit, metrics_after,
  * torque_limit, s0[8], q0, gains[6], eps[2], then the 2 n + 1 reference rows (8 each);
  * peer: n, z0[9], gains[6], eps[2], then the n columns of 24 stage references.
  * Prints the final state's x and y. */
+#define _POSIX_C_SOURCE 199309L
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <time.h>
 
 #ifdef MK_PEER
 typedef long long int casadi_int;
@@ -39,12 +44,22 @@ static double *read_all(const char *path, long *count)
   return data;
 }
 
+static double cpu_seconds(void)
+{
+  struct timespec t;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
 int main(int argc, char **argv)
 {
-  long count, n, i;
-  double *in;
-  if (argc != 2 || !(in = read_all(argv[1], &count))) {
-    fprintf(stderr, "usage: closed_loop_count INPUT\n");
+  long count, n, i, repeats = 0, r;
+  double *in, start;
+  if ((argc != 2 && argc != 3) || !(in = read_all(argv[1], &count))) {
+    fprintf(stderr, "usage: closed_loop_count INPUT [REPEATS]\n");
+    return 2;
+  }
+  if (argc == 3 && (repeats = strtol(argv[2], NULL, 10)) < 1) {
     return 2;
   }
   n = (long)in[0];
@@ -78,7 +93,14 @@ int main(int argc, char **argv)
     res[0] = z;
     res[1] = u;
     mk_peer_run(arg, res, NULL, w, 0);
-    printf("%.17g %.17g\n", z[9 * (n - 1)], z[9 * (n - 1) + 1]);
+    for (r = 0; r < repeats; ++r) {
+      start = cpu_seconds();
+      mk_peer_run(arg, res, NULL, w, 0);
+      printf("%.9g\n", cpu_seconds() - start);
+    }
+    if (!repeats) {
+      printf("%.17g %.17g\n", z[9 * (n - 1)], z[9 * (n - 1) + 1]);
+    }
   }
 #else
   {
@@ -115,7 +137,17 @@ int main(int argc, char **argv)
       return 1;
     }
     mk_sim_advance(&c, &st, in + 23, n, k_out, s_out, q_out, u_out, n + 2);
-    printf("%.17g %.17g\n", st.z[0], st.z[1]);
+    for (r = 0; r < repeats; ++r) {
+      start = cpu_seconds();
+      if (mk_sim_start(&c, &st) != 0) {
+        return 1;
+      }
+      mk_sim_advance(&c, &st, in + 23, n, k_out, s_out, q_out, u_out, n + 2);
+      printf("%.9g\n", cpu_seconds() - start);
+    }
+    if (!repeats) {
+      printf("%.17g %.17g\n", st.z[0], st.z[1]);
+    }
     if (st.m.fail_code != 0) {
       return 1;
     }
