@@ -10,7 +10,8 @@ from codegen.emit import count_operations
 from mkrobot.emission.exports import exported_kernels, reference_functions
 from mkrobot.model import MKModel
 from mkrobot.reports import bench
-from mkrobot.reports.peers import casadi as casadi_peer, closed_loop, harness, symforce, wrenfold
+from mkrobot.reports.peers import (casadi as casadi_peer, closed_loop, cortex_m4f, hand, harness,
+                                   natural, symforce, wrenfold)
 from mkrobot.reports.peers.bridge import BridgeError, SymbolicOps, translate
 from mkrobot.runtime.compiled import DEFAULT_GENERATED
 from mkrobot.simulation.simulate import SimulationOptions
@@ -54,6 +55,49 @@ def test_bridge_rejects_what_it_cannot_translate():
         translate(ca.Function("f", [x], [x]), [[x, x]], CASADI_OPS)
 
 
+def _casadi_algebra(ops=CASADI_OPS):
+    def jacobian(exprs, variables):
+        J = ca.jacobian(ca.vertcat(*exprs), ca.vertcat(*variables))
+        return [[J[i, j] for j in range(J.size2())] for i in range(J.size1())]
+
+    return natural.Algebra(ops, symbols=lambda name, n: [ca.SX.sym(f"{name}{i}") for i in range(n)],
+                           jacobian=jacobian,
+                           subs=lambda e, pairs: ca.substitute(e, ca.vertcat(*[p for p, _ in pairs]),
+                                                               ca.vertcat(*[v for _, v in pairs])))
+
+
+@pytest.mark.parametrize("name", natural.FUNCTIONS)
+def test_natural_derivation_is_the_plain_one(reference, name):
+    """The derivation the peers get (Jacobians, adjugate inverses: ``peers.natural``), run on
+    CasADi's own symbols, computes the plain derivation (jtimes, solve) to 1e-12; with sin and
+    cos swapped in the model's closed forms it does not."""
+    fn = reference[name]
+    worst = {}
+    for label, algebra in (("ok", _casadi_algebra()), ("broken", _casadi_algebra(
+            SymbolicOps(constant=ca.SX, sin=ca.cos, cos=ca.sin, sqrt=ca.sqrt)))):
+        args = [ca.SX.sym(fn.name_in(i), fn.nnz_in(i)) for i in range(fn.n_in())]
+        outs = natural.derive_function(MKModel(), algebra, name,
+                                       [[a[j] for j in range(a.numel())] for a in args])
+        mine = ca.Function("mine", args, [ca.vertcat(*o) for o in outs])
+        worst[label] = 0.0
+        for row in harness.input_rows(30, seed=5):
+            a = harness.arguments(row, name)
+            want = np.concatenate([np.ravel(np.array(o)) for o in fn.call(a)])
+            got = np.concatenate([np.ravel(np.array(o)) for o in mine.call(a)])
+            worst[label] = max(worst[label], float(np.max(np.abs(got - want) / (1 + np.abs(want)))))
+    assert worst["ok"] <= 1e-12 and worst["broken"] > 1e-3, worst
+
+
+def test_hand_floor_is_for_the_printed_model_only(tmp_path):
+    from mkrobot.model.mechanics import DerivedModel
+    from mkrobot.model.mechanics.examples import paper_robot
+
+    assert [e.symbol for e in hand.write_sources(MKModel(), tmp_path).entries] == [
+        "bench_hand_control_robust_f64", "bench_hand_control_robust_f32"]
+    with pytest.raises(ValueError, match="printed model"):
+        hand.write_sources(DerivedModel(paper_robot()), tmp_path)
+
+
 def test_casadi_peer_is_the_same_law(reference):
     peer = casadi_peer.peer_function(reference["control_robust"])
     for row in harness.input_rows(20, seed=9):
@@ -74,7 +118,7 @@ def test_missing_peer_is_reported_as_skipped(tmp_path, monkeypatch):
     sources, skipped = bench.contender_sources(MKModel(), tmp_path)
     assert skipped == {"wrenfold": "wrenfold not installed", "symforce": "symforce not installed"}
     assert {e.contender for s in sources for e in s.entries} == {
-        "mkrobot_api", "mkrobot_kernel", "casadi"}
+        "mkrobot_api", "mkrobot_kernel", "casadi", "hand"}
 
 
 @pytest.fixture(scope="module")
@@ -172,3 +216,36 @@ def test_broken_symmetry_section_counts_both_models_against_their_own_references
         _, bad = bench_symmetry._counts(LateralOffsetModel(), DEFAULT_GENERATED,
                                         __import__("pathlib").Path(tmp))
     assert bad
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(cortex_m4f.missing() is not None, reason=str(cortex_m4f.missing()))
+def test_m4f_table_checks_every_entry_on_the_target(tmp_path, reference):
+    """Every f32 entry built for the Cortex-M4F agrees with the reference on the target and is
+    counted at every row, deterministically; a wrong expected output makes it disagree."""
+    sources, _ = bench.contender_sources(MKModel(), tmp_path)
+    robust = [_only(s, "control_robust") for s in sources]
+    first = cortex_m4f.counts(robust, DEFAULT_GENERATED, reference, n_rows=3)
+    again = cortex_m4f.counts(robust, DEFAULT_GENERATED, reference, n_rows=3)
+    assert {c.entry.contender for c in first} >= {"mkrobot_api", "casadi", "hand"}
+    assert all(c.agrees and c.worst >= c.mean > 50 for c in first)
+    assert [(c.worst, c.mean) for c in first] == [(c.worst, c.mean) for c in again]
+    table = cortex_m4f.report(first, bench.PEERS, "mkrobot_api", "mkrobot_kernel", "hand")
+    (row,) = table["table"]
+    assert row["best_peer"] in bench.PEERS and row["mkrobot_api/best"] < 1
+
+    wrong = {**reference}
+    scaled = ca.Function("scaled", reference["control_robust"].sx_in(),
+                         [2 * o for o in reference["control_robust"].call(
+                             reference["control_robust"].sx_in())])
+    wrong["control_robust"] = scaled
+    bad = cortex_m4f.counts(robust[:1], DEFAULT_GENERATED, wrong, n_rows=2)
+    assert bad and not any(c.agrees for c in bad)
+
+
+def _only(sources, function):
+    """``sources`` with only the f32 entries of ``function``."""
+    import dataclasses
+
+    return dataclasses.replace(sources, entries=tuple(
+        e for e in sources.entries if e.function == function and e.precision == "f32"))

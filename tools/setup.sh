@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
-# Install everything mkrobot needs on a fresh Debian machine: the Cortex-M4F toolchain,
-# QEMU, valgrind, CMake, cppcheck, Eigen, ffmpeg, strace and clang (apt, when run as root), a virtual
-# environment .venv, and the package with its test tools (pytest, hypothesis, build, wheel, pdoc)
+# Install everything mkrobot needs on a fresh Debian machine: the Cortex-M4F toolchain (with
+# newlib's C++ library, for the bench's peers on the M4F), QEMU, valgrind, CMake, cppcheck,
+# Eigen, ffmpeg, strace and clang (apt, when run as root), a virtual environment .venv, and the
+# package with its test tools (pytest, hypothesis, build, wheel, pdoc, pyarrow, dask, scipy)
 # and bench extras (the bench peers: wrenfold, SymForce).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-apt_packages=(gcc g++ gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind make cmake
-              cppcheck libeigen3-dev ffmpeg strace
+apt_packages=(gcc g++ gcc-arm-none-eabi libnewlib-arm-none-eabi libstdc++-arm-none-eabi-newlib
+              qemu-system-arm valgrind make cmake cppcheck libeigen3-dev ffmpeg strace
               clang)
 missing=()
 for pkg in "${apt_packages[@]}"; do

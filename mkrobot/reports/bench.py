@@ -4,15 +4,18 @@ ratios are the figures to quote.
 Sections (each adds keys to one JSON-ready dictionary; extend :data:`SECTIONS`):
 
 * ``peers`` — decoupling, robust control step and dynamics (and the original law for
-  mkrobot and CasADi), f64 and f32, from the same plain derivation
-  (``exports.reference_functions``) through CasADi's ``CodeGenerator`` (``cse``), wrenfold and
-  SymForce (C++, default settings), against mkrobot's API (checks included) and its kernels;
-  every entry checked at 100 states before it is timed; instructions by callgrind (x86-64,
-  gcc/g++ -O2, sin/cos included) and ns per call.
+  mkrobot and CasADi), f64 and f32: CasADi's ``CodeGenerator`` (``cse``) of the plain
+  derivation (``exports.reference_functions``); wrenfold and SymForce (C++, default settings)
+  each from the derivation written in its own symbols (``peers.natural``) and from the plain
+  derivation replayed (``peers.bridge``); the hand-written control step (``peers.hand``, the
+  floor); against mkrobot's API (checks included) and its kernels; every entry checked at 100
+  states before it is timed; instructions by callgrind (x86-64, gcc/g++ -O2, sin/cos
+  included) and ns per call.
 * ``operations`` — operation counts of the emitted kernels and of the CasADi peer.
 * ``closed_loop`` — the 25 s wide-ellipse run: mkrobot's C loop (its fused kernel) against
-  CasADi's ``mapaccum`` peer, same result to 1e-9, CPU time median of 9 alternating runs
-  each, and instructions per RK4 step of both (callgrind).
+  CasADi's ``mapaccum`` peer, same result to 1e-9, both timed by the same C driver (CPU
+  time, median of 27 runs in 9 alternating rounds), and instructions per RK4 step of both
+  (callgrind).
 * ``python``, ``process_s`` — a CasADi Function called from Python; whole CLI processes.
 * ``firmware_report``, ``sincos_m4f`` — Cortex-M4F footprint, instructions per control step
   (worst of 20, and worst of 1000 random inputs on every path: robust, original, each error),
@@ -43,11 +46,14 @@ from mkrobot.model import MKModel
 from mkrobot.progress import bar
 from mkrobot.reports import misra
 from mkrobot.reports.peers import PRECISIONS, casadi as casadi_peer, closed_loop
-from mkrobot.reports.peers import generated as ours, harness, symforce, wrenfold
+from mkrobot.reports.peers import cortex_m4f, generated as ours, hand, harness, symforce, wrenfold
 from mkrobot.reports.m4f import firmware_report, sincos_report, timing_rows
 from mkrobot.runtime.compiled import DEFAULT_GENERATED
 
-PEERS = ("casadi", "wrenfold", "symforce", "symforce_sympy")
+PEERS = ("casadi", "wrenfold", "wrenfold_replay", "symforce", "symforce_replay",
+         "symforce_sympy")
+#: Not a peer (no generator): the hand-written control step, the floor of the table.
+FLOOR = hand.NAME
 #: Optional peers: name -> module with ``available()`` (None or why not) and ``write_sources``.
 OPTIONAL = {"wrenfold": wrenfold, "symforce": symforce}
 
@@ -60,14 +66,16 @@ def contender_sources(model: MKModel, folder: Path, generated: Path = DEFAULT_GE
     ``symforce_sympy`` adds SymForce on its sympy backend (slow to generate)."""
     reference = reference_functions(model)
     sources = [ours.write_sources(model, folder, generated),
-               casadi_peer.write_sources(reference, folder)]
+               casadi_peer.write_sources(reference, folder), hand.write_sources(model, folder)]
     skipped = {}
     for name, module in OPTIONAL.items():
         reason = module.available()
         if reason:
             skipped[name] = reason
         else:
-            sources.append(module.write_sources(reference, folder))
+            sources.append(module.write_sources(reference, folder, model=model))
+            sources.append(module.write_sources(reference, folder, model=model,
+                                                name=module.REPLAY))
     if symforce_sympy and "symforce" not in skipped:
         sources.append(symforce.write_sources(reference, folder, name=symforce.SYMPY_NAME))
     return sources, skipped
@@ -91,6 +99,13 @@ def peers_section(model: MKModel, result: dict, progress: Progress, calls: int =
         ns = harness.time_per_call(exe, rows_file, good, calls)
         progress("bench: counting instructions with callgrind")
         ins = harness.callgrind_instructions(exe, rows_file, good)
+        m4f = {"skipped": cortex_m4f.missing()}
+        if m4f["skipped"] is None:
+            progress("bench: the f32 entries on the Cortex-M4F (QEMU)")
+            (folder / "m4f").mkdir()
+            m4f = cortex_m4f.report(cortex_m4f.counts(sources, DEFAULT_GENERATED,
+                                                      reference_functions(model), folder / "m4f"),
+                                    PEERS, ours.API, ours.KERNEL, FLOOR)
     table = []
     for precision in PRECISIONS:
         for function in harness.KINDS:
@@ -107,6 +122,7 @@ def peers_section(model: MKModel, result: dict, progress: Progress, calls: int =
         "disagreeing": {a.entry.symbol: a.relative_error for a in agreements if not a.agrees},
         "relative_error": {a.entry.symbol: a.relative_error for a in agreements},
         "table": table,
+        "m4f": m4f,
     }
 
 
@@ -117,10 +133,13 @@ def _add_ratios(row: dict) -> None:
         return
     best = min(counted, key=counted.get)
     row["best_peer"] = best
+    floor = row.get(FLOOR, {}).get("instructions")
     for ours_name in (ours.API, ours.KERNEL):
         mine = row.get(ours_name, {})
         if mine.get("instructions"):
             row[f"{ours_name}/best instructions"] = mine["instructions"] / counted[best]
+            if floor:
+                row[f"{ours_name}/floor instructions"] = mine["instructions"] / floor
         if mine.get("ns") and row[best].get("ns"):
             row[f"{ours_name}/best time"] = mine["ns"] / row[best]["ns"]
 
@@ -235,17 +254,18 @@ def _fmt(value, spec: str) -> str:
 
 def format_peers(peers: dict) -> list[str]:
     present = {c for row in peers["table"] for c in row if isinstance(row[c], dict)}
-    contenders = [c for c in (ours.API, ours.KERNEL, *PEERS) if c in present]
+    contenders = [c for c in (ours.API, ours.KERNEL, *PEERS, FLOOR) if c in present]
     lines = ["instructions per call (callgrind, x86-64, -O2, sin/cos included); "
-             "ratio = mkrobot / best peer",
+             "ratio = mkrobot / best peer; hand: the hand-written floor",
              f"{'function':<18}{'prec':<6}" + "".join(f"{c:>16}" for c in contenders)
-             + f"{'best peer':>16}{'api/best':>10}{'kernel/best':>12}"]
+             + f"{'best peer':>16}{'api/best':>10}{'kernel/best':>12}{'kernel/hand':>12}"]
     for row in peers["table"]:
         cells = "".join(f"{_fmt(row.get(c, {}).get('instructions'), '.0f'):>16}" for c in contenders)
         lines.append(f"{row['function']:<18}{row['precision']:<6}{cells}"
                      f"{row.get('best_peer', '-'):>16}"
                      f"{_fmt(row.get(f'{ours.API}/best instructions'), '.3f'):>10}"
-                     f"{_fmt(row.get(f'{ours.KERNEL}/best instructions'), '.3f'):>12}")
+                     f"{_fmt(row.get(f'{ours.KERNEL}/best instructions'), '.3f'):>12}"
+                     f"{_fmt(row.get(f'{ours.KERNEL}/floor instructions'), '.3f'):>12}")
     lines += ["", "ns per call (median of 15 runs); ratio = mkrobot / best peer by instructions",
               f"{'function':<18}{'prec':<6}" + "".join(f"{c:>16}" for c in contenders)
               + f"{'api/best':>10}{'kernel/best':>12}"]
@@ -254,6 +274,8 @@ def format_peers(peers: dict) -> list[str]:
         lines.append(f"{row['function']:<18}{row['precision']:<6}{cells}"
                      f"{_fmt(row.get(f'{ours.API}/best time'), '.3f'):>10}"
                      f"{_fmt(row.get(f'{ours.KERNEL}/best time'), '.3f'):>12}")
+    if "m4f" in peers:
+        lines += [""] + cortex_m4f.format_lines(peers["m4f"], contenders, ours.API, ours.KERNEL)
     lines += [f"skipped: {name}: {why}" for name, why in peers["skipped"].items()]
     lines += [f"DISAGREES with the reference (not timed): {name}: relative error {err:.3g}"
               for name, err in peers["disagreeing"].items()]
@@ -276,8 +298,9 @@ def format_table(result: dict) -> str:
                   for name, counts in result["operations"].items()] + [""]
     if "closed_loop" in result:
         c = result["closed_loop"]
-        lines += [f"closed loop 25 s wide ellipse, robust ({c['steps']} RK4 steps, CPU time, "
-                  f"median of {c['repeats']}): mkrobot C loop {c['mkrobot_c_cpu_s'] * 1e3:.1f} "
+        lines += [f"closed loop 25 s wide ellipse, robust ({c['steps']} RK4 steps, one C driver, "
+                  f"CPU time, median of {3 * c['repeats']}): mkrobot C loop "
+                  f"{c['mkrobot_c_cpu_s'] * 1e3:.1f} "
                   f"ms, CasADi mapaccum {c['casadi_mapaccum_cpu_s'] * 1e3:.1f} ms, ratio "
                   f"{c['mapaccum/mkrobot']:.2f}; max state difference "
                   f"{c['max_state_difference']:.2e}"]
