@@ -166,6 +166,7 @@ def closed_loop_section(model: MKModel, result: dict, progress: Progress) -> Non
         "mapaccum/mkrobot": c.ratio, "mkrobot_instructions_per_step": c.mkrobot_instructions,
         "mapaccum_instructions_per_step": c.peer_instructions,
         "mapaccum/mkrobot instructions": c.instruction_ratio,
+        "casadi_mapaccum_from_python_cpu_s": c.peer_python_s,
     }
 
 
@@ -304,6 +305,11 @@ def format_table(result: dict) -> str:
                   f"ms, CasADi mapaccum {c['casadi_mapaccum_cpu_s'] * 1e3:.1f} ms, ratio "
                   f"{c['mapaccum/mkrobot']:.2f}; max state difference "
                   f"{c['max_state_difference']:.2e}"]
+        if c.get("casadi_mapaccum_from_python_cpu_s"):
+            lines += [f"  the peer called from Python (casadi.external, DM arguments): "
+                      f"{c['casadi_mapaccum_from_python_cpu_s'] * 1e3:.1f} ms, "
+                      f"{c['casadi_mapaccum_from_python_cpu_s'] / c['casadi_mapaccum_cpu_s']:.2f}"
+                      " times its time from C"]
         if c.get("mkrobot_instructions_per_step"):
             lines += [f"  instructions per RK4 step (callgrind): mkrobot "
                       f"{c['mkrobot_instructions_per_step']:.0f}, mapaccum "

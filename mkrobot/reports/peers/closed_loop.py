@@ -83,6 +83,9 @@ class ClosedLoopComparison:
     repeats: int
     peer_instructions: float | None = None
     mkrobot_instructions: float | None = None
+    #: The peer called from Python through ``casadi.external`` with DM arguments, median CPU
+    #: time of ``repeats`` calls [s] (the call's conversions and copies included).
+    peer_python_s: float | None = None
 
     @property
     def ratio(self) -> float:
@@ -139,13 +142,18 @@ def compare(folder: Path, options: SimulationOptions | None = None, repeats: int
     args = [ca.DM(a) for a in (np.r_[options.start, options.q0], refs,
                                np.array(options.gains.as_tuple()), np.array(options.damping))]
     z, _ = peer(*args)
+    python_s = []
+    for _ in range(repeats):
+        start = time.thread_time()
+        peer(*args)
+        python_s.append(time.thread_time() - start)
     rows, _ = _ours(options, model)
     z = np.array(z).T
     mine = np.column_stack([rows.s, rows.q])[1:]
     peer_s, mkrobot_s = cpu_times(folder, options, model, rounds=repeats)
     counts = instructions(folder, options, model) if count else (None, None)
     return ClosedLoopComparison(len(z), float(np.abs(z - mine).max()), peer_s, mkrobot_s,
-                                repeats, *counts)
+                                repeats, *counts, statistics.median(python_s))
 
 
 def _count(exe: Path, data: Path, symbol: str) -> int:
