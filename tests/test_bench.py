@@ -249,3 +249,24 @@ def _only(sources, function):
 
     return dataclasses.replace(sources, entries=tuple(
         e for e in sources.entries if e.function == function and e.precision == "f32"))
+
+
+def test_performance_page_tables_are_compared_with_a_bench_run():
+    """The bench's docs section compares every cell of performance.md's instruction tables
+    with its own counts: a run that measured the page's numbers agrees, one that measured one
+    instruction more somewhere is reported there, a contender it did not run is not compared."""
+    from mkrobot.reports import doc_checks
+
+    tables = doc_checks.performance_tables()
+    assert set(tables) == {"x86-64 f64", "M4F f32"}
+    assert tables["x86-64 f64"]["control_robust"]["mkrobot_api"] > 0
+    peers = {"table": [{"function": f, "precision": "f64",
+                        **{c: {"instructions": float(v)} for c, v in cells.items()}}
+                       for f, cells in tables["x86-64 f64"].items()],
+             "m4f": {"table": [{"function": f, **{c: {"worst": v} for c, v in cells.items()}}
+                               for f, cells in tables["M4F f32"].items()]}}
+    assert doc_checks.performance_differences(peers) == []
+    peers["m4f"]["table"][0]["mkrobot_api"]["worst"] += 1
+    del peers["table"][0]["casadi"]
+    found = doc_checks.performance_differences(peers)
+    assert len(found) == 1 and found[0].startswith("M4F f32 decoupling mkrobot_api")

@@ -221,6 +221,9 @@ def docs_section(model: MKModel, result: dict, progress: Progress) -> None:
     from mkrobot.reports import doc_checks
 
     result["docs"] = doc_checks.check_long_runs(progress)
+    if "peers" in result:
+        result["docs"]["performance_differences"] = doc_checks.performance_differences(
+            result["peers"])
 
 
 def study_section(model: MKModel, result: dict, progress: Progress) -> None:

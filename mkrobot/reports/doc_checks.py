@@ -144,7 +144,57 @@ def format_lines(report: dict) -> list[str]:
     pixels = report["figure_pixels_differing"]
     lines.append(f"{report['figure']}: " + ("what mkrobot derive --closed-loop --plot draws"
                                              if pixels == 0 else f"DIFFERS ({pixels} pixels)"))
+    if "performance_differences" in report:
+        diff = report["performance_differences"]
+        lines.append("docs/performance.md, instruction tables: "
+                     + ("as measured" if not diff else f"DIFFER in {len(diff)} cells"))
+        lines += [f"  {d}" for d in diff]
     return lines
+
+
+PERFORMANCE_PAGE = PACKAGE_DIR.parent / "docs" / "performance.md"
+#: The columns of the tables of performance.md's first section, as bench names them.
+TABLE_COLUMNS = ("mkrobot_api", "mkrobot_kernel", "casadi", "wrenfold", "wrenfold_replay",
+                 "symforce", "symforce_replay", "symforce_sympy", "hand")
+_FUNCTIONS = {"decoupling": "decoupling", "control (robust)": "control_robust",
+              "dynamics": "dynamics", "control (original)": "control_original"}
+
+
+def performance_tables(page: Path = PERFORMANCE_PAGE) -> dict[str, dict[str, dict[str, int]]]:
+    """``{"x86-64 f64" | "M4F f32": {function: {contender: count}}}`` from the two tables of
+    the first section of ``page`` (cells ``-`` left out)."""
+    section = page.read_text().split("\n## ")[1]
+    tables, current = {}, None
+    for line in section.splitlines():
+        if line.startswith("x86-64, f64, instructions per call"):
+            current = tables.setdefault("x86-64 f64", {})
+        elif line.startswith("Cortex-M4F, f32, instructions per call"):
+            current = tables.setdefault("M4F f32", {})
+        elif current is not None and line.startswith("| ") and not line.startswith("| function"):
+            cells = [c.strip().strip("*") for c in line.strip().strip("|").split("|")]
+            if cells[0] in _FUNCTIONS:
+                current[_FUNCTIONS[cells[0]]] = {name: int(v) for name, v in
+                                                 zip(TABLE_COLUMNS, cells[1:]) if v != "-"}
+    return tables
+
+
+def performance_differences(peers: dict, page: Path = PERFORMANCE_PAGE) -> list[str]:
+    """The cells of performance.md's tables that a bench's ``peers`` result does not give
+    (rounded to whole instructions; a contender the run did not measure is not compared)."""
+    measured = {"x86-64 f64": {row["function"]: {c: round(row[c]["instructions"])
+                                                 for c in TABLE_COLUMNS
+                                                 if row.get(c, {}).get("instructions")}
+                               for row in peers["table"] if row["precision"] == "f64"},
+                "M4F f32": {row["function"]: {c: row[c]["worst"] for c in TABLE_COLUMNS if c in row}
+                            for row in peers.get("m4f", {}).get("table", [])}}
+    found = []
+    for table, rows in performance_tables(page).items():
+        for function, cells in rows.items():
+            for contender, value in cells.items():
+                got = measured[table].get(function, {}).get(contender)
+                if got is not None and got != value:
+                    found.append(f"{table} {function} {contender}: page {value}, measured {got}")
+    return found
 
 
 def first_second_heading(result) -> tuple[float, float]:
@@ -153,6 +203,7 @@ def first_second_heading(result) -> tuple[float, float]:
     return float(theta[0]), float(np.abs(theta[result.t >= 1.0] - np.pi / 2).max())
 
 
-__all__ = ["LONG_RUN_QUOTES", "MECHANICS_FIGURE", "RESULTS_PAGE", "check_long_runs",
+__all__ = ["LONG_RUN_QUOTES", "MECHANICS_FIGURE", "PERFORMANCE_PAGE", "RESULTS_PAGE",
+           "check_long_runs", "performance_differences", "performance_tables",
            "differing_pixels", "first_second_heading", "format_lines", "g3", "long_run_quotes",
            "missing_quotes", "parse_table", "sci", "unquoted_numbers"]
