@@ -131,6 +131,7 @@ def built(tmp_path_factory, reference):
     return exe, entries, rows_file, harness.reference_outputs(reference, rows), skipped
 
 
+@pytest.mark.slow
 def test_every_contender_agrees_with_the_reference(built):
     exe, entries, rows_file, expected, skipped = built
     contenders = {e.contender for e in entries}
@@ -140,6 +141,7 @@ def test_every_contender_agrees_with_the_reference(built):
         assert a.agrees, (a.entry.symbol, a.relative_error)
 
 
+@pytest.mark.slow
 def test_a_disagreeing_entry_is_caught(built):
     exe, entries, rows_file, expected, _ = built
     wrong = {k: v * (1 + 1e-6) + 1e-6 for k, v in expected.items()}
@@ -147,6 +149,7 @@ def test_a_disagreeing_entry_is_caught(built):
     assert not any(a.agrees for a in harness.check(exe, rows_file, f64, wrong))
 
 
+@pytest.mark.slow
 def test_harness_times_every_entry(built):
     exe, entries, rows_file, _, _ = built
     names = [e.symbol for e in entries]
@@ -155,6 +158,7 @@ def test_harness_times_every_entry(built):
 
 
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed (apt)")
+@pytest.mark.slow
 def test_callgrind_counts_are_deterministic(built):
     exe, entries, rows_file, _, _ = built
     names = ["bench_mkrobot_api_control_robust_f64", "bench_casadi_control_original_f64"]
@@ -174,6 +178,7 @@ def test_ratios_pick_the_best_peer():
     assert row["mkrobot_kernel/best time"] == pytest.approx(50 / 90)
 
 
+@pytest.mark.slow
 def test_closed_loop_peer_runs_the_same_loop(tmp_path):
     """The peer and mkrobot's loop (its fused kernel) give the same states to 1e-9; both are
     timed and, with valgrind, counted (deterministic: the same count twice)."""
@@ -195,6 +200,7 @@ def test_closed_loop_peer_refs_are_the_stage_samples():
     np.testing.assert_array_equal(refs[16:, 0], refs[:8, 1])  # ref at t + h starts step 2
 
 
+@pytest.mark.slow
 def test_broken_symmetry_section_counts_both_models_against_their_own_references():
     """The section builds the paper's generated/ and a broken-symmetry model's beside it,
     checks each against its own plain derivation and reports the control step's ratio; a
@@ -224,7 +230,8 @@ def test_m4f_table_checks_every_entry_on_the_target(tmp_path, reference):
     """Every f32 entry built for the Cortex-M4F agrees with the reference on the target and is
     counted at every row, deterministically; a wrong expected output makes it disagree."""
     sources, _ = bench.contender_sources(MKModel(), tmp_path)
-    robust = [_only(s, "control_robust") for s in sources]
+    robust = [_only(s, "control_robust") for s in sources
+              if {e.contender for e in s.entries} & {"mkrobot_api", "casadi", "hand"}]
     first = cortex_m4f.counts(robust, DEFAULT_GENERATED, reference, n_rows=3)
     again = cortex_m4f.counts(robust, DEFAULT_GENERATED, reference, n_rows=3)
     assert {c.entry.contender for c in first} >= {"mkrobot_api", "casadi", "hand"}

@@ -439,11 +439,13 @@ def test_every_command_help_has_a_description_without_markup():
 def test_quiet_prints_only_results_and_errors(tmp_path):
     loud = run("generate", "--out", str(tmp_path / "a"))
     quiet = run("--quiet", "generate", "--out", str(tmp_path / "b"))
-    after = run("generate", "--out", str(tmp_path / "c"), "--quiet")
-    assert loud.returncode == quiet.returncode == after.returncode == 0
-    assert "generating C" in loud.stderr and quiet.stderr == "" and after.stderr == ""
+    assert loud.returncode == quiet.returncode == 0
+    assert "generating C" in loud.stderr and quiet.stderr == ""
     assert quiet.stdout.replace(str(tmp_path / "b"), "X") == loud.stdout.replace(
         str(tmp_path / "a"), "X")
+    after = run("simulate", "--trajectory", "line", "--law", "robust", "--t-end", "0.1",
+                "--quiet")
+    assert after.returncode == 0 and after.stderr == "" and "completed=True" in after.stdout
     bad = run("--quiet", "simulate", "--trajectory", "nowhere", "--law", "robust")
     assert bad.returncode == 2 and bad.stderr.startswith("mkrobot: error:")
 

@@ -88,24 +88,26 @@ def test_description_round_trips_through_json(robot):
 def test_simulate_printed_controller_on_a_described_plant(tmp_path):
     """simulate --plant-robot: the printed controller on the plant derived from a description
     (Python loop). On the print's choices (paper_printed.toml, the print to 4e-16) it is the
-    paper's closed loop, to 1e-9; on the robot of the paper's text it diverges, as the CVODES
-    loops of derive --closed-loop do (docs/mechanics.md); --json then --from-json repeats it
-    bit for bit; the C loop and a second plant are refused in one line."""
-    common = ("simulate", "--trajectory", "wide_ellipse", "--law", "original", "--t-end", "10",
+    paper's closed loop, to 1e-9; on the robot of the paper's text it is another loop (the
+    coupling sign of docs/mechanics.md: at 3 s twice the tracking error, a third of the
+    swing); --json then --from-json repeats it bit for bit; the C loop and a second plant are
+    refused in one line."""
+    common = ("simulate", "--trajectory", "wide_ellipse", "--law", "original", "--t-end", "3",
               "--backend", "casadi")
     base = run_cli(*common, "--json", "-")
     printed = run_cli(*common, "--plant-robot", str(ROBOTS / "paper_printed.toml"), "--json", "-")
     record = tmp_path / "run.json"
     physical = run_cli(*common, "--plant-robot", str(ROBOTS / "paper.toml"), "--json", str(record))
-    assert [base.returncode, printed.returncode, physical.returncode] == [0, 0, 1], physical.stderr
+    assert [base.returncode, printed.returncode, physical.returncode] == [0, 0, 0], physical.stderr
     a, b = json.loads(base.stdout), json.loads(printed.stdout)
     assert b["final_error"] == pytest.approx(a["final_error"], rel=1e-9, abs=1e-12)
-    assert b["max_abs_u"] == pytest.approx(a["max_abs_u"], rel=1e-9)
+    assert b["max_abs_alpha"] == pytest.approx(a["max_abs_alpha"], rel=1e-9)
     first = json.loads(record.read_text())
-    assert not first["completed"] and first["t_end"] < 10
+    assert first["final_error"] > 1.5 * a["final_error"]
+    assert first["max_abs_alpha"] < 0.5 * a["max_abs_alpha"]
     assert first["run"]["plant_robot"]["name"] == load_robot(ROBOTS / "paper.toml").name
     again = run_cli("simulate", "--from-json", str(record), "--json", "-")
-    assert again.returncode == 1
+    assert again.returncode == 0
     assert {k: v for k, v in json.loads(again.stdout).items() if k != "sim_wall_s"} == \
         {k: v for k, v in first.items() if k != "sim_wall_s"}
     (tmp_path / "p.toml").write_text("mc = 8.0\n")

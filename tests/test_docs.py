@@ -182,6 +182,7 @@ def test_walkthrough_fails_on_a_failing_command_or_a_wrong_expectation(tmp_path)
             run_walkthrough(page, tmp_path)
 
 
+@pytest.mark.slow
 def test_guide_own_robot(tmp_path):
     run_walkthrough(GUIDE / "own-robot.md", tmp_path)
     assert (tmp_path / "my_generated" / "mk_controller.h").is_file()
@@ -200,6 +201,7 @@ def test_guide_firmware(tmp_path):
         assert header[:4] == b"\x7fELF" and header[18] == 40  # e_machine EM_ARM
 
 
+@pytest.mark.slow
 def test_library_example_runs_without_the_command_line(tmp_path):
     """examples/library/walkthrough.py as a script: it derives, checks, generates, loads,
     simulates, plots and animates a robot of its own through the public API alone."""
@@ -258,6 +260,23 @@ def test_readme_python_examples_run(tmp_path):
         assert proc.returncode == 0, body + proc.stderr
 
 
+def test_readme_offers_the_fast_subset_beside_the_full_run():
+    """The Quick start runs every test (CI runs it); the README names the fast subset, whose
+    marker is registered (pytest runs with --strict-markers) and used."""
+    import tomllib
+
+    readme = (ROOT / "README.md").read_text()
+    assert '`.venv/bin/python -m pytest -q -m "not slow"`' in readme
+    options = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]
+    assert "--strict-markers" in options["addopts"]
+    assert any(m.startswith("slow:") for m in options["markers"])
+    marked = [p.name for p in (ROOT / "tests").glob("test_*.py")
+              if "pytest.mark.slow" in p.read_text()]
+    assert len(marked) >= 5
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert ".venv/bin/python -m pytest -q\n" in ci and "not slow" not in ci
+
+
 def test_readme_lists_every_command():
     readme = (ROOT / "README.md").read_text()
     from mkrobot.cli import COMMANDS
@@ -310,6 +329,7 @@ def reference_problems(api: Path) -> list[str]:
     return problems
 
 
+@pytest.mark.slow
 def test_api_reference_builds_without_warnings(tmp_path):
     """Every public module, with the top-level API on the first page; no machine path."""
     proc = subprocess.run(["bash", str(ROOT / "tools" / "api-reference.sh"), str(tmp_path / "api")],

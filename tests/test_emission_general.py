@@ -306,6 +306,7 @@ def test_the_paper_input_map_is_the_printed_one_in_general_form():
 # ------------------------------------------------------------------ generate, build, simulate
 
 
+@pytest.mark.slow
 def test_broken_symmetry_model_through_generate_build_simulate():
     """A broken-symmetry variant of the printed model family (the derived rigid robots have
     unstable zero dynamics under this controller and diverge within a second: docs/mechanics.md)

@@ -478,6 +478,7 @@ def test_fuzz_harness_catches_a_broken_api(tmp_path, breakage):
          conditions=dict(delay_samples=1, disturbance=(0.1, 0.2, -0.1))),
 ], ids=["observer", "both-lighter-limit", "sampled-noise-delay", "original-integral",
         "line-delay-disturbance"])
+@pytest.mark.slow
 def test_c_loop_agrees_with_its_python_twin(kwargs):
     kwargs = {"trajectory": "wide_ellipse", "t_end": 2.0, **kwargs}
     c = simulate(SimulationOptions(**kwargs))
@@ -498,6 +499,7 @@ def test_zero_mismatch_gives_the_robust_law(trajectory):
         assert abs(ext.outcome.final_error - robust.outcome.final_error) < tol
 
 
+@pytest.mark.slow
 def test_an_observer_error_decays_to_the_robust_law(model):
     """The firmware's loop (mk_ext_step at 1 ms, the plant by RK4 through mk_dynamics) started
     with a wrong disturbance estimate: the difference from the robust law's run grows to
@@ -716,6 +718,7 @@ def test_firmware_runs_the_extended_law_and_agrees_with_the_host(firmware, tmp_p
 
 
 @needs_arm
+@pytest.mark.slow
 def test_firmware_report_is_inside_the_budget(firmware):
     """Controller code linked into the extended firmware <= 8 KiB; the step's frames (step
     and the evaluation it calls) <= 512 B; instructions per step reported."""

@@ -258,6 +258,7 @@ def test_posix_main_does_not_build_under_the_controllers_c99(tmp_path):
 
 
 @needs_arm
+@pytest.mark.slow
 def test_timing_covers_every_path_of_the_control_step(tmp_path):
     """make timing: mk_control_f32 on each of its paths (robust, original, each error code),
     1000 random inputs each, every call returning its path's code (timing.c checks), the

@@ -251,6 +251,7 @@ def test_orphaned_staging_folders_cleaned_and_look_alikes_kept(old_folder):
     assert_complete(old_folder, OLD, foreign={**FOREIGN, **look_alikes})
 
 
+@pytest.mark.slow
 def test_concurrent_runs_serialize(tmp_path):
     folder = tmp_path / "g"
     procs = [subprocess.Popen([sys.executable, "-m", "mkrobot", "generate", "--out", str(folder)],
@@ -287,6 +288,7 @@ def test_steps_cover_staging_journal_each_rename_and_manifest():
 
 
 @pytest.mark.parametrize("step", range(1, len(STEPS) + 1), ids=lambda k: STEPS[k - 1])
+@pytest.mark.slow
 def test_exception_at_each_step_then_next_run_completes(old_folder, step):
     count = 0
 
@@ -323,6 +325,7 @@ def new_params_file(tmp_path):
 
 
 @pytest.mark.parametrize("step", range(1, len(STEPS) + 1), ids=lambda k: STEPS[k - 1])
+@pytest.mark.slow
 def test_sigkill_at_each_step_then_next_run_completes(old_folder, new_params_file, step):
     proc = cli(old_folder, env={"MKROBOT_GENERATE_FAULT": str(step)}, params=new_params_file)
     assert proc.returncode == -9, proc.stderr
@@ -347,6 +350,7 @@ def raise_at(step):
 
 @pytest.mark.parametrize("first", range(STEPS.index("journal") + 1, STEPS.index("manifest") + 2),
                          ids=lambda k: STEPS[k - 1])
+@pytest.mark.slow
 def test_fault_during_the_recovery_at_each_of_its_steps(tmp_path, first):
     """An update interrupted after its journal, then its recovery interrupted at each step."""
     recovery_steps = None
@@ -388,6 +392,7 @@ def renames_of_update(tmp_path, params):
 
 
 @strace
+@pytest.mark.slow
 def test_sigkill_at_each_rename_by_strace(tmp_path, new_params_file):
     calls = renames_of_update(tmp_path, new_params_file)
     assert all(re.search(r"\brename\(", line) for line in calls), calls  # what Python uses

@@ -458,6 +458,7 @@ def test_derive_prints_checks_and_compares(tmp_path):
     assert r"\begin{align*}" in latex and "M_{11} &=" in latex and r"\sin" in latex
 
 
+@pytest.mark.slow
 def test_derive_and_generate_a_broken_symmetry_robot(tmp_path):
     """battery_offset.toml (M11 != M22, M13 != M23) is derived and emitted; its C computes
     its own plain derivation (f64, within 1e-10 of 1 + |reference|, at 500 states away from
@@ -585,6 +586,7 @@ def test_printed_choices_generate_the_checked_in_results(tmp_path):
     assert worst <= 1e-12, worst
 
 
+@pytest.mark.slow
 def test_paper_controller_on_derived_plants():
     """On the plant with the print's choices the loop is the paper's; on the plant of the
     paper's text (the physical coupling sign) the wide ellipse under the original law does
@@ -618,6 +620,7 @@ def test_simulate_robot_through_generated_c():
     assert a["max_abs_u"] == pytest.approx(b["max_abs_u"], rel=1e-10)
 
 
+@pytest.mark.slow
 def test_simulate_broken_symmetry_robot():
     """The C path (generate, build, run) and the CasADi path run it alike; like every robot of
     this build, its zero dynamics diverge within a second (docs/mechanics.md), at the same

@@ -50,6 +50,7 @@ def test_enable_all_finds_a_planted_bug(tmp_path):
     assert "bug.c" in summary
 
 
+@pytest.mark.slow
 def test_report_of_generated_lists_each_file(tmp_path):
     from mkrobot.runtime.compiled import DEFAULT_GENERATED
 
@@ -77,6 +78,7 @@ def generated_report():
     return misra.report(DEFAULT_GENERATED)
 
 
+@pytest.mark.slow
 def test_generated_has_no_mandatory_or_required_finding(generated_report):
     """MISRA C:2012 in CI: zero findings of mandatory and required rules in generated/."""
     bad = [f for f in generated_report["findings"]
@@ -103,6 +105,7 @@ def test_generated_is_clean_under_enable_all(generated_report):
     assert generated_report["enable_all"] == {}, generated_report["enable_all"]
 
 
+@pytest.mark.slow
 def test_enable_all_needs_the_whole_program():
     """The control for the test above: the library checked alone has its API functions
     reported unused (a whole-program check), so the caller is what silences them."""

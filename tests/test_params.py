@@ -223,6 +223,7 @@ def test_condition_bound_both_sides():
         RobotParams(R=hi * (1 + 1e-6))
 
 
+@pytest.mark.slow
 def test_condition_bound_keeps_the_f32_dynamics_within_1e3(monkeypatch, tmp_path):
     """The bound's reason: near it (R = 2 m, condition 1.4e4) the f32 dynamics stay within
     1e-3 of the f64 ones; far past it (condition 5.8e5, built with validation bypassed) they
@@ -293,6 +294,7 @@ def robots(draw):
 
 @settings(max_examples=60)
 @given(robots())
+@pytest.mark.slow
 def test_every_valid_robot_has_finite_representable_constants_and_a_positive_definite_M(values):
     try:
         p = params_from_mapping(values)
@@ -333,6 +335,7 @@ def edge_of_validity(group, direction):
 
 @pytest.mark.parametrize("direction", [-1, 1], ids=["smallest", "largest"])
 @pytest.mark.parametrize("group", list(GROUPS))
+@pytest.mark.slow
 def test_robots_at_the_edge_of_validity_run_in_f32(group, direction, tmp_path):
     """At the edge, the f32 C's constants are normal float32 numbers and the f32 controller
     and dynamics return MK_OK wherever the f64 ones do."""

@@ -208,19 +208,26 @@ def test_tables_are_what_mkrobot_figures_writes(fresh):
             "mkrobot figures --out docs/figures")
 
 
-def test_figures_are_what_mkrobot_figures_writes(fresh):
-    """Pixel for pixel, with the matplotlib that drew the checked-in figures (its version is
-    in each PNG); another version may draw the same data a few pixels apart."""
+def _skip_unless_drawn_by_this_matplotlib(pngs) -> None:
+    """The figures are compared pixel for pixel with the matplotlib that drew the checked-in
+    ones (its version is in each PNG); another version may draw the same data a few pixels
+    apart."""
     import matplotlib
+    from PIL import Image
+
+    drawn_by = {Image.open(FIGURES / name).info.get("Software", "") for name in pngs}
+    if drawn_by != {f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/"}:
+        pytest.skip(f"docs/figures drawn by {drawn_by}, this is matplotlib "
+                    f"{matplotlib.__version__}")
+
+
+def test_figures_are_what_mkrobot_figures_writes(fresh):
     from PIL import Image
 
     out, *_ = fresh
     pngs = sorted(p.name for p in out.glob("*.png"))
     assert len(pngs) == 6
-    drawn_by = {Image.open(FIGURES / name).info.get("Software", "") for name in pngs}
-    if drawn_by != {f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/"}:
-        pytest.skip(f"docs/figures drawn by {drawn_by}, this is matplotlib "
-                    f"{matplotlib.__version__}")
+    _skip_unless_drawn_by_this_matplotlib(pngs)
     for name in pngs:
         a = np.asarray(Image.open(out / name).convert("RGB"))
         b = np.asarray(Image.open(FIGURES / name).convert("RGB"))
@@ -264,3 +271,16 @@ def test_the_page_snippet_runs_as_written(tmp_path):
 
     outputs = run_walkthrough(PAGE, tmp_path)
     assert len(outputs) == 1
+
+
+def test_animations_are_what_mkrobot_animate_writes(tmp_path):
+    """docs/animations, frame by frame and pixel for pixel (the README's command); an
+    animation of another scenario in a file's place is found."""
+    import shutil
+
+    _skip_unless_drawn_by_this_matplotlib(sorted(p.name for p in FIGURES.glob("fig*.png")))
+    assert dc.animation_differences() == {f"{stem}.gif": 0 for stem, _, _ in dc.ANIMATED}
+    shutil.copy(dc.ANIMATIONS / "fig4_narrow_ellipse_original.gif",
+                tmp_path / "fig3_wide_ellipse_original.gif")
+    (wrong,) = dc.animation_differences(tmp_path, only=("fig3_wide_ellipse_original",)).values()
+    assert wrong is None or wrong > 1000

@@ -86,6 +86,7 @@ def test_singular_start_is_reported():
 
 
 @pytest.mark.parametrize("backend", ["c", "casadi"])
+@pytest.mark.slow
 def test_divergence_stops_without_nan_rows(backend):
     options = SimulationOptions(narrower_ellipse(120), "original", initial_state=COMMON_INITIAL_STATE,
                                 backend=backend, t_end=19.0)

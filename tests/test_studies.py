@@ -222,6 +222,7 @@ def test_out_folder_is_protected(tmp_path):
     assert proc.returncode == 2 and "is a file" in proc.stderr
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_is_one_line(tmp_path):
     spec = write_spec(tmp_path)
     proc = mkrobot("study", str(spec), "--out", str(tmp_path / "o"), "--scheduler",

@@ -74,6 +74,7 @@ def test_all_checks_pass_on_paper_model(model, terms):
     (ChangedInertiaCoefficient(), {"energy_balance", "closed_form_decoupling"}),
     (WrongHeading(), {"det_D_equals_eta123", "closed_form_decoupling"}),
 ])
+@pytest.mark.slow
 def test_checks_fail_on_perturbed_model(perturbed, must_fail):
     result = outcome(perturbed)
     assert {name for name, ok in result.items() if not ok} >= must_fail

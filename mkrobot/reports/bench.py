@@ -22,7 +22,8 @@ Sections (each adds keys to one JSON-ready dictionary; extend :data:`SECTIONS`):
   and instruction counts of ``codegen/sincos.py`` against newlib's sinf + cosf, under QEMU.
 * ``misra`` — cppcheck's MISRA C:2012 addon and ``--enable=all`` on ``generated/``.
 * ``docs`` — the numbers of ``docs/results.md`` and the figure of ``docs/mechanics.md`` that
-  need the long CVODES closed loops, recomputed against the pages (``doc_checks``).
+  need the long CVODES closed loops and the instruction tables of ``docs/performance.md``,
+  recomputed against the pages (``doc_checks``).
 * ``broken_symmetry`` — a model without the paper's symmetry (``LateralOffsetModel``: M11 !=
   M22) through the same emission, its API and kernels against the paper's, and the control
   step's ratio against the 1.3x target (``bench_symmetry``).

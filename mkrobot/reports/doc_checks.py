@@ -136,6 +136,50 @@ def check_long_runs(progress=lambda _: None, page: Path = RESULTS_PAGE,
             "figure_pixels_differing": differing_pixels(png, figure)}
 
 
+ANIMATIONS = PACKAGE_DIR.parent / "docs" / "animations"
+#: The animations of docs/animations/README.md: file stem, trajectory, law.
+ANIMATED = (("fig3_wide_ellipse_original", "wide_ellipse", "original"),
+            ("fig4_narrow_ellipse_original", "narrow_ellipse", "original"),
+            ("fig5_wide_ellipse_robust", "wide_ellipse", "robust"),
+            ("fig6_narrow_ellipse_robust", "narrow_ellipse", "robust"),
+            ("fig7_line_robust", "line", "robust"))
+
+
+def _gif_frames(path: Path) -> list[np.ndarray]:
+    from PIL import Image, ImageSequence
+
+    with Image.open(path) as image:
+        return [np.asarray(frame.convert("RGB")) for frame in ImageSequence.Iterator(image)]
+
+
+def animation_differences(folder: Path = ANIMATIONS, progress=lambda _: None,
+                          only: tuple[str, ...] | None = None) -> dict[str, int | None]:
+    """``{file: differing pixels over all frames}`` of each animation of ``folder`` (or of the
+    stems ``only``) against the one ``mkrobot animate --speed 2 --fps 8`` (the folder README's
+    command) writes today (None: another frame count or size)."""
+    import tempfile
+
+    from mkrobot.reports.animate import AnimationOptions, write_animation
+    from mkrobot.reports.metrics import scenario_label
+    from mkrobot.simulation.simulate import SimulationOptions, simulate
+
+    found = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for stem, trajectory, law in ANIMATED:
+            if only is not None and stem not in only:
+                continue
+            progress(f"docs: animation {stem}.gif")
+            result = simulate(SimulationOptions(trajectory, law))
+            fresh = Path(tmp) / f"{stem}.gif"
+            write_animation(result, fresh, scenario_label(result),
+                            AnimationOptions(speed=2.0, fps=8.0), result.params)
+            a, b = _gif_frames(fresh), _gif_frames(folder / f"{stem}.gif")
+            same_shape = len(a) == len(b) and all(x.shape == y.shape for x, y in zip(a, b))
+            found[f"{stem}.gif"] = (int(sum(np.any(x != y, axis=-1).sum() for x, y in zip(a, b)))
+                                    if same_shape else None)
+    return found
+
+
 def format_lines(report: dict) -> list[str]:
     """The bench's lines for its ``docs`` section."""
     lines = [f"docs/results.md, quotes of the long closed loops: "
@@ -144,6 +188,9 @@ def format_lines(report: dict) -> list[str]:
     pixels = report["figure_pixels_differing"]
     lines.append(f"{report['figure']}: " + ("what mkrobot derive --closed-loop --plot draws"
                                              if pixels == 0 else f"DIFFERS ({pixels} pixels)"))
+    for name, pixels in report.get("animations", {}).items():
+        lines.append(f"docs/animations/{name}: " + ("what mkrobot animate draws" if pixels == 0
+                                                    else f"DIFFERS ({pixels} pixels)"))
     if "performance_differences" in report:
         diff = report["performance_differences"]
         lines.append("docs/performance.md, instruction tables: "
@@ -203,7 +250,7 @@ def first_second_heading(result) -> tuple[float, float]:
     return float(theta[0]), float(np.abs(theta[result.t >= 1.0] - np.pi / 2).max())
 
 
-__all__ = ["LONG_RUN_QUOTES", "MECHANICS_FIGURE", "PERFORMANCE_PAGE", "RESULTS_PAGE",
-           "check_long_runs", "performance_differences", "performance_tables",
+__all__ = ["ANIMATED", "ANIMATIONS", "LONG_RUN_QUOTES", "MECHANICS_FIGURE", "PERFORMANCE_PAGE",
+           "RESULTS_PAGE", "animation_differences", "check_long_runs", "performance_differences", "performance_tables",
            "differing_pixels", "first_second_heading", "format_lines", "g3", "long_run_quotes",
            "missing_quotes", "parse_table", "sci", "unquoted_numbers"]
