@@ -284,3 +284,28 @@ def test_animations_are_what_mkrobot_animate_writes(tmp_path):
                 tmp_path / "fig3_wide_ellipse_original.gif")
     (wrong,) = dc.animation_differences(tmp_path, only=("fig3_wide_ellipse_original",)).values()
     assert wrong is None or wrong > 1000
+
+
+def test_mechanics_table_rows_are_rebuilt_as_the_page_writes_them():
+    """The bench's check of docs/mechanics.md's closed-loop table: rows rebuilt from outcomes
+    with the page's values are the page's rows; one run a hundredth of a second later is not."""
+    from types import SimpleNamespace as Run
+
+    done = lambda e: Run(completed=True, final_error=e, t_end=25.0, max_error=0.1)  # noqa: E731
+    fails = lambda t, m=0.2: Run(completed=False, final_error=0.1, t_end=t, max_error=m)  # noqa: E731
+    outcomes = {
+        "paper_printed.toml": [done(1.39e-6), done(1.40e-6), done(7.34e-3), done(1.49e-3),
+                               done(1.36e-4)],
+        "ablation/printed_sign.toml": [done(4.11e-6), done(1.61e-5), done(7.35e-3),
+                                       done(1.49e-3), done(1.36e-4)],
+        "ablation/printed_moments.toml": [fails(6.59), fails(6.55), fails(11.25), fails(11.64),
+                                          fails(10.00)],
+        "paper.toml": [fails(6.59, 0.2), fails(6.55, 0.2), fails(11.25, 0.38), fails(11.64, 0.32),
+                       fails(10.00, 0.34)]}
+    page = (ROOT / "docs" / "mechanics.md").read_text().splitlines()
+    rows = [dc._mechanics_row(label, path, outcomes[path], k == 0)
+            for k, (label, path) in enumerate(dc.MECHANICS_PLANTS)]
+    assert all(row in page for row in rows), [r for r in rows if r not in page]
+    outcomes["paper.toml"][0] = fails(6.60, 0.2)
+    assert dc._mechanics_row("the paper's text", "paper.toml", outcomes["paper.toml"],
+                             False) not in page

@@ -1,10 +1,13 @@
-"""The numbers ``docs/results.md`` quotes, recomputed: each quote is rebuilt from a fresh run
-and must stand in the page word for word.
+"""The numbers and figures the docs quote, recomputed: each quote is rebuilt from a fresh run
+and must stand in its page word for word; each figure must be what its command draws.
 
-The tests (``tests/test_results_page.py``) rebuild the quotes of ``mkrobot figures``'s tables
-and of short runs; :func:`check_long_runs` those that need the CVODES closed loops of ``mkrobot
-derive --closed-loop``, with that command's figure (about 10 minutes; ``mkrobot bench``,
-section ``docs``). :func:`unquoted_numbers` lists the numbers of a page that no quote covers.
+The tests (``tests/test_results_page.py``) rebuild the quotes of ``docs/results.md`` from
+``mkrobot figures``'s tables and from short runs, and the animations of ``docs/animations``;
+:func:`check_long_runs` those that need the CVODES closed loops of ``mkrobot derive
+--closed-loop`` (a few minutes): results.md's last quotes, the closed-loop table and figure of
+``docs/mechanics.md``; :func:`performance_differences` the instruction tables of
+``docs/performance.md`` against a bench run (both in ``mkrobot bench``, section ``docs``).
+:func:`unquoted_numbers` lists the numbers of a page that no quote covers.
 """
 from __future__ import annotations
 
@@ -74,10 +77,34 @@ def missing_quotes(page: str, quotes) -> list[str]:
 MECHANICS_FIGURE = PACKAGE_DIR.parent / "docs" / "figures" / "mechanics_closed_loop.png"
 
 
-def long_run_quotes(progress=lambda _: None) -> tuple[list[str], bytes]:
+MECHANICS_PAGE = PACKAGE_DIR.parent / "docs" / "mechanics.md"
+#: The plants of mechanics.md's closed-loop table: its label and the description file.
+MECHANICS_PLANTS = (("the print", "paper_printed.toml"),
+                    ("only the yaw moment differs", "ablation/printed_sign.toml"),
+                    ("only the coupling sign differs", "ablation/printed_moments.toml"),
+                    ("the paper's text", "paper.toml"))
+
+
+def _mechanics_row(label: str, path: str, outcomes, first: bool) -> str:
+    """A row of mechanics.md's closed-loop table from the five runs, as the page writes it
+    (the table's ``first`` row names the final error)."""
+    cells = []
+    for k, o in enumerate(outcomes):
+        if o.completed:
+            cells.append(("final error " if k == 0 and first else "") + f"{sci(o.final_error)} m")
+        else:
+            cell = ("fails at " if k == 0 else "") + f"{o.t_end:.2f} s"
+            if path == "paper.toml":
+                cell += f" ({'max error ' if k == 0 else ''}{o.max_error:.2f} m)"
+            cells.append(cell)
+    return f"| {label} (`{path}`) | " + " | ".join(cells) + " |"
+
+
+def long_run_quotes(progress=lambda _: None) -> tuple[list[str], bytes, list[str]]:
     """The quotes of results.md's last section that need the CVODES closed loops of the
-    paper's controller on the derived plants (about 10 minutes), and the PNG that ``mkrobot
-    derive --robot examples/robots/paper.toml --closed-loop --plot F.png`` writes."""
+    paper's controller on the derived plants (a few minutes), the PNG that ``mkrobot derive
+    --robot examples/robots/paper.toml --closed-loop --plot F.png`` writes, and the rows of
+    mechanics.md's closed-loop table."""
     from mkrobot.model import MKModel
     from mkrobot.model.mechanics import DerivedModel, load_robot
     from mkrobot.model.mechanics.closed_loop import closed_loop_figure, controller_on_plant
@@ -86,21 +113,24 @@ def long_run_quotes(progress=lambda _: None) -> tuple[list[str], bytes]:
     robots = PACKAGE_DIR.parent / "examples" / "robots"
     progress("docs: the paper's controller on the printed model (CVODES, 5 runs)")
     printed = controller_on_plant(MKModel())
-    progress("docs: on the plant with the print's swing sign, ablation/printed_sign.toml")
-    moments = controller_on_plant(DerivedModel(load_robot(robots / "ablation" / "printed_sign.toml")))
-    progress("docs: on the plant of the paper's text, paper.toml")
+    runs = {}
+    for label, path in MECHANICS_PLANTS:
+        progress(f"docs: the paper's controller on {path} (CVODES, 5 runs)")
+        runs[path] = controller_on_plant(DerivedModel(load_robot(robots / path)))
+    rows = [_mechanics_row(label, path, runs[path], k == 0)
+            for k, (label, path) in enumerate(MECHANICS_PLANTS)]
     text_robot = load_robot(robots / "paper.toml")
-    physical = controller_on_plant(DerivedModel(text_robot))
+    moments, physical = runs["ablation/printed_sign.toml"], runs["paper.toml"]
     figure = figure_bytes(closed_loop_figure(physical, printed,
                                              f"the paper's controller on {text_robot.name}"))
     change = max(abs(a.final_error - b.final_error) for a, b in zip(moments, printed))
     original = [o.t_end for o in physical if o.law == "original"]
     robust = [o.t_end for o in physical if o.law == "robust"]
     if any(o.completed for o in physical) or not all(o.completed for o in moments):
-        return ["(the closed loops no longer fail only on the physical plant)"], figure
+        return ["(the closed loops no longer fail only on the physical plant)"], figure, rows
     return [f"the closed loops change by at most {sci(change, 2)} m in final error",
             f"(at {max(original):.1f} s on the ellipses under the original law, "
-            f"{min(robust):.0f}-{max(robust):.1f} s under the robust law)"], figure
+            f"{min(robust):.0f}-{max(robust):.1f} s under the robust law)"], figure, rows
 
 
 #: As :func:`long_run_quotes` writes them in ``docs/results.md`` (checked by ``mkrobot
@@ -128,12 +158,14 @@ def check_long_runs(progress=lambda _: None, page: Path = RESULTS_PAGE,
     those that are not what the page says (empty when it is right), and how many pixels of
     the regenerated mechanics figure differ from the checked-in one (0 when it is the same;
     None for another size)."""
-    got, png = long_run_quotes(progress)
+    got, png, rows = long_run_quotes(progress)
+    mechanics = MECHANICS_PAGE.read_text().splitlines()
     return {"quotes": got,
             "differ": [q for q in got if missing_quotes(page.read_text(), [q])
                        or q not in LONG_RUN_QUOTES],
             "figure": str(figure.relative_to(PACKAGE_DIR.parent)),
-            "figure_pixels_differing": differing_pixels(png, figure)}
+            "figure_pixels_differing": differing_pixels(png, figure),
+            "mechanics_rows_differing": [r for r in rows if r not in mechanics]}
 
 
 ANIMATIONS = PACKAGE_DIR.parent / "docs" / "animations"
@@ -188,6 +220,11 @@ def format_lines(report: dict) -> list[str]:
     pixels = report["figure_pixels_differing"]
     lines.append(f"{report['figure']}: " + ("what mkrobot derive --closed-loop --plot draws"
                                              if pixels == 0 else f"DIFFERS ({pixels} pixels)"))
+    if "mechanics_rows_differing" in report:
+        diff = report["mechanics_rows_differing"]
+        lines.append("docs/mechanics.md, closed-loop table: "
+                     + ("as the page says" if not diff else f"DIFFERS in {len(diff)} rows"))
+        lines += [f"  recomputed: {r}" for r in diff]
     for name, pixels in report.get("animations", {}).items():
         lines.append(f"docs/animations/{name}: " + ("what mkrobot animate draws" if pixels == 0
                                                     else f"DIFFERS ({pixels} pixels)"))
