@@ -3,7 +3,6 @@ figures are what the command writes today, and every number the page quotes is r
 those tables or from a short run (the long CVODES runs of its last section: ``mkrobot bench``,
 section ``docs``). Each check is shown to fail on a planted change."""
 import math
-import re
 from pathlib import Path
 
 import numpy as np

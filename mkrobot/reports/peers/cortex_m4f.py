@@ -17,7 +17,7 @@ import numpy as np
 
 from mkrobot.reports.m4f import CPU, FIRMWARE, QEMU, count_between, toolchain_missing
 from mkrobot.reports.peers import Entry, Sources
-from mkrobot.reports.peers.harness import KINDS, TOLERANCE, arguments, input_rows, reference_outputs
+from mkrobot.reports.peers.harness import KINDS, TOLERANCE, input_rows, reference_outputs
 
 #: Input rows per entry (the worst and the mean over them are reported).
 ROWS = 10
