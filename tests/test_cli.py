@@ -479,7 +479,7 @@ HOSTILE = {
     "derive-wheel-radius-1e300": (lambda t: ["derive", "--robot", _robot(
         t, "radius = 0.254 ", "radius = 1e300 ")], "beyond a double"),
     "derive-com-1e300": (lambda t: ["derive", "--robot", _robot(
-        t, "com = [0.0, 0.0, -0.12]", "com = [0.0, 0.0, -1e300]")], "beyond a double"),
+        t, "com = [0.0, 0.0, -0.12]", "com = [0.0, 0.0, 1e300]")], "beyond a double"),
     "check-robot-wheel-radius-1e300": (lambda t: ["check", "--robot", _robot(
         t, "radius = 0.254 ", "radius = 1e300 ")], "beyond a double"),
 }
@@ -512,3 +512,77 @@ def test_trajectory_names_are_named_as_values(tmp_path, capsys):
     assert "valid: wide_ellipse, narrow_ellipse, line" in line and "--wide-ellipse" not in line
     assert main([*SIMULATE, "--t-end", "10", "--sample-time", "3"]) == 2
     assert "whole number of --sample-time" in capsys.readouterr().err
+
+
+# --- conventions -------------------------------------------------------------------------------
+
+def test_version_and_bare_command_list_the_commands():
+    import mkrobot
+    from mkrobot.cli import COMMANDS
+
+    version = run("--version")
+    assert version.returncode == 0 and version.stdout.strip() == f"mkrobot {mkrobot.__version__}"
+    bare = run()
+    assert bare.returncode == 0 and bare.stderr == ""
+    for command in COMMANDS:
+        assert re.search(rf"^\s+{command.__name__.rsplit('.', 1)[1]}\s+\S", bare.stdout,
+                         re.MULTILINE), bare.stdout
+
+
+def test_every_command_help_has_a_description_without_markup():
+    import argparse
+
+    from mkrobot.cli import COMMANDS, build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for command in COMMANDS:
+        name = command.__name__.rsplit(".", 1)[1]
+        text = sub.choices[name].format_help()
+        description = text.split("\n\n")[1]
+        assert len(description.split()) >= 8 and not description.lstrip().startswith(
+            ("options:", "positional")), (name, description)
+        assert "``" not in text and ":class:" not in text and ":func:" not in text, name
+    assert "``" not in parser.format_help()
+
+
+def test_quiet_prints_only_results_and_errors(tmp_path):
+    loud = run("generate", "--out", str(tmp_path / "a"))
+    quiet = run("--quiet", "generate", "--out", str(tmp_path / "b"))
+    assert loud.returncode == quiet.returncode == 0
+    assert "generating C" in loud.stderr and quiet.stderr == ""
+    assert quiet.stdout.replace(str(tmp_path / "b"), "X") == loud.stdout.replace(
+        str(tmp_path / "a"), "X")
+    after = run("simulate", "--trajectory", "line", "--law", "robust", "--t-end", "0.1",
+                "--quiet")
+    assert after.returncode == 0 and after.stderr == "" and "completed=True" in after.stdout
+    bad = run("--quiet", "simulate", "--trajectory", "nowhere", "--law", "robust")
+    assert bad.returncode == 2 and bad.stderr.startswith("mkrobot: error:")
+
+
+def test_first_simulate_of_new_parameters_says_it_generates_and_compiles(tmp_path):
+    (tmp_path / "p.toml").write_text("k1 = 0.0512\n")
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
+    args = [sys.executable, "-m", "mkrobot", "simulate", "--params", str(tmp_path / "p.toml"),
+            "--trajectory", "line", "--law", "robust", "--t-end", "0.5"]
+    first, second = (subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
+                     for _ in range(2))
+    assert first.returncode == second.returncode == 0, first.stderr
+    assert "generating the C of this robot" in first.stderr and "compiling" in first.stderr
+    assert "generating" not in second.stderr and "compiling" not in second.stderr
+
+
+def test_study_without_pyarrow_says_which_extra(tmp_path):
+    """pyarrow is the studies extra: without it, study is one line naming the extra."""
+    (tmp_path / "fake" / "pyarrow").mkdir(parents=True)
+    (tmp_path / "fake" / "pyarrow" / "__init__.py").write_text("raise ImportError('absent')\n")
+    env = dict(os.environ, PYTHONPATH=str(tmp_path / "fake"))
+    proc = subprocess.run([sys.executable, "-m", "mkrobot", "study", "spec.toml", "--out",
+                           str(tmp_path / "o")], capture_output=True, text=True, env=env,
+                          timeout=300)
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
+        "mkrobot: error: study needs pyarrow: pip install 'mkrobot[studies]'"]
+    simulate = subprocess.run([sys.executable, "-m", "mkrobot", "simulate", "--trajectory",
+                               "line", "--law", "robust", "--t-end", "0.1"],
+                              capture_output=True, text=True, env=env, timeout=300)
+    assert simulate.returncode == 0, simulate.stderr      # nothing else needs it

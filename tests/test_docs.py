@@ -79,6 +79,48 @@ def test_a_planted_outside_reference_is_found(tmp_path, planted):
     assert found == [f"docs/deep/page.md:4: {planted}"]
 
 
+# --- names of files ------------------------------------------------------------------------------
+
+#: A file named in backticks: ``emission/general.py``, ``mk_controller.h``, ``paper.toml``.
+FILE_NAME = re.compile(r"`([\w./-]+\.(?:py|c|h|toml|md|sh|ld|awk))(?:[:#][^`]*)?`")
+#: Names of what commands write (not files of the repository).
+OUTPUTS = {"summary.md", "DIR/summary.md"}
+#: Modules that are gone, named by the performance log's history, on that page only.
+REMOVED = {"docs/performance.md": {"emission/structured.py", "structured.py"}}
+
+
+def missing_files(root: Path, pages: list[Path]) -> list[str]:
+    """``page:line: name`` for each file a page names that no tracked file is (a name is
+    found when a tracked path equals it or ends with ``/name``)."""
+    tracked = [p.relative_to(root).as_posix() for p in repository_files(root)]
+    found = []
+    for page in pages:
+        removed = REMOVED.get(page.relative_to(root).as_posix(), set())
+        for number, line in enumerate(page.read_text().splitlines(), 1):
+            for name in FILE_NAME.findall(line):
+                if name in OUTPUTS or name in removed or name.startswith("_"):
+                    continue
+                if not any(t == name or t.endswith("/" + name) for t in tracked):
+                    found.append(f"{page.relative_to(root)}:{number}: {name}")
+    return found
+
+
+def test_docs_name_only_files_that_exist():
+    pages = [p for p in repository_files(ROOT) if p.suffix == ".md"]
+    assert len(pages) > 10
+    assert missing_files(ROOT, pages) == []
+
+
+def test_a_named_file_that_is_gone_is_found(tmp_path):
+    (tmp_path / "mkrobot" / "emission").mkdir(parents=True)
+    (tmp_path / "mkrobot" / "emission" / "general.py").write_text("")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "page.md").write_text(
+        "`emission/general.py` and `general.py` exist; `control.py` does not.\n")
+    assert missing_files(tmp_path, [tmp_path / "docs" / "page.md"]) == [
+        "docs/page.md:1: control.py"]
+
+
 # --- walkthroughs ------------------------------------------------------------------------------
 
 FENCE = re.compile(r"^```([^\n]*)\n(.*?)^```[ \t]*$", re.MULTILINE | re.DOTALL)
@@ -140,6 +182,7 @@ def test_walkthrough_fails_on_a_failing_command_or_a_wrong_expectation(tmp_path)
             run_walkthrough(page, tmp_path)
 
 
+@pytest.mark.slow
 def test_guide_own_robot(tmp_path):
     run_walkthrough(GUIDE / "own-robot.md", tmp_path)
     assert (tmp_path / "my_generated" / "mk_controller.h").is_file()
@@ -160,6 +203,27 @@ def test_guide_firmware(tmp_path):
     for app in ("build-m4f/app", "build-arm/app"):
         header = (tmp_path / app).read_bytes()[:20]
         assert header[:4] == b"\x7fELF" and header[18] == 40  # e_machine EM_ARM
+
+
+@pytest.mark.slow
+def test_library_example_runs_without_the_command_line(tmp_path):
+    """examples/library/walkthrough.py as a script: it derives, checks, generates, loads,
+    simulates, plots and animates a robot of its own through the public API alone."""
+    example = ROOT / "examples" / "library" / "walkthrough.py"
+    source = example.read_text()
+    assert "mkrobot.cli" not in source and "subprocess" not in source
+    imported = set(re.findall(r"^from mkrobot import \(([^)]*)\)", source, re.MULTILINE | re.DOTALL)[0]
+                   .replace("\n", " ").replace(",", " ").split())
+    assert imported <= set(mkrobot.__all__), imported - set(mkrobot.__all__)
+    proc = subprocess.run([sys.executable, str(example)], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    out = tmp_path / "library_output"
+    header = (out / "generated" / "mk_controller.h").read_text()
+    assert "robot = 'heavier body'" in header and "m_body = 8.0" in header
+    assert "completed True" in proc.stdout and proc.stdout.count("[ok]") == 4
+    assert (out / "wide_ellipse.png").stat().st_size > 10_000
+    assert (out / "wide_ellipse.gif").read_bytes()[:6] == b"GIF89a"
 
 
 def test_guide_index_links_every_page():
@@ -190,6 +254,33 @@ def test_readme_quick_start_is_two_commands():
         ".venv/bin/python -m pytest -q"]
 
 
+def test_readme_python_examples_run(tmp_path):
+    blocks = [body for info, body in FENCE.findall((ROOT / "README.md").read_text())
+              if info.split()[:1] == ["python"]]
+    assert blocks
+    for body in blocks:
+        proc = subprocess.run([sys.executable, "-c", body], cwd=tmp_path, capture_output=True,
+                              text=True, timeout=600)
+        assert proc.returncode == 0, body + proc.stderr
+
+
+def test_readme_offers_the_fast_subset_beside_the_full_run():
+    """The Quick start runs every test (CI runs it); the README names the fast subset, whose
+    marker is registered (pytest runs with --strict-markers) and used."""
+    import tomllib
+
+    readme = (ROOT / "README.md").read_text()
+    assert '`.venv/bin/python -m pytest -q -m "not slow"`' in readme
+    options = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]
+    assert "--strict-markers" in options["addopts"]
+    assert any(m.startswith("slow:") for m in options["markers"])
+    marked = [p.name for p in (ROOT / "tests").glob("test_*.py")
+              if "pytest.mark.slow" in p.read_text()]
+    assert len(marked) >= 5
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert ".venv/bin/python -m pytest -q\n" in ci and "not slow" not in ci
+
+
 def test_readme_lists_every_command():
     readme = (ROOT / "README.md").read_text()
     from mkrobot.cli import COMMANDS
@@ -218,7 +309,33 @@ def test_public_api_is_lazy_and_complete():
         mkrobot.not_a_name  # noqa: B018
 
 
+def public_modules() -> list[str]:
+    """Every module of mkrobot whose name has no part starting with ``_``."""
+    import pkgutil
+
+    return ["mkrobot"] + sorted(m.name for m in pkgutil.walk_packages(mkrobot.__path__, "mkrobot.")
+                                if not any(p.startswith("_") for p in m.name.split(".")))
+
+
+def reference_problems(api: Path) -> list[str]:
+    """What a built API reference lacks or shows wrongly: a public module without its page,
+    a path of this machine, a docstring role left as text (``:class:`X```)."""
+    problems = [f"no page for {name}" for name in public_modules()
+                if not (api / (name.replace(".", "/") + ".html")).is_file()]
+    places = {str(ROOT), sys.prefix, str(Path.home())}
+    roles = re.compile(r":(?:class|func|meth|mod|data|attr|obj|exc):`")
+    for page in sorted([*api.rglob("*.html"), *api.rglob("*.js")]):
+        text = page.read_text(encoding="utf-8")
+        problems += [f"{page.relative_to(api)}: shows {p}" for p in places if p in text]
+        docstrings = "".join(re.findall(r'<div class="docstring">(.*?)</div>', text, re.DOTALL))
+        if roles.search(docstrings):
+            problems.append(f"{page.relative_to(api)}: a docstring role as text")
+    return problems
+
+
+@pytest.mark.slow
 def test_api_reference_builds_without_warnings(tmp_path):
+    """Every public module, with the top-level API on the first page; no machine path."""
     proc = subprocess.run(["bash", str(ROOT / "tools" / "api-reference.sh"), str(tmp_path / "api")],
                           capture_output=True, text=True, timeout=600,
                           env=dict(os.environ, PYTHON=sys.executable))
@@ -226,6 +343,22 @@ def test_api_reference_builds_without_warnings(tmp_path):
     page = (tmp_path / "api" / "mkrobot.html").read_text()
     for name in mkrobot.__all__:
         assert f'id="{name}"' in page, name
+    assert len(public_modules()) > 60
+    assert reference_problems(tmp_path / "api") == []
+
+
+def test_reference_problems_are_found(tmp_path):
+    """The control: a missing page, a machine path and a raw role are each reported."""
+    api = tmp_path / "api"
+    for name in public_modules():
+        (api / (name.replace(".", "/") + ".html")).parent.mkdir(parents=True, exist_ok=True)
+        (api / (name.replace(".", "/") + ".html")).write_text("<p>ok</p>")
+    assert reference_problems(api) == []
+    (api / "mkrobot" / "params.html").unlink()
+    (api / "mkrobot.html").write_text(f'<div class="docstring">see :class:`X` in {ROOT}</div>')
+    assert sorted(reference_problems(api)) == ["mkrobot.html: a docstring role as text",
+                                               f"mkrobot.html: shows {ROOT}",
+                                               "no page for mkrobot.params"]
 
 
 def test_api_reference_fails_on_a_warning(tmp_path):

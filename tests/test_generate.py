@@ -256,6 +256,7 @@ def test_orphaned_staging_folders_cleaned_and_look_alikes_kept(old_folder, new_p
     assert_complete(old_folder, OLD, foreign={**FOREIGN, **look_alikes})
 
 
+@pytest.mark.slow
 def test_concurrent_runs_serialize(tmp_path):
     folder = tmp_path / "g"
     procs = [subprocess.Popen([sys.executable, "-m", "mkrobot", "generate", "--out", str(folder)],
@@ -292,6 +293,7 @@ def test_steps_cover_staging_journal_each_rename_and_manifest():
 
 
 @pytest.mark.parametrize("step", range(1, len(STEPS) + 1), ids=lambda k: STEPS[k - 1])
+@pytest.mark.slow
 def test_exception_at_each_step_then_next_run_completes(old_folder, step):
     count = 0
 
@@ -347,6 +349,7 @@ def completed_by_the_next_run(folder, killed_at, third_params_file):
 
 
 @pytest.mark.parametrize("step", range(1, len(STEPS) + 1), ids=lambda k: STEPS[k - 1])
+@pytest.mark.slow
 def test_sigkill_at_each_step_then_next_run_completes(old_folder, new_params_file,
                                                       third_params_file, step):
     proc = cli(old_folder, env={"MKROBOT_GENERATE_FAULT": str(step)}, params=new_params_file)
@@ -370,6 +373,7 @@ def raise_at(step):
 
 @pytest.mark.parametrize("first", range(STEPS.index("journal") + 1, STEPS.index("manifest") + 2),
                          ids=lambda k: STEPS[k - 1])
+@pytest.mark.slow
 def test_fault_during_the_recovery_at_each_of_its_steps(tmp_path, first):
     """An update interrupted after its journal, then its recovery interrupted at each step."""
     recovery_steps = None
@@ -414,6 +418,7 @@ def renames_of_update(tmp_path, params):
 
 
 @strace
+@pytest.mark.slow
 def test_sigkill_at_each_rename_by_strace(tmp_path, new_params_file, third_params_file):
     calls = renames_of_update(tmp_path, new_params_file)
     assert all(re.search(r"\brename\(", line) for line in calls), calls  # what Python uses
@@ -746,3 +751,30 @@ def test_recovery_keeps_a_link_that_appeared_where_the_journal_found_nothing(tmp
     assert not report.recovered and not (folder / "mk_fused.h").is_symlink()
     assert target.read_text() == "/* the user's */\n"
     assert_complete(folder, NEW, foreign={})
+
+
+def test_load_controller_takes_what_to_load_then_the_precision(tmp_path, monkeypatch):
+    """``load_controller(source, precision)``: nothing (the paper's C), a folder, parameters
+    or a model (generated into the cache once); precision by keyword; the former order
+    (precision first) still works, with a DeprecationWarning."""
+    import warnings
+
+    from mkrobot import load_controller
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    paper = load_controller()
+    assert paper.precision == "f64" and load_controller(precision="f32").precision == "f32"
+    assert load_controller(MKModel()).path == paper.path == load_controller(
+        compiled.DEFAULT_GENERATED, "f64").path
+    heavy = RobotParams(mc=8.0)
+    by_params = load_controller(heavy, precision="f32")
+    folder = compiled.generated_for(heavy)
+    assert by_params.path == load_controller(str(folder), "f32").path != paper.path
+    assert "mc = 8.0" in (folder / "mk_controller.h").read_text()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        old = load_controller("f32", folder)
+    assert [w.category for w in caught] == [DeprecationWarning]
+    assert old.precision == "f32" and old.path == by_params.path
+    with pytest.raises(ValueError, match="precision: must be f64 or f32"):
+        load_controller(folder, "f16")

@@ -271,7 +271,9 @@ def test_inertia_positive_definite_for_any_physical_description(R, d, m_w, wheel
                                                                  axis, com, box_mass, box_com,
                                                                  alphas):
     """M = d^2 G^T M_q G is positive definite whenever a part has a moment about the axle
-    (a solid cylinder always has): the bodies move for every eta != 0."""
+    (a solid cylinder always has): the bodies move for every eta != 0. Physical: no CoM below
+    the ground at rest (the description refuses one)."""
+    com, box_com = ((x, y, max(z, -R)) for x, y, z in (com, box_com))
     robot = RobotDescription(
         "random", Wheels(R, d, m_w, wheel), bodies=(
             bodies.solid_cylinder("body", m, r, length, axis=axis, com=com),
@@ -456,6 +458,7 @@ def test_derive_prints_checks_and_compares(tmp_path):
     assert r"\begin{align*}" in latex and "M_{11} &=" in latex and r"\sin" in latex
 
 
+@pytest.mark.slow
 def test_derive_and_generate_a_broken_symmetry_robot(tmp_path):
     """battery_offset.toml (M11 != M22, M13 != M23) is derived and emitted; its C computes
     its own plain derivation (f64, within 1e-10 of 1 + |reference|, at 500 states away from
@@ -479,7 +482,7 @@ def test_derive_and_generate_a_broken_symmetry_robot(tmp_path):
     assert "both columns of G divide by den" in (out / "mk_controller.h").read_text()
     model = DerivedModel(load_robot(robot))
     assert refuses_q_zero(model)
-    mine, paper = load_controller("f64", out), load_controller("f64", DEFAULT_GENERATED)
+    mine, paper = load_controller(out, "f64"), load_controller(DEFAULT_GENERATED, "f64")
     reference = reference_functions(model)
     roots = np.array(singular_angles(model))
     S, Q, V = random_points(3000, 13)
@@ -512,6 +515,9 @@ def test_derive_and_generate_a_broken_symmetry_robot(tmp_path):
      "shape = 'box'\nmass = 1\n", "size: missing"),
     ("[wheels]\nradius = 0.2\nhalf_track = 0.2\nmass = 1\n[[bodies]]\nname = 'b'\n"
      "shape = 'disc'\nmass = 1\nradius = -1\n", "radius: must be positive"),
+    ("[wheels]\nradius = 0.2\nhalf_track = 0.2\nmass = 1\n[[bodies]]\nname = 'b'\n"
+     "shape = 'point'\nmass = 1\ncom = [0, 0, -0.25]\n",
+     "bodies[0] (b): com: 0.25 m below the axle, more than the wheels' radius 0.2 m"),
 ])
 def test_bad_description_file_one_line_exit_2(tmp_path, content, fragment):
     f = tmp_path / "bad.toml"
@@ -558,8 +564,8 @@ def test_printed_choices_generate_the_checked_in_results(tmp_path):
     from mkrobot.runtime.compiled import DEFAULT_GENERATED, load_controller
 
     generate(DerivedModel(paper_printed_robot()), tmp_path / "g")
-    mine = load_controller("f64", tmp_path / "g")
-    ours = load_controller("f64", DEFAULT_GENERATED)
+    mine = load_controller(tmp_path / "g", "f64")
+    ours = load_controller(DEFAULT_GENERATED, "f64")
     singular = _input_map_singularity()
     S, Q, V = random_points(3000, 11)
     keep = (np.abs(np.abs(S[:, 4]) - singular) > 0.3) & (np.abs(S[:, 5:8].sum(axis=1)) > 0.1)
@@ -581,6 +587,7 @@ def test_printed_choices_generate_the_checked_in_results(tmp_path):
     assert worst <= 1e-12, worst
 
 
+@pytest.mark.slow
 def test_paper_controller_on_derived_plants():
     """On the plant with the print's choices the loop is the paper's; on the plant of the
     paper's text (the physical coupling sign) the wide ellipse under the original law does
@@ -614,6 +621,7 @@ def test_simulate_robot_through_generated_c():
     assert a["max_abs_u"] == pytest.approx(b["max_abs_u"], rel=1e-10)
 
 
+@pytest.mark.slow
 def test_simulate_broken_symmetry_robot():
     """With the axle as its output, the C path (generate, build, run) and the CasADi path run
     it alike; like every robot of this build, its axle's zero dynamics diverge within a

@@ -236,7 +236,7 @@ def test_body_point_g_and_D_against_finite_differences_of_the_plant(rigid):
     from mkrobot.runtime.compiled import generated_for, load_controller
 
     output = BodyPointOutput(0.06, 0.5, 1.0)
-    controller = load_controller("f64", generated_for(rigid, output))
+    controller = load_controller(generated_for(rigid, output), "f64")
     rate = _extended_rate(rigid, output)
     rng = np.random.default_rng(5)
     h = 1e-4
@@ -273,7 +273,7 @@ def body_api(rigid):
 
     design = default_design(rigid)
     folder = generated_for(rigid, design.output)
-    return {p: load_controller(p, folder) for p in ("f64", "f32")}, design
+    return {p: load_controller(folder, p) for p in ("f64", "f32")}, design
 
 
 @pytest.mark.parametrize("precision", ["f64", "f32"])

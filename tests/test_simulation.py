@@ -86,6 +86,7 @@ def test_singular_start_is_reported():
 
 
 @pytest.mark.parametrize("backend", ["c", "casadi"])
+@pytest.mark.slow
 def test_divergence_stops_without_nan_rows(backend):
     options = SimulationOptions(narrower_ellipse(120), "original", initial_state=COMMON_INITIAL_STATE,
                                 backend=backend, t_end=19.0)
@@ -567,7 +568,7 @@ def test_reference_loop_refuses_the_input_map_singularity_as_the_c_api_does():
 
     model = MKModel()
     loop = _Loop(SimulationOptions("narrow_ellipse", "robust"), model)
-    c = load_controller("f64")
+    c = load_controller(precision="f64")
     ref = np.zeros(8)
     gains = np.array(loop.gains)
     for alpha_star in singular_angles(model):

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from mkrobot.cli.common import (UsageError, add_model_options, add_output_option, design_of,
-                                finite, model_of, progress, require_emittable)
+                                finite, input_path, model_of, progress, require_emittable)
 
 #: Formats of --plot, by extension.
 PLOT_FORMATS = ("png", "svg", "pdf")
@@ -98,6 +98,10 @@ def add_run_options(p) -> None:
                         "description's quantities as mkrobot derive prints them: m_body, "
                         "z_body ...; missing keys are the controller's); default: the "
                         "controller's model is the plant")
+    g.add_argument("--plant-robot", metavar="F.toml",
+                   help="another robot's description as the plant (derived from it, "
+                        "docs/mechanics.md), e.g. the printed controller on the robot of the "
+                        "paper's text; needs --backend casadi")
     g.add_argument("--torque-limit", action=Given, type=finite, metavar="U", help="|u_i| <= U [N m]")
     g.add_argument("--torque-rate-limit", action=Given, type=finite, metavar="R",
                    help="|u_i(t_k) - u_i(t_k-1)| <= R TS [N m/s] (needs --sample-time)")
@@ -174,7 +178,7 @@ def run_from_args(args):
     :class:`~mkrobot.model.MKModel`, or a model derived from ``--robot``); UsageError (or
     ParamsError) when they break a rule."""
     from mkrobot.model import MKModel
-    from mkrobot.params import ParamsError, RobotParams, params_from_mapping
+    from mkrobot.params import ParamsError, params_from_mapping
     from mkrobot.simulation.options import RUN_KEYS, OptionError, options_from_mapping
 
     values, source = {}, getattr(args, "from_json", None)
@@ -211,6 +215,13 @@ def run_from_args(args):
     values.update(given)
     if getattr(args, "plant_params", None):
         values["plant_params"] = given["plant_params"] = _plant_table(args.plant_params, model)
+    if getattr(args, "plant_robot", None):
+        if args.plant_params:
+            raise UsageError("--plant-params and --plant-robot: one plant")
+        from mkrobot.model.mechanics import load_robot
+
+        values.pop("plant_params", None)
+        values["plant_robot"] = given["plant_robot"] = load_robot(input_path(args.plant_robot))
     try:
         options = options_from_mapping(
             values, model.params if isinstance(model, MKModel) else model)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import re
 
-from mkrobot.cli.common import UsageError, progress
+from mkrobot.cli.common import UsageError, input_path, progress
 
 #: ``tcp://HOST:PORT`` (HOST a name, an IPv4 address or a bracketed IPv6 address).
 _SCHEDULER = re.compile(r"tcp://(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):(\d{1,5})\Z")
@@ -51,6 +51,10 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    try:
+        import pyarrow  # noqa: F401  (the results are parquet tables)
+    except ImportError:
+        raise UsageError("study needs pyarrow: pip install 'mkrobot[studies]'") from None
     from mkrobot.files import output_dir
     from mkrobot.studies.execute import ClusterUnavailable, chunk_size_of, default_workers
     from mkrobot.studies.results import StudyFolder
@@ -58,7 +62,8 @@ def run(args) -> int:
     from mkrobot.studies.spec import SpecError, load_spec
 
     try:
-        spec = load_spec(args.spec, getattr(args, "robot", None))
+        robot = getattr(args, "robot", None)
+        spec = load_spec(input_path(args.spec), input_path(robot) if robot else None)
     except SpecError as exc:
         raise UsageError(str(exc)) from None
     out = output_dir(args.out, "--out")

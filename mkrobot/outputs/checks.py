@@ -19,8 +19,6 @@ the ``internal_dynamics`` table of ``mkrobot check --json``.
 """
 from __future__ import annotations
 
-from typing import Callable
-
 import casadi as ca
 import numpy as np
 

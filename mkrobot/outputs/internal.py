@@ -173,7 +173,7 @@ class Scan:
     def unstable_intervals(self) -> list[tuple[float, float]]:
         """The alpha intervals [rad] where the held motion diverges."""
         bad = self.rate > 0
-        out, start = [], None
+        out, start, previous = [], None, None
         for a, b in zip(self.alpha, bad):
             if b and start is None:
                 start = a
@@ -215,8 +215,7 @@ class Trim:
 def trim(model: RobotModel, output: Output = AXLE, speed: float = 0.25) -> Trim:
     """Straight motion of ``model`` at ``speed``: ``eta = (V/2, V/2, 0)`` with the swing angle
     and torques for which ``eta' = 0``, and the output's own states moving with it."""
-    M, N, B = (ca.Function("M", [a := ca.SX.sym("a")], [model.inertia(a)]), None,
-               np.array(ca.evalf(ca.DM(model.input_matrix()))))
+    B = np.array(ca.evalf(ca.DM(model.input_matrix())))
     eta = np.array([speed / 2, speed / 2, 0.0])
     alpha_sym = ca.SX.sym("alpha")
     n_fn = ca.Function("N", [alpha_sym], [model.coriolis(alpha_sym, ca.DM(eta))])

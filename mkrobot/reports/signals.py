@@ -81,7 +81,7 @@ def run_signals(result: SimulationResult, max_points: int = 2500) -> RunSignals:
     options = result.options
     rows = plot_rows(len(result.t), max_points)
     s, q, u, ref = result.states[rows], result.q[rows], result.u[rows], result.ref[rows]
-    controller = load_controller(options.precision, generated_for(model, options.output))
+    controller = load_controller(generated_for(model, options.output), options.precision)
     gains, eps = np.array(options.gains.as_tuple()), np.array(options.damping)
     state = result.controller_states[rows]
     if controller.states == 1:

@@ -29,6 +29,7 @@ from mkrobot.files import OutputError, probe_writable
 from mkrobot.model import MKModel
 from mkrobot.outputs.tracked import AXLE, Output
 from mkrobot.params import RobotParams
+from mkrobot.progress import report
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
 RUNTIME_DIR = Path(__file__).resolve().parent
@@ -55,6 +56,14 @@ def paper_generated() -> Path:
 
 
 DEFAULT_GENERATED = paper_generated()
+#: The examples inside an installed package (examples/robots, studies, hand_derived).
+SHIPPED_EXAMPLES = PACKAGE_DIR / "examples"
+
+
+def examples_dir() -> Path:
+    """The clone's ``examples/``, else the copy shipped in the package."""
+    root = repository_root()
+    return root / "examples" if root is not None else SHIPPED_EXAMPLES
 #: The closed loop, the plant kernels (parameters as run-time inputs) and the PRNG.
 SIMULATION_SOURCES = (SIMULATION_SOURCE, CSRC_DIR / "mk_plant.c", CSRC_DIR / "mk_random.c")
 
@@ -180,7 +189,10 @@ def library_path(generated: Path = DEFAULT_GENERATED, extra_flags: tuple[str, ..
         flags += ("-DMK_SIM_FAMILY_PLANT",)
     options = BuildOptions(flags=flags, include_dirs=include_dirs)
     try:
-        return cached_shared_library(sources, cache_dir(), "mkrobot", options)
+        return cached_shared_library(
+            sources, cache_dir(), "mkrobot", options,
+            before_build=lambda: report(f"compiling {generated} with the simulation loop "
+                                        f"(once; cached in {cache_dir()})"))
     except OSError as exc:
         raise CacheError(f"{_cache_label()}: cannot write ({exc.strerror})") from None
     except BuildError:
@@ -214,6 +226,7 @@ def generated_for(params, output: Output = AXLE) -> Path:
     if (folder / MANIFEST).is_file() and not (folder / JOURNAL).exists():
         return folder
     require_cache()
+    report(f"generating the C of this robot into {folder} (once per robot; then cached)")
     try:
         generate(model, folder, output=output)
     except OSError as exc:  # includes GenerateError
@@ -313,13 +326,58 @@ def _loaded(path: Path):
     return load_library(path)
 
 
-def load_controller(precision: str = "f64", generated: Path = DEFAULT_GENERATED,
-                    extra_flags: tuple[str, ...] = (), family=None) -> CompiledController:
-    """Build if needed and load the C API of ``precision`` (``"f64"`` or ``"f32"``); the
-    library holds the loop too, with the plant kernel of ``family`` when given."""
+def load_controller(source=None, precision: str = "f64", *,
+                    extra_flags: tuple[str, ...] = (), output: Output | None = None,
+                    family=None) -> CompiledController:
+    """Build if needed and load the C API of one robot in one precision.
+
+    Parameters
+    ----------
+    source : what the C is for: None (the paper's parameters: the checked-in ``generated/``),
+        a :class:`~mkrobot.params.RobotParams` or a model (``MKModel``, ``DerivedModel``:
+        its C generated once into the cache), or a folder that ``generate`` wrote.
+    precision : ``"f64"`` or ``"f32"``.
+    extra_flags : more compiler flags (e.g. sanitizers); the library is cached per flags.
+    output : the tracked output of a model's C (:mod:`mkrobot.outputs`); None: the model's
+        default design (the axle for the printed model, a body point for a described robot).
+    family : a plant family emitted at run time whose kernel the library's loop holds
+        (:func:`mkrobot.runtime.plant_source.description_family`), or None.
+
+    Examples
+    --------
+    ``load_controller(precision="f32")``, ``load_controller(RobotParams(mc=8.0))``,
+    ``load_controller("my_generated", "f64")``. The former order ``load_controller("f64",
+    folder)`` still works, with a DeprecationWarning.
+
+    Raises
+    ------
+    ValueError
+        For a precision other than f64 and f32.
+    CacheError
+        When the cache folder cannot be written.
+    """
+    legacy = (isinstance(source, str) and source in ("f64", "f32")
+              and (precision == "f64" or precision not in ("f64", "f32")))
+    if legacy:
+        import warnings
+
+        warnings.warn("load_controller(precision, generated) is deprecated: use "
+                      "load_controller(generated, precision)", DeprecationWarning, stacklevel=2)
+        source, precision = (None if precision == "f64" else precision), source
     if precision not in ("f64", "f32"):
         raise ValueError(f"precision: must be f64 or f32, got {precision!r}")
-    path = library_path(Path(generated), tuple(extra_flags), family)
+    if source is None:
+        generated = DEFAULT_GENERATED
+    elif isinstance(source, (str, os.PathLike)):
+        generated = Path(source)
+    else:
+        model = MKModel(source) if isinstance(source, RobotParams) else source
+        if output is None:
+            from mkrobot.outputs.design import default_design
+
+            output = default_design(model).output
+        generated = generated_for(model, output)
+    path = library_path(generated, tuple(extra_flags), family)
     library = _loaded(path)
     states = controller_state_size(Path(generated))
     return CompiledController(precision, path, library, _api(library, precision, states), states)

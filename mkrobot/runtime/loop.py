@@ -184,7 +184,7 @@ def _chunks(n: int) -> Iterator[tuple[int, int]]:
 def loop_for(generated=DEFAULT_GENERATED, family=None) -> Loop:
     """The :class:`Loop` of the library built from ``generated`` (with the plant kernel of
     ``family``, a family emitted at run time, when given; built and loaded once)."""
-    return Loop(load_controller("f64", generated, family=family).library)
+    return Loop(load_controller(generated, "f64", family=family).library)
 
 
 __all__ = ["Loop", "Rows", "SimConfig", "SimMetrics", "make_config", "loop_for", "CHUNK_STEPS"]

@@ -18,6 +18,7 @@ from mkrobot.emission import exports
 from mkrobot.emission.exports import reference_functions
 from mkrobot.model import MKModel
 from mkrobot.progress import bar
+from mkrobot.simulation.options import plant_model
 from mkrobot.simulation.outcome import DIVERGED, LOST_TRACK, PLANT_NONFINITE, outcome_from_rows
 from mkrobot.simulation.plant import generalized_disturbance
 
@@ -128,9 +129,7 @@ class _Loop:
         if options.plant is None and not self.c.disturbed:
             self.plant = lambda z, u_, t: np.array(fns["dynamics"](z[:8], u_)).ravel()
         else:
-            plant = options.plant
-            model = (model if plant is None else plant if hasattr(plant, "quantity_values")
-                     else MKModel(plant))
+            model = plant_model(options.plant) if options.plant is not None else model
             force = generalized_disturbance(model, s, w)
             extra = ca.vertcat(ca.DM.zeros(5), ca.solve(model.inertia(s[4]), force))
             fn = ca.Function("plant", [s, u, w], [model.dynamics(s, u) + extra])

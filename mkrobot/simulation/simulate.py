@@ -19,7 +19,8 @@ from mkrobot.runtime.compiled import generated_for
 from mkrobot.runtime.loop import CHUNK_STEPS, MAX_PLANT_PARAMS, loop_for, make_config
 from mkrobot.runtime.plant_source import FAMILIES
 from mkrobot.simulation.options import (BACKENDS, LAWS, PRECISIONS, OptionError,
-                                        SimulationOptions, options_to_mapping, resolved)
+                                        SimulationOptions, options_to_mapping, plant_model,
+                                        resolved)
 from mkrobot.simulation.outcome import SIM_ERRORS, RunOutcome, failure_kind
 from mkrobot.simulation.plant import plant_family
 from mkrobot.simulation.reference_loop import closed_loop_function, run_reference
@@ -60,10 +61,7 @@ class SimulationResult:
     @property
     def plant_model(self) -> RobotModel:
         """The model the plant was integrated with."""
-        plant = self.options.plant
-        if plant is None:
-            return self.model
-        return MKModel(plant) if isinstance(plant, RobotParams) else plant
+        return plant_model(self.options.plant) if self.options.plant is not None else self.model
 
     @property
     def failure_code(self) -> int:
@@ -234,13 +232,20 @@ def _outcome(metrics, wall: float) -> RunOutcome:
         min_abs_eta123=float(metrics.min_abs_eta123), sim_wall_s=wall)
 
 
+def c_loop(options: SimulationOptions, model: RobotModel):
+    """The C loop a run of ``options`` (resolved for ``model``) runs in: its controller's
+    library, with the plant kernel it needs (built and loaded once per process)."""
+    options = resolved(options, model)
+    return loop_for(generated_for(model, options.output), plant_kernel_family(options, model))
+
+
 def run_c(options: SimulationOptions, model: RobotModel, record: bool = True,
           on_chunk=None):
     """Run the C loop of the controller for ``model``: ``(outcome, rows or None)``;
     ``on_chunk(steps_done)`` after each chunk."""
     options = resolved(options, model)
     config = loop_config(options, model)
-    loop = loop_for(generated_for(model, options.output), plant_kernel_family(options, model))
+    loop = c_loop(options, model)
     metrics, rows, wall = loop.run(config, lambda k0, count: reference_table(options, k0, count),
                                    options.recorded_rows() if record else 0, on_chunk)
     return _outcome(metrics, wall), rows

@@ -193,6 +193,11 @@ def execute(spec: StudySpec, todo: list[tuple[int, range]], workers: int,
             scheduler: str | None = None) -> Iterator[tuple[int, list[dict]]]:
     """The chunks of ``todo`` by the chosen executor: a scheduler address, else ``workers``
     local processes (1: in this process)."""
+    if spec.robot:      # generate and build the robot's C once, before any worker
+        from mkrobot.simulation.simulate import c_loop
+
+        inputs = spec.run(0)
+        c_loop(inputs.options(spec.controller), spec.controller)
     if scheduler:
         return run_cluster(spec, todo, scheduler)
     if workers <= 1 or len(todo) <= 1:

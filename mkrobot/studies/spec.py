@@ -432,9 +432,13 @@ def load_spec(path: str | Path, robot: str | Path | None = None) -> StudySpec:
 def spec_from_toml(data: dict, base: Path = Path("."), robot: str | Path | None = None
                    ) -> StudySpec:
     """Validate parsed TOML (see :func:`load_spec`); paths relative to ``base``; ``robot``
-    (a description's path) in place of the spec's ``params`` or ``robot``."""
+    (a description's path) in place of the spec's ``robot`` (a spec with ``params`` is
+    refused with it)."""
     if robot is not None:
-        data = {k: v for k, v in data.items() if k not in ("params", "robot")}
+        if "params" in data:
+            _fail("params", "given with --robot: the robot's description is the controller "
+                            "(scale its quantities with plant_scale or draws instead)")
+        data = {k: v for k, v in data.items() if k != "robot"}
         data["robot"] = str(Path(robot).resolve())
     for key in data:
         if key not in TOP_KEYS:

@@ -135,6 +135,12 @@ class RobotDescription:
             if not name.isidentifier():
                 raise DescriptionError(f"bodies: name {name!r}: must be a word "
                                        "(letters, digits, _), it names printed quantities")
+        for index, body in enumerate(self.bodies):
+            if body.com[2] < -self.wheels.radius:
+                raise DescriptionError(
+                    f"bodies[{index}] ({body.name}): com: {-body.com[2]:g} m below the axle, "
+                    f"more than the wheels' radius {self.wheels.radius:g} m: at rest "
+                    "(alpha = 0) it would be below the ground")
 
     def as_dict(self) -> dict:
         """Every value of the description as plain JSON-ready data."""
@@ -274,12 +280,18 @@ def description_from_mapping(values: dict) -> RobotDescription:
 
 def description_from_dict(data: dict) -> RobotDescription:
     """The inverse of :meth:`RobotDescription.as_dict` (a study's manifest keeps its robot
-    this way)."""
+    this way).
+
+    Raises
+    ------
+    DescriptionError
+        For values that break a rule, as :func:`description_from_mapping`.
+    """
     w, m = data["wheels"], data["motors"]
+    inertia = tuple(w["inertia"]) if w.get("inertia") is not None else None
     return RobotDescription(
         name=data["name"], gravity=data["gravity"],
-        wheels=Wheels(w["radius"], w["half_track"], w["mass"], w["shape"],
-                      tuple(w["inertia"]) if w["inertia"] is not None else None),
+        wheels=Wheels(w["radius"], w["half_track"], w["mass"], w["shape"], inertia),
         motors=Motors(tuple(m["friction"]), m["rotor_inertia"], m["gear_ratio"]),
         bodies=tuple(RigidBody(b["name"], b["mass"], tuple(b["com"]), b["shape"],
                                tuple((k, _dim(b["dims"][k])) for k in SHAPES[b["shape"]]),
