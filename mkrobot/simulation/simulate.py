@@ -282,7 +282,8 @@ def simulate(options: SimulationOptions, params: RobotParams | None = None,
     controller = _controller(params, model)
     options = resolved(options, controller)
     options.check_memory()
-    _require_plant_family(options, controller)
+    if options.backend == "c":   # the C loop's plant kernel: a family's (the Python loop any)
+        _require_plant_family(options, controller)
     n, h, substeps = options.grid()
     if options.backend == "c":
         outcome, rows = run_c(options, controller, True, on_chunk)
