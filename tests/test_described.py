@@ -121,3 +121,22 @@ def test_simulate_printed_controller_on_a_described_plant(tmp_path):
         proc = run_cli(*args, "--plant-robot", str(ROBOTS / "paper.toml"))
         lines = proc.stderr.strip().splitlines()
         assert proc.returncode == 2 and len(lines) == 1 and fragment in lines[0], proc.stderr
+
+
+def test_derived_model_with_other_R_and_d_moves_with_them():
+    """A derived model with the quantities R and d overridden (a plant of a study) has the
+    kinematics of those values, as the plant family's model (QuantityModel, the C plant)
+    has: heading and rates at a random state agree, and differ from the described ones."""
+    from mkrobot.model.mechanics.parametric import QuantityModel
+
+    robot = load_robot(ROBOTS / "paper.toml")
+    values = {"R": 0.3, "d": 0.2}
+    model = DerivedModel(robot).with_quantities(values)
+    family = QuantityModel(robot, values)
+    s, u = ca.DM([0.1, -0.2, 0.4, -0.3, 0.2, 0.1, 0.3, -0.05]), ca.DM([0.5, -0.2])
+    ours = np.array(ca.evalf(model.dynamics(s, u))).ravel()
+    theirs = np.array(ca.evalf(family.dynamics(s, u))).ravel()
+    nominal = np.array(ca.evalf(DerivedModel(robot).dynamics(s, u))).ravel()
+    assert np.allclose(ours, theirs, rtol=1e-12, atol=1e-12)
+    assert model.wheel_radius == 0.3 and model.half_track == 0.2
+    assert np.abs(ours[:5] - nominal[:5]).max() > 1e-2

@@ -235,13 +235,13 @@ class DerivedModel:
 
     @property
     def half_track(self) -> float:
-        """d [m]."""
-        return self.robot.wheels.half_track
+        """d [m] (the quantity ``d``: overrides included)."""
+        return dict(self.quantities).get("d", self.robot.wheels.half_track)
 
     @property
     def wheel_radius(self) -> float:
-        """R [m]."""
-        return self.robot.wheels.radius
+        """R [m] (the quantity ``R``: overrides included)."""
+        return dict(self.quantities).get("R", self.robot.wheels.radius)
 
     def inertia(self, alpha):
         """Inertia matrix ``M(alpha)``, 3x3 [kg m^2]."""
