@@ -14,7 +14,7 @@ if(EXISTS "${MK_CONTROLLER_JOURNAL}" OR IS_SYMLINK "${MK_CONTROLLER_JOURNAL}")
           "complete it")
 endif()
 add_library(mk_controller STATIC mk_controller_f32.c mk_controller_f64.c mk_extended_f32.c
-            mk_extended_f64.c)
+            mk_extended_f64.c mk_estimator_f32.c mk_estimator_f64.c)
 target_include_directories(mk_controller PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(mk_controller PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON
                       C_EXTENSIONS OFF)

@@ -56,7 +56,8 @@
  * Build: compile mk_controller_f32.c (float, for a single-precision FPU; it needs no
  * library, its sine and cosine are its own) and/or mk_controller_f64.c (double; -lm for
  * sin and cos beyond |x| = 2^19), and, to call mk_ext_*, mk_extended_f32.c and/or
- * mk_extended_f64.c (-lm: expf and fmaxf in float); or add this folder with one line:
+ * mk_extended_f64.c (-lm: expf and fmaxf in float), and, to call mk_est_*,
+ * mk_estimator_f32.c and/or mk_estimator_f64.c (-lm); or add this folder with one line:
  *   CMake: add_subdirectory(generated) and link the target mk_controller;
  *   Make:  include generated/mk_controller.mk and add $(MK_CONTROLLER_SRCS).
  * Updates: mkrobot generate replaces this folder's files one rename at a time, under a
@@ -79,6 +80,7 @@ extern "C" {
 #define MK_ERR_NONFINITE_OUTPUT 4  /* the result overflowed to a non-finite value */
 #define MK_ERR_NULL 5  /* a pointer argument is NULL */
 #define MK_ERR_INPUT_MAP_SINGULAR 6  /* |den| < MK_INPUT_MAP_TOL (with q != 0 where only G's q column divides by den): the input map is too close to singular (alpha near alpha*) for the torque to mean anything */
+#define MK_ERR_INVALID_CONFIG 7  /* a configuration value out of its range (mk_est_*: counts_per_turn <= 0) */
 
 #define MK_SINGULAR_TOL_F64 1e-09
 #define MK_SINGULAR_TOL_F32 1e-06f
@@ -169,6 +171,65 @@ int mk_ext_step_f32(mk_ext_state_f32 *state, const float s[8], const float ref[8
                     const mk_ext_config_f32 *config, float ts, float u[2]);
 int mk_ext_rate_f32(const mk_ext_state_f32 *state, const float s[8], const float ref[8],
                     const mk_ext_config_f32 *config, float u[2], mk_ext_state_f32 *rate);
+
+/* ---- the state estimator (docs/estimation.md) ----
+ * A constant-gain extended Kalman filter from the wheel encoders and a body IMU, defined in
+ * mk_estimator_f32.c and mk_estimator_f64.c (link them only where mk_est_* is called; f32:
+ * libm's atan2f, in mk_est_init). Its state, a caller-owned mk_est_state_*, is the estimate s
+ * (layout of s above) and the gyro's bias. Per sample:
+ *   mk_est_init_*     from a first reading at rest: (x, y) = pose [m], the wheel angles from
+ *                     the counts, alpha from the accelerometer, no speed, no bias;
+ *   mk_est_step_*     predict by the model over ts [s] with the torque u [N m] that acted
+ *                     over it (the clipped command), then correct with the readings:
+ *                     counts[2] (whole counts of phi1, phi2: floor(phi N / 2 pi)), gyro[3]
+ *                     [rad/s] and acc[3] [m/s^2] in the body frame (x forward, y toward
+ *                     wheel 1, z up at alpha = 0); s[8] = the new estimate;
+ *   mk_est_predict_*  ahead = s after one sample of ts under the held torque u (RK4 of the
+ *                     model): a command that acts K samples late is computed at the state
+ *                     predicted through the K commands in flight.
+ * Errors as for mk_control (NULL, a non-finite input (every member of *state and *config),
+ * MK_ERR_INVALID_CONFIG for counts_per_turn <= 0, overflow): every output zero and *state
+ * unchanged (mk_est_init: zeroed); ts <= 0 leaves the state as it is (s = its estimate).
+ * The gains come from mkrobot (mkrobot.estimation.design) for a sensor description and a
+ * sample time: mkrobot generate --sensors F.toml --sample-time TS writes them below.
+ */
+#define MK_EST_STATE_SIZE 11
+
+typedef struct mk_est_state_f64 {
+  double s[8]; /* the estimated state (layout of s) */
+  double gyro_bias[3]; /* the gyro's estimated bias, body axes [rad/s] */
+} mk_est_state_f64;
+
+typedef struct mk_est_config_f64 {
+  double gains[9][8]; /* K: the correction of (phi1, phi2, alpha, eta1, eta2, eta3, b_x, b_y, b_z) by the readings' innovations (phi1, phi2, gyro x y z, acc x y z) [SI units] */
+  double counts_per_turn; /* N, encoder counts per wheel revolution (> 0) */
+  double imu_position[3]; /* the IMU's position in the body frame from the axle's centre [m] */
+} mk_est_config_f64;
+
+typedef struct mk_est_state_f32 {
+  float s[8]; /* the estimated state (layout of s) */
+  float gyro_bias[3]; /* the gyro's estimated bias, body axes [rad/s] */
+} mk_est_state_f32;
+
+typedef struct mk_est_config_f32 {
+  float gains[9][8]; /* K: the correction of (phi1, phi2, alpha, eta1, eta2, eta3, b_x, b_y, b_z) by the readings' innovations (phi1, phi2, gyro x y z, acc x y z) [SI units] */
+  float counts_per_turn; /* N, encoder counts per wheel revolution (> 0) */
+  float imu_position[3]; /* the IMU's position in the body frame from the axle's centre [m] */
+} mk_est_config_f32;
+
+int mk_est_init_f64(mk_est_state_f64 *state, const double pose[2], const double counts[2],
+                    const double acc[3], const mk_est_config_f64 *config);
+int mk_est_step_f64(mk_est_state_f64 *state, const double counts[2], const double gyro[3],
+                    const double acc[3], const double u[2], const mk_est_config_f64 *config, double ts,
+                    double s[8]);
+int mk_est_predict_f64(const double s[8], const double u[2], double ts, double ahead[8]);
+
+int mk_est_init_f32(mk_est_state_f32 *state, const float pose[2], const float counts[2],
+                    const float acc[3], const mk_est_config_f32 *config);
+int mk_est_step_f32(mk_est_state_f32 *state, const float counts[2], const float gyro[3],
+                    const float acc[3], const float u[2], const mk_est_config_f32 *config, float ts,
+                    float s[8]);
+int mk_est_predict_f32(const float s[8], const float u[2], float ts, float ahead[8]);
 
 #ifdef __cplusplus
 }

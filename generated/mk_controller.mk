@@ -13,11 +13,11 @@ ifneq ($(wildcard $(MK_CONTROLLER_DIR)/.mkrobot-generated.journal),)
 $(error $(MK_CONTROLLER_DIR): an update by mkrobot generate is under way or was interrupted (.mkrobot-generated.journal is there), its files may be a mix of old and new; run mkrobot generate --out $(MK_CONTROLLER_DIR) to complete it)
 endif
 MK_CONTROLLER_BUILD ?= mk_controller_build
-MK_CONTROLLER_SRCS_F32 := $(MK_CONTROLLER_DIR)/mk_controller_f32.c $(MK_CONTROLLER_DIR)/mk_extended_f32.c
-MK_CONTROLLER_SRCS_F64 := $(MK_CONTROLLER_DIR)/mk_controller_f64.c $(MK_CONTROLLER_DIR)/mk_extended_f64.c
+MK_CONTROLLER_SRCS_F32 := $(MK_CONTROLLER_DIR)/mk_controller_f32.c $(MK_CONTROLLER_DIR)/mk_extended_f32.c   $(MK_CONTROLLER_DIR)/mk_estimator_f32.c
+MK_CONTROLLER_SRCS_F64 := $(MK_CONTROLLER_DIR)/mk_controller_f64.c $(MK_CONTROLLER_DIR)/mk_extended_f64.c   $(MK_CONTROLLER_DIR)/mk_estimator_f64.c
 MK_CONTROLLER_SRCS := $(MK_CONTROLLER_SRCS_F32) $(MK_CONTROLLER_SRCS_F64)
-MK_CONTROLLER_OBJS_F32 := $(MK_CONTROLLER_BUILD)/mk_controller_f32.o $(MK_CONTROLLER_BUILD)/mk_extended_f32.o
-MK_CONTROLLER_OBJS_F64 := $(MK_CONTROLLER_BUILD)/mk_controller_f64.o $(MK_CONTROLLER_BUILD)/mk_extended_f64.o
+MK_CONTROLLER_OBJS_F32 := $(MK_CONTROLLER_BUILD)/mk_controller_f32.o $(MK_CONTROLLER_BUILD)/mk_extended_f32.o   $(MK_CONTROLLER_BUILD)/mk_estimator_f32.o
+MK_CONTROLLER_OBJS_F64 := $(MK_CONTROLLER_BUILD)/mk_controller_f64.o $(MK_CONTROLLER_BUILD)/mk_extended_f64.o   $(MK_CONTROLLER_BUILD)/mk_estimator_f64.o
 MK_CONTROLLER_OBJS := $(MK_CONTROLLER_OBJS_F32) $(MK_CONTROLLER_OBJS_F64)
 MK_CONTROLLER_CPPFLAGS := -I$(MK_CONTROLLER_DIR)
 MK_CONTROLLER_OWN_CFLAGS := -std=c99

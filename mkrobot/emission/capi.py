@@ -14,7 +14,7 @@ import numpy as np
 from codegen.emit import emit_kernels, format_literal, includes, non_finite_propagation
 from codegen.options import EmitOptions
 from codegen.rounding import RoundingModel, emitted_model
-from mkrobot.emission import extended, stateful
+from mkrobot.emission import estimator, extended, stateful
 from mkrobot.emission.c_text import elements, join_lines, nonfinite_sum
 from mkrobot.emission.exports import exported_kernels, extended_kernels
 from mkrobot.emission.singularity import (band_half_width, divided_columns, input_map_tolerance,
@@ -28,7 +28,8 @@ REGENERATE_ROBOT = "mkrobot generate --robot F.toml --out DIR  (F.toml: the robo
 #: The C sources of the firmware API: the paper's laws, then the extended law
 #: (docs/extended-law.md) in translation units of its own, so that an image that does not
 #: call ``mk_ext_*`` links none of it (and, in f32, no libm).
-SOURCES = ("mk_controller_f32.c", "mk_controller_f64.c", "mk_extended_f32.c", "mk_extended_f64.c")
+SOURCES = ("mk_controller_f32.c", "mk_controller_f64.c", "mk_extended_f32.c", "mk_extended_f64.c",
+           "mk_estimator_f32.c", "mk_estimator_f64.c")
 HEADER = "mk_controller.h"
 
 #: Error codes: name, value, meaning.
@@ -42,6 +43,8 @@ ERRORS = (
     ("MK_ERR_INPUT_MAP_SINGULAR", 6, "|den| < MK_INPUT_MAP_TOL (with q != 0 where only G's q "
      "column divides by den): the input map is too close to singular (alpha near alpha*) "
      "for the torque to mean anything"),
+    ("MK_ERR_INVALID_CONFIG", 7, "a configuration value out of its range (mk_est_*: "
+     "counts_per_turn <= 0)"),
 )
 #: |eta123| at or below which the original law reports MK_ERR_SINGULAR [m/s].
 SINGULAR_TOL = {"f64": 1e-9, "f32": 1e-6}
@@ -160,9 +163,10 @@ def guard_condition(model: MKModel, precision: str, q: str = "q", output: Output
     return f"({below}) && (({q} < {zero}) || ({q} > {zero}))"
 
 
-def header(model: MKModel, output: Output = AXLE, gains=None) -> str:
+def header(model: MKModel, output: Output = AXLE, gains=None, estimation=None) -> str:
     """The text of ``mk_controller.h`` (for an output other than the axle, with the design's
-    ``gains`` as ``MK_DESIGN_GAINS_*`` when given)."""
+    ``gains`` as ``MK_DESIGN_GAINS_*`` when given; with an estimator's design, its
+    configuration as ``MK_EST_CONFIG_*``)."""
     codes = "\n".join(f"#define {name} {value}  /* {doc} */" for name, value, doc in ERRORS)
     tolerances = input_map_tolerances(model, output)
     f64, f32 = EmitOptions("f64").real, EmitOptions("f32").real
@@ -205,7 +209,8 @@ def header(model: MKModel, output: Output = AXLE, gains=None) -> str:
  * Build: compile mk_controller_f32.c (float, for a single-precision FPU; it needs no
  * library, its sine and cosine are its own) and/or mk_controller_f64.c (double; -lm for
  * sin and cos beyond |x| = 2^19), and, to call mk_ext_*, mk_extended_f32.c and/or
- * mk_extended_f64.c (-lm: expf and fmaxf in float); or add this folder with one line:
+ * mk_extended_f64.c (-lm: expf and fmaxf in float), and, to call mk_est_*,
+ * mk_estimator_f32.c and/or mk_estimator_f64.c (-lm); or add this folder with one line:
  *   CMake: add_subdirectory(generated) and link the target mk_controller;
  *   Make:  include generated/mk_controller.mk and add $(MK_CONTROLLER_SRCS).
  * Updates: mkrobot generate replaces this folder's files one rename at a time, under a
@@ -228,7 +233,7 @@ extern "C" {{
 /* |den| [kg m^3] below which the input map is refused: MK_ERR_INPUT_MAP_SINGULAR (above). */
 #define MK_INPUT_MAP_TOL_F64 {format_literal(tolerances["f64"], f64)}
 #define MK_INPUT_MAP_TOL_F32 {format_literal(tolerances["f32"], f32)}
-{prototypes}{extended.header_text(output)}
+{prototypes}{extended.header_text(output)}{estimator.header_text()}{estimator.design_text(estimation) if estimation is not None else ""}
 #ifdef __cplusplus
 }}
 #endif
@@ -465,11 +470,15 @@ $(error $(MK_CONTROLLER_DIR): an update by mkrobot generate is under way or was 
 mkrobot generate --out $(MK_CONTROLLER_DIR) to complete it)
 endif
 MK_CONTROLLER_BUILD ?= mk_controller_build
-MK_CONTROLLER_SRCS_F32 := $(MK_CONTROLLER_DIR)/mk_controller_f32.c $(MK_CONTROLLER_DIR)/mk_extended_f32.c
-MK_CONTROLLER_SRCS_F64 := $(MK_CONTROLLER_DIR)/mk_controller_f64.c $(MK_CONTROLLER_DIR)/mk_extended_f64.c
+MK_CONTROLLER_SRCS_F32 := $(MK_CONTROLLER_DIR)/mk_controller_f32.c $(MK_CONTROLLER_DIR)/mk_extended_f32.c \
+  $(MK_CONTROLLER_DIR)/mk_estimator_f32.c
+MK_CONTROLLER_SRCS_F64 := $(MK_CONTROLLER_DIR)/mk_controller_f64.c $(MK_CONTROLLER_DIR)/mk_extended_f64.c \
+  $(MK_CONTROLLER_DIR)/mk_estimator_f64.c
 MK_CONTROLLER_SRCS := $(MK_CONTROLLER_SRCS_F32) $(MK_CONTROLLER_SRCS_F64)
-MK_CONTROLLER_OBJS_F32 := $(MK_CONTROLLER_BUILD)/mk_controller_f32.o $(MK_CONTROLLER_BUILD)/mk_extended_f32.o
-MK_CONTROLLER_OBJS_F64 := $(MK_CONTROLLER_BUILD)/mk_controller_f64.o $(MK_CONTROLLER_BUILD)/mk_extended_f64.o
+MK_CONTROLLER_OBJS_F32 := $(MK_CONTROLLER_BUILD)/mk_controller_f32.o $(MK_CONTROLLER_BUILD)/mk_extended_f32.o \
+  $(MK_CONTROLLER_BUILD)/mk_estimator_f32.o
+MK_CONTROLLER_OBJS_F64 := $(MK_CONTROLLER_BUILD)/mk_controller_f64.o $(MK_CONTROLLER_BUILD)/mk_extended_f64.o \
+  $(MK_CONTROLLER_BUILD)/mk_estimator_f64.o
 MK_CONTROLLER_OBJS := $(MK_CONTROLLER_OBJS_F32) $(MK_CONTROLLER_OBJS_F64)
 MK_CONTROLLER_CPPFLAGS := -I$(MK_CONTROLLER_DIR)
 MK_CONTROLLER_OWN_CFLAGS := -std=c99
@@ -498,7 +507,7 @@ if(EXISTS "${MK_CONTROLLER_JOURNAL}" OR IS_SYMLINK "${MK_CONTROLLER_JOURNAL}")
           "complete it")
 endif()
 add_library(mk_controller STATIC mk_controller_f32.c mk_controller_f64.c mk_extended_f32.c
-            mk_extended_f64.c)
+            mk_extended_f64.c mk_estimator_f32.c mk_estimator_f64.c)
 target_include_directories(mk_controller PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(mk_controller PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON
                       C_EXTENSIONS OFF)
@@ -513,21 +522,31 @@ endif()
 """
 
 
-def generated_files(model: MKModel, output: Output = AXLE, gains=None) -> dict[str, str]:
+def generated_files(model: MKModel, output: Output = AXLE, gains=None,
+                    estimation=None) -> dict[str, str]:
     """Every file of ``generated/`` by name for ``model`` and the tracked ``output`` (and the
-    design's ``gains``, in the header of an output other than the axle) (a new dict each
+    design's ``gains``, in the header of an output other than the axle; an estimator's
+    design, ``estimation.design.EstimatorDesign``, as ``MK_EST_CONFIG_*``) (a new dict each
     call; the texts of a model are emitted once per process: emission is deterministic)."""
-    return dict(_generated_files(model, output, gains if output != AXLE else None))
+    return dict(_generated_files(model, output, gains if output != AXLE else None, estimation))
+
+
+def _estimator_preamble(model, output):
+    def preamble(suffixed, options, what):
+        return _preamble(model, None, suffixed, options, what, output)
+    return preamble
 
 
 @lru_cache(maxsize=8)
-def _generated_files(model: MKModel, output: Output = AXLE,
-                     gains=None) -> tuple[tuple[str, str], ...]:
+def _generated_files(model: MKModel, output: Output = AXLE, gains=None,
+                     estimation=None) -> tuple[tuple[str, str], ...]:
     kernels = exported_kernels(model, output=output)
-    files = {HEADER: header(model, output, gains)}
+    files = {HEADER: header(model, output, gains, estimation)}
     for precision in ("f32", "f64"):
         files[f"mk_controller_{precision}.c"] = source(model, precision, kernels, output)
         files[f"mk_extended_{precision}.c"] = extended_source(model, precision, output)
+        files[f"mk_estimator_{precision}.c"] = estimator.source(
+            model, precision, _estimator_preamble(model, output))
     files["mk_controller.mk"] = MAKE_FRAGMENT
     files["CMakeLists.txt"] = CMAKE
     from mkrobot.emission import fused

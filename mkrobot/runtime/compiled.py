@@ -64,8 +64,10 @@ def examples_dir() -> Path:
     """The clone's ``examples/``, else the copy shipped in the package."""
     root = repository_root()
     return root / "examples" if root is not None else SHIPPED_EXAMPLES
-#: The closed loop, the plant kernels (parameters as run-time inputs) and the PRNG.
-SIMULATION_SOURCES = (SIMULATION_SOURCE, CSRC_DIR / "mk_plant.c", CSRC_DIR / "mk_random.c")
+#: The closed loop, the plant kernels (parameters as run-time inputs), the PRNG and the
+#: simulated sensors.
+SIMULATION_SOURCES = (SIMULATION_SOURCE, CSRC_DIR / "mk_plant.c", CSRC_DIR / "mk_random.c",
+                      CSRC_DIR / "mk_sensors.c")
 
 
 def cache_dir() -> Path:

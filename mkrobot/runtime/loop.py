@@ -17,11 +17,26 @@ import numpy as np
 from mkrobot.runtime.compiled import DEFAULT_GENERATED, load_controller
 
 MAX_PLANT_PARAMS = 32
+#: Entries of a row of raw readings (``MK_SIM_RAW``).
+RAW = 8
 #: Steps (or samples) per call into C when a run is long; a short run is one call.
 CHUNK_STEPS = 1 << 16
 
 _c_double_p = ctypes.POINTER(ctypes.c_double)
 _c_int64_p = ctypes.POINTER(ctypes.c_int64)
+
+
+class SensorConfig(ctypes.Structure):
+    """``mk_sensor_config`` (``csrc/mk_sensors.h``)."""
+
+    _fields_ = [
+        ("counts_per_turn", ctypes.c_double), ("imu_geometry", ctypes.c_double * 7),
+        ("gyro_std", ctypes.c_double), ("gyro_bias", ctypes.c_double * 3),
+        ("gyro_walk_std", ctypes.c_double), ("gyro_full_scale", ctypes.c_double),
+        ("gyro_resolution", ctypes.c_double), ("acc_std", ctypes.c_double),
+        ("acc_bias", ctypes.c_double * 3), ("acc_full_scale", ctypes.c_double),
+        ("acc_resolution", ctypes.c_double),
+    ]
 
 
 class SimConfig(ctypes.Structure):
@@ -41,6 +56,8 @@ class SimConfig(ctypes.Structure):
         ("eps", ctypes.c_double * 2), ("plant_params", ctypes.c_double * MAX_PLANT_PARAMS),
         ("extended", ctypes.c_int32), ("pad", ctypes.c_int32), ("ext_gains", ctypes.c_double * 8),
         ("ext_bandwidth", ctypes.c_double * 2), ("antiwindup_residual", ctypes.c_double),
+        ("sensors", ctypes.c_int32), ("predict", ctypes.c_int32), ("sensor", SensorConfig),
+        ("est_gains", ctypes.c_double * 72), ("est_imu_position", ctypes.c_double * 3),
     ]
 
 
@@ -54,6 +71,7 @@ class SimMetrics(ctypes.Structure):
         ("max_error", ctypes.c_double), ("max_error_after", ctypes.c_double),
         ("sum_sq_error_after", ctypes.c_double), ("peak_torque", ctypes.c_double),
         ("max_abs_alpha", ctypes.c_double), ("min_abs_eta123", ctypes.c_double),
+        ("sum_sq_torque", ctypes.c_double),
     ]
 
     def as_dict(self) -> dict:
@@ -62,30 +80,40 @@ class SimMetrics(ctypes.Structure):
 
 
 def make_config(**values) -> SimConfig:
-    """A :class:`SimConfig` from field values (sequences for the array fields)."""
+    """A :class:`SimConfig` from field values (sequences for the array fields, a mapping of
+    field values for ``sensor``)."""
     config = SimConfig()
+    _fill(config, values)
+    return config
+
+
+def _fill(config, values) -> None:
     for name, value in values.items():
         field = getattr(config, name)
-        if isinstance(field, ctypes.Array):
+        if isinstance(field, ctypes.Structure):
+            _fill(field, value)
+        elif isinstance(field, ctypes.Array):
             if len(value) > len(field):
                 raise ValueError(f"{name}: at most {len(field)} values, got {len(value)}")
             for i, v in enumerate(value):
                 field[i] = v
         else:
             setattr(config, name, value)
-    return config
 
 
 @dataclass
 class Rows:
-    """Rows copied out of a run: step index, state, q, applied torque, and the tracked
-    output's own controller states (``xi``; no columns for the axle)."""
+    """Rows copied out of a run: step index, state, q, applied torque, the tracked output's
+    own controller states (``xi``; no columns for the axle), the raw readings and the state
+    the controller saw (sampled runs; the true state in continuous ones)."""
 
     k: np.ndarray
     s: np.ndarray
     q: np.ndarray
     u: np.ndarray
     xi: np.ndarray = None
+    raw: np.ndarray = None     #: raw readings (counts[2], gyro[3], acc[3]); 0 without sensors
+    seen: np.ndarray = None    #: the state the controller saw (measured or estimated)
 
 
 class Loop:
@@ -106,7 +134,8 @@ class Loop:
         self._advance.restype = ctypes.c_int64
         self._advance.argtypes = [ctypes.POINTER(SimConfig), ctypes.c_void_p, _c_double_p,
                                   ctypes.c_int64, _c_int64_p, _c_double_p, _c_double_p,
-                                  _c_double_p, _c_double_p, ctypes.c_int64]
+                                  _c_double_p, _c_double_p, _c_double_p, _c_double_p,
+                                  ctypes.c_int64]
         own = library.mk_sim_own_states
         own.restype, own.argtypes = ctypes.c_int, []
         self.own_states = int(own())
@@ -138,7 +167,8 @@ class Loop:
         if capacity:
             rows = Rows(np.zeros(capacity, np.int64), np.zeros((capacity, 8)),
                         np.zeros(capacity), np.zeros((capacity, 2)),
-                        np.zeros((capacity, self.own_states)))
+                        np.zeros((capacity, self.own_states)), np.zeros((capacity, RAW)),
+                        np.zeros((capacity, 8)))
         written, n, wall = 0, config.n_steps, 0.0
         for k0, count in _chunks(n):
             table = reference(k0, count)
@@ -148,14 +178,15 @@ class Loop:
                 raise ValueError(f"reference: needs a C-contiguous float64 table of "
                                  f"({rows_needed}, 8), got {table.dtype} {table.shape}")
             if rows is None:
-                out = (None, None, None, None, None, 0)
+                out = (None, None, None, None, None, None, None, 0)
             else:
                 out = (rows.k[written:].ctypes.data_as(_c_int64_p),
                        rows.s[written:].ctypes.data_as(_c_double_p),
                        rows.q[written:].ctypes.data_as(_c_double_p),
                        rows.u[written:].ctypes.data_as(_c_double_p),
                        rows.xi[written:].ctypes.data_as(_c_double_p) if self.own_states
-                       else None, capacity - written)
+                       else None, rows.raw[written:].ctypes.data_as(_c_double_p),
+                       rows.seen[written:].ctypes.data_as(_c_double_p), capacity - written)
             start = time.perf_counter()
             written += self._advance(ctypes.byref(config), state,
                                      table.ctypes.data_as(_c_double_p), count, *out)
@@ -168,7 +199,7 @@ class Loop:
                 break
         if rows is not None:
             rows = Rows(rows.k[:written], rows.s[:written], rows.q[:written], rows.u[:written],
-                        rows.xi[:written])
+                        rows.xi[:written], rows.raw[:written], rows.seen[:written])
         return metrics, rows, wall
 
 
@@ -187,4 +218,4 @@ def loop_for(generated=DEFAULT_GENERATED, family=None) -> Loop:
     return Loop(load_controller(generated, "f64", family=family).library)
 
 
-__all__ = ["Loop", "Rows", "SimConfig", "SimMetrics", "make_config", "loop_for", "CHUNK_STEPS"]
+__all__ = ["Loop", "Rows", "SimConfig", "SensorConfig", "SimMetrics", "RAW", "make_config", "loop_for", "CHUNK_STEPS"]

@@ -59,6 +59,21 @@ def ellipse(a: float, b: float) -> Ellipse:
                    lambda t: (a * ca.cos(OMEGA * t), b * ca.sin(OMEGA * t)), (a, b))
 
 
+def sensors_of(value):
+    """A sensor description from its key value: None, a
+    :class:`~mkrobot.sensors.SensorDescription`, or a mapping of its tables."""
+    from mkrobot.sensors.description import SensorDescription, SensorError, sensors_from_mapping
+
+    if value is None or isinstance(value, SensorDescription):
+        return value
+    if isinstance(value, Mapping):
+        try:
+            return sensors_from_mapping(dict(value))
+        except SensorError as exc:
+            raise OptionError("sensors", "...", str(exc)) from None
+    raise OptionError("sensors", value, "must be a sensor description (a table)")
+
+
 def trajectory_of(value) -> Trajectory:
     """A trajectory from its key value: a built-in name, ``{"ellipse": [a, b]}`` or a
     :class:`Trajectory`."""
@@ -119,6 +134,14 @@ class SimulationOptions:
         error polynomial (75.86 for the paper's gains). Needs ``observer``.
     antiwindup_residual : the integral is frozen while ``|D v - (w - g)| > r |w - g|`` (and
         while a torque is at ``torque_limit``). Needs ``integral`` when not the default.
+    sensors : what the controller reads (a :class:`~mkrobot.sensors.SensorDescription`, or its
+        mapping): encoders and a body IMU through the state estimator (``mkrobot.estimation``;
+        needs a sample time, which the description may give, as its delay); None or an ideal
+        description: the controller sees the state (``conditions``' noise and encoders apply).
+    sensor_noise_scale : the sensors' noise densities and bias random walk times this.
+    predict_delay : compute each command at the state predicted through the commands in
+        flight (``delay_samples`` of them; the model, RK4 per sample), so that a delayed
+        command acts where it was meant to; needs a sample time.
     conditions : the real robot's :class:`Conditions` (or a mapping of them).
     plant : the plant: :class:`RobotParams` of the paper's printed model, a model derived
         from the controller's description (``DerivedModel``, its quantities at their values;
@@ -148,6 +171,9 @@ class SimulationOptions:
     observer: bool = False
     observer_bandwidth: float | None = None
     antiwindup_residual: float = extended.ANTIWINDUP_RESIDUAL
+    sensors: object = None
+    sensor_noise_scale: float = 1.0
+    predict_delay: bool = False
     conditions: Conditions = field(default_factory=Conditions)
     plant: RobotParams | RobotDescription | object | None = None
 
@@ -189,10 +215,12 @@ class SimulationOptions:
             put("conditions", Conditions(**self.conditions))
         elif not isinstance(self.conditions, Conditions):
             raise OptionError("conditions", self.conditions, "must be Conditions")
+        self._check_sensors(put)
         require_sampling(self.conditions, self.sample_time)
-        if self.observer and self.conditions.delay_samples > 1:
+        if self.extended and self.conditions.delay_samples > 1 and not self.predict_delay:
             raise OptionError("delay_samples", self.conditions.delay_samples,
-                              "the observer compensates at most 1 sample of delay")
+                              "the extended law's observer accounts for at most 1 sample of "
+                              "delay by itself: add predict_delay")
         if isinstance(self.plant, RobotDescription):
             if self.backend != "casadi":
                 raise OptionError(PLANT_ROBOT, self.plant.name,
@@ -203,6 +231,54 @@ class SimulationOptions:
             raise OptionError("plant_params", self.plant,
                               "must be RobotParams or a model derived from a description")
         self.grid()
+
+    def _check_sensors(self, put) -> None:
+        """The sensors, their sample time and delay, the predictor."""
+        put("sensors", sensors_of(self.sensors))
+        put("sensor_noise_scale", non_negative("sensor_noise_scale", self.sensor_noise_scale))
+        if not isinstance(self.predict_delay, (bool, np.bool_)):
+            raise OptionError("predict_delay", self.predict_delay, "must be true or false")
+        put("predict_delay", bool(self.predict_delay))
+        sensors = self.sensors
+        if sensors is not None and sensors.sample_time is not None:
+            if self.sample_time is None:
+                put("sample_time", sensors.sample_time)
+            elif self.sample_time != sensors.sample_time:
+                raise OptionError("sample_time", self.sample_time, "the sensor description "
+                                  f"says {sensors.sample_time:g} s")
+        if sensors is not None and sensors.delay_samples is not None:
+            delay = self.conditions.delay_samples
+            if delay == 0:
+                put("conditions", dataclasses.replace(self.conditions,
+                                                      delay_samples=sensors.delay_samples))
+            elif delay != sensors.delay_samples:
+                raise OptionError("delay_samples", delay, "the sensor description says "
+                                  f"{sensors.delay_samples}")
+        measured = self.measured_by_sensors
+        for name, on in (("sensors", measured), ("predict_delay", self.predict_delay)):
+            if on and self.sample_time is None:
+                raise OptionError(name, True if name == "predict_delay" else sensors.name,
+                                  "needs sample_time (the sensors are read once per sample)")
+            if on and self.backend != "c":
+                raise OptionError(name, True if name == "predict_delay" else sensors.name,
+                                  "needs backend c (the sensors and the estimator run in "
+                                  "the C loop)")
+        if measured:
+            sensors.check_rates(self.sample_time)
+            taken = [k for k in ("noise_std", "encoder_counts")
+                     if getattr(self.conditions, k) != Conditions.__dataclass_fields__[k].default]
+            if taken:
+                raise OptionError(taken[0], getattr(self.conditions, taken[0]),
+                                  "acts on the measured state: with sensors, the sensor "
+                                  "description's noise and counts apply")
+        elif self.sensor_noise_scale != 1.0:
+            raise OptionError("sensor_noise_scale", self.sensor_noise_scale,
+                              "needs sensors (not the ideal robot)")
+
+    @property
+    def measured_by_sensors(self) -> bool:
+        """Whether the controller reads encoders and an IMU (through the estimator)."""
+        return self.sensors is not None and not self.sensors.ideal
 
     def _check_extended(self, put) -> None:
         for name in ("integral", "observer"):
@@ -488,6 +564,8 @@ def options_to_mapping(options: SimulationOptions) -> dict:
             value = None if value is None else list(value.as_tuple())
         elif key == "output":
             value = output_value(value)
+        elif key == "sensors":
+            value = None if value is None else value.as_dict()
         values[key] = value
     for key in CONDITION_KEYS:
         value = getattr(options.conditions, key)

@@ -35,7 +35,9 @@ CSV_UNITS = ("s", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "m/s^2", "
 class SimulationResult:
     """Rows (every ``record_every``-th step or sample, and the last): t, s, q, u as applied,
     reference; the outcome over every step; ``xi``, the tracked output's own controller
-    states (no columns for the axle)."""
+    states (no columns for the axle); the C loop's ``raw`` readings (counts[2], gyro[3]
+    [rad/s], acc[3] [m/s^2]; zero without sensors) and ``seen``, the state the controller saw
+    (measured or estimated; the true state in a continuous run)."""
 
     options: SimulationOptions
     model: RobotModel
@@ -46,6 +48,8 @@ class SimulationResult:
     ref: np.ndarray
     outcome: RunOutcome
     xi: np.ndarray = None
+    raw: np.ndarray = None
+    seen: np.ndarray = None
 
     @property
     def controller_states(self) -> np.ndarray:
@@ -210,6 +214,8 @@ def loop_config(options: SimulationOptions, model: RobotModel):
         values.update(extended=1, ext_gains=options.extended_gains,
                       ext_bandwidth=options.observer_bandwidths,
                       antiwindup_residual=options.antiwindup_residual)
+    if options.measured_by_sensors or options.predict_delay:
+        values.update(sensor_values(options, model))
     if options.plant is not None or conditions.disturbed:
         _require_plant_family(options, model)
         plant = options.plant if options.plant is not None else (
@@ -218,6 +224,48 @@ def loop_config(options: SimulationOptions, model: RobotModel):
         index = FAMILIES.index(family) + 1 if family in FAMILIES else len(FAMILIES) + 1
         values.update(plant=index, plant_params=family.vector(plant))
     return make_config(**values)
+
+
+def sensor_values(options: SimulationOptions, model: RobotModel) -> dict:
+    """The loop's sensor, estimator and predictor fields of a run (``mk_sim_config``): the
+    plant's geometry for what its IMU reads, the estimator designed for the controller's
+    model (``estimation.design``), the noise per reading times ``sensor_noise_scale``."""
+    import math
+
+    values = {"predict": int(options.predict_delay)}
+    if not options.measured_by_sensors:
+        return values
+    from mkrobot.estimation.design import design_estimator
+    from mkrobot.sensors.imu import geometry_of
+
+    sensors, ts, scale = options.sensors, options.sample_time, options.sensor_noise_scale
+    design = design_estimator(model, scaled_sensors(sensors, scale), ts)
+    plant = plant_model(options.plant) if options.plant is not None else model
+    gyro_std, acc_std = sensors.reading_std(ts)
+    gyro, acc = sensors.gyro, sensors.accelerometer
+    values.update(sensors=1, est_gains=design.gains, est_imu_position=acc.position, sensor=dict(
+        counts_per_turn=float(sensors.encoders.counts_per_turn),
+        imu_geometry=geometry_of(plant, acc.position),
+        gyro_std=scale * gyro_std, gyro_bias=gyro.bias,
+        gyro_walk_std=scale * gyro.bias_random_walk * math.sqrt(ts),
+        gyro_full_scale=gyro.full_scale, gyro_resolution=gyro.resolution,
+        acc_std=scale * acc_std, acc_bias=acc.bias, acc_full_scale=acc.full_scale,
+        acc_resolution=acc.resolution))
+    return values
+
+
+def scaled_sensors(sensors, scale: float):
+    """``sensors`` with its noise densities and bias random walk times ``scale``."""
+    import dataclasses
+
+    if scale == 1.0:
+        return sensors
+    return dataclasses.replace(
+        sensors,
+        gyro=dataclasses.replace(sensors.gyro, noise_density=scale * sensors.gyro.noise_density,
+                                 bias_random_walk=scale * sensors.gyro.bias_random_walk),
+        accelerometer=dataclasses.replace(
+            sensors.accelerometer, noise_density=scale * sensors.accelerometer.noise_density))
 
 
 def _outcome(metrics, wall: float) -> RunOutcome:
@@ -287,11 +335,12 @@ def simulate(options: SimulationOptions, params: RobotParams | None = None,
     n, h, substeps = options.grid()
     if options.backend == "c":
         outcome, rows = run_c(options, controller, True, on_chunk)
-        k, S, Q, U, X = rows.k, rows.s, rows.q, rows.u, rows.xi
+        k, S, Q, U, X, raw, seen = rows.k, rows.s, rows.q, rows.u, rows.xi, rows.raw, rows.seen
     else:
         k, S, Q, U, outcome, X = run_reference(options, controller, reference_table(options))
+        raw, seen = np.zeros((len(k), 8)), S
     return SimulationResult(options, controller, k * h * substeps, S, Q, U,
-                            reference_rows(options, k), outcome, X)
+                            reference_rows(options, k), outcome, X, raw, seen)
 
 
 __all__ = ["SimulationOptions", "SimulationResult", "RunOutcome", "simulate", "outcome_of",

@@ -75,7 +75,7 @@ int main(int argc, char **argv)
   if (mk_sim_start(&c, &st) != 0) {
     return 1;
   }
-  mk_sim_advance(&c, &st, ref, steps, 0, 0, 0, 0, 0, 0);
+  mk_sim_advance(&c, &st, ref, steps, 0, 0, 0, 0, 0, 0, 0, 0);
   printf("%d %.17g\n", st.m.fail_code, st.m.max_error);
   free(ref);
   return 0;

@@ -136,13 +136,13 @@ int main(int argc, char **argv)
     if (!k_out || !s_out || !q_out || !u_out || mk_sim_start(&c, &st) != 0) {
       return 1;
     }
-    mk_sim_advance(&c, &st, in + 23, n, k_out, s_out, q_out, u_out, 0, n + 2);
+    mk_sim_advance(&c, &st, in + 23, n, k_out, s_out, q_out, u_out, 0, 0, 0, n + 2);
     for (r = 0; r < repeats; ++r) {
       start = cpu_seconds();
       if (mk_sim_start(&c, &st) != 0) {
         return 1;
       }
-      mk_sim_advance(&c, &st, in + 23, n, k_out, s_out, q_out, u_out, 0, n + 2);
+      mk_sim_advance(&c, &st, in + 23, n, k_out, s_out, q_out, u_out, 0, 0, 0, n + 2);
       printf("%.9g\n", cpu_seconds() - start);
     }
     if (!repeats) {

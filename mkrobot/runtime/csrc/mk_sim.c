@@ -247,7 +247,7 @@ static void ext_config_f64(const mk_sim_config *c, mk_ext_config_f64 *e)
   }
   e->torque_limit = c->torque_limit < DBL_MAX ? c->torque_limit : DBL_MAX;
   e->antiwindup_residual = c->antiwindup_residual;
-  e->one_sample_delay = c->delay_samples > 0 ? 1.0 : 0.0;
+  e->one_sample_delay = (c->delay_samples > 0 && !c->predict) ? 1.0 : 0.0;
 }
 
 static void ext_config_f32(const mk_sim_config *c, mk_ext_config_f32 *e)
@@ -262,7 +262,7 @@ static void ext_config_f32(const mk_sim_config *c, mk_ext_config_f32 *e)
   }
   e->torque_limit = c->torque_limit < FLT_MAX ? (float)c->torque_limit : FLT_MAX;
   e->antiwindup_residual = (float)c->antiwindup_residual;
-  e->one_sample_delay = c->delay_samples > 0 ? 1.0f : 0.0f;
+  e->one_sample_delay = (c->delay_samples > 0 && !c->predict) ? 1.0f : 0.0f;
 }
 
 /* u and the rate of the law's state x (mk_ext_rate). */
@@ -441,6 +441,149 @@ static void measure(const mk_sim_config *c, mk_sim_state *st, const double s[8],
     meas[2] = floor(meas[2] / count + 0.5) * count;
     meas[3] = floor(meas[3] / count + 0.5) * count;
   }
+}
+
+/* ---- sensors, estimator, predictor ---------------------------------------------------- */
+
+static void est_config_f64(const mk_sim_config *c, mk_est_config_f64 *e)
+{
+  int i, j;
+  for (i = 0; i < 9; ++i) {
+    for (j = 0; j < 8; ++j) {
+      e->gains[i][j] = c->est_gains[8 * i + j];
+    }
+  }
+  e->counts_per_turn = c->sensor.counts_per_turn;
+  for (i = 0; i < 3; ++i) {
+    e->imu_position[i] = c->est_imu_position[i];
+  }
+}
+
+static void est_config_f32(const mk_sim_config *c, mk_est_config_f32 *e)
+{
+  int i, j;
+  for (i = 0; i < 9; ++i) {
+    for (j = 0; j < 8; ++j) {
+      e->gains[i][j] = (float)c->est_gains[8 * i + j];
+    }
+  }
+  e->counts_per_turn = (float)c->sensor.counts_per_turn;
+  for (i = 0; i < 3; ++i) {
+    e->imu_position[i] = (float)c->est_imu_position[i];
+  }
+}
+
+/* The estimator on the raw readings st->raw: started (first) or advanced by ts with the
+ * torque applied over the last sample (st->u_prev), in the controller's precision. */
+static int est_update(const mk_sim_config *c, mk_sim_state *st, int first, double ts)
+{
+  const double *counts = st->raw, *gyro = st->raw + 2, *acc = st->raw + 5;
+  int i, code;
+  if (c->use_f32) {
+    mk_est_state_f32 e;
+    mk_est_config_f32 cfg;
+    float cf[2], gf[3], af[3], uf[2], pose[2], sf[8];
+    for (i = 0; i < 8; ++i) {
+      e.s[i] = (float)st->est[i];
+    }
+    for (i = 0; i < 3; ++i) {
+      e.gyro_bias[i] = (float)st->est[8 + i];
+      gf[i] = (float)gyro[i];
+      af[i] = (float)acc[i];
+    }
+    for (i = 0; i < 2; ++i) {
+      cf[i] = (float)counts[i];
+      uf[i] = (float)st->u_prev[i];
+      pose[i] = (float)c->s0[i];
+    }
+    est_config_f32(c, &cfg);
+    code = first ? mk_est_init_f32(&e, pose, cf, af, &cfg)
+                 : mk_est_step_f32(&e, cf, gf, af, uf, &cfg, (float)ts, sf);
+    for (i = 0; i < 8; ++i) {
+      st->est[i] = e.s[i];
+    }
+    for (i = 0; i < 3; ++i) {
+      st->est[8 + i] = e.gyro_bias[i];
+    }
+  } else {
+    mk_est_state_f64 e;
+    mk_est_config_f64 cfg;
+    double sv[8];
+    for (i = 0; i < 8; ++i) {
+      e.s[i] = st->est[i];
+    }
+    for (i = 0; i < 3; ++i) {
+      e.gyro_bias[i] = st->est[8 + i];
+    }
+    est_config_f64(c, &cfg);
+    code = first ? mk_est_init_f64(&e, c->s0, counts, acc, &cfg)
+                 : mk_est_step_f64(&e, counts, gyro, acc, st->u_prev, &cfg, ts, sv);
+    for (i = 0; i < 8; ++i) {
+      st->est[i] = e.s[i];
+    }
+    for (i = 0; i < 3; ++i) {
+      st->est[8 + i] = e.gyro_bias[i];
+    }
+  }
+  return code;
+}
+
+/* What the controller sees of sample k at the true state z: the measured state (measure),
+ * or the sensors read and the estimator's state. */
+static int see(const mk_sim_config *c, mk_sim_state *st, const double z[MK_SIM_Z], int64_t k,
+               double meas[8])
+{
+  double sdot[8];
+  int i, code;
+  if (!c->sensors) {
+    measure(c, st, z, meas);
+    return MK_OK;
+  }
+  /* the accelerometer feels the torque acting just before the sample */
+  code = plant_rate(c, z, st->u_prev, (double)k * c->h * (double)c->substeps, sdot);
+  if (code != MK_OK) {
+    return code;
+  }
+  mk_sensors_read(&c->sensor, st->walk, &st->rng, z, sdot + 5, st->raw, st->raw + 2,
+                  st->raw + 5);
+  code = est_update(c, st, k == 0, c->h * c->substeps);
+  for (i = 0; i < 8; ++i) {
+    meas[i] = st->est[i];
+  }
+  return code;
+}
+
+/* s advanced through the delay_samples commands in flight (the actuator's queue, each
+ * clipped as the controller knows its limit): the state at which the command computed now
+ * will act. */
+static int predict_ahead(const mk_sim_config *c, const mk_sim_state *st, double s[8])
+{
+  int i, j, code = MK_OK;
+  double ts = c->h * c->substeps;
+  for (j = 0; j < c->delay_samples && code == MK_OK; ++j) {
+    const double *cmd = st->fifo[(st->fifo_head + j) % c->delay_samples];
+    double u[2], next[8];
+    u[0] = clip(cmd[0], c->torque_limit);
+    u[1] = clip(cmd[1], c->torque_limit);
+    if (c->use_f32) {
+      float sf[8], uf[2], nf[8];
+      for (i = 0; i < 8; ++i) {
+        sf[i] = (float)s[i];
+      }
+      uf[0] = (float)u[0];
+      uf[1] = (float)u[1];
+      code = mk_est_predict_f32(sf, uf, (float)ts, nf);
+      for (i = 0; i < 8; ++i) {
+        next[i] = nf[i];
+      }
+    } else {
+      code = mk_est_predict_f64(s, u, ts, next);
+    }
+    for (i = 0; i < 8 && code == MK_OK; ++i) {
+      s[i] = next[i];
+    }
+  }
+  return code;
 }
 
 /* ---- integration ---------------------------------------------------------------------- */
@@ -640,6 +783,7 @@ static int account(const mk_sim_config *c, mk_sim_metrics *m, int64_t k, const d
   if (torque > m->peak_torque) {
     m->peak_torque = torque;
   }
+  m->sum_sq_torque += u[0] * u[0] + u[1] * u[1];
   if (fabs(z[4]) > m->max_abs_alpha) {
     m->max_abs_alpha = fabs(z[4]);
   }
@@ -651,15 +795,26 @@ static int account(const mk_sim_config *c, mk_sim_metrics *m, int64_t k, const d
 
 typedef struct {
   int64_t *k;
-  double *s, *q, *u, *xi;
+  double *s, *q, *u, *xi, *raw, *seen;
   int64_t capacity, written;
   int32_t extended;
 } rows_out;
 
-static void record(rows_out *out, int64_t k, const double z[MK_SIM_Z], const double u[2])
+static void record(rows_out *out, int64_t k, const double z[MK_SIM_Z], const double u[2],
+                   const double raw[MK_SIM_RAW], const double seen[8])
 {
   int64_t r = out->written;
   int i;
+  if (r < out->capacity && out->raw) {
+    for (i = 0; i < MK_SIM_RAW; ++i) {
+      out->raw[MK_SIM_RAW * r + i] = raw[i];
+    }
+  }
+  if (r < out->capacity && out->seen) {
+    for (i = 0; i < 8; ++i) {
+      out->seen[8 * r + i] = seen[i];
+    }
+  }
   if (r < out->capacity && out->xi) {
     const double *own = z + 8 + (out->extended ? 13 : 1);
     for (i = 0; i < MK_SIM_OWN; ++i) {
@@ -715,6 +870,12 @@ int mk_sim_start(const mk_sim_config *c, mk_sim_state *st)
                         || c->disturbance[2] != 0.0)) {
     return MK_SIM_BAD_CONFIG;
   }
+  if (c->sensors < 0 || c->sensors > 1 || c->predict < 0 || c->predict > 1
+      || ((c->sensors || c->predict) && !c->sampled)
+      || (c->sensors && !(c->sensor.counts_per_turn > 0.0))
+      || (c->extended && c->delay_samples > 1 && !c->predict)) {
+    return MK_SIM_BAD_CONFIG;
+  }
   if (c->extended < 0 || c->extended > 1 || (c->extended && ext_init(c, st->z + 8) != MK_OK)
       || (!c->extended && controller_init(c, st->z + 8) != MK_OK)) {
     return MK_SIM_BAD_CONFIG;
@@ -733,13 +894,24 @@ int mk_sim_start(const mk_sim_config *c, mk_sim_state *st)
  * extended law's state xc is advanced here by one sample; the paper's laws' state (q, xi) is
  * advanced by the caller with dxc (0 for the extended law). */
 static int sample_torque(const mk_sim_config *c, mk_sim_state *st, const double z[MK_SIM_Z],
-                         double *xc, const double ref[8], double u[2], double dxc[MK_SIM_NC])
+                         int64_t k, double *xc, const double ref[8], double u[2],
+                         double dxc[MK_SIM_NC], double seen[8])
 {
   double meas[8], cmd[2];
   int code, i;
-  measure(c, st, z, meas);
   for (i = 0; i < MK_SIM_NC; ++i) {
     dxc[i] = 0.0;
+  }
+  code = see(c, st, z, k, meas);
+  for (i = 0; i < 8; ++i) {
+    seen[i] = meas[i];
+  }
+  if (code == MK_OK && c->predict && c->delay_samples > 0) {
+    code = predict_ahead(c, st, meas);
+  }
+  if (code != MK_OK) {
+    u[0] = u[1] = 0.0;
+    return code;
   }
   if (c->extended) {
     code = ext_step(c, meas, xc, ref, c->h * c->substeps, cmd);
@@ -765,17 +937,20 @@ static void finish(mk_sim_state *st, int code)
 
 int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *ref,
                        int64_t count, int64_t *k_out, double *s_out, double *q_out,
-                       double *u_out, double *xi_out, int64_t capacity)
+                       double *u_out, double *xi_out, double *raw_out, double *seen_out,
+                       int64_t capacity)
 {
   rows_out out;
   int64_t k0 = st->k, end = st->k + count;
-  double zk[MK_SIM_Z], u[2], dxc[MK_SIM_NC];
+  double zk[MK_SIM_Z], u[2], dxc[MK_SIM_NC], seen[8];
   int code, j;
   out.k = k_out;
   out.s = s_out;
   out.q = q_out;
   out.u = u_out;
   out.xi = MK_SIM_OWN ? xi_out : 0;
+  out.raw = raw_out;
+  out.seen = seen_out;
   out.extended = c->extended;
   out.capacity = capacity;
   out.written = 0;
@@ -790,8 +965,9 @@ int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *r
     double t = row_time(c, k);
     const double *r = ref + (c->sampled ? 8 : 16) * (k - k0);
     memcpy(zk, st->z, sizeof(double) * (size_t)z_size(c));
+    memcpy(seen, zk, sizeof seen);
     if (c->sampled) {
-      code = sample_torque(c, st, zk, st->z + 8, r, u, dxc);
+      code = sample_torque(c, st, zk, k, st->z + 8, r, u, dxc, seen);
       for (j = 0; j < c->substeps && code == MK_OK; ++j) {
         double unused[2];
         code = rk4(c, st->z, t + j * c->h, r, r, r, u, unused);
@@ -812,7 +988,7 @@ int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *r
       code = MK_SIM_DIVERGED;
     }
     if (code != MK_OK || k % c->record_every == 0) {
-      record(&out, k, zk, u);
+      record(&out, k, zk, u, st->raw, seen);
     }
     if (code != MK_OK) {
       finish(st, code);
@@ -824,8 +1000,9 @@ int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *r
     int64_t k = st->k;
     const double *r = ref + (c->sampled ? 8 : 16) * (k - k0);
     memcpy(zk, st->z, sizeof zk);
+    memcpy(seen, zk, sizeof seen);
     if (c->sampled) {
-      code = sample_torque(c, st, st->z, zk + 8, r, u, dxc);
+      code = sample_torque(c, st, st->z, k, zk + 8, r, u, dxc, seen);
     } else {
       double dxc[MK_SIM_Z - 8];
       code = controller_rate(c, st->z, st->z + 8, r, u, dxc);
@@ -835,7 +1012,7 @@ int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *r
     if (account(c, &st->m, k, st->z, u, r) && code == MK_OK) {
       code = MK_SIM_LOST_TRACK;
     }
-    record(&out, k, st->z, u);
+    record(&out, k, st->z, u, st->raw, seen);
     finish(st, code);
   }
   st->m.rows += out.written;

@@ -15,6 +15,7 @@
 
 #include "mk_controller.h"
 #include "mk_random.h"
+#include "mk_sensors.h"
 
 #define MK_SIM_DIVERGED 100        /* non-finite state, or |s_i| or |q| above divergence_limit */
 #define MK_SIM_LOST_TRACK 101      /* tracking error above error_limit (or not finite) */
@@ -22,6 +23,7 @@
 #define MK_SIM_BAD_CONFIG 103      /* a configuration the loop cannot run (see mk_sim_start) */
 #define MK_SIM_MAX_DELAY 64        /* samples */
 #define MK_SIM_MAX_PLANT_PARAMS 32
+#define MK_SIM_RAW 8               /* a row of raw readings: counts[2], gyro[3], acc[3] */
 /* The tracked output's own controller states (mk_controller_state: xi), after q; none for
  * the axle, whose header does not define MK_CONTROLLER_STATE_SIZE. */
 #ifdef MK_CONTROLLER_STATE_SIZE
@@ -62,6 +64,14 @@ typedef struct mk_sim_config {
   double ext_gains[8];      /* the extended law's config (mk_ext_config): gains, bandwidths, */
   double ext_bandwidth[2];  /* residual; eps and torque_limit as above */
   double antiwindup_residual;
+  int32_t sensors;          /* sampled: 0, the controller measures the state (noise_std,
+                               encoder_counts); 1, it reads the encoders and the IMU of
+                               sensor and sees the estimator's state (mk_est_*) */
+  int32_t predict;          /* sampled: 1, the command is computed at the state predicted
+                               through the delay_samples commands in flight (mk_est_predict) */
+  mk_sensor_config sensor;  /* the sensors (sensors = 1) */
+  double est_gains[72];     /* the estimator's mk_est_config: gains (9 x 8, row-major), */
+  double est_imu_position[3]; /* the IMU's position it assumes [m] (counts: sensor's) */
 } mk_sim_config;
 
 typedef struct mk_sim_metrics {
@@ -78,6 +88,8 @@ typedef struct mk_sim_metrics {
   double peak_torque;       /* max |u_i| applied [N m] */
   double max_abs_alpha;     /* [rad] */
   double min_abs_eta123;    /* [m/s] */
+  double sum_sq_torque;     /* sum over rows of u1^2 + u2^2 [N^2 m^2]: RMS torque
+                               sqrt(sum / (2 (last_index + 1))) */
 } mk_sim_metrics;
 
 typedef struct mk_sim_state {
@@ -89,6 +101,9 @@ typedef struct mk_sim_state {
   int64_t k;                /* index of the next step (or sample) */
   mk_rng rng;
   mk_sim_metrics m;
+  double est[MK_EST_STATE_SIZE]; /* the estimator's state (sensors = 1) */
+  double walk[3];           /* the gyro bias's random walk so far [rad/s] */
+  double raw[MK_SIM_RAW];   /* the last raw readings */
 } mk_sim_state;
 
 /* sizeof of the config (0), metrics (1) and state (2): lets a caller check its layout. */
@@ -101,11 +116,14 @@ int mk_sim_start(const mk_sim_config *c, mk_sim_state *st);
  * rows of those steps and the next one: continuous 2 count + 1 rows (t_k + j h / 2), sampled
  * count + 1 rows (the sample times); 8 numbers each. When the run reaches n_steps, the last
  * row is written too. Rows go to k_out (index), s_out (8), q_out, u_out (2), xi_out (the
- * output's own states, mk_sim_own_states() per row), each NULL or with room for `capacity`
- * rows from its start. Returns the rows written by this call. */
+ * output's own states, mk_sim_own_states() per row), raw_out (MK_SIM_RAW: the raw readings
+ * of the row's sample, sensors = 1; zero otherwise) and seen_out (8: the state the
+ * controller saw, measured or estimated, before any prediction), each NULL or with room
+ * for `capacity` rows from its start. Returns the rows written by this call. */
 int64_t mk_sim_advance(const mk_sim_config *c, mk_sim_state *st, const double *ref,
                        int64_t count, int64_t *k_out, double *s_out, double *q_out,
-                       double *u_out, double *xi_out, int64_t capacity);
+                       double *u_out, double *xi_out, double *raw_out, double *seen_out,
+                       int64_t capacity);
 
 /* The tracked output's own controller states of this build (0 for the axle). */
 int mk_sim_own_states(void);
