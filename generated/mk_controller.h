@@ -103,12 +103,17 @@ int mk_dynamics_f32(const float s[8], const float u[2], float sdot[8]);
  * (docs/extended-law.md), defined in mk_extended_f32.c and mk_extended_f64.c (link them only
  * where mk_ext_* is called). Its state lives in a caller-owned mk_ext_state_*:
  *   mk_ext_init_*  starts it from a measurement s: q = q0, no integral, each observer at the
- *                  measured y' and the model's y'', no disturbance, no last command;
+ *                  measured y' and the model's y'', no disturbance, the last commands the
+ *                  torque of (q0, v2 = 0) (zero for q0 = 0);
  *   mk_ext_step_*  gives the torque u for the measurement s and advances the state by the
  *                  sample time ts [s] as a sampled controller actuates (u held until the
  *                  next step, or from the next one on with config->one_sample_delay = 1): q and
  *                  the integral by Euler, each observer by its exact sampled form with the
- *                  error's poles at exp(-b ts); ts <= 0 leaves it as it is;
+ *                  error's poles at exp(-b ts) under the torque that acts over the sample,
+ *                  the command as applied (clipped to torque_limit): its acceleration jumps
+ *                  with the torque at the instant (y'' of the model at q_a, (q_a, v2_a) =
+ *                  T M^-1 B u_a), then follows the held jerk g(q_a) + D[:, 2] v2_a; ts <= 0
+ *                  leaves it as it is;
  *   mk_ext_rate_*  gives u and the state's time derivative instead, for a controller
  *                  integrated with a continuous-time plant.
  * The law (i = 1, 2; the regulator's error polynomial s^4 + k_i3 s^3 + ... + k_i0):
@@ -117,8 +122,8 @@ int mk_dynamics_f32(const float s[8], const float u[2], float sdot[8]);
  *   A_i = the observer's y_i'' when b_i > 0, else the model's
  *   z_i' = y_i - y_id; 0 while a |u_k| >= torque_limit or |D v - (w - g)| > r |w - g|
  *   observer i (b = b_i, e = y_i' - p_i, jerk j = g + D v):
- *     p_i' = a_i + 3 b e,  a_i' = j_i + d_i + 3 b^2 e,  d_i' = b^3 e (0 while a torque is at
- *     the limit)
+ *     p_i' = a_i + 3 b e,  a_i' = j_i + d_i + 3 b^2 e,  d_i' = b^3 e (mk_ext_rate: 0 while a
+ *     torque is at the limit)
  * With k_i0 = 0 and both b_i = 0 it is mk_control's law.
  *
  * Errors as for mk_control (precedence NULL, non-finite input, eps, D singular, input map,
@@ -132,16 +137,16 @@ typedef struct mk_ext_state_f64 {
   double velocity[2]; /* observer's estimate of y_i' [m/s] */
   double acceleration[2]; /* observer's estimate of y_i'' [m/s^2] */
   double disturbance[2]; /* observer's estimate of the unmodelled jerk delta_i [m/s^3] */
-  double last_jerk[2]; /* model-predicted jerk g + D v of the last step's command [m/s^3] */
-  double last_held_jerk[2]; /* its part that acts during a sample, g + D[:, 2] v2 [m/s^3] */
+  double last_torque[2]; /* the last step's command as applied: clipped to torque_limit [N m] */
+  double acting[2]; /* the virtual inputs (q, v2) = T M^-1 B u of the torque that acted over the last step, at its start [m/s^2, rad/s^2] */
 } mk_ext_state_f64;
 typedef struct mk_ext_config_f64 {
   double gains[8]; /* (k10, k11, k12, k13, k20, ..., k23) of e'''' + k_i3 e''' + k_i2 e'' + k_i1 e' + k_i0 e = 0; k_i0 = 0: no integral action */
   double eps[2]; /* (0, 0): the original law; both > 0: the robust law's damping */
   double observer_bandwidth[2]; /* b_i [rad/s]: each observer's triple pole -b_i; 0: none */
-  double torque_limit; /* |u_i| at or above which the integral and the disturbance estimate freeze [N m] (FLT_MAX / DBL_MAX: none) */
+  double torque_limit; /* the actuator's limit |u_i| [N m]: the integral freezes at it, the sampled observer books the command clipped to it (FLT_MAX / DBL_MAX: none) */
   double antiwindup_residual; /* r: the integral freezes while |D v - (w - g)| > r |w - g| */
-  double one_sample_delay; /* 1: the torque of a step is applied from the next step on (mk_ext_step's observer predicts with the last command); 0: at once (a value > 0 counts as 1) */
+  double one_sample_delay; /* 1: the torque of a step is applied from the next step on (mk_ext_step's observer books the last command); 0: at once (a value > 0 counts as 1) */
 } mk_ext_config_f64;
 typedef struct mk_ext_state_f32 {
   float q; /* extra state of dynamic linearization, q' = v1 [m/s^2] */
@@ -149,16 +154,16 @@ typedef struct mk_ext_state_f32 {
   float velocity[2]; /* observer's estimate of y_i' [m/s] */
   float acceleration[2]; /* observer's estimate of y_i'' [m/s^2] */
   float disturbance[2]; /* observer's estimate of the unmodelled jerk delta_i [m/s^3] */
-  float last_jerk[2]; /* model-predicted jerk g + D v of the last step's command [m/s^3] */
-  float last_held_jerk[2]; /* its part that acts during a sample, g + D[:, 2] v2 [m/s^3] */
+  float last_torque[2]; /* the last step's command as applied: clipped to torque_limit [N m] */
+  float acting[2]; /* the virtual inputs (q, v2) = T M^-1 B u of the torque that acted over the last step, at its start [m/s^2, rad/s^2] */
 } mk_ext_state_f32;
 typedef struct mk_ext_config_f32 {
   float gains[8]; /* (k10, k11, k12, k13, k20, ..., k23) of e'''' + k_i3 e''' + k_i2 e'' + k_i1 e' + k_i0 e = 0; k_i0 = 0: no integral action */
   float eps[2]; /* (0, 0): the original law; both > 0: the robust law's damping */
   float observer_bandwidth[2]; /* b_i [rad/s]: each observer's triple pole -b_i; 0: none */
-  float torque_limit; /* |u_i| at or above which the integral and the disturbance estimate freeze [N m] (FLT_MAX / DBL_MAX: none) */
+  float torque_limit; /* the actuator's limit |u_i| [N m]: the integral freezes at it, the sampled observer books the command clipped to it (FLT_MAX / DBL_MAX: none) */
   float antiwindup_residual; /* r: the integral freezes while |D v - (w - g)| > r |w - g| */
-  float one_sample_delay; /* 1: the torque of a step is applied from the next step on (mk_ext_step's observer predicts with the last command); 0: at once (a value > 0 counts as 1) */
+  float one_sample_delay; /* 1: the torque of a step is applied from the next step on (mk_ext_step's observer books the last command); 0: at once (a value > 0 counts as 1) */
 } mk_ext_config_f32;
 
 int mk_ext_init_f64(mk_ext_state_f64 *state, const double s[8], double q0);

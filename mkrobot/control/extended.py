@@ -1,7 +1,7 @@
 """The extended law (docs/extended-law.md): dynamic linearization with integral action and an
 extended-state observer, as CasADi expressions generic in the decoupling terms.
 
-The controller's state is ``xc = (q, z1, z2, p1, p2, a1, a2, d1, d2, j1, j2, h1, h2)``:
+The controller's state is ``xc = (q, z1, z2, p1, p2, a1, a2, d1, d2, c1, c2, o1, o2)``:
 
 * ``q`` [m/s^2], the extra state of dynamic linearization (``q' = v1``);
 * ``z_i`` [m s], the integral of the tracking error ``y_i - y_id``;
@@ -9,9 +9,9 @@ The controller's state is ``xc = (q, z1, z2, p1, p2, a1, a2, d1, d2, j1, j2, h1,
   jerk ``j = g + D v`` and corrected by the measured output velocity ``y_i'``:
   ``p_i`` [m/s] estimates ``y_i'``, ``a_i`` [m/s^2] ``y_i''`` and ``d_i`` [m/s^3] the
   unmodelled jerk ``delta_i``;
-* ``j_i``, ``h_i`` [m/s^3]: the model-predicted jerk of the last sample's command and its
-  part that acts during a sample (``g + D[:, 2] v2``), for a sampled controller whose torque
-  is applied one sample late;
+* ``c`` (2) [N m]: the last sample's command as applied (clipped to the torque limit the
+  controller knows); ``o`` (2): the virtual inputs ``(q, v2)`` [m/s^2, rad/s^2] of the torque
+  that acted over the last sample, at its start: what the sampled observer books;
 * for an output with states of its own (``mkrobot.outputs``, e.g. the body point's ``xi``),
   those states after them, advanced with their rate (Euler over a sample).
 
@@ -30,10 +30,16 @@ both ``|u_k| < torque_limit`` and the law is near exact, ``|D v - (w - g)| <= r 
 (``r = antiwindup_residual``); else 0.
 
 One sample of ``T`` (:func:`advance`), as a sampled controller actuates: q and z by Euler;
-each observer by the exact discretization of its chain under that actuation (the torque held
-over the sample holds ``v2``, so the drift and ``D[:, 2] v2`` act as a held jerk, while q and
-with it the ``D[:, 1] v1`` part of the acceleration change only at the sample instants), its
-gains placing the error's triple pole at ``exp(-b T)``, the image of ``-b`` under sampling.
+each observer by the exact discretization of its chain under the torque that *acts* over the
+sample, ``u_a`` (the command clipped to the limit; with ``one_sample_delay`` the last
+sample's): with ``(q_a, v2_a) = T M^-1 B u_a`` its virtual inputs, the observer's ``a``
+jumps at the sample instant by the model's ``y''(s, q_a) - y''(s, q_o)`` (``q_o`` the virtual
+q of the torque that acted before, at the start of its sample: the drift of a held torque's
+q over the sample is in the jump), and over the sample the output's jerk is the held jerk
+``g(s, q_a) + D[:, 2] v2_a`` (a held torque holds ``v2``). The regulator of the sampled law
+takes the observer's acceleration at the controller's q, ``a + y''(s, q) - y''(s, q_o)``. A torque at its limit is thus booked as applied, not as
+commanded, and the disturbance estimate keeps learning through saturation. The gains
+place the error's triple pole at ``exp(-b T)``, the image of ``-b`` under sampling.
 """
 from __future__ import annotations
 
@@ -45,15 +51,17 @@ import numpy as np
 
 from mkrobot.control import laws
 
-#: ``xc = (q, z1, z2, p1, p2, a1, a2, d1, d2, j1, j2, h1, h2)``.
+#: ``xc = (q, z1, z2, p1, p2, a1, a2, d1, d2, c1, c2, o1, o2)``.
 STATE_SIZE = 13
-STATE_NAMES = ("q", "z1", "z2", "p1", "p2", "a1", "a2", "d1", "d2", "j1", "j2", "h1", "h2")
+STATE_NAMES = ("q", "z1", "z2", "p1", "p2", "a1", "a2", "d1", "d2", "c1", "c2", "o1", "o2")
 #: ``gains = (k10, k11, k12, k13, k20, k21, k22, k23)``; ``k_i0`` multiplies the integral.
 GAINS_SIZE = 8
 #: ``bandwidth = (b1, b2)`` [rad/s] of the two observers; 0: no observer on that axis.
 BANDWIDTH_SIZE = 2
-#: ``settings = (torque_limit [N m], antiwindup_residual [-], one_sample_delay [0 or 1])``.
-SETTINGS_SIZE = 3
+#: ``settings = (torque_limit [N m], antiwindup_residual [-], one_sample_delay [0 or 1],
+#: sampled [0 or 1])``: ``sampled`` for the sampled law (``mk_ext_step``), whose regulator
+#: takes the observer's acceleration at the controller's q (below).
+SETTINGS_SIZE = 4
 #: The observer's bandwidth as a multiple of the fastest pole of the error dynamics: the
 #: middle of the 2 to 6 times that textbooks give for observer poles.
 BANDWIDTH_FACTOR = 4.0
@@ -90,7 +98,9 @@ class ChainTerms:
     output velocity ``velocity`` y' (2), the model's ``acceleration`` y'' (2, from s and q),
     ``drift`` g (2), ``decoupling`` D (2x2) and ``torque(v2)`` u [N m]; for an output with
     states of its own, their rate ``own_rate`` and their value at the start ``own_start``
-    (from the measured s)."""
+    (from the measured s); for the sampled observer, ``virtual(u)``, the virtual inputs
+    ``(q, v2) = T M^-1 B u`` of a torque, and ``at_q(expr, q)``: ``expr`` (``acceleration``,
+    ``drift``) at another q."""
 
     position: ca.SX
     velocity: ca.SX
@@ -100,6 +110,8 @@ class ChainTerms:
     torque: Callable[[ca.SX], ca.SX]
     own_rate: ca.SX = None
     own_start: ca.SX = None
+    virtual: Callable[[ca.SX], ca.SX] = None
+    at_q: Callable[[ca.SX, ca.SX], ca.SX] = None
 
     @property
     def own(self) -> ca.SX:
@@ -116,7 +128,7 @@ class Evaluation:
     """What one evaluation of the extended law gives: the torque ``u`` [N m], the state's
     time derivative ``rate`` (13), and for :func:`advance` the model-predicted ``jerk`` and
     its ``held`` part (2 each), the ``innovation`` y' - p (2) and ``free`` (1 while no
-    torque is at the limit, else 0)."""
+    torque is at the limit, else 0); ``applied``, ``u`` clipped to the torque limit."""
 
     u: ca.SX
     rate: ca.SX
@@ -124,6 +136,7 @@ class Evaluation:
     held: ca.SX
     innovation: ca.SX
     free: ca.SX
+    applied: ca.SX = None
 
 
 def _split(xc):
@@ -132,12 +145,17 @@ def _split(xc):
 
 def extended_law(terms: ChainTerms, xc, ref, gains, bandwidth, settings, law: Law) -> Evaluation:
     """The extended law at the controller's state ``xc`` (see the module's docstring)."""
-    _, z, p, a, d, _, _ = _split(xc)
+    _, z, p, a, d, _, acting = _split(xc)
     on = [bandwidth[i] > 0 for i in range(2)]
+    sampled = settings[3] > 0
+    if terms.at_q is not None:
+        shift = terms.acceleration - terms.at_q(terms.acceleration, acting[0])
+    else:
+        shift = ca.DM.zeros(2)
     w = []
     for i in range(2):
         k0, k1, k2, k3 = (gains[4 * i + j] for j in range(4))
-        accel = ca.if_else(on[i], a[i], terms.acceleration[i])
+        accel = ca.if_else(on[i], a[i] + ca.if_else(sampled, shift[i], 0), terms.acceleration[i])
         w.append(ref[6 + i] - k3 * (accel - ref[4 + i]) - k2 * (terms.velocity[i] - ref[2 + i])
                  - k1 * (terms.position[i] - ref[i]) - k0 * z[i] - d[i])
     w = ca.vertcat(*w)
@@ -160,7 +178,9 @@ def extended_law(terms: ChainTerms, xc, ref, gains, bandwidth, settings, law: La
         a_rate.append(ca.if_else(on[i], jerk[i] + d[i] + 3 * b * b * innovation[i], 0))
         d_rate.append(ca.if_else(on[i] * free, b * b * b * innovation[i], 0))
     rate = ca.vertcat(v[0], *z_rate, *p_rate, *a_rate, *d_rate, ca.DM.zeros(4), terms.own)
-    return Evaluation(u, rate, jerk, held, innovation, free)
+    limit = settings[0]
+    applied = ca.vertcat(*[ca.fmin(ca.fmax(u[i], -limit), limit) for i in range(2)])
+    return Evaluation(u, rate, jerk, held, innovation, free, applied)
 
 
 def observer_gains_sampled(bandwidth, ts):
@@ -174,41 +194,46 @@ def observer_gains_sampled(bandwidth, ts):
             ca.if_else(ts > 0, beta * beta * beta / (ts * ts), 0))
 
 
-def advance(xc, ev: Evaluation, bandwidth, settings, ts):
+def advance(xc, ev: Evaluation, bandwidth, settings, ts, terms: ChainTerms):
     """``xc`` after one sample of ``ts`` [s] (``ts <= 0``: ``xc`` itself, up to the last
-    command's jerk; see the module's docstring): q and z by
-    Euler; each observer ``x+ = A x + B (h, j) + L e`` with ``A = [[1, T, T^2/2], [0, 1, T],
-    [0, 0, 1]]``, the held jerk ``h`` entering p by ``T^2/2`` and the whole jerk ``j`` entering
-    a by ``T``: this sample's, or with ``one_sample_delay`` the last sample's (the command
-    that acts now); ``d`` frozen while a torque is at the limit."""
-    _, _, p, a, d, last_jerk, last_held = _split(xc)
+    commands; see the module's docstring): q and z by Euler; each observer
+    ``x+ = A x + B h + L e`` with ``A = [[1, T, T^2/2], [0, 1, T], [0, 0, 1]]`` after the
+    acceleration's jump at the instant, the held jerk ``h`` of the torque that acts over the
+    sample entering p by ``T^2/2`` and a by ``T``: this sample's command as applied, or with
+    ``one_sample_delay`` the last sample's."""
+    _, _, p, a, d, last, before = _split(xc)
     ts = ca.fmax(ts, 0)
     delayed = settings[2] > 0
+    acting = ca.vertcat(*[ca.if_else(delayed, last[i], ev.applied[i]) for i in range(2)])
+    now = terms.virtual(acting)
+    jump = terms.at_q(terms.acceleration, now[0]) - terms.at_q(terms.acceleration, before[0])
+    held = terms.at_q(terms.drift, now[0]) + terms.decoupling[:, 1] * now[1]
     nxt_p, nxt_a, nxt_d = [], [], []
     for i in range(2):
         b = bandwidth[i]
         on = b > 0
         l1, l2, l3 = observer_gains_sampled(b, ts)
         e = ev.innovation[i]
-        jerk = ca.if_else(delayed, last_jerk[i], ev.jerk[i])
-        held = ca.if_else(delayed, last_held[i], ev.held[i])
-        nxt_p.append(ca.if_else(on, p[i] + ts * a[i] + 0.5 * ts * ts * (held + d[i]) + l1 * e,
-                                p[i]))
-        nxt_a.append(ca.if_else(on, a[i] + ts * (jerk + d[i]) + l2 * e, a[i]))
-        nxt_d.append(ca.if_else(on * ev.free, d[i] + l3 * e, d[i]))
+        a_now = a[i] + jump[i]
+        nxt_p.append(ca.if_else(on, p[i] + ts * a_now + 0.5 * ts * ts * (held[i] + d[i])
+                                + l1 * e, p[i]))
+        nxt_a.append(ca.if_else(on, a_now + ts * (held[i] + d[i]) + l2 * e, a[i]))
+        nxt_d.append(ca.if_else(on, d[i] + l3 * e, d[i]))
     rate = ev.rate
     own = [xc[STATE_SIZE + k] + ts * rate[STATE_SIZE + k] for k in range(rate.numel() - STATE_SIZE)]
     return ca.vertcat(xc[0] + ts * rate[0], xc[1] + ts * rate[1], xc[2] + ts * rate[2],
-                      *nxt_p, *nxt_a, *nxt_d, ev.jerk, ev.held, *own)
+                      *nxt_p, *nxt_a, *nxt_d, ev.applied, now, *own)
 
 
 def initial_state(terms: ChainTerms, q) -> ca.SX:
     """``xc(0)``: ``q``, no integral, each observer at the measured ``y'`` and the model's
-    ``y''`` with no disturbance (a plant equal to the model gives no observer transient), no
-    last command; the output's own states at their start."""
+    ``y''`` with no disturbance (a plant equal to the model gives no observer transient), the
+    last command the torque of ``(q, v2 = 0)`` (zero for the usual ``q = 0``, as the
+    actuator starts) and its virtual inputs ``(q, 0)``; the output's own states at their
+    start."""
     v, a = terms.velocity, terms.acceleration
     own = terms.own_start if terms.own_start is not None else ca.SX(0, 1)
-    return ca.vertcat(q, 0, 0, v[0], v[1], a[0], a[1], 0, 0, 0, 0, 0, 0, own)
+    return ca.vertcat(q, 0, 0, v[0], v[1], a[0], a[1], 0, 0, terms.torque(0), q, 0, own)
 
 
 def selected(eps, det=None) -> Law:

@@ -25,6 +25,7 @@ from mkrobot.emission.c_text import elements, join_lines, nonfinite_sum
 from mkrobot.emission.general import GeneralTerms, general_terms
 from mkrobot.model import STATE_SIZE, RobotModel
 from mkrobot.outputs.tracked import AXLE, Output
+from mkrobot.simulation.plant import ldl_solve
 
 KERNEL_NAMES = ("ext_init", "ext_control")
 #: Fields of ``mk_ext_state_*`` in the order of ``xc``: name, length, meaning.
@@ -33,9 +34,10 @@ STATE_FIELDS = (("q", 1, "extra state of dynamic linearization, q' = v1 [m/s^2]"
                 ("velocity", 2, "observer's estimate of y_i' [m/s]"),
                 ("acceleration", 2, "observer's estimate of y_i'' [m/s^2]"),
                 ("disturbance", 2, "observer's estimate of the unmodelled jerk delta_i [m/s^3]"),
-                ("last_jerk", 2, "model-predicted jerk g + D v of the last step's command [m/s^3]"),
-                ("last_held_jerk", 2, "its part that acts during a sample, g + D[:, 2] v2 "
-                                      "[m/s^3]"))
+                ("last_torque", 2, "the last step's command as applied: clipped to "
+                                   "torque_limit [N m]"),
+                ("acting", 2, "the virtual inputs (q, v2) = T M^-1 B u of the torque "
+                              "that acted over the last step, at its start [m/s^2, rad/s^2]"))
 #: The field of an output's own states (``mkrobot.outputs``), after those of every law.
 OWN_FIELD = ("point", 2, "the tracked point xi of the output: y = xi [m]")
 
@@ -76,7 +78,7 @@ def _functions(x: dict, init_terms, terms, det=None, guard=None,
                            [law.initial_state(init_terms, x["q"])], ["xc"])}
     ev = law.extended_law(terms, x["xc"], x["ref"], x["gains"], x["bandwidth"], x["settings"],
                           law.selected(x["eps"], det))
-    nxt = law.advance(x["xc"], ev, x["bandwidth"], x["settings"], x["ts"])
+    nxt = law.advance(x["xc"], ev, x["bandwidth"], x["settings"], x["ts"], terms)
     result["ext_control"] = ([x[n] for n in _INPUTS], list(_INPUTS),
                              [ev.u, ev.rate, nxt, *extra], ["u", "rate", "next", *extra_names])
     functions = {}
@@ -91,13 +93,21 @@ def _functions(x: dict, init_terms, terms, det=None, guard=None,
 _INPUTS = ("s", "xc", "ref", "gains", "eps", "bandwidth", "settings", "ts")
 
 
-def _general_chain(s, xi, t: GeneralTerms, model, output: Output,
-                   start: bool = False) -> law.ChainTerms:
+def virtual_inputs(model, output: Output, s, u, solve=ldl_solve) -> ca.SX:
+    """``(q, v2) = T M^-1 B u`` of a torque ``u`` at ``s`` (the inverse of the input map)."""
+    T = ca.DM(output.rows(model))
+    return ca.mtimes(T, solve(model.inertia(s[4]), ca.mtimes(model.input_matrix(), u)))
+
+
+def _general_chain(s, xi, t: GeneralTerms, model, output: Output, start: bool = False,
+                   q=None) -> law.ChainTerms:
     own = bool(output.state_names)
     return law.ChainTerms(output.position(s, xi, model), t.output_velocity,
                           t.output_acceleration, t.drift, t.decoupling_matrix, t.torque,
                           own_rate=t.xi_rate if own else None,
-                          own_start=xi if own and start else None)
+                          own_start=xi if own and start else None,
+                          virtual=lambda u: virtual_inputs(model, output, s, u),
+                          at_q=None if q is None else (lambda e, v: ca.substitute(e, q, v)))
 
 
 def _own(x: dict, output: Output) -> ca.SX:
@@ -119,7 +129,8 @@ def kernels(model: RobotModel, output: Output = AXLE) -> list[Kernel]:
     at_q = general_terms(model, s, x["q"], u, output=output, xi=start)
     t = general_terms(model, s, x["xc"][0], u, output=output, xi=_own(x, output))
     fns = _functions(x, _general_chain(s, start, at_q, model, output, start=True),
-                     _general_chain(s, _own(x, output), t, model, output), det=t.det,
+                     _general_chain(s, _own(x, output), t, model, output, q=x["xc"][0]),
+                     det=t.det,
                      guard=t.input_map_den, simplify=True)
     return [Kernel(name, fns[name]) for name in KERNEL_NAMES]
 
@@ -139,7 +150,9 @@ def reference_functions(model: RobotModel, output: Output = AXLE) -> dict[str, c
         return law.ChainTerms(position, velocity, acceleration, drift, D,
                               lambda v2: ca.mtimes(input_map, ca.vertcat(q, v2)),
                               own_rate=rate if own else None,
-                              own_start=xi if own and start else None)
+                              own_start=xi if own and start else None,
+                              virtual=lambda u: virtual_inputs(model, output, s, u, ca.solve),
+                              at_q=lambda e, v: ca.substitute(e, q, v))
 
     start = ca.densify(output.initial_state(s, model))
     return _functions(x, chain(x["q"], start, start=True), chain(x["xc"][0], _own(x, output)))
@@ -161,12 +174,13 @@ CONFIG_FIELDS = (
                  "+ k_i1 e' + k_i0 e = 0; k_i0 = 0: no integral action"),
     ("eps", 2, "(0, 0): the original law; both > 0: the robust law's damping"),
     ("observer_bandwidth", 2, "b_i [rad/s]: each observer's triple pole -b_i; 0: none"),
-    ("torque_limit", 1, "|u_i| at or above which the integral and the disturbance estimate "
-                        "freeze [N m] (FLT_MAX / DBL_MAX: none)"),
+    ("torque_limit", 1, "the actuator's limit |u_i| [N m]: the integral freezes at it, the "
+                        "sampled observer books the command clipped to it (FLT_MAX / DBL_MAX: "
+                        "none)"),
     ("antiwindup_residual", 1, "r: the integral freezes while |D v - (w - g)| > r |w - g|"),
     ("one_sample_delay", 1, "1: the torque of a step is applied from the next step on "
-                            "(mk_ext_step's observer predicts with the last command); 0: at "
-                            "once (a value > 0 counts as 1)"),
+                            "(mk_ext_step's observer books the last command); 0: at once (a "
+                            "value > 0 counts as 1)"),
 )
 
 
@@ -195,12 +209,17 @@ HEADER_DOC = """
  * (docs/extended-law.md), defined in mk_extended_f32.c and mk_extended_f64.c (link them only
  * where mk_ext_* is called). Its state lives in a caller-owned mk_ext_state_*:
  *   mk_ext_init_*  starts it from a measurement s: q = q0, no integral, each observer at the
- *                  measured y' and the model's y'', no disturbance, no last command;
+ *                  measured y' and the model's y'', no disturbance, the last commands the
+ *                  torque of (q0, v2 = 0) (zero for q0 = 0);
  *   mk_ext_step_*  gives the torque u for the measurement s and advances the state by the
  *                  sample time ts [s] as a sampled controller actuates (u held until the
  *                  next step, or from the next one on with config->one_sample_delay = 1): q and
  *                  the integral by Euler, each observer by its exact sampled form with the
- *                  error's poles at exp(-b ts); ts <= 0 leaves it as it is;
+ *                  error's poles at exp(-b ts) under the torque that acts over the sample,
+ *                  the command as applied (clipped to torque_limit): its acceleration jumps
+ *                  with the torque at the instant (y'' of the model at q_a, (q_a, v2_a) =
+ *                  T M^-1 B u_a), then follows the held jerk g(q_a) + D[:, 2] v2_a; ts <= 0
+ *                  leaves it as it is;
  *   mk_ext_rate_*  gives u and the state's time derivative instead, for a controller
  *                  integrated with a continuous-time plant.
  * The law (i = 1, 2; the regulator's error polynomial s^4 + k_i3 s^3 + ... + k_i0):
@@ -209,8 +228,8 @@ HEADER_DOC = """
  *   A_i = the observer's y_i'' when b_i > 0, else the model's
  *   z_i' = y_i - y_id; 0 while a |u_k| >= torque_limit or |D v - (w - g)| > r |w - g|
  *   observer i (b = b_i, e = y_i' - p_i, jerk j = g + D v):
- *     p_i' = a_i + 3 b e,  a_i' = j_i + d_i + 3 b^2 e,  d_i' = b^3 e (0 while a torque is at
- *     the limit)
+ *     p_i' = a_i + 3 b e,  a_i' = j_i + d_i + 3 b^2 e,  d_i' = b^3 e (mk_ext_rate: 0 while a
+ *     torque is at the limit)
  * With k_i0 = 0 and both b_i = 0 it is mk_control's law.
  *
  * Errors as for mk_control (precedence NULL, non-finite input, eps, D singular, input map,
@@ -245,7 +264,7 @@ def wrappers_text(precision: str, guard: str, output: Output = AXLE) -> str:
     real = EmitOptions(precision).real
     T, S, U, N = real.c_type, precision, precision.upper(), state_size(output)
     own = bool(output.state_names)
-    zero = format_literal(0.0, real)
+    zero, one = format_literal(0.0, real), format_literal(1.0, real)
     x = [f"x[{i}]" for i in range(N)]
     fields = lambda name: _state_fields(name, output)  # noqa: E731
     pack = _assign(x, fields("state"), "  ")
@@ -272,16 +291,17 @@ def wrappers_text(precision: str, guard: str, output: Output = AXLE) -> str:
         "/* Into scratch buffers: u, the rate and the state after ts; or an error code. */",
         f"static int mk_ext_evaluate_{S}(const mk_ext_state_{S} *state, const {T} s[8], "
         f"const {T} ref[8],",
-        f"                             const mk_ext_config_{S} *config, {T} ts, {T} u[2], "
-        f"{T} rate[{N}],",
-        f"                             {T} next[{N}])", "{",
-        f"  {T} x[{N}];", f"  {T} settings[3];", f"  {T} den = {zero};",
+        f"                             const mk_ext_config_{S} *config, {T} ts, {T} sampled, "
+        f"{T} u[2],",
+        f"                             {T} rate[{N}], {T} next[{N}])", "{",
+        f"  {T} x[{N}];", f"  {T} settings[4];", f"  {T} den = {zero};",
         *([f"  {T} det = {zero};", "  int original = 0;"] if own else []),
         f"  const {T} *eps = config->eps;", "  int code = MK_OK;",
         pack,
         "  settings[0] = config->torque_limit;",
         "  settings[1] = config->antiwindup_residual;",
         "  settings[2] = config->one_sample_delay;",
+        "  settings[3] = sampled;",
         f"  if (!(({inputs}) >= {zero})) {{",
         "    code = MK_ERR_NONFINITE_INPUT;",
         f"  }} else if ((eps[0] <= {zero}) && (eps[0] >= {zero}) && (eps[1] <= {zero}) "
@@ -313,7 +333,7 @@ def wrappers_text(precision: str, guard: str, output: Output = AXLE) -> str:
         "  if (u != NULL) {", f"    u[0] = {zero};", f"    u[1] = {zero};", "  }",
         f"  if ({nulls}) {{", "    code = MK_ERR_NULL;", "  } else {",
         f"    {T} uv[2];", f"    {T} rate[{N}];", f"    {T} next[{N}];",
-        f"    code = mk_ext_evaluate_{S}(state, s, ref, config, ts, uv, rate, next);",
+        f"    code = mk_ext_evaluate_{S}(state, s, ref, config, ts, {one}, uv, rate, next);",
         "    if (code == MK_OK) {", "      u[0] = uv[0];", "      u[1] = uv[1];", "    }",
         f"    if ((code == MK_OK) && (ts > {zero})) {{",
         "      /* ts <= 0 leaves the state as it is, every byte */",
@@ -329,7 +349,7 @@ def wrappers_text(precision: str, guard: str, output: Output = AXLE) -> str:
         "  if (rate != NULL) {", _assign(fields("rate"), [zero] * N, "    "), "  }",
         f"  if ({nulls} || (rate == NULL)) {{", "    code = MK_ERR_NULL;", "  } else {",
         f"    {T} uv[2];", f"    {T} rv[{N}];", f"    {T} next[{N}];",
-        f"    code = mk_ext_evaluate_{S}(state, s, ref, config, {zero}, uv, rv, next);",
+        f"    code = mk_ext_evaluate_{S}(state, s, ref, config, {zero}, {zero}, uv, rv, next);",
         "    if (code == MK_OK) {", "      u[0] = uv[0];", "      u[1] = uv[1];",
         _assign(fields("rate"), [f"rv[{i}]" for i in range(N)], "      "),
         "    }", "  }", "  return code;", "}")

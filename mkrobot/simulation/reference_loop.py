@@ -124,7 +124,8 @@ class _Loop:
             self.ext_args = (np.array(options.extended_gains), self.eps,
                              np.array(options.observer_bandwidths),
                              np.array([limit, options.antiwindup_residual,
-                                       float(self.c.delay_samples > 0)]))
+                                       float(self.c.delay_samples > 0),
+                                       float(options.sample_time is not None)]))
         s, u, w = ca.SX.sym("s", 8), ca.SX.sym("u", 2), ca.SX.sym("w", 3)
         if options.plant is None and not self.c.disturbed:
             self.plant = lambda z, u_, t: np.array(fns["dynamics"](z[:8], u_)).ravel()

@@ -161,10 +161,10 @@ static void ext_state_f64(const double x[MK_SIM_EXT], mk_ext_state_f64 *st)
   st->acceleration[1] = x[6];
   st->disturbance[0] = x[7];
   st->disturbance[1] = x[8];
-  st->last_jerk[0] = x[9];
-  st->last_jerk[1] = x[10];
-  st->last_held_jerk[0] = x[11];
-  st->last_held_jerk[1] = x[12];
+  st->last_torque[0] = x[9];
+  st->last_torque[1] = x[10];
+  st->acting[0] = x[11];
+  st->acting[1] = x[12];
 #if MK_SIM_OWN
   st->point[0] = x[13];
   st->point[1] = x[14];
@@ -182,10 +182,10 @@ static void ext_values_f64(const mk_ext_state_f64 *st, double x[MK_SIM_EXT])
   x[6] = st->acceleration[1];
   x[7] = st->disturbance[0];
   x[8] = st->disturbance[1];
-  x[9] = st->last_jerk[0];
-  x[10] = st->last_jerk[1];
-  x[11] = st->last_held_jerk[0];
-  x[12] = st->last_held_jerk[1];
+  x[9] = st->last_torque[0];
+  x[10] = st->last_torque[1];
+  x[11] = st->acting[0];
+  x[12] = st->acting[1];
 #if MK_SIM_OWN
   x[13] = st->point[0];
   x[14] = st->point[1];
@@ -203,10 +203,10 @@ static void ext_state_f32(const double x[MK_SIM_EXT], mk_ext_state_f32 *st)
   st->acceleration[1] = (float)x[6];
   st->disturbance[0] = (float)x[7];
   st->disturbance[1] = (float)x[8];
-  st->last_jerk[0] = (float)x[9];
-  st->last_jerk[1] = (float)x[10];
-  st->last_held_jerk[0] = (float)x[11];
-  st->last_held_jerk[1] = (float)x[12];
+  st->last_torque[0] = (float)x[9];
+  st->last_torque[1] = (float)x[10];
+  st->acting[0] = (float)x[11];
+  st->acting[1] = (float)x[12];
 #if MK_SIM_OWN
   st->point[0] = (float)x[13];
   st->point[1] = (float)x[14];
@@ -224,10 +224,10 @@ static void ext_values_f32(const mk_ext_state_f32 *st, double x[MK_SIM_EXT])
   x[6] = st->acceleration[1];
   x[7] = st->disturbance[0];
   x[8] = st->disturbance[1];
-  x[9] = st->last_jerk[0];
-  x[10] = st->last_jerk[1];
-  x[11] = st->last_held_jerk[0];
-  x[12] = st->last_held_jerk[1];
+  x[9] = st->last_torque[0];
+  x[10] = st->last_torque[1];
+  x[11] = st->acting[0];
+  x[12] = st->acting[1];
 #if MK_SIM_OWN
   x[13] = st->point[0];
   x[14] = st->point[1];
