@@ -114,6 +114,15 @@ def add_run_options(p) -> None:
                    help="phi1, phi2 measured in counts of 2 pi / N (needs --sample-time)")
     g.add_argument("--delay-samples", action=Given, type=_integer, metavar="K",
                    help="torque applied K samples after its measurement (needs --sample-time)")
+    g.add_argument("--predict-delay", action=GivenSwitch, default=None,
+                   help="compute each command at the state predicted through the K commands "
+                        "in flight (the model; needs --sample-time)")
+    g.add_argument("--sensors", metavar="F.toml",
+                   help="what the controller reads: encoders and a body IMU through the state "
+                        "estimator (docs/sensors.md; examples/sensors/typical.toml), with the "
+                        "sample time and delay the file may give; default: the true state")
+    g.add_argument("--sensor-noise-scale", action=Given, type=finite, metavar="F",
+                   help="the sensors' noise densities and bias random walk times F (default 1)")
     g.add_argument("--disturbance", action=Given, nargs=3, type=finite, metavar=("BODY", "WHEEL1", "WHEEL2"),
                    help="disturbance torques on the body and on each wheel against the "
                         "ground [N m]")
@@ -138,7 +147,8 @@ _KEYS = ("trajectory", "law", "eps", "initial_state", "gains", "backend", "preci
          "sample_time", "step", "t_end", "torque_limit", "torque_rate_limit", "noise_std",
          "noise_seed", "encoder_counts", "delay_samples", "disturbance", "disturbance_start",
          "error_limit", "divergence_limit", "metrics_after", "record_every", "integral",
-         "integral_pole", "observer", "observer_bandwidth", "antiwindup_residual")
+         "integral_pole", "observer", "observer_bandwidth", "antiwindup_residual",
+         "sensor_noise_scale", "predict_delay")
 
 
 def _flag(key: str) -> str:
@@ -215,6 +225,13 @@ def run_from_args(args):
     values.update(given)
     if getattr(args, "plant_params", None):
         values["plant_params"] = given["plant_params"] = _plant_table(args.plant_params, model)
+    if getattr(args, "sensors", None):
+        from mkrobot.sensors.description import SensorError, load_sensors
+
+        try:
+            values["sensors"] = given["sensors"] = load_sensors(input_path(args.sensors))
+        except SensorError as exc:
+            raise UsageError(f"--sensors {exc}") from None
     if getattr(args, "plant_robot", None):
         if args.plant_params:
             raise UsageError("--plant-params and --plant-robot: one plant")

@@ -50,6 +50,7 @@ class EstimatorDesign:
         ``sum_j |A^j K|`` on the encoders' columns, times half a count.
     random : the standard deviation from the IMU's white noise and the assumed unknown
         torque alone (the discrete Lyapunov equation of ``A``).
+    covariance : the a posteriori covariance of the corrected states, row-major 9 x 9.
     sample_time : the sample time it was designed for [s].
     """
 
@@ -60,6 +61,7 @@ class EstimatorDesign:
     quantization: tuple[float, ...]
     random: tuple[float, ...]
     sample_time: float
+    covariance: tuple[float, ...] = ()
 
     @property
     def bound(self) -> tuple[float, ...]:
@@ -160,7 +162,8 @@ def _design(model, sensors: SensorDescription, sample_time: float) -> EstimatorD
     random = np.sqrt(np.clip(np.diag(solve_discrete_lyapunov(A, imu)), 0, None))
     return EstimatorDesign(*(tuple(float(v) for v in x) for x in (K.ravel(), config, sigma,
                                                                     offset, quantization,
-                                                                    random)), sample_time)
+                                                                    random)), sample_time,
+                           tuple(float(v) for v in posterior.ravel()))
 
 
 def _l1_gain(A: np.ndarray, B: np.ndarray) -> np.ndarray:

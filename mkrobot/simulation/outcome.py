@@ -42,6 +42,7 @@ class RunOutcome:
     max_abs_alpha: float
     min_abs_eta123: float
     sim_wall_s: float
+    rms_torque: float | None = None
 
     @property
     def completed(self) -> bool:
@@ -69,7 +70,8 @@ class RunOutcome:
                 "failure_kind": self.failure_kind, "t_fail": self.t_fail,
                 "final_error": self.final_error, "max_error": self.max_error,
                 "max_error_after": self.max_error_after, "rms_error_after": self.rms_error_after,
-                "peak_torque": self.peak_torque, "max_abs_alpha": self.max_abs_alpha,
+                "peak_torque": self.peak_torque, "rms_torque": self.rms_torque,
+                "max_abs_alpha": self.max_abs_alpha,
                 "min_abs_eta123": self.min_abs_eta123, "sim_wall_s": self.sim_wall_s}
 
 
@@ -85,7 +87,8 @@ def outcome_from_rows(code: int, t: np.ndarray, states: np.ndarray, u: np.ndarra
         max_error_after=float(after.max()) if after.size else None,
         rms_error_after=float(np.sqrt(np.mean(after**2))) if after.size else None,
         peak_torque=float(np.abs(u).max()), max_abs_alpha=float(np.abs(states[:, 4]).max()),
-        min_abs_eta123=float(np.abs(states[:, 5:8].sum(axis=1)).min()), sim_wall_s=wall)
+        min_abs_eta123=float(np.abs(states[:, 5:8].sum(axis=1)).min()), sim_wall_s=wall,
+        rms_torque=float(np.sqrt(np.mean(u**2))))
 
 
 __all__ = ["RunOutcome", "SIM_ERRORS", "failure_kind", "outcome_from_rows", "DIVERGED",

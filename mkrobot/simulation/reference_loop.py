@@ -18,6 +18,7 @@ from mkrobot.emission import exports
 from mkrobot.emission.exports import reference_functions
 from mkrobot.model import MKModel
 from mkrobot.progress import bar
+from mkrobot.simulation.observer_sizing import observer_bandwidths
 from mkrobot.simulation.options import plant_model
 from mkrobot.simulation.outcome import DIVERGED, LOST_TRACK, PLANT_NONFINITE, outcome_from_rows
 from mkrobot.simulation.plant import generalized_disturbance
@@ -122,7 +123,7 @@ class _Loop:
             self.ext_init, self.ext_control = ext["ext_init"], ext["ext_control"]
             limit = sys.float_info.max if self.c.torque_limit is None else self.c.torque_limit
             self.ext_args = (np.array(options.extended_gains), self.eps,
-                             np.array(options.observer_bandwidths),
+                             np.array(observer_bandwidths(options, model)),
                              np.array([limit, options.antiwindup_residual,
                                        float(self.c.delay_samples > 0),
                                        float(options.sample_time is not None)]))

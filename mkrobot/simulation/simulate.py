@@ -22,6 +22,7 @@ from mkrobot.simulation.options import (BACKENDS, LAWS, PRECISIONS, OptionError,
                                         SimulationOptions, options_to_mapping, plant_model,
                                         resolved)
 from mkrobot.simulation.outcome import SIM_ERRORS, RunOutcome, failure_kind
+from mkrobot.simulation.observer_sizing import observer_bandwidths
 from mkrobot.simulation.plant import plant_family
 from mkrobot.simulation.reference_loop import closed_loop_function, run_reference
 
@@ -117,7 +118,7 @@ class SimulationResult:
             return None
         return {"integral": o.integral, "observer": o.observer,
                 "gains": list(o.extended_gains), "integral_pole": list(o.integral_poles),
-                "observer_bandwidth": list(o.observer_bandwidths),
+                "observer_bandwidth": list(observer_bandwidths(o, self.model)),
                 "antiwindup_residual": o.antiwindup_residual}
 
     def csv(self) -> str:
@@ -212,7 +213,7 @@ def loop_config(options: SimulationOptions, model: RobotModel):
         gains=options.gains.as_tuple(), eps=options.damping, **conditions.c_values())
     if options.extended:
         values.update(extended=1, ext_gains=options.extended_gains,
-                      ext_bandwidth=options.observer_bandwidths,
+                      ext_bandwidth=observer_bandwidths(options, model),
                       antiwindup_residual=options.antiwindup_residual)
     if options.measured_by_sensors or options.predict_delay:
         values.update(sensor_values(options, model))
@@ -277,7 +278,8 @@ def _outcome(metrics, wall: float) -> RunOutcome:
         rms_error_after=(float(np.sqrt(metrics.sum_sq_error_after / metrics.rows_after))
                          if after else None),
         peak_torque=float(metrics.peak_torque), max_abs_alpha=float(metrics.max_abs_alpha),
-        min_abs_eta123=float(metrics.min_abs_eta123), sim_wall_s=wall)
+        min_abs_eta123=float(metrics.min_abs_eta123), sim_wall_s=wall,
+        rms_torque=float(np.sqrt(metrics.sum_sq_torque / (2 * (metrics.last_index + 1)))))
 
 
 def c_loop(options: SimulationOptions, model: RobotModel):

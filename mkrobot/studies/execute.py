@@ -29,7 +29,7 @@ from mkrobot.studies.spec import StudySpec, spec_from_dict
 INVALID_DRAW = "MK_STUDY_INVALID_DRAW"
 #: Outcome fields copied into each row.
 METRICS = ("completed", "failure_kind", "t_end", "t_fail", "final_error", "max_error",
-           "max_error_after", "rms_error_after", "peak_torque", "max_abs_alpha",
+           "max_error_after", "rms_error_after", "peak_torque", "rms_torque", "max_abs_alpha",
            "min_abs_eta123", "sim_wall_s")
 
 

@@ -235,6 +235,8 @@ class GroupSummary:
     peak_torque_median: float | None
     peak_torque_p95: float | None
     failure_kinds: dict
+    rms_torque_median: float | None = None
+    rms_torque_p95: float | None = None
 
     @property
     def survival(self) -> float:
@@ -247,7 +249,9 @@ class GroupSummary:
                 "max_error_after_median": self.max_error_after_median,
                 "max_error_after_p95": self.max_error_after_p95,
                 "peak_torque_median": self.peak_torque_median,
-                "peak_torque_p95": self.peak_torque_p95, "failure_kinds": self.failure_kinds}
+                "peak_torque_p95": self.peak_torque_p95,
+                "rms_torque_median": self.rms_torque_median,
+                "rms_torque_p95": self.rms_torque_p95, "failure_kinds": self.failure_kinds}
 
 
 def _quantile(values: np.ndarray, q: float) -> float | None:
@@ -258,14 +262,16 @@ def _quantile(values: np.ndarray, q: float) -> float | None:
 def summarize(spec: StudySpec, table: pa.Table) -> list[GroupSummary]:
     """Per grid point: counts, survival, and the median and 95th percentile of the max error
     after ``survival_after`` and of the peak torque over the completed runs."""
-    columns = table.select(["point", "completed", "survived", "max_error_after", "peak_torque",
-                            "failure_kind"]).to_pydict()   # only these: up to 1e6 rows
+    names = ["point", "completed", "survived", "max_error_after", "peak_torque", "failure_kind"]
+    names += ["rms_torque"] if "rms_torque" in table.column_names else []
+    columns = table.select(names).to_pydict()   # only these: up to 1e6 rows
     point = np.array(columns["point"], dtype=int)
     completed = np.array(columns["completed"], dtype=bool)
     survived = np.array(columns["survived"], dtype=bool)
     as_float = lambda name: np.array([np.nan if v is None else v for v in columns[name]],  # noqa: E731
                                      dtype=float)
     error, torque = as_float("max_error_after"), as_float("peak_torque")
+    rms = as_float("rms_torque") if "rms_torque" in columns else np.full(len(error), np.nan)
     groups = []
     for p in spec.points:
         mine = point == p.index
@@ -277,16 +283,20 @@ def summarize(spec: StudySpec, table: pa.Table) -> list[GroupSummary]:
         groups.append(GroupSummary(
             dict(p.values), int(mine.sum()), int(done.sum()), int((mine & survived).sum()),
             _quantile(error[done], 0.5), _quantile(error[done], 0.95),
-            _quantile(torque[done], 0.5), _quantile(torque[done], 0.95), dict(sorted(kinds.items()))))
+            _quantile(torque[done], 0.5), _quantile(torque[done], 0.95), dict(sorted(kinds.items())),
+            _quantile(rms[done], 0.5), _quantile(rms[done], 0.95)))
     return groups
 
 
-def summary_json(spec: StudySpec, groups: list[GroupSummary], wall_s: float, computed: int) -> dict:
-    """The pinned layout of ``summary.json`` (plus the spec's title, digest and criterion)."""
+def summary_json(spec: StudySpec, groups: list[GroupSummary], wall_s: float, computed: int,
+                 pairs: list[dict] = ()) -> dict:
+    """The pinned layout of ``summary.json`` (plus the spec's title, digest and criterion),
+    with the paired comparisons of its cases (``studies.pairs``)."""
     runs = sum(g.runs for g in groups)
     return {"title": spec.title, "digest": spec.digest,
             "survival": {"max_error": spec.survival_max_error, "after": spec.survival_after},
-            "groups": [g.as_dict() for g in groups], "runs": runs, "computed_runs": computed,
+            "groups": [g.as_dict() for g in groups], "pairs": list(pairs), "runs": runs,
+            "computed_runs": computed,
             "wall_s": wall_s, "runs_per_s": computed / wall_s if wall_s > 0 else None,
             "mkrobot_version": mkrobot.__version__}
 
@@ -307,19 +317,27 @@ def summary_markdown(spec: StudySpec, groups: list[GroupSummary], summary: dict)
              f"{spec.survival_after:g} s below {spec.survival_max_error:g} m. Errors and "
              "torques over the completed runs.", "",
              "| point | runs | completed | survived | survival [95 % CI] | max error after "
-             "(median / p95) [m] | peak torque (median / p95) [N m] | failures |",
-             "|---|---|---|---|---|---|---|---|"]
+             "(median / p95) [m] | peak torque (median / p95) [N m] | RMS torque (median / "
+             "p95) [N m] | failures |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for g in groups:
         lo, hi = wilson_interval(g.survived, g.runs)
         kinds = ", ".join(f"{k} {v}" for k, v in g.failure_kinds.items()) or "-"
         lines.append(f"| {_point_text(g.point)} | {g.runs} | {g.completed} | {g.survived} | "
                      f"{g.survival:.3f} [{lo:.3f}, {hi:.3f}] | "
                      f"{_fmt(g.max_error_after_median)} / {_fmt(g.max_error_after_p95)} | "
-                     f"{_fmt(g.peak_torque_median)} / {_fmt(g.peak_torque_p95)} | {kinds} |")
+                     f"{_fmt(g.peak_torque_median)} / {_fmt(g.peak_torque_p95)} | "
+                     f"{_fmt(g.rms_torque_median)} / {_fmt(g.rms_torque_p95)} | {kinds} |")
     pivot = pivot_markdown(spec, groups)
     if pivot:
         lines += ["", "By case (survived/runs, median max error after, median peak torque):",
                   "", pivot.rstrip("\n")]
+    from mkrobot.studies.pairs import pairs_markdown
+
+    paired = pairs_markdown(summary.get("pairs", []))
+    if paired:
+        lines += ["", "Paired comparisons (the same draws; McNemar's exact test):", "",
+                  paired.rstrip("\n")]
     return "\n".join(lines) + "\n"
 
 

@@ -10,6 +10,7 @@ from typing import Callable
 from mkrobot.files import write_atomic, json_text
 from mkrobot.progress import bar
 from mkrobot.studies.execute import chunk_size_of, chunks, execute
+from mkrobot.studies.pairs import paired_comparisons
 from mkrobot.studies.results import StudyFolder, summarize, summary_json, summary_markdown
 from mkrobot.studies.spec import StudySpec
 
@@ -48,7 +49,7 @@ def run_study(spec: StudySpec, out: Path, workers: int, scheduler: str | None = 
     table = folder.table(every)
     written = [folder.write_runs(table)]
     groups = summarize(spec, table)
-    summary = summary_json(spec, groups, wall, computed)
+    summary = summary_json(spec, groups, wall, computed, paired_comparisons(spec, table))
     write_atomic(out / "summary.json", json_text(summary))
     write_atomic(out / "summary.md", summary_markdown(spec, groups, summary))
     written += [out / "summary.json", out / "summary.md"]

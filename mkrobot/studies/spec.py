@@ -34,7 +34,7 @@ class SpecError(ValueError):
 
 #: Study-level keys beside the tables.
 TOP_KEYS = ("runs", "seed", "survival_max_error", "survival_after", "chunk_size", "params",
-            "robot", "title", "scenario", "plant", "initial_state", "grid", "cases")
+            "robot", "title", "scenario", "plant", "initial_state", "grid", "cases", "sensors")
 #: Keys of a scenario, a case and a grid beside the run options: a plant parameter's factor.
 PLANT_SCALE = "plant_scale"
 #: The value of ``noise_seed`` that draws a seed per run.
@@ -43,7 +43,7 @@ _DISTRIBUTIONS = {"plant": ("relative_uniform", "relative_normal"),
                   "initial_state": ("additive_uniform", "additive_normal")}
 #: Columns of every row of ``runs.parquet`` besides the grid point's keys and the draws:
 #: run_id, point, replicate, the 12 metrics, failure, survived (``results.row_schema``).
-FIXED_COLUMNS = 17
+FIXED_COLUMNS = 18
 #: Memory of the results table per value (the merged arrow table and its sorted copy) and
 #: per run (the summary's lists, the parquet bytes): a study of R runs of C columns holds
 #: about R (16 C + 256) bytes at the end (measured: 390 B per run of 50 columns in arrow,
@@ -352,10 +352,26 @@ def plant_names(controller) -> tuple[str, ...]:
     return PARAM_KEYS
 
 
+def _sensors(value, where: str, base: Path) -> dict:
+    """A sensor description's tables: inline, or a file's (a path relative to the spec),
+    validated."""
+    from mkrobot.sensors.description import SensorError, load_sensors, sensors_from_mapping
+
+    try:
+        if isinstance(value, str):
+            path = (base / value) if not Path(value).is_absolute() else Path(value)
+            return load_sensors(path).as_dict()
+        return sensors_from_mapping(_table(value, where)).as_dict()
+    except SensorError as exc:
+        _fail(where, str(exc))
+
+
 def _value(key: str, value, where: str, base: Path, allow_random_seed: bool = False,
            names: tuple[str, ...] = PARAM_KEYS):
     if key == "plant_params":
         return _plant_params(value, where, base, names)
+    if key == "sensors" and value is not None:
+        return _sensors(value, where, base)
     if key == PLANT_SCALE:
         scale = _table(value, where)
         for name, factor in scale.items():
@@ -472,6 +488,10 @@ def spec_from_toml(data: dict, base: Path = Path("."), robot: str | Path | None 
     if robot:   # the description's [controller] design, unless the scenario sets its own
         for key, value in design[1].items():
             scenario.setdefault(key, value)
+    if "sensors" in data:   # [sensors]: the description of every run's sensors
+        if "sensors" in scenario:
+            _fail("sensors", "given twice: as [sensors] and in [scenario]")
+        scenario["sensors"] = _sensors(data["sensors"], "sensors", base)
     random_seed = scenario.get("noise_seed") == RANDOM
     if random_seed:
         del scenario["noise_seed"]
