@@ -766,3 +766,89 @@ def test_firmware_law_must_be_known():
     proc = subprocess.run(["make", "-s", "-C", str(FIRMWARE), "LAW=fancy", "all"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode != 0 and "LAW=fancy: must be robust or extended" in proc.stderr
+
+
+# ---- saturation and delays (issue "What a real robot measures") -----------------------------
+
+def _saturated_run(limit: float, told: bool, t_end: float = 12.0, ts: float = 0.01):
+    """A sampled closed loop in Python on the reference kernels (printed model, narrow
+    ellipse, robust law with the observer): the plant gets the command clipped to ``limit``;
+    the law is told the limit (``told``) or not (it then books the unclipped command).
+    Returns the largest ``|a - y''|`` after 1 s (the observer's acceleration against the
+    plant's, under the torque that acted) and the final tracking error."""
+    from mkrobot.control.trajectories import get_trajectory, initial_state
+    from mkrobot.params import Gains
+
+    model = MKModel()
+    fns = extended.reference_functions(model)
+    s_, u_ = ca.SX.sym("s", 8), ca.SX.sym("u", 2)
+    sdot = model.dynamics(s_, u_)
+    speed, heading = s_[5] + s_[6] + s_[7], model.heading(s_)
+    turn = (s_[6] - s_[5]) / model.params.d
+    forward = sdot[5] + sdot[6] + sdot[7]
+    acc = ca.Function("acc", [s_, u_], [ca.vertcat(
+        forward * ca.cos(heading) - speed * turn * ca.sin(heading),
+        forward * ca.sin(heading) + speed * turn * ca.cos(heading))])
+    dyn = ca.Function("dyn", [s_, u_], [sdot])
+    ref = get_trajectory("narrow_ellipse").reference_function()
+    cubic = Gains().as_tuple()
+    gains = np.array([k for i in range(2) for k in law.integral_gains(cubic[3 * i:3 * i + 3], 0)])
+    bandwidth = np.array([law.default_bandwidth(gains[4 * i + 1:4 * i + 4]) for i in range(2)])
+    settings = np.array([limit if told else BIG["f64"], 0.5, 0.0, 1.0])
+    s = np.array(initial_state("narrow_ellipse"), float)
+    xc = np.array(fns["ext_init"](s, 0.0)).ravel()
+    acting, worst, h = np.zeros(2), 0.0, ts / 10
+    for k in range(round(t_end / ts)):
+        if k * ts > 1.0:
+            worst = max(worst, np.abs(xc[5:7] - np.array(acc(s, acting)).ravel()).max())
+        u, _, xc = (np.array(x).ravel() for x in fns["ext_control"](
+            s, xc, np.array(ref(k * ts)).ravel(), gains, np.array([0.01, 0.01]), bandwidth,
+            settings, ts))
+        acting = np.clip(u, -limit, limit)
+        for _ in range(10):
+            k1 = np.array(dyn(s, acting)).ravel()
+            k2 = np.array(dyn(s + h / 2 * k1, acting)).ravel()
+            k3 = np.array(dyn(s + h / 2 * k2, acting)).ravel()
+            k4 = np.array(dyn(s + h * k3, acting)).ravel()
+            s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if not np.all(np.abs(s) < 1e3):
+            return np.inf, np.inf
+    return worst, float(np.hypot(*(s[:2] - np.array(ref(t_end)).ravel()[:2])))
+
+
+def test_the_sampled_observer_books_the_torque_as_applied():
+    """With the torque limit binding (0.5 N m against the robust law's 3.7 N m peak), the
+    observer told the limit keeps its acceleration within 0.01 m/s^2 of the plant's (the
+    acceleration under the torque that acted); fed the unclipped command instead, it is off
+    by more than 0.1 m/s^2 (0.52 measured)."""
+    told, _ = _saturated_run(0.5, True)
+    untold, _ = _saturated_run(0.5, False)
+    assert told < 0.01 and untold > 0.1
+
+
+def test_the_c_loop_tells_the_law_its_limit():
+    """The same in the C loop: at 10 ms, a 0.3 N m limit and the robust law with the
+    observer, the run completes (the observer books the clipped torque), and its Python
+    twin agrees."""
+    o = SimulationOptions("narrow_ellipse", "robust", observer=True, sample_time=0.01,
+                          t_end=12.0, conditions={"torque_limit": 0.3})
+    c, py = simulate(o), simulate(dataclasses.replace(o, backend="casadi"))
+    assert c.completed and c.outcome.peak_torque == pytest.approx(0.3)
+    assert np.abs(c.states - py.states).max() < 1e-8
+
+
+@pytest.mark.parametrize("mechanisms", [{}, {"observer": True}, {"integral": True},
+                                        {"integral": True, "observer": True}],
+                         ids=["paper", "observer", "integral", "both"])
+@pytest.mark.parametrize("law_name", ["original", "robust"])
+def test_a_delay_of_three_samples_with_every_law(law_name, mechanisms):
+    """Three samples of delay at 5 ms (15 ms): every law runs with the predictor and tracks
+    the narrow ellipse within 2 cm after 10 s (its error without delay is 1.6 cm for the
+    robust law); the extended law without the predictor is refused in one line."""
+    o = SimulationOptions("narrow_ellipse", law_name, sample_time=0.005, predict_delay=True,
+                          conditions={"delay_samples": 3}, **mechanisms)
+    result = simulate(o)
+    assert result.completed and result.outcome.max_error_after < 0.02
+    if mechanisms:
+        with pytest.raises(OptionError, match="predict_delay"):
+            dataclasses.replace(o, predict_delay=False)

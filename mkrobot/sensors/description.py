@@ -174,8 +174,8 @@ class SensorDescription:
         given = [s is not None for s in (self.encoders, self.gyro, self.accelerometer)]
         if any(given) and not all(given):
             missing = [n for n, g in zip(("encoders", "gyro", "accelerometer"), given) if not g]
-            raise OptionError(missing[0], None, "missing: the estimator needs encoders, a "
-                              "gyro and an accelerometer (or none of them: the ideal robot)")
+            raise SensorError(f"{missing[0]}: missing: the estimator needs encoders, a gyro and "
+                              "an accelerometer (or none of them: the ideal robot)")
         if self.sample_time is not None:
             object.__setattr__(self, "sample_time", positive("sample_time", self.sample_time))
         if self.delay_samples is not None:
