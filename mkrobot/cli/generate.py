@@ -19,6 +19,12 @@ def add_parser(sub) -> None:
     p.add_argument("--out", metavar="DIR", default="generated",
                    help="folder (default generated/); only the files listed in its manifest "
                         "DIR/.mkrobot-generated are replaced, nothing else is touched")
+    p.add_argument("--sensors", metavar="F.toml",
+                   help="write the estimator designed for these sensors into the header "
+                        "(MK_EST_CONFIG_*, docs/estimation.md); its sample time from "
+                        "--sample-time or the file")
+    p.add_argument("--sample-time", type=float, metavar="TS",
+                   help="the controller's sample time [s] the estimator is designed for")
     p.add_argument("--force", action="store_true",
                    help="replace generated files edited since, and same-named files that "
                         "the manifest does not list")
@@ -57,6 +63,34 @@ def require_screen(model, design, label: str) -> None:
             "--allow-unstable-internal-dynamics")
 
 
+def estimator_design(args, model):
+    """The estimator of ``--sensors`` at ``--sample-time`` (or the file's), or None."""
+    if getattr(args, "sensors", None) is None:
+        if getattr(args, "sample_time", None) is not None:
+            raise UsageError("--sample-time: only with --sensors (the estimator's design)")
+        return None
+    from mkrobot.cli.common import input_path
+    from mkrobot.estimation.design import design_estimator
+    from mkrobot.sensors.description import SensorError, load_sensors
+
+    try:
+        sensors = load_sensors(input_path(args.sensors))
+    except SensorError as exc:
+        raise UsageError(f"--sensors {exc}") from None
+    if sensors.ideal:
+        raise UsageError(f"--sensors {args.sensors}: names no sensor (the ideal robot): "
+                         "there is no estimator to design")
+    ts = args.sample_time if args.sample_time is not None else sensors.sample_time
+    if ts is None:
+        raise UsageError("--sensors: needs --sample-time TS (or sample_time in the file)")
+    if not (ts > 0) or ts != ts or ts == float("inf"):
+        raise UsageError(f"--sample-time {ts}: must be a positive number of seconds")
+    if sensors.sample_time is not None and ts != sensors.sample_time:
+        raise UsageError(f"--sample-time {ts:g}: the sensor description says "
+                         f"{sensors.sample_time:g} s")
+    return design_estimator(model, sensors, ts)
+
+
 def run(args) -> int:
     from codegen.build import BuildError
     from mkrobot.emission.generate import generate
@@ -73,10 +107,13 @@ def run(args) -> int:
         require_screen(model, design, label)
     force = getattr(args, "force", False)
     output = design.output
-    generate(model, args.out, force=force, dry_run=True, output=output, gains=design.gains)
+    estimation = estimator_design(args, model)
+    generate(model, args.out, force=force, dry_run=True, output=output, gains=design.gains,
+             estimation=estimation)
     progress(f"generating C for {model_label(args)} (output {output.name}) into {args.out}/")
     try:
-        report = generate(model, args.out, force=force, output=output, gains=design.gains)
+        report = generate(model, args.out, force=force, output=output, gains=design.gains,
+                          estimation=estimation)
     except BuildError as exc:
         print(f"mkrobot: generate failed, {args.out}/ left as it was: {exc}", file=sys.stderr)
         return 1

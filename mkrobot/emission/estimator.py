@@ -28,7 +28,7 @@ from mkrobot.emission.c_text import elements, join_lines, nonfinite_sum
 from mkrobot.estimation import filter as est
 
 SOURCES = ("mk_estimator_f32.c", "mk_estimator_f64.c")
-KERNEL_NAMES = ("est_init", "est_step", "est_predict")
+KERNEL_NAMES = ("est_init", "est_step", "est_predict", "est_readings")
 #: ``mk_est_config_*``: name, C shape, meaning.
 CONFIG_FIELDS = (("gains", "[9][8]", "K: the correction of (phi1, phi2, alpha, eta1, eta2, "
                   "eta3, b_x, b_y, b_z) by the readings' innovations (phi1, phi2, gyro x y z, "
@@ -67,7 +67,10 @@ def header_text() -> str:
  *                     wheel 1, z up at alpha = 0); s[8] = the new estimate;
  *   mk_est_predict_*  ahead = s after one sample of ts under the held torque u (RK4 of the
  *                     model): a command that acts K samples late is computed at the state
- *                     predicted through the K commands in flight.
+ *                     predicted through the K commands in flight;
+ *   mk_est_readings_* the IMU's readings gyro[3], acc[3] that the model predicts at s with
+ *                     the torque u acting (no bias, no noise): a self-test, or a simulated
+ *                     IMU.
  * Errors as for mk_control (NULL, a non-finite input (every member of *state and *config),
  * MK_ERR_INVALID_CONFIG for counts_per_turn <= 0, overflow): every output zero and *state
  * unchanged (mk_est_init: zeroed); ts <= 0 leaves the state as it is (s = its estimate).
@@ -98,7 +101,10 @@ def header_text() -> str:
             f"{real} ts,\n"
             f"                    {real} s[8]);\n"
             f"int mk_est_predict_{precision}(const {real} s[8], const {real} u[2], {real} ts, "
-            f"{real} ahead[8]);\n")
+            f"{real} ahead[8]);\n"
+            f"int mk_est_readings_{precision}(const {real} s[8], const {real} u[2], "
+            f"const {cf} *config,\n"
+            f"                        {real} gyro[3], {real} acc[3]);\n")
     return "\n".join(lines)
 
 
@@ -203,7 +209,26 @@ def wrappers_text(precision: str) -> str:
         "      code = MK_ERR_NONFINITE_OUTPUT;", "    } else {",
         _assign([f"ahead[{i}]" for i in range(8)], [f"next[{i}]" for i in range(8)], "      "),
         "    }", "  }", "  return code;", "}")
-    return "\n/* ---- the state estimator ---- */\n\n" + "\n".join([unpack, init, step, predict])
+    readings = join_lines(
+        f"int mk_est_readings_{S}(const {T} s[8], const {T} u[2], const mk_est_config_{S} *config,",
+        f"                        {T} gyro[3], {T} acc[3])", "{",
+        "  int code = MK_OK;",
+        "  if (gyro != NULL) {", _assign([f"gyro[{i}]" for i in range(3)], [zero] * 3, "    "), "  }",
+        "  if (acc != NULL) {", _assign([f"acc[{i}]" for i in range(3)], [zero] * 3, "    "), "  }",
+        "  if ((s == NULL) || (u == NULL) || (config == NULL) || (gyro == NULL) || (acc == NULL)) {",
+        "    code = MK_ERR_NULL;",
+        f"  }} else if (!(({nonfinite_sum(elements([('s', 8), ('u', 2)]) + _config_values(), indent=12)}) >= {zero})) {{",
+        "    code = MK_ERR_NONFINITE_INPUT;", "  } else {",
+        f"    {T} imu[6];", f"    {T} gains[72];", f"    {T} cfg[4];",
+        f"    mk_est_unpack_{S}(config, gains, cfg);",
+        f"    mk_est_kernel_est_readings_{S}(s, u, cfg, imu);",
+        f"    if (!(({nonfinite_sum([f'imu[{i}]' for i in range(6)], indent=14)}) >= {zero})) {{",
+        "      code = MK_ERR_NONFINITE_OUTPUT;", "    } else {",
+        _assign([f"gyro[{i}]" for i in range(3)], [f"imu[{i}]" for i in range(3)], "      "),
+        _assign([f"acc[{i}]" for i in range(3)], [f"imu[{3 + i}]" for i in range(3)], "      "),
+        "    }", "  }", "  return code;", "}")
+    return "\n/* ---- the state estimator ---- */\n\n" + "\n".join([unpack, init, step, predict,
+                                                                 readings])
 
 
 def source(model, precision: str, preamble) -> str:

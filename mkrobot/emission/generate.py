@@ -37,7 +37,7 @@ def syntax_check(folder: Path) -> None:
 
 def generate(model: MKModel, out: str | Path, *, force: bool = False, dry_run: bool = False,
              fault: Callable[[str], None] | None = None, output: Output = AXLE,
-             gains=None) -> Report:
+             gains=None, estimation=None) -> Report:
     """Write every generated file for ``model`` into ``out`` and update its manifest.
 
     Parameters
@@ -46,6 +46,8 @@ def generate(model: MKModel, out: str | Path, *, force: bool = False, dry_run: b
     output : the tracked output (``mkrobot.outputs``; the paper's axle by default).
     gains : the design's regulator gains (a :class:`~mkrobot.params.Gains`), written into the
         header of an output other than the axle as ``MK_DESIGN_GAINS_*``.
+    estimation : a designed estimator (``mkrobot.estimation.design``), written into the
+        header as ``MK_EST_CONFIG_*``; None: none.
     out : the folder (created with its parents when missing).
     force : replace generated files edited since, and same-named files the manifest does
         not list.
@@ -65,7 +67,8 @@ def generate(model: MKModel, out: str | Path, *, force: bool = False, dry_run: b
         For a file that must not be replaced without ``force`` or a failed write (``out`` is
         left as it was, or, after a failure in the middle of the update, completed).
     """
-    return install(out, generated_files(model, output, gains), generator=GENERATOR, force=force,
+    return install(out, generated_files(model, output, gains, estimation), generator=GENERATOR,
+                   force=force,
                    check=lambda folder: syntax_check(folder), dry_run=dry_run, fault=fault)
 
 

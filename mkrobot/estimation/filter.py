@@ -101,7 +101,9 @@ def predict_ahead(model, s, u, ts) -> ca.SX:
 
 
 def functions(model) -> dict[str, ca.Function]:
-    """``est_init(pose[2], counts[2], acc[3], config[4]) -> est[11]``, ``est_step(est[11],
+    """``est_readings(s[8], u[2], config[4]) -> imu[6]`` (the IMU's readings the model
+    predicts, gyro then accelerometer, no bias), ``est_init(pose[2], counts[2], acc[3],
+    config[4]) -> est[11]``, ``est_step(est[11],
     counts[2], gyro[3], acc[3], u[2], ts, gains[72], config[4]) -> next[11]`` and
     ``est_predict(s[8], u[2], ts) -> s_next[8]``."""
     est, pose = ca.SX.sym("est", STATE_SIZE), ca.SX.sym("pose", 2)
@@ -109,7 +111,10 @@ def functions(model) -> dict[str, ca.Function]:
     u, ts = ca.SX.sym("u", 2), ca.SX.sym("ts")
     gains, config = ca.SX.sym("gains", GAINS_SIZE), ca.SX.sym("config", CONFIG_SIZE)
     s = ca.SX.sym("s", 8)
+    imu = readings(model, ca.vertcat(s, ca.DM.zeros(3)), u, config)[2:]
     return {
+        "est_readings": ca.Function("est_readings", [s, u, config], [imu],
+                                    ["s", "u", "config"], ["imu"]),
         "est_init": ca.Function("est_init", [pose, counts, acc, config],
                                 [initial(model, pose, counts, acc, config)],
                                 ["pose", "counts", "acc", "config"], ["est"]),
