@@ -35,8 +35,10 @@ class SpecError(ValueError):
 #: Study-level keys beside the tables.
 TOP_KEYS = ("runs", "seed", "survival_max_error", "survival_after", "chunk_size", "params",
             "robot", "title", "scenario", "plant", "initial_state", "grid", "cases", "sensors")
-#: Keys of a scenario, a case and a grid beside the run options: a plant parameter's factor.
+#: Keys of a scenario, a case and a grid beside the run options: a plant parameter's factor,
+#: and the scale of the drawn plant factors' deviations from 1 (a mismatch level).
 PLANT_SCALE = "plant_scale"
+MISMATCH_SCALE = "mismatch_scale"
 #: The value of ``noise_seed`` that draws a seed per run.
 RANDOM = "random"
 _DISTRIBUTIONS = {"plant": ("relative_uniform", "relative_normal"),
@@ -271,7 +273,9 @@ class RunInputs:
         values = {**(controller.quantity_values() if derived else controller.as_dict()),
                   **(given or {})}
         alias = dict(self.aliases)
-        for name, factor in (*self.plant_scale.items(), *self.drawn["factor"].items()):
+        spread = self.values.get(MISMATCH_SCALE, 1.0)
+        drawn = {k: 1.0 + spread * (f - 1.0) for k, f in self.drawn["factor"].items()}
+        for name, factor in (*self.plant_scale.items(), *drawn.items()):
             name = alias.get(name, name)
             values[name] = values[name] * factor
         if derived:
@@ -285,7 +289,8 @@ class RunInputs:
         point's options are built once; a run replaces only what it draws."""
         key = (self.point, controller)
         if key not in self.bases:
-            values = {k: v for k, v in self.values.items() if k != "plant_params"}
+            values = {k: v for k, v in self.values.items()
+                      if k not in ("plant_params", MISMATCH_SCALE)}
             self.bases[key] = options_from_mapping(values, controller)
         base = self.bases[key]
         changes = {}
@@ -336,8 +341,9 @@ def _run_values(table: dict, where: str, base: Path, allow_random_seed: bool = F
     """Run option values of a scenario or case table (plant_params files read)."""
     values = {}
     for key, value in table.items():
-        if key not in RUN_KEYS and key != PLANT_SCALE:
-            _fail(f"{where}.{key}", f"unknown key (known: {' '.join(RUN_KEYS)} {PLANT_SCALE})")
+        if key not in RUN_KEYS and key not in (PLANT_SCALE, MISMATCH_SCALE):
+            _fail(f"{where}.{key}", f"unknown key (known: {' '.join(RUN_KEYS)} {PLANT_SCALE} "
+                                    f"{MISMATCH_SCALE})")
         if key == "metrics_after":
             _fail(f"{where}.{key}", "set by survival_after in a study")
         values[key] = _value(key, value, f"{where}.{key}", base, allow_random_seed, names)
@@ -379,6 +385,8 @@ def _value(key: str, value, where: str, base: Path, allow_random_seed: bool = Fa
                 _fail(f"{where}.{name}", f"unknown parameter (known: {' '.join(names)})")
             _number(factor, f"{where}.{name}", "positive")
         return {k: float(v) for k, v in scale.items()}
+    if key == MISMATCH_SCALE:
+        return _number(value, where, "non-negative")
     if key == "noise_seed" and value == RANDOM:
         if not allow_random_seed:
             _fail(where, '"random" only in [scenario]')
@@ -502,8 +510,9 @@ def spec_from_toml(data: dict, base: Path = Path("."), robot: str | Path | None 
                   random_seed)
     axes = []
     for key, values in _table(data.get("grid", {}), "grid").items():
-        if key not in RUN_KEYS and key != PLANT_SCALE:
-            _fail(f"grid.{key}", f"unknown key (known: {' '.join(RUN_KEYS)} {PLANT_SCALE})")
+        if key not in RUN_KEYS and key not in (PLANT_SCALE, MISMATCH_SCALE):
+            _fail(f"grid.{key}", f"unknown key (known: {' '.join(RUN_KEYS)} {PLANT_SCALE} "
+                                 f"{MISMATCH_SCALE})")
         if key == "metrics_after":
             _fail(f"grid.{key}", "set by survival_after in a study")
         if not isinstance(values, list):
