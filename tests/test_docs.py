@@ -197,6 +197,12 @@ def test_guide_rigid_robot(tmp_path):
     run_walkthrough(GUIDE / "rigid-robot.md", tmp_path)
 
 
+def test_guide_real_robot(tmp_path):
+    outputs = run_walkthrough(GUIDE / "real-robot.md", tmp_path)
+    assert "MK_EST_CONFIG_F32" in (tmp_path / "my_c" / "mk_controller.h").read_text()
+    assert len(outputs) == 5
+
+
 def test_guide_firmware(tmp_path):
     outputs = run_walkthrough(GUIDE / "firmware.md", tmp_path)
     assert any("MK_ERR_SINGULAR" in out for out in outputs)
@@ -228,7 +234,8 @@ def test_library_example_runs_without_the_command_line(tmp_path):
 
 def test_guide_index_links_every_page():
     index = (GUIDE / "README.md").read_text()
-    for page in ("own-robot.md", "rigid-robot.md", "firmware.md", "hand-derived.md"):
+    for page in ("own-robot.md", "rigid-robot.md", "firmware.md", "hand-derived.md",
+                 "real-robot.md"):
         assert f"]({page})" in index
 
 

@@ -11,14 +11,15 @@ import sys
 
 from mkrobot import __version__
 from mkrobot.cli import all as all_command
-from mkrobot.cli import animate, bench, check, compare, derive, figures, generate, simulate, study
+from mkrobot.cli import (animate, bench, check, compare, derive, estimator, figures, generate,
+                         simulate, study)
 from mkrobot.cli.common import Parser, UsageError, progress
 from mkrobot.files import OutputError
 from mkrobot.params import ParamsError
 from mkrobot.progress import quiet, reporting
 
-COMMANDS = (check, compare, derive, generate, simulate, animate, study, figures, bench,
-            all_command)
+COMMANDS = (check, compare, derive, generate, estimator, simulate, animate, study, figures,
+            bench, all_command)
 
 DESCRIPTION = ("Dynamic linearization of the MK robot (a two-wheeled cart whose body is a "
                "pendulum on the axle): the derivation checked, float-clean C generated, "
@@ -42,6 +43,10 @@ DESCRIPTIONS = {
                 "CMake and Make fragments, the host's fused step) into a folder kept by its "
                 "manifest DIR/.mkrobot-generated: only files it wrote are replaced, nothing "
                 "else in the folder is touched.",
+    "estimator": "The state estimator designed for a sensor description (encoders and a body "
+                 "IMU) at a sample time: its gain and what it promises, each state's standard "
+                 "deviation, offset (the accelerometer's bias), rounding (the encoders') and "
+                 "bound (docs/estimation.md).",
     "simulate": "One closed-loop run: the plant integrated by RK4 with the controller's "
                 "generated C in every stage (or once per sample with --sample-time), under the "
                 "conditions of a real robot on request. The first run of new parameters "
