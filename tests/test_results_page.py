@@ -160,7 +160,7 @@ def _rk45_probe() -> tuple[float, float]:
     loop = closed_loop_function(MKModel(), "original")
     z, t = ca.SX.sym("z", 9), ca.SX.sym("t")
     path = get_trajectory("narrow_ellipse")
-    sdot, qdot, _ = loop(z[:8], z[8], path.reference_function()(t), ca.DM(o.gains.as_tuple()),
+    sdot, qdot, _ = loop(z[:8], z[8], path.reference_function()(t), ca.DM(o.effective_gains.as_tuple()),
                          ca.DM(o.damping))
     rate = ca.Function("rate", [t, z], [ca.vertcat(sdot, qdot)])
     sol = integrate.solve_ivp(lambda tt, zz: np.array(rate(tt, zz)).ravel(), (0.0, o.t_end),
@@ -172,7 +172,8 @@ def _rk45_probe() -> tuple[float, float]:
 
 
 def _comparisons() -> dict:
-    """The print against the derived models, and where the derived controller fails."""
+    """The print against the derived models, and where the derived controller of the axle
+    fails (the rigid robot's default, the body point, does not: docs/outputs.md)."""
     from mkrobot.model import MKModel
     from mkrobot.model.mechanics import DerivedModel
     from mkrobot.model.mechanics.compare import compare_models
@@ -184,7 +185,7 @@ def _comparisons() -> dict:
                if d.term == "M" and d.index in ((0, 0), (0, 1), (1, 0), (1, 1))]
     printed = max(d.max_rel_difference for d in compare_models(
         DerivedModel(paper_printed_robot()), MKModel()))
-    ends = [simulate(SimulationOptions(trajectory, law), model=physical)
+    ends = [simulate(SimulationOptions(trajectory, law, output="axle"), model=physical)
             for trajectory, law in (("wide_ellipse", "original"), ("narrow_ellipse", "original"),
                                     ("wide_ellipse", "robust"), ("narrow_ellipse", "robust"),
                                     ("line", "robust"))]
