@@ -19,6 +19,10 @@ def add_parser(sub) -> None:
     p.add_argument("--out", metavar="DIR", default="generated",
                    help="folder (default generated/); only the files listed in its manifest "
                         "DIR/.mkrobot-generated are replaced, nothing else is touched")
+    p.add_argument("--path", metavar="PATH.toml",
+                   help="also write the path's reference, mk_reference_f32/_f64 and its table "
+                        "(mk_reference.h, mk_reference_f32.c, mk_reference_f64.c; "
+                        "docs/paths.md)")
     p.add_argument("--force", action="store_true",
                    help="replace generated files edited since, and same-named files that "
                         "the manifest does not list")
@@ -73,10 +77,21 @@ def run(args) -> int:
         require_screen(model, design, label)
     force = getattr(args, "force", False)
     output = design.output
-    generate(model, args.out, force=force, dry_run=True, output=output, gains=design.gains)
+    path = None
+    if getattr(args, "path", None):
+        from mkrobot.cli.common import input_path
+        from mkrobot.paths import PathError, load_path
+
+        try:
+            path = load_path(input_path(args.path))
+        except PathError as exc:
+            raise UsageError(f"--path {exc}") from None
+    generate(model, args.out, force=force, dry_run=True, output=output, gains=design.gains,
+             path=path)
     progress(f"generating C for {model_label(args)} (output {output.name}) into {args.out}/")
     try:
-        report = generate(model, args.out, force=force, output=output, gains=design.gains)
+        report = generate(model, args.out, force=force, output=output, gains=design.gains,
+                          path=path)
     except BuildError as exc:
         print(f"mkrobot: generate failed, {args.out}/ left as it was: {exc}", file=sys.stderr)
         return 1

@@ -53,8 +53,14 @@ class GivenSwitch(argparse.BooleanOptionalAction):
 
 def add_run_options(p) -> None:
     """The options that define one closed-loop run (shared by simulate and animate)."""
-    p.add_argument("--trajectory", action=Given, choices=["wide_ellipse", "narrow_ellipse", "line"],
-                   help="reference path (required unless --from-json)")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--trajectory", action=Given,
+                       choices=["wide_ellipse", "narrow_ellipse", "line"],
+                       help="reference path (this, or --path, required unless --from-json)")
+    which.add_argument("--path", metavar="PATH.toml",
+                       help="a piecewise-polynomial reference of your own (mkrobot path plan; "
+                            "docs/paths.md); the start state defaults to rest on its first "
+                            "point, heading along it")
     p.add_argument("--law", action=Given, choices=["original", "robust"],
                    help="control law (required unless --from-json)")
     p.add_argument("--eps", action=Given, nargs=2, type=finite, metavar=("E1", "E2"),
@@ -200,7 +206,9 @@ def run_from_args(args):
                 raise UsageError(f"--from-json {source}: params: {exc}") from None
     else:
         model = model_of(args)
-        missing = [_flag(k) for k in ("trajectory", "law") if getattr(args, k) is None]
+        missing = [_flag(k) if k != "trajectory" else "--trajectory or --path"
+                   for k in ("trajectory", "law") if getattr(args, k) is None
+                   and not (k == "trajectory" and getattr(args, "path", None))]
         if missing:
             raise UsageError(f"the following arguments are required: {', '.join(missing)}")
     if not source or getattr(args, "output", None):
@@ -213,6 +221,8 @@ def run_from_args(args):
     if given.get("law", values.get("law")) == "original" and args.eps is not None:
         raise UsageError("--eps applies to the robust law only (the original law is eps = 0)")
     values.update(given)
+    if getattr(args, "path", None):
+        values["trajectory"] = given["trajectory"] = _path_value(args.path)
     if getattr(args, "plant_params", None):
         values["plant_params"] = given["plant_params"] = _plant_table(args.plant_params, model)
     if getattr(args, "plant_robot", None):
@@ -235,6 +245,17 @@ def run_from_args(args):
     if options.backend == "c":
         require_emittable(model, f"--robot {robot}")
     return options, model
+
+
+def _path_value(source: str) -> dict:
+    """``{"path": content}`` of a ``--path`` file (UsageError naming it when it breaks a
+    rule of docs/paths.md)."""
+    from mkrobot.paths import PathError, load_path, path_to_dict
+
+    try:
+        return {"path": path_to_dict(load_path(input_path(source)))}
+    except PathError as exc:
+        raise UsageError(f"--path {exc}") from None
 
 
 def _plant_table(path: str, model) -> dict:

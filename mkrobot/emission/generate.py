@@ -26,18 +26,18 @@ from mkrobot.outputs.tracked import AXLE, Output
 GENERATOR = f"mkrobot {__version__}"
 
 
-def syntax_check(folder: Path) -> None:
+def syntax_check(folder: Path, sources: tuple[str, ...] = SOURCES) -> None:
     """Compile each source with ``-fsyntax-only`` and the strict warnings, if gcc exists."""
     if shutil.which("gcc") is None:
         return
-    for name in SOURCES:
+    for name in sources:
         run_compiler(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
                       "-fsyntax-only", f"-I{folder}", str(folder / name)])
 
 
 def generate(model: MKModel, out: str | Path, *, force: bool = False, dry_run: bool = False,
              fault: Callable[[str], None] | None = None, output: Output = AXLE,
-             gains=None) -> Report:
+             gains=None, path=None) -> Report:
     """Write every generated file for ``model`` into ``out`` and update its manifest.
 
     Parameters
@@ -50,6 +50,9 @@ def generate(model: MKModel, out: str | Path, *, force: bool = False, dry_run: b
     force : replace generated files edited since, and same-named files the manifest does
         not list.
     dry_run : only check that the update is possible (raise as the update would).
+    path : a :class:`~mkrobot.paths.PolynomialPath` whose reference to add
+        (``mk_reference.h``, ``mk_reference_f32.c``, ``mk_reference_f64.c``; docs/paths.md),
+        or None (the folder as without it, byte for byte).
     fault : test hook, see :func:`mkrobot.emission.manifest.install`.
 
     Returns
@@ -65,8 +68,15 @@ def generate(model: MKModel, out: str | Path, *, force: bool = False, dry_run: b
         For a file that must not be replaced without ``force`` or a failed write (``out`` is
         left as it was, or, after a failure in the middle of the update, completed).
     """
-    return install(out, generated_files(model, output, gains), generator=GENERATOR, force=force,
-                   check=lambda folder: syntax_check(folder), dry_run=dry_run, fault=fault)
+    files, sources = generated_files(model, output, gains), SOURCES
+    if path is not None:
+        from mkrobot.paths import c_reference
+
+        files = c_reference.with_reference(files, path, model)
+        sources = SOURCES + c_reference.SOURCES
+    return install(out, files, generator=GENERATOR, force=force,
+                   check=lambda folder: syntax_check(folder, sources), dry_run=dry_run,
+                   fault=fault)
 
 
 __all__ = ["BuildError", "GENERATOR", "GenerateError", "MANIFEST", "Report", "generate",

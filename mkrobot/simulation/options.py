@@ -60,25 +60,40 @@ def ellipse(a: float, b: float) -> Ellipse:
 
 
 def trajectory_of(value) -> Trajectory:
-    """A trajectory from its key value: a built-in name, ``{"ellipse": [a, b]}`` or a
+    """A trajectory from its key value: a built-in name, ``{"ellipse": [a, b]}``,
+    ``{"path": PATH.toml's content, or its file name}`` (docs/paths.md) or a
     :class:`Trajectory`."""
     if isinstance(value, Trajectory):
         return value
+    if isinstance(value, Mapping) and set(value) == {"path"}:
+        from mkrobot.paths import PathError, load_path, path_from_dict
+
+        try:
+            content = value["path"]
+            return load_path(content) if isinstance(content, str) else path_from_dict(content)
+        except PathError as exc:
+            raise OptionError("trajectory", "{path = ...}", str(exc)) from None
     if isinstance(value, str):
         if value not in TRAJECTORIES:
             raise OptionError("trajectory", value,
-                              f"unknown (valid: {', '.join(TRAJECTORIES)}, or {{ellipse = [a, b]}})")
+                              f"unknown (valid: {', '.join(TRAJECTORIES)}, {{ellipse = [a, b]}} "
+                              "or {path = \"PATH.toml\"})")
         return get_trajectory(value)
     if isinstance(value, Mapping) and set(value) == {"ellipse"}:
         a, b = vector("trajectory", value["ellipse"], 2, positive, " (ellipse = [a, b] in m)")
         return ellipse(a, b)
-    raise OptionError("trajectory", value, "must be a built-in name or {ellipse = [a, b]}")
+    raise OptionError("trajectory", value, "must be a built-in name, {ellipse = [a, b]} or "
+                      "{path = \"PATH.toml\"}")
 
 
 def trajectory_value(trajectory: Trajectory):
     """The key value of a trajectory, or None for one that only Python can describe."""
     if isinstance(trajectory, Ellipse):
         return {"ellipse": list(trajectory.semi_axes)}
+    from mkrobot.paths import PolynomialPath, path_to_dict
+
+    if isinstance(trajectory, PolynomialPath):
+        return {"path": path_to_dict(trajectory)}
     if TRAJECTORIES.get(trajectory.name) is trajectory:
         return trajectory.name
     return None
@@ -360,7 +375,8 @@ def output_value(output: Output | None):
 def resolved(options: "SimulationOptions", model) -> "SimulationOptions":
     """``options`` with the output and the gains that are None replaced by ``model``'s
     default design (:func:`mkrobot.outputs.design.default_design`; the gains of the design
-    of the output given)."""
+    of the output given), and a path's start state (:func:`with_start`)."""
+    options = with_start(options, model)
     if options.output is not None and options.gains is not None:
         return options
     from mkrobot.outputs.design import default_design
@@ -369,6 +385,16 @@ def resolved(options: "SimulationOptions", model) -> "SimulationOptions":
     design = default_design(model, name)
     return dataclasses.replace(options, output=options.output or design.output,
                                gains=options.gains or design.gains)
+
+
+def with_start(options: "SimulationOptions", model) -> "SimulationOptions":
+    """``options`` with the start state of a path (docs/paths.md: on its first point,
+    heading along it) for ``model`` when none is given; other options as they are."""
+    from mkrobot.paths import PolynomialPath, start_state
+
+    if options.initial_state is not None or not isinstance(options.trajectory, PolynomialPath):
+        return options
+    return dataclasses.replace(options, initial_state=start_state(options.trajectory, model))
 
 
 #: The keys of :class:`SimulationOptions` itself, in order.
@@ -503,7 +529,7 @@ def options_to_mapping(options: SimulationOptions) -> dict:
 
 
 __all__ = ["SimulationOptions", "Ellipse", "ellipse", "trajectory_of", "trajectory_value",
-           "options_from_mapping", "options_to_mapping", "plant_from_value", "plant_model",
+           "options_from_mapping", "options_to_mapping", "with_start", "plant_from_value", "plant_model",
            "OptionError", "PLANT_ROBOT", "output_of", "output_value", "resolved",
            "RUN_KEYS", "OPTION_KEYS", "CONDITION_KEYS", "LAWS", "BACKENDS", "PRECISIONS",
            "MEMORY_LIMIT_BYTES"]
