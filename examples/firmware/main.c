@@ -20,6 +20,11 @@
  * takes the design's extended law from the header (MK_DESIGN_EXT_GAINS_F32 and
  * MK_DESIGN_OBSERVER_BANDWIDTH_F32: mkrobot simulate --integral --observer's rule).
  *
+ * With -DMK_REFERENCE_PATH (make REFERENCE=PATH.toml) the reference is the generated path's,
+ * mk_reference_f32 (mk_reference.h; docs/paths.md), from the header's start state on it for
+ * the path's duration and 1 s more; it also prints peak_torque=<N m> peak_swing=<rad>, and
+ * the counted step includes the reference call.
+ *
  * With -DMK_COUNT_STEPS=N it runs N steps only, each control call between the markers
  * mk_marker_begin and mk_marker_end, for counting instructions under QEMU.
  *
@@ -32,11 +37,17 @@
 #include <stdio.h>
 
 #include "mk_controller.h"
+#ifdef MK_REFERENCE_PATH
+#include "mk_reference.h"
+#endif
 
-#ifndef MK_COUNT_STEPS
-#define STEPS 25000
-#else
+#if defined(MK_COUNT_STEPS)
 #define STEPS MK_COUNT_STEPS
+#elif defined(MK_REFERENCE_PATH)
+/* The path's duration and 1 s more, at 1 kHz. */
+#define STEPS ((int)(MK_PATH_DURATION_F32 * 1000.0f) + 1000)
+#else
+#define STEPS 25000
 #endif
 #define SAMPLE_TIME 0.001f
 #define OMEGA 0.2617993877991494f /* pi / 12 [rad/s] */
@@ -83,6 +94,13 @@ float sinf(float);
 float cosf(float);
 float sqrtf(float);
 
+#ifdef MK_REFERENCE_PATH
+/* The generated path's reference (mk_reference_f32; make REFERENCE=PATH.toml). */
+static void reference(float t, float ref[8])
+{
+  (void)mk_reference_f32(&mk_path_table_f32, t, ref);
+}
+#else
 /* Narrow ellipse (cos(w t) / 60, sin(w t)) and its first three derivatives. */
 static void reference(float t, float ref[8])
 {
@@ -97,6 +115,7 @@ static void reference(float t, float ref[8])
   ref[6] = w3 * s / 60.0f;
   ref[7] = -w3 * c;
 }
+#endif
 
 static int plant_step(float s[8], const float u[2], float h)
 {
@@ -188,7 +207,16 @@ static const mk_ext_config_f32 EXTENDED = {MK_DESIGN_EXT_GAINS_F32, {0.01f, 0.01
 
 int main(void)
 {
+#ifdef MK_REFERENCE_PATH
+  float s[8] = MK_PATH_INITIAL_STATE_F32;
+#else
   float s[8] = {0.0f, 0.0f, -1.0f, 1.0f, 0.0f, 0.05f, 0.05f, 0.0f};
+#endif
+#ifdef MK_REFERENCE_PATH
+  float peak_torque = 0.0f, peak_swing = 0.0f, magnitude;
+  char torque_text[16], swing_text[16];
+  int wheel;
+#endif
 #ifdef MK_LAW_EXTENDED
   mk_ext_state_f32 state;
 #elif defined(MK_CONTROLLER_STATE_SIZE)
@@ -225,7 +253,12 @@ int main(void)
   }
 #endif
   for (k = 0; k < STEPS; ++k) {
+#ifndef MK_REFERENCE_PATH
     reference((float)k * SAMPLE_TIME, ref);
+#else
+    mk_marker_begin(); /* counted: the reference and the control step together */
+    reference((float)k * SAMPLE_TIME, ref);
+#endif
     error = tracking_error(s, ref);
     if (error > max_error) {
       max_error = error;
@@ -234,7 +267,9 @@ int main(void)
     painted = stack_paint();
     top = stack_pointer();
 #endif
+#ifndef MK_REFERENCE_PATH
     mk_marker_begin();
+#endif
 #ifdef MK_LAW_EXTENDED
     code = mk_ext_step_f32(&state, s, ref, &EXTENDED, SAMPLE_TIME, u);
 #elif defined(MK_CONTROLLER_STATE_SIZE)
@@ -251,6 +286,14 @@ int main(void)
       printf("control step %d failed with code %d\n", k, code);
       return 2;
     }
+#ifdef MK_REFERENCE_PATH
+    for (wheel = 0; wheel < 2; ++wheel) {
+      magnitude = u[wheel] < 0.0f ? -u[wheel] : u[wheel];
+      peak_torque = magnitude > peak_torque ? magnitude : peak_torque;
+    }
+    magnitude = s[4] < 0.0f ? -s[4] : s[4];
+    peak_swing = magnitude > peak_swing ? magnitude : peak_swing;
+#endif
     if (plant_step(s, u, SAMPLE_TIME) != 0) {
       printf("plant step %d failed\n", k);
       return 2;
@@ -272,6 +315,12 @@ int main(void)
   format_sci(error, final_text);
   format_sci(max_error, max_text);
   printf("final_error=%s max_error=%s steps=%d\n", final_text, max_text, STEPS);
+#ifdef MK_REFERENCE_PATH
+  format_sci(peak_torque, torque_text);
+  format_sci(peak_swing, swing_text);
+  printf("peak_torque=%s peak_swing=%s (the path's reference from mk_reference_f32)\n",
+         torque_text, swing_text);
+#endif
 #if defined(__arm__) && !defined(MK_COUNT_STEPS)
   printf("stack_bytes_per_control_step=%lu (painted; libm included)\n", (unsigned long)stack);
 #endif

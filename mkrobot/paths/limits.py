@@ -4,8 +4,8 @@ Speed and acceleration are the reference's own, exact: the peak of ``|r^(n)(tau)
 segment is at an end or at a real root of the derivative of the polynomial
 ``|r^(n)|^2`` (numpy's ``polyroots``). Torque and swing are *predicted* by the inverse of the
 decoupled dynamics along the reference: the robot's own controller (the model's default
-output and gains, the robust law) run on its own model in the C loop from the path's start
-state (:func:`mkrobot.paths.start.start_state`), with no initial error; the torque it applies
+output and gains, the robust law, sampled at 1 kHz with the torque held) run on its own model
+in the C loop from the path's start state (:func:`mkrobot.paths.start.start_state`), with no initial error; the torque it applies
 and the swing it shows are what exact tracking of the reference needs (up to the robust law's
 damping where ``det D`` passes near 0, at the stops).
 """
@@ -26,7 +26,8 @@ LIMIT_NAMES = ("speed", "acceleration", "torque", "swing")
 LIMIT_UNITS = {"speed": "m/s", "acceleration": "m/s^2", "torque": "N m", "swing": "rad"}
 #: Seconds the prediction runs beyond the end of an open path (the robot settling at rest).
 SETTLE = 1.0
-#: The prediction's RK4 step [s].
+#: The prediction's sample time and RK4 step [s]: the controller at 1 kHz with the torque
+#: held, as on the MCU (examples/firmware).
 STEP = 1e-3
 #: The most rows a prediction keeps (every k-th beyond; the C loop's peak torque and swing
 #: cover every step, the per-segment peaks the rows kept).
@@ -108,7 +109,7 @@ def predict(path: PolynomialPath, model) -> Prediction:
     t_end = math.ceil((laps * path.duration + (0 if path.periodic else SETTLE)) / STEP) * STEP
     steps = round(t_end / STEP)
     options = SimulationOptions(trajectory=path, law="robust", t_end=t_end, step=STEP,
-                                metrics_after=0.0, error_limit=1e3,
+                                sample_time=STEP, metrics_after=0.0, error_limit=1e3,
                                 record_every=max(1, steps // MAX_ROWS))
     result = simulate(options, model=model)
     t = result.t

@@ -15,9 +15,10 @@ from mkrobot.paths.polynomial import PolynomialPath
 
 
 def wheel_geometry(model) -> tuple[float, float]:
-    """``(R, d)`` [m]: the wheel radius and half the track of a printed or derived model."""
-    params = getattr(model, "params", None)
-    if params is not None and hasattr(params, "R"):
+    """``(R, d)`` [m]: the wheel radius and half the track of a printed model (or its
+    :class:`~mkrobot.params.RobotParams`) or of a model derived from a description."""
+    params = getattr(model, "params", model)
+    if hasattr(params, "R") and hasattr(params, "d"):
         return float(params.R), float(params.d)
     return float(model.wheel_radius), float(model.half_track)
 

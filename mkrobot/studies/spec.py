@@ -24,7 +24,7 @@ import numpy as np
 from mkrobot.model import STATE_NAMES
 from mkrobot.params import PARAM_KEYS, ParamsError, RobotParams, params_from_mapping
 from mkrobot.simulation.options import (MEMORY_LIMIT_BYTES, RUN_KEYS, SimulationOptions,
-                                        options_from_mapping)
+                                        options_from_mapping, with_start)
 from mkrobot.simulation.validate import OptionError, show
 
 
@@ -286,7 +286,7 @@ class RunInputs:
         key = (self.point, controller)
         if key not in self.bases:
             values = {k: v for k, v in self.values.items() if k != "plant_params"}
-            self.bases[key] = options_from_mapping(values, controller)
+            self.bases[key] = with_start(options_from_mapping(values, controller), controller)
         base = self.bases[key]
         changes = {}
         if self.drawn["noise_seed"] is not None:
@@ -356,6 +356,8 @@ def _value(key: str, value, where: str, base: Path, allow_random_seed: bool = Fa
            names: tuple[str, ...] = PARAM_KEYS):
     if key == "plant_params":
         return _plant_params(value, where, base, names)
+    if key == "trajectory" and isinstance(value, dict) and set(value) == {"path"}:
+        return {"path": _path_content(value["path"], where, base)}
     if key == PLANT_SCALE:
         scale = _table(value, where)
         for name, factor in scale.items():
@@ -367,6 +369,20 @@ def _value(key: str, value, where: str, base: Path, allow_random_seed: bool = Fa
         if not allow_random_seed:
             _fail(where, '"random" only in [scenario]')
     return value
+
+
+def _path_content(value, where: str, base: Path) -> dict:
+    """The content of a ``trajectory = {path = "file.toml"}`` (relative to the spec), as the
+    run's key value records it (docs/paths.md)."""
+    from mkrobot.paths import PathError, load_path, path_from_dict, path_to_dict
+
+    try:
+        if isinstance(value, str):
+            path = (base / value) if not Path(value).is_absolute() else Path(value)
+            return path_to_dict(load_path(path))
+        return path_to_dict(path_from_dict(value, f"{where}.path"))
+    except PathError as exc:
+        _fail(where, str(exc))
 
 
 def _plant_params(value, where: str, base: Path, names: tuple[str, ...] = PARAM_KEYS) -> dict:
