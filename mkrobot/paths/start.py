@@ -27,7 +27,7 @@ def start_state(path: PolynomialPath, model) -> tuple[float, ...]:
     """``s(0) = (x, y, phi1, phi2, alpha, eta1, eta2, eta3)`` on the path's first point."""
     R, d = wheel_geometry(model)
     ref = path.sample(np.array([0.0]))[0]
-    speed = math.hypot(ref[2], ref[3])
+    speed = math.hypot(ref[2], ref[3]) if path.periodic else 0.0
     if speed > 0:
         heading = math.atan2(ref[3], ref[2])
         turn = (ref[2] * ref[5] - ref[3] * ref[4]) / speed**2
