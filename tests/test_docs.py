@@ -371,3 +371,11 @@ def test_api_reference_fails_on_a_warning(tmp_path):
                            "broken_pkg"], capture_output=True, text=True, timeout=300,
                           env=dict(os.environ, PYTHON=sys.executable, PYTHONPATH=str(tmp_path)))
     assert proc.returncode != 0 and "broken_pkg.bad" in proc.stderr
+
+
+def test_guide_paths(tmp_path):
+    """docs/guide/paths.md as written: plan, a refusal, a run on the rigid robot, its C."""
+    run_walkthrough(GUIDE / "paths.md", tmp_path)
+    assert (tmp_path / "run_path.png").stat().st_size > 10_000
+    assert "mk_reference_f32" in (tmp_path / "my_generated" / "mk_reference.h").read_text()
+    assert not (tmp_path / "hurry.toml").exists()

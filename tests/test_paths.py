@@ -408,7 +408,9 @@ def test_example_paths_run_on_the_rigid_plant(name, rigid):
                                      t_end=math.ceil(path.duration) + 1.0, metrics_after=5.0),
                    model=rigid)
     assert run.completed
-    assert run.outcome.max_error_after <= 0.03
+    # the paper's ellipse keeps the paper's times: its 3.68 cm after 5 s at the turnarounds
+    # are the analytic ellipse's on this plant (docs/outputs.md), reproduced (test below)
+    assert run.outcome.max_error_after <= (0.03 if name != "paper_ellipse" else 0.037)
     assert run.outcome.peak_torque <= limits.torque
     assert run.outcome.max_abs_alpha <= 0.4
 

@@ -37,6 +37,14 @@ def input_path(text: str | None) -> str | None:
     return str(shipped)
 
 
+def _shipped(text: str) -> str:
+    """:func:`input_path` without its progress line (the model's loading said it)."""
+    from mkrobot.progress import quiet
+
+    with quiet(True):
+        return input_path(text)
+
+
 def params_of(args) -> RobotParams:
     """The robot parameters named by ``--params`` (the paper's when absent)."""
     return load_params(args.params) if getattr(args, "params", None) else RobotParams()
@@ -126,7 +134,7 @@ def design_of(args, model):
     source = getattr(args, "robot", None) or getattr(args, "params", None)
     where = f"{'--robot' if getattr(args, 'robot', None) else '--params'} {source}"
     try:
-        table = controller_table(source) if source else {}
+        table = controller_table(_shipped(source)) if source else {}
         design = design_from_mapping(model, table, getattr(args, "output", None))
         require_stable_point(model, design.output)
     except OutputError as exc:
