@@ -327,3 +327,41 @@ def test_qemu_tracks_the_rigid_plant_with_the_body_point(robot_run):
     assert "mk_controller_rate_f32" in names and "mk_control_f32" not in names
     count = int(re.search(r"instructions_per_control_step=(\d+)", out).group(1))
     assert count > 100
+
+
+@needs_arm
+def test_qemu_follows_a_planned_path_with_the_generated_reference(tmp_path):
+    """make qemu REFERENCE=PATH.toml ROBOT=...: the body point's controller follows the
+    figure eight from mk_reference_f32 on the emulated M4F, as mkrobot simulate does in f32."""
+    path_file = tmp_path / "fig8.toml"
+    plan = subprocess.run([sys.executable, "-m", "mkrobot", "--quiet", "path", "plan",
+                           str(ROOT / "examples" / "paths" / "figure_eight.toml"), "--robot",
+                           str(ROOT / "examples" / "robots" / "paper.toml"), "--torque-limit",
+                           "2", "--out", str(path_file)], capture_output=True, text=True)
+    assert plan.returncode == 0, plan.stderr
+    mkrobot = str(Path(sys.executable).with_name("mkrobot"))
+    build = tmp_path / "fw"
+    out = make("qemu", build, f"REFERENCE={path_file}",
+               f"ROBOT={ROOT / 'examples' / 'robots' / 'paper.toml'}",
+               f"GENERATED={build / 'generated'}", f"MKROBOT={mkrobot}").stdout
+    final, worst, steps = parse(out)
+    from mkrobot.paths import load_path
+
+    duration = load_path(path_file).duration
+    assert steps == int(float(__import__("numpy").float32(duration)) * 1000) + 1000
+    sim = subprocess.run([sys.executable, "-m", "mkrobot", "simulate", "--robot",
+                          str(ROOT / "examples" / "robots" / "paper.toml"), "--path",
+                          str(path_file), "--law", "robust", "--precision", "f32",
+                          "--sample-time", "0.001", "--t-end", f"{steps / 1000:.3f}"],
+                         capture_output=True, text=True, timeout=300)
+    values = dict(kv.split("=") for kv in sim.stdout.split() if "=" in kv)
+    for a, b in zip((final, worst), (float(values["final_error"]), float(values["max_error"]))):
+        assert abs(a - b) <= max(1e-4, 0.01 * abs(b)), (final, worst, values)
+    assert worst <= 0.03
+    torque = float(re.search(r"peak_torque=(\S+)", out).group(1))
+    assert torque <= 2.0
+    names = subprocess.run(["arm-none-eabi-nm", str(build / "firmware.elf")],
+                           capture_output=True, text=True, check=True).stdout.split()
+    assert "mk_reference_f32" in names
+    count = int(re.search(r"instructions_per_control_step=(\d+)", out).group(1))
+    assert count > 614
