@@ -75,7 +75,8 @@ def generate(model: MKModel, out: str | Path, *, force: bool = False, dry_run: b
         files = c_reference.with_reference(files, path, model)
         sources = SOURCES + c_reference.SOURCES
     return install(out, files, generator=GENERATOR, force=force,
-                   check=lambda folder: syntax_check(folder, sources), dry_run=dry_run,
+                   check=lambda folder: (syntax_check(folder) if path is None
+                                         else syntax_check(folder, sources)), dry_run=dry_run,
                    fault=fault)
 
 
