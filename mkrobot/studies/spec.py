@@ -24,7 +24,7 @@ import numpy as np
 from mkrobot.model import STATE_NAMES
 from mkrobot.params import PARAM_KEYS, ParamsError, RobotParams, params_from_mapping
 from mkrobot.simulation.options import (MEMORY_LIMIT_BYTES, RUN_KEYS, SimulationOptions,
-                                        options_from_mapping)
+                                        options_from_mapping, with_start)
 from mkrobot.simulation.validate import OptionError, show
 
 
@@ -286,7 +286,7 @@ class RunInputs:
         key = (self.point, controller)
         if key not in self.bases:
             values = {k: v for k, v in self.values.items() if k != "plant_params"}
-            self.bases[key] = options_from_mapping(values, controller)
+            self.bases[key] = with_start(options_from_mapping(values, controller), controller)
         base = self.bases[key]
         changes = {}
         if self.drawn["noise_seed"] is not None:
@@ -335,6 +335,7 @@ def _run_values(table: dict, where: str, base: Path, allow_random_seed: bool = F
                 names: tuple[str, ...] = PARAM_KEYS) -> dict:
     """Run option values of a scenario or case table (plant_params files read)."""
     values = {}
+    table = _path_key(table, where)
     for key, value in table.items():
         if key not in RUN_KEYS and key != PLANT_SCALE:
             _fail(f"{where}.{key}", f"unknown key (known: {' '.join(RUN_KEYS)} {PLANT_SCALE})")
@@ -356,6 +357,8 @@ def _value(key: str, value, where: str, base: Path, allow_random_seed: bool = Fa
            names: tuple[str, ...] = PARAM_KEYS):
     if key == "plant_params":
         return _plant_params(value, where, base, names)
+    if key == "trajectory" and isinstance(value, dict) and set(value) == {"path"}:
+        return {"path": _path_content(value["path"], where, base)}
     if key == PLANT_SCALE:
         scale = _table(value, where)
         for name, factor in scale.items():
@@ -367,6 +370,34 @@ def _value(key: str, value, where: str, base: Path, allow_random_seed: bool = Fa
         if not allow_random_seed:
             _fail(where, '"random" only in [scenario]')
     return value
+
+
+#: The spec's key for a path file: ``path = "f.toml"`` is ``trajectory = {path = "f.toml"}``.
+PATH_KEY = "path"
+
+
+def _path_key(table: dict, where: str) -> dict:
+    """``table`` with its ``path`` key as the ``trajectory`` it stands for."""
+    if PATH_KEY not in table:
+        return table
+    if "trajectory" in table:
+        _fail(f"{where}.{PATH_KEY}", "and trajectory: one reference")
+    return {("trajectory" if k == PATH_KEY else k): ({"path": v} if k == PATH_KEY else v)
+            for k, v in table.items()}
+
+
+def _path_content(value, where: str, base: Path) -> dict:
+    """The content of a ``trajectory = {path = "file.toml"}`` (relative to the spec), as the
+    run's key value records it (docs/paths.md)."""
+    from mkrobot.paths import PathError, load_path, path_from_dict, path_to_dict
+
+    try:
+        if isinstance(value, str):
+            path = (base / value) if not Path(value).is_absolute() else Path(value)
+            return path_to_dict(load_path(path))
+        return path_to_dict(path_from_dict(value, f"{where}.path"))
+    except PathError as exc:
+        _fail(where, str(exc))
 
 
 def _plant_params(value, where: str, base: Path, names: tuple[str, ...] = PARAM_KEYS) -> dict:
@@ -481,7 +512,13 @@ def spec_from_toml(data: dict, base: Path = Path("."), robot: str | Path | None 
                   state.get("additive_uniform", ()), state.get("additive_normal", ()),
                   random_seed)
     axes = []
-    for key, values in _table(data.get("grid", {}), "grid").items():
+    grid = dict(_table(data.get("grid", {}), "grid"))
+    if PATH_KEY in grid:
+        if "trajectory" in grid:
+            _fail(f"grid.{PATH_KEY}", "and grid.trajectory: one axis of references")
+        grid["trajectory"] = [{"path": v} for v in grid.pop(PATH_KEY)] if isinstance(
+            grid[PATH_KEY], list) else grid.pop(PATH_KEY)
+    for key, values in grid.items():
         if key not in RUN_KEYS and key != PLANT_SCALE:
             _fail(f"grid.{key}", f"unknown key (known: {' '.join(RUN_KEYS)} {PLANT_SCALE})")
         if key == "metrics_after":
