@@ -191,7 +191,10 @@ int mk_ext_rate_f32(const mk_ext_state_f32 *state, const float s[8], const float
  *                     wheel 1, z up at alpha = 0); s[8] = the new estimate;
  *   mk_est_predict_*  ahead = s after one sample of ts under the held torque u (RK4 of the
  *                     model): a command that acts K samples late is computed at the state
- *                     predicted through the K commands in flight.
+ *                     predicted through the K commands in flight;
+ *   mk_est_readings_* the IMU's readings gyro[3], acc[3] that the model predicts at s with
+ *                     the torque u acting (no bias, no noise): a self-test, or a simulated
+ *                     IMU.
  * Errors as for mk_control (NULL, a non-finite input (every member of *state and *config),
  * MK_ERR_INVALID_CONFIG for counts_per_turn <= 0, overflow): every output zero and *state
  * unchanged (mk_est_init: zeroed); ts <= 0 leaves the state as it is (s = its estimate).
@@ -228,6 +231,8 @@ int mk_est_step_f64(mk_est_state_f64 *state, const double counts[2], const doubl
                     const double acc[3], const double u[2], const mk_est_config_f64 *config, double ts,
                     double s[8]);
 int mk_est_predict_f64(const double s[8], const double u[2], double ts, double ahead[8]);
+int mk_est_readings_f64(const double s[8], const double u[2], const mk_est_config_f64 *config,
+                        double gyro[3], double acc[3]);
 
 int mk_est_init_f32(mk_est_state_f32 *state, const float pose[2], const float counts[2],
                     const float acc[3], const mk_est_config_f32 *config);
@@ -235,6 +240,8 @@ int mk_est_step_f32(mk_est_state_f32 *state, const float counts[2], const float 
                     const float acc[3], const float u[2], const mk_est_config_f32 *config, float ts,
                     float s[8]);
 int mk_est_predict_f32(const float s[8], const float u[2], float ts, float ahead[8]);
+int mk_est_readings_f32(const float s[8], const float u[2], const mk_est_config_f32 *config,
+                        float gyro[3], float acc[3]);
 
 #ifdef __cplusplus
 }

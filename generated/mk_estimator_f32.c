@@ -1528,6 +1528,291 @@ static void mk_est_kernel_est_predict_f32(const float *in0, const float *in1, co
   out0[7] = w0;
 }
 
+/* est_readings: in0 = s[8], in1 = u[2], in2 = config[4]; out0 = imu[6] */
+static void mk_est_kernel_est_readings_f32(const float *in0, const float *in1, const float *in2, float *out0)
+{
+  float w0;
+  float w1;
+  float w2;
+  float w3;
+  float w4;
+  float w5;
+  float w6;
+  float w7;
+  float w8;
+  float w9;
+  float w10;
+  float w11;
+  float w12;
+  float w13;
+  float w14;
+  float w15;
+  float w16;
+  float w17;
+  float w18;
+  float w19;
+  float w20;
+  float w21;
+  float w22;
+  float w23;
+  float w24;
+  float w25;
+  float w26;
+  float w27;
+  float w28;
+  float w29;
+  float w30;
+  float w31;
+  float w32;
+  float s0;
+  float c0;
+  float s1;
+  float c1;
+  float s2;
+  float c2;
+  w0 = in0[3];
+  w1 = in0[2];
+  w0 = w0 - w1;
+  w1 = 0.5644444f;
+  w0 = w1 * w0;
+  w1 = in0[4];
+  w2 = -w1;
+  mk_est_kernel_sincos2_f32(w0, w2, &s0, &c0, &s1, &c1);
+  w3 = c0;
+  w2 = s1;
+  w4 = w3 * w2;
+  w5 = in0[6];
+  w6 = w5 + w5;
+  w7 = in0[5];
+  w8 = w7 + w7;
+  w9 = w6 - w8;
+  w10 = 2.2222223f;
+  w9 = w9 * w10;
+  w10 = w3 * w9;
+  w11 = w4 * w10;
+  w0 = s0;
+  w12 = w0 * w2;
+  w13 = w0 * w9;
+  w14 = w12 * w13;
+  w11 = w11 + w14;
+  w11 = -w11;
+  out0[0] = w11;
+  w11 = w2 * w10;
+  mk_est_kernel_sincos_f32(w1, &s2, &c2);
+  w14 = c2;
+  w15 = 0.254f;
+  w16 = in0[7];
+  w17 = w16 * 3.937008f;
+  w18 = w14 * w17;
+  w19 = w0 * w18;
+  w11 = w11 - w19;
+  w19 = w0 * w14;
+  w11 = w19 * w11;
+  w20 = w2 * w13;
+  w21 = w3 * w18;
+  w20 = w21 + w20;
+  w21 = w3 * w14;
+  w20 = w21 * w20;
+  w11 = w11 - w20;
+  w20 = w2 * w17;
+  w22 = w2 * w20;
+  w11 = w11 - w22;
+  out0[1] = w11;
+  w11 = w14 * w10;
+  w22 = w0 * w20;
+  w11 = w11 + w22;
+  w11 = w3 * w11;
+  w22 = w14 * w13;
+  w23 = w3 * w20;
+  w22 = w22 - w23;
+  w22 = w0 * w22;
+  w11 = w22 + w11;
+  out0[2] = w11;
+  w1 = s2;
+  w11 = 0.7937008f;
+  w11 = w11 * w1;
+  w11 = w11 * w14;
+  w11 = w11 * w16;
+  w22 = w5 - w7;
+  w11 = w11 * w22;
+  w23 = (-0.84f);
+  w23 = w23 * w1;
+  w6 = w6 + w16;
+  w6 = w23 * w6;
+  w6 = w6 * w22;
+  w6 = w6 - w11;
+  w24 = 0.6591388f;
+  w24 = w1 * w24;
+  w25 = w16 * w16;
+  w24 = w24 * w25;
+  w6 = w6 - w24;
+  w25 = 0.15693781f;
+  w26 = w25 * w7;
+  w6 = w6 + w26;
+  w26 = 0.39862204f;
+  w27 = in1[0];
+  w27 = w26 * w27;
+  w6 = w27 - w6;
+  w27 = w1 * w1;
+  w28 = 0.1008f;
+  w27 = w27 * w28;
+  w28 = 0.0678125f;
+  w27 = w27 + w28;
+  w28 = 1.327157f;
+  w28 = w28 + w27;
+  w29 = 0.242218f;
+  w27 = w29 - w27;
+  w31 = 1.0f / w28;
+  w27 = w27 * w31;
+  w29 = w27 * w6;
+  w30 = 0.84f;
+  w30 = w30 * w1;
+  w8 = w8 + w16;
+  w8 = w30 * w8;
+  w8 = w8 * w22;
+  w8 = w8 + w11;
+  w8 = w8 - w24;
+  w11 = w25 * w5;
+  w8 = w8 + w11;
+  w11 = in1[1];
+  w11 = w26 * w11;
+  w8 = w11 - w8;
+  w8 = w8 - w29;
+  w11 = 0.16742127f;
+  w11 = w14 * w11;
+  w25 = 0.7846875f;
+  w11 = w11 + w25;
+  w25 = w11 * w31;
+  w26 = w25 * w27;
+  w26 = w26 * w28;
+  w11 = w11 - w26;
+  w26 = w27 * w27;
+  w26 = w26 * w28;
+  w26 = w28 - w26;
+  w32 = 1.0f / w26;
+  w11 = w11 * w32;
+  w29 = w11 * w8;
+  w30 = w25 * w6;
+  w29 = w30 + w29;
+  w23 = w23 * 3.937008f;
+  w22 = w22 * w22;
+  w22 = w23 * w22;
+  w23 = 0.12f;
+  w23 = w23 * w14;
+  w23 = w15 + w23;
+  w22 = w22 * w23;
+  w22 = w22 - w24;
+  w23 = 1.6424025f;
+  w1 = w23 * w1;
+  w1 = w22 + w1;
+  w1 = w1 + w29;
+  w22 = w11 * w11;
+  w22 = w22 * w26;
+  w23 = w25 * w25;
+  w23 = w23 * w28;
+  w22 = w23 + w22;
+  w23 = 0.33484253f;
+  w23 = w14 * w23;
+  w22 = w23 - w22;
+  w23 = 0.8671485f;
+  w22 = w22 + w23;
+  w1 = w1 / w22;
+  w11 = w11 * w1;
+  w8 = w8 * w32;
+  w8 = w8 + w11;
+  w11 = w27 * w8;
+  w22 = w25 * w1;
+  w11 = w11 - w22;
+  w6 = w6 * w31;
+  w6 = w6 - w11;
+  w11 = w8 - w6;
+  w22 = 4.4444447f;
+  w11 = w11 * w22;
+  w22 = w0 * w11;
+  w23 = w9 * w10;
+  w22 = w23 + w22;
+  w23 = w14 * w22;
+  w24 = w13 * w20;
+  w23 = w23 + w24;
+  w15 = w1 * 3.937008f;
+  w25 = w2 * w15;
+  w26 = w17 * w18;
+  w25 = w26 + w25;
+  w26 = w3 * w25;
+  w24 = w26 + w24;
+  w23 = w23 + w24;
+  w24 = in2[1];
+  w23 = w24 * w23;
+  w11 = w3 * w11;
+  w9 = w9 * w13;
+  w9 = w11 - w9;
+  w11 = in2[2];
+  w26 = w11 * w9;
+  w23 = w23 + w26;
+  w26 = w2 * w22;
+  w27 = w18 * w13;
+  w26 = w26 - w27;
+  w15 = w14 * w15;
+  w17 = w17 * w20;
+  w15 = w15 - w17;
+  w17 = w3 * w15;
+  w17 = w17 + w27;
+  w17 = w17 - w26;
+  w26 = in2[3];
+  w17 = w26 * w17;
+  w17 = w17 - w23;
+  w6 = w6 + w8;
+  w1 = w6 - w1;
+  w6 = w3 * w1;
+  w5 = w7 + w5;
+  w5 = w5 + w16;
+  w7 = w5 * w13;
+  w6 = w6 - w7;
+  w6 = w6 + w17;
+  w7 = w21 * w6;
+  w8 = w14 * w9;
+  w13 = w10 * w20;
+  w8 = w8 + w13;
+  w16 = w0 * w25;
+  w13 = w16 - w13;
+  w8 = w8 - w13;
+  w8 = w24 * w8;
+  w11 = w11 * w22;
+  w8 = w8 - w11;
+  w9 = w2 * w9;
+  w11 = w10 * w18;
+  w9 = w9 - w11;
+  w13 = w0 * w15;
+  w11 = w13 - w11;
+  w9 = w9 + w11;
+  w9 = w26 * w9;
+  w8 = w8 + w9;
+  w1 = w0 * w1;
+  w5 = w5 * w10;
+  w1 = w1 + w5;
+  w1 = w1 + w8;
+  w5 = w19 * w1;
+  w5 = w7 + w5;
+  w7 = w26 * w25;
+  w8 = w24 * w15;
+  w7 = w7 + w8;
+  w8 = 9.81f;
+  w7 = w8 - w7;
+  w2 = w2 * w7;
+  w2 = w5 - w2;
+  out0[3] = w2;
+  w2 = w3 * w1;
+  w0 = w0 * w6;
+  w0 = w2 - w0;
+  out0[4] = w0;
+  w0 = w4 * w6;
+  w1 = w12 * w1;
+  w0 = w0 + w1;
+  w1 = w14 * w7;
+  w0 = w0 + w1;
+  out0[5] = w0;
+}
+
 /* ---- the state estimator ---- */
 
 static void mk_est_unpack_f32(const mk_est_config_f32 *config, float gains[72], float cfg[4])
@@ -1801,6 +2086,58 @@ int mk_est_predict_f32(const float s[8], const float u[2], float ts, float ahead
       ahead[5] = next[5];
       ahead[6] = next[6];
       ahead[7] = next[7];
+    }
+  }
+  return code;
+}
+
+int mk_est_readings_f32(const float s[8], const float u[2], const mk_est_config_f32 *config,
+                        float gyro[3], float acc[3])
+{
+  int code = MK_OK;
+  if (gyro != NULL) {
+    gyro[0] = 0.0f;
+    gyro[1] = 0.0f;
+    gyro[2] = 0.0f;
+  }
+  if (acc != NULL) {
+    acc[0] = 0.0f;
+    acc[1] = 0.0f;
+    acc[2] = 0.0f;
+  }
+  if ((s == NULL) || (u == NULL) || (config == NULL) || (gyro == NULL) || (acc == NULL)) {
+    code = MK_ERR_NULL;
+  } else if (!(((s[0] - s[0]) + (s[1] - s[1]) + (s[2] - s[2]) + (s[3] - s[3]) + (s[4] - s[4]) + (s[5] - s[5])
+            + (s[6] - s[6]) + (s[7] - s[7]) + (u[0] - u[0]) + (u[1] - u[1]) + (config->gains[0][0] - config->gains[0][0]) + (config->gains[0][1] - config->gains[0][1])
+            + (config->gains[0][2] - config->gains[0][2]) + (config->gains[0][3] - config->gains[0][3]) + (config->gains[0][4] - config->gains[0][4]) + (config->gains[0][5] - config->gains[0][5]) + (config->gains[0][6] - config->gains[0][6]) + (config->gains[0][7] - config->gains[0][7])
+            + (config->gains[1][0] - config->gains[1][0]) + (config->gains[1][1] - config->gains[1][1]) + (config->gains[1][2] - config->gains[1][2]) + (config->gains[1][3] - config->gains[1][3]) + (config->gains[1][4] - config->gains[1][4]) + (config->gains[1][5] - config->gains[1][5])
+            + (config->gains[1][6] - config->gains[1][6]) + (config->gains[1][7] - config->gains[1][7]) + (config->gains[2][0] - config->gains[2][0]) + (config->gains[2][1] - config->gains[2][1]) + (config->gains[2][2] - config->gains[2][2]) + (config->gains[2][3] - config->gains[2][3])
+            + (config->gains[2][4] - config->gains[2][4]) + (config->gains[2][5] - config->gains[2][5]) + (config->gains[2][6] - config->gains[2][6]) + (config->gains[2][7] - config->gains[2][7]) + (config->gains[3][0] - config->gains[3][0]) + (config->gains[3][1] - config->gains[3][1])
+            + (config->gains[3][2] - config->gains[3][2]) + (config->gains[3][3] - config->gains[3][3]) + (config->gains[3][4] - config->gains[3][4]) + (config->gains[3][5] - config->gains[3][5]) + (config->gains[3][6] - config->gains[3][6]) + (config->gains[3][7] - config->gains[3][7])
+            + (config->gains[4][0] - config->gains[4][0]) + (config->gains[4][1] - config->gains[4][1]) + (config->gains[4][2] - config->gains[4][2]) + (config->gains[4][3] - config->gains[4][3]) + (config->gains[4][4] - config->gains[4][4]) + (config->gains[4][5] - config->gains[4][5])
+            + (config->gains[4][6] - config->gains[4][6]) + (config->gains[4][7] - config->gains[4][7]) + (config->gains[5][0] - config->gains[5][0]) + (config->gains[5][1] - config->gains[5][1]) + (config->gains[5][2] - config->gains[5][2]) + (config->gains[5][3] - config->gains[5][3])
+            + (config->gains[5][4] - config->gains[5][4]) + (config->gains[5][5] - config->gains[5][5]) + (config->gains[5][6] - config->gains[5][6]) + (config->gains[5][7] - config->gains[5][7]) + (config->gains[6][0] - config->gains[6][0]) + (config->gains[6][1] - config->gains[6][1])
+            + (config->gains[6][2] - config->gains[6][2]) + (config->gains[6][3] - config->gains[6][3]) + (config->gains[6][4] - config->gains[6][4]) + (config->gains[6][5] - config->gains[6][5]) + (config->gains[6][6] - config->gains[6][6]) + (config->gains[6][7] - config->gains[6][7])
+            + (config->gains[7][0] - config->gains[7][0]) + (config->gains[7][1] - config->gains[7][1]) + (config->gains[7][2] - config->gains[7][2]) + (config->gains[7][3] - config->gains[7][3]) + (config->gains[7][4] - config->gains[7][4]) + (config->gains[7][5] - config->gains[7][5])
+            + (config->gains[7][6] - config->gains[7][6]) + (config->gains[7][7] - config->gains[7][7]) + (config->gains[8][0] - config->gains[8][0]) + (config->gains[8][1] - config->gains[8][1]) + (config->gains[8][2] - config->gains[8][2]) + (config->gains[8][3] - config->gains[8][3])
+            + (config->gains[8][4] - config->gains[8][4]) + (config->gains[8][5] - config->gains[8][5]) + (config->gains[8][6] - config->gains[8][6]) + (config->gains[8][7] - config->gains[8][7]) + (config->counts_per_turn - config->counts_per_turn) + (config->imu_position[0] - config->imu_position[0])
+            + (config->imu_position[1] - config->imu_position[1]) + (config->imu_position[2] - config->imu_position[2])) >= 0.0f)) {
+    code = MK_ERR_NONFINITE_INPUT;
+  } else {
+    float imu[6];
+    float gains[72];
+    float cfg[4];
+    mk_est_unpack_f32(config, gains, cfg);
+    mk_est_kernel_est_readings_f32(s, u, cfg, imu);
+    if (!(((imu[0] - imu[0]) + (imu[1] - imu[1]) + (imu[2] - imu[2]) + (imu[3] - imu[3]) + (imu[4] - imu[4]) + (imu[5] - imu[5])) >= 0.0f)) {
+      code = MK_ERR_NONFINITE_OUTPUT;
+    } else {
+      gyro[0] = imu[0];
+      gyro[1] = imu[1];
+      gyro[2] = imu[2];
+      acc[0] = imu[3];
+      acc[1] = imu[4];
+      acc[2] = imu[5];
     }
   }
   return code;

@@ -25,6 +25,10 @@ def add_parser(sub) -> None:
                         "--sample-time or the file")
     p.add_argument("--sample-time", type=float, metavar="TS",
                    help="the controller's sample time [s] the estimator is designed for")
+    p.add_argument("--path", metavar="PATH.toml",
+                   help="also write the path's reference, mk_reference_f32/_f64 and its table "
+                        "(mk_reference.h, mk_reference_f32.c, mk_reference_f64.c; "
+                        "docs/paths.md)")
     p.add_argument("--force", action="store_true",
                    help="replace generated files edited since, and same-named files that "
                         "the manifest does not list")
@@ -108,12 +112,21 @@ def run(args) -> int:
     force = getattr(args, "force", False)
     output = design.output
     estimation = estimator_design(args, model)
+    path = None
+    if getattr(args, "path", None):
+        from mkrobot.cli.common import input_path
+        from mkrobot.paths import PathError, load_path
+
+        try:
+            path = load_path(input_path(args.path))
+        except PathError as exc:
+            raise UsageError(f"--path {exc}") from None
     generate(model, args.out, force=force, dry_run=True, output=output, gains=design.gains,
-             estimation=estimation)
+             path=path, estimation=estimation)
     progress(f"generating C for {model_label(args)} (output {output.name}) into {args.out}/")
     try:
         report = generate(model, args.out, force=force, output=output, gains=design.gains,
-                          estimation=estimation)
+                          path=path, estimation=estimation)
     except BuildError as exc:
         print(f"mkrobot: generate failed, {args.out}/ left as it was: {exc}", file=sys.stderr)
         return 1
