@@ -56,7 +56,8 @@ def paper_generated() -> Path:
 
 
 DEFAULT_GENERATED = paper_generated()
-#: The examples inside an installed package (examples/robots, studies, hand_derived).
+#: The examples inside an installed package (examples/robots, studies, hand_derived, sensors,
+#: paths).
 SHIPPED_EXAMPLES = PACKAGE_DIR / "examples"
 
 
