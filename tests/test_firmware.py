@@ -365,3 +365,33 @@ def test_qemu_follows_a_planned_path_with_the_generated_reference(tmp_path):
     assert "mk_reference_f32" in names
     count = int(re.search(r"instructions_per_control_step=(\d+)", out).group(1))
     assert count > 614
+
+
+@needs_arm
+def test_qemu_runs_the_estimator_from_simulated_sensors(tmp_path):
+    """make qemu SENSORS=F.toml ROBOT=...: the body point's controller on the estimator's
+    state (mk_est_step_f32, fed the plant's wheel counts and its model IMU readings) tracks
+    the narrow ellipse on the emulated M4F as mkrobot simulate does with the same (noise-free)
+    sensors in f32, and the estimator and the controller together stay within the budget of
+    docs/firmware.md (4000 instructions a step)."""
+    sensors = tmp_path / "quiet.toml"
+    sensors.write_text('name = "quiet"\n[encoders]\ncounts_per_turn = 2048\n[gyro]\n'
+                       "[accelerometer]\nposition = [0.0, 0.0, -0.05]\n")
+    robot = ROOT / "examples" / "robots" / "paper.toml"
+    mkrobot = str(Path(sys.executable).with_name("mkrobot"))
+    build = tmp_path / "fw"
+    out = make("qemu", build, f"SENSORS={sensors}", f"ROBOT={robot}",
+               f"GENERATED={build / 'generated'}", f"MKROBOT={mkrobot}").stdout
+    final, worst, steps = parse(out)
+    sim = subprocess.run([sys.executable, "-m", "mkrobot", "simulate", "--robot", str(robot),
+                          "--trajectory", "narrow_ellipse", "--law", "robust", "--precision",
+                          "f32", "--sample-time", "0.001", "--sensors", str(sensors), "--json",
+                          "-"], capture_output=True, text=True, timeout=300)
+    host = json.loads(sim.stdout)
+    assert steps == 25000 and host["completed"]
+    assert abs(final - host["final_error"]) <= 5e-4 and abs(worst - host["max_error"]) <= 5e-4
+    names = subprocess.run(["arm-none-eabi-nm", str(build / "firmware.elf")],
+                           capture_output=True, text=True, check=True).stdout.split()
+    assert "mk_est_step_f32" in names and "mk_est_readings_f32" in names
+    count = int(re.search(r"instructions_per_control_step=(\d+)", out).group(1))
+    assert 614 < count <= 4000

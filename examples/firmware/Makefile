@@ -18,16 +18,23 @@
 # parameters) instead of main.c's ellipse, from the header's start state for the path's
 # duration and 1 s more; built into build-path/ (build-robot-path/ with ROBOT). The counted
 # control step then includes the mk_reference_f32 call.
+# SENSORS=F.toml: the controller sees the state estimator's (mk_est_step_f32, generate
+# --sensors F.toml --sample-time 0.001; docs/estimation.md), fed each sample the wheel counts
+# and the IMU readings of the simulated plant (mk_est_readings_f32: the model's, outside the
+# count); built into build-sensors/ (build-robot-sensors/ with ROBOT). The counted step is
+# then the estimator's and the controller's together.
 MKROBOT ?= mkrobot
 ROBOT   ?=
 REFERENCE ?=
-ROBOT_SUFFIX := $(if $(ROBOT),-robot,)$(if $(REFERENCE),-path,)
-ifneq ($(ROBOT)$(REFERENCE),)
+SENSORS ?=
+ROBOT_SUFFIX := $(if $(ROBOT),-robot,)$(if $(REFERENCE),-path,)$(if $(SENSORS),-sensors,)
+ifneq ($(ROBOT)$(REFERENCE)$(SENSORS),)
 GENERATED ?= build$(ROBOT_SUFFIX)/generated
-$(GENERATED)/mk_controller.mk: $(ROBOT) $(REFERENCE)
+$(GENERATED)/mk_controller.mk: $(ROBOT) $(REFERENCE) $(SENSORS)
 	mkdir -p $(dir $(GENERATED))
 	$(MKROBOT) --quiet generate $(if $(ROBOT),--robot $(ROBOT),) \
-	  $(if $(REFERENCE),--path $(REFERENCE),) --out $(GENERATED) > /dev/null
+	  $(if $(REFERENCE),--path $(REFERENCE),) \
+	  $(if $(SENSORS),--sensors $(SENSORS) --sample-time 0.001,) --out $(GENERATED) > /dev/null
 else
 GENERATED ?= ../../generated
 endif
@@ -38,6 +45,10 @@ REFERENCE_OBJ = $(BUILD)/reference.o
 else
 REFERENCE_FLAGS :=
 REFERENCE_OBJ =
+endif
+ifneq ($(SENSORS),)
+REFERENCE_FLAGS += -DMK_SENSORS
+REFERENCE_OBJ += $(BUILD)/estimator.o
 endif
 
 LAW     ?= robust
@@ -85,6 +96,9 @@ $(BUILD)/extended.o: $(GENERATED)/mk_extended_f32.c $(GENERATED)/mk_controller.h
 	$(CC) $(CFLAGS) $(MK_CONTROLLER_OWN_CFLAGS) -ffunction-sections -fstack-usage -c $< -o $@
 
 $(BUILD)/reference.o: $(GENERATED)/mk_reference_f32.c $(GENERATED)/mk_controller.h | $(BUILD)
+	$(CC) $(CFLAGS) $(MK_CONTROLLER_OWN_CFLAGS) -ffunction-sections -fstack-usage -c $< -o $@
+
+$(BUILD)/estimator.o: $(GENERATED)/mk_estimator_f32.c $(GENERATED)/mk_controller.h | $(BUILD)
 	$(CC) $(CFLAGS) $(MK_CONTROLLER_OWN_CFLAGS) -ffunction-sections -fstack-usage -c $< -o $@
 
 $(BUILD)/firmware.o: main.c $(GENERATED)/mk_controller.h | $(BUILD)

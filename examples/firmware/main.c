@@ -20,6 +20,13 @@
  * takes the design's extended law from the header (MK_DESIGN_EXT_GAINS_F32 and
  * MK_DESIGN_OBSERVER_BANDWIDTH_F32: mkrobot simulate --integral --observer's rule).
  *
+ * With -DMK_SENSORS (make SENSORS=F.toml) the controller sees the state estimator's
+ * (mk_est_step_f32 with the header's MK_EST_CONFIG_F32; docs/estimation.md), which each
+ * sample reads the wheel counts floor(phi N / 2 pi) and the IMU readings of the plant's true
+ * state (mk_est_readings_f32: the model's, the simulated sensors, outside the count) and the
+ * torque applied over the last sample; the counted step is the estimator's and the
+ * controller's together.
+ *
  * With -DMK_REFERENCE_PATH (make REFERENCE=PATH.toml) the reference is the generated path's,
  * mk_reference_f32 (mk_reference.h; docs/paths.md), from the header's start state on it for
  * the path's duration and 1 s more; it also prints peak_torque=<N m> peak_swing=<rad>, and
@@ -93,6 +100,7 @@ static uint32_t stack_used(const uint32_t *bottom, uintptr_t top)
 float sinf(float);
 float cosf(float);
 float sqrtf(float);
+float floorf(float);
 
 #ifdef MK_REFERENCE_PATH
 /* The generated path's reference (mk_reference_f32; make REFERENCE=PATH.toml). */
@@ -205,6 +213,20 @@ static const mk_ext_config_f32 EXTENDED = {MK_DESIGN_EXT_GAINS_F32, {0.01f, 0.01
                                            0.0f};
 #endif
 
+#ifdef MK_SENSORS
+/* The simulated sensors of the true state s with the torque u acting: whole encoder counts
+ * of phi1, phi2 and the IMU readings the model predicts (mk_est_readings_f32). */
+static void read_sensors(const float s[8], const float u[2], const mk_est_config_f32 *config,
+                         float counts[2], float gyro[3], float acc[3])
+{
+  int i;
+  for (i = 0; i < 2; ++i) {
+    counts[i] = floorf(s[2 + i] * config->counts_per_turn / 6.2831853f);
+  }
+  (void)mk_est_readings_f32(s, u, config, gyro, acc);
+}
+#endif
+
 int main(void)
 {
 #ifdef MK_REFERENCE_PATH
@@ -232,6 +254,15 @@ int main(void)
   float ref[8], u[2], error, max_error = 0.0f;
   char final_text[16], max_text[16];
   int k, code;
+#ifdef MK_SENSORS
+  static const mk_est_config_f32 sensing = MK_EST_CONFIG_F32;
+  mk_est_state_f32 estimate;
+  float counts[2], gyro[3], acc[3], seen[8], applied[2] = {0.0f, 0.0f};
+  int i_seen;
+#define MEASURED seen
+#else
+#define MEASURED s
+#endif
 #if defined(__arm__) && !defined(MK_COUNT_STEPS)
   uint32_t *painted, stack = 0u, used;
   uintptr_t top;
@@ -239,20 +270,36 @@ int main(void)
 #ifdef MK_FORCE_FAULT
   __builtin_trap(); /* undefined instruction: exercises the fault handler */
 #endif
+#ifdef MK_SENSORS
+  read_sensors(s, applied, &sensing, counts, gyro, acc);
+  code = mk_est_init_f32(&estimate, s, counts, acc, &sensing);
+  if (code != MK_OK) {
+    printf("estimator init failed with code %d\n", code);
+    return 2;
+  }
+  for (i_seen = 0; i_seen < 8; ++i_seen) {
+    seen[i_seen] = estimate.s[i_seen];
+  }
+#endif
 #ifdef MK_LAW_EXTENDED
-  code = mk_ext_init_f32(&state, s, 0.0f);
+  code = mk_ext_init_f32(&state, MEASURED, 0.0f);
   if (code != MK_OK) {
     printf("init failed with code %d\n", code);
     return 2;
   }
 #elif defined(MK_CONTROLLER_STATE_SIZE)
-  code = mk_controller_init_f32(&state, s, 0.0f);
+  code = mk_controller_init_f32(&state, MEASURED, 0.0f);
   if (code != MK_OK) {
     printf("init failed with code %d\n", code);
     return 2;
   }
 #endif
   for (k = 0; k < STEPS; ++k) {
+#ifdef MK_SENSORS
+    if (k > 0) {
+      read_sensors(s, applied, &sensing, counts, gyro, acc);
+    }
+#endif
 #ifndef MK_REFERENCE_PATH
     reference((float)k * SAMPLE_TIME, ref);
 #else
@@ -270,14 +317,28 @@ int main(void)
 #ifndef MK_REFERENCE_PATH
     mk_marker_begin();
 #endif
+#ifdef MK_SENSORS
+    code = k > 0 ? mk_est_step_f32(&estimate, counts, gyro, acc, applied, &sensing,
+                                   SAMPLE_TIME, seen)
+                 : MK_OK;
+    if (code != MK_OK) {
+      mk_marker_end();
+      printf("estimator step %d failed with code %d\n", k, code);
+      return 2;
+    }
+#endif
 #ifdef MK_LAW_EXTENDED
-    code = mk_ext_step_f32(&state, s, ref, &EXTENDED, SAMPLE_TIME, u);
+    code = mk_ext_step_f32(&state, MEASURED, ref, &EXTENDED, SAMPLE_TIME, u);
 #elif defined(MK_CONTROLLER_STATE_SIZE)
-    code = mk_controller_rate_f32(&state, s, ref, gains, eps, u, &rate);
+    code = mk_controller_rate_f32(&state, MEASURED, ref, gains, eps, u, &rate);
 #else
-    code = mk_control_f32(s, q, ref, gains, eps, u, &qdot);
+    code = mk_control_f32(MEASURED, q, ref, gains, eps, u, &qdot);
 #endif
     mk_marker_end();
+#ifdef MK_SENSORS
+    applied[0] = u[0];
+    applied[1] = u[1];
+#endif
 #if defined(__arm__) && !defined(MK_COUNT_STEPS)
     used = stack_used(painted, top);
     stack = used > stack ? used : stack;
