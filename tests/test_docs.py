@@ -84,7 +84,9 @@ def test_a_planted_outside_reference_is_found(tmp_path, planted):
 #: A file named in backticks: ``emission/general.py``, ``mk_controller.h``, ``paper.toml``.
 FILE_NAME = re.compile(r"`([\w./-]+\.(?:py|c|h|toml|md|sh|ld|awk))(?:[:#][^`]*)?`")
 #: Names of what commands write (not files of the repository).
-OUTPUTS = {"summary.md", "DIR/summary.md"}
+OUTPUTS = {"summary.md", "DIR/summary.md",
+           # what generate --path writes (docs/paths.md)
+           "mk_reference.h", "mk_reference_f32.c", "mk_reference_f64.c"}
 #: Modules that are gone, named by the performance log's history, on that page only.
 REMOVED = {"docs/performance.md": {"emission/structured.py", "structured.py"}}
 
