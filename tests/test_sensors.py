@@ -100,6 +100,10 @@ def test_sensors_need_a_sampled_controller_and_refuse_the_state_noise():
     with pytest.raises(OptionError, match="acts on the measured state"):
         SimulationOptions("line", "robust", sample_time=TS, sensors=TYPICAL,
                           conditions={"noise_std": (0, 0, 1e-3)})
+    counted = SimulationOptions("line", "robust", sample_time=TS, sensors=TYPICAL,
+                                conditions={"encoder_counts": 512})
+    assert counted.sensors.encoders.counts_per_turn == 512
+    assert counted.conditions.encoder_counts is None
     with pytest.raises(OptionError, match="needs backend c"):
         SimulationOptions("line", "robust", sample_time=TS, sensors=TYPICAL, backend="casadi")
     slow = dataclasses.replace(TYPICAL, gyro=dataclasses.replace(TYPICAL.gyro, rate=100.0))

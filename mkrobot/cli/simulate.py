@@ -117,7 +117,8 @@ def add_run_options(p) -> None:
     g.add_argument("--noise-seed", action=Given, type=_integer, metavar="S",
                    help="seed of the noise, 0 <= S < 2**64 (default 0)")
     g.add_argument("--encoder-counts", action=Given, type=_integer, metavar="N",
-                   help="phi1, phi2 measured in counts of 2 pi / N (needs --sample-time)")
+                   help="phi1, phi2 measured in counts of 2 pi / N (needs --sample-time); "
+                        "with --sensors, the encoders' counts per turn")
     g.add_argument("--delay-samples", action=Given, type=_integer, metavar="K",
                    help="torque applied K samples after its measurement (needs --sample-time)")
     g.add_argument("--predict-delay", action=GivenSwitch, default=None,

@@ -151,7 +151,8 @@ class SimulationOptions:
         while a torque is at ``torque_limit``). Needs ``integral`` when not the default.
     sensors : what the controller reads (a :class:`~mkrobot.sensors.SensorDescription`, or its
         mapping): encoders and a body IMU through the state estimator (``mkrobot.estimation``;
-        needs a sample time, which the description may give, as its delay); None or an ideal
+        needs a sample time, which the description may give, as its delay; the conditions'
+        ``encoder_counts``, when given, sets its encoders' counts per turn); None or an ideal
         description: the controller sees the state (``conditions``' noise and encoders apply).
     sensor_noise_scale : the sensors' noise densities and bias random walk times this.
     predict_delay : compute each command at the state predicted through the commands in
@@ -280,12 +281,15 @@ class SimulationOptions:
                                   "the C loop)")
         if measured:
             sensors.check_rates(self.sample_time)
-            taken = [k for k in ("noise_std", "encoder_counts")
-                     if getattr(self.conditions, k) != Conditions.__dataclass_fields__[k].default]
-            if taken:
-                raise OptionError(taken[0], getattr(self.conditions, taken[0]),
+            if self.conditions.noise_std != (0.0, 0.0, 0.0):
+                raise OptionError("noise_std", self.conditions.noise_std,
                                   "acts on the measured state: with sensors, the sensor "
-                                  "description's noise and counts apply")
+                                  "description's noise applies")
+            counts = self.conditions.encoder_counts
+            if counts is not None:   # with sensors: the encoders' counts per turn
+                put("sensors", dataclasses.replace(sensors, encoders=dataclasses.replace(
+                    sensors.encoders, counts_per_turn=counts)))
+                put("conditions", dataclasses.replace(self.conditions, encoder_counts=None))
         elif self.sensor_noise_scale != 1.0:
             raise OptionError("sensor_noise_scale", self.sensor_noise_scale,
                               "needs sensors (not the ideal robot)")
