@@ -2071,6 +2071,8 @@ int mk_est_readings_f64(const double s[8], const double u[2], const mk_est_confi
             + (config->gains[8][4] - config->gains[8][4]) + (config->gains[8][5] - config->gains[8][5]) + (config->gains[8][6] - config->gains[8][6]) + (config->gains[8][7] - config->gains[8][7]) + (config->counts_per_turn - config->counts_per_turn) + (config->imu_position[0] - config->imu_position[0])
             + (config->imu_position[1] - config->imu_position[1]) + (config->imu_position[2] - config->imu_position[2])) >= 0.0)) {
     code = MK_ERR_NONFINITE_INPUT;
+  } else if (!(config->counts_per_turn > 0.0)) {
+    code = MK_ERR_INVALID_CONFIG;
   } else {
     double imu[6];
     double gains[72];

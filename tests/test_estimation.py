@@ -185,6 +185,73 @@ def test_c_estimator_keeps_the_contract():
                 ctypes.byref(bad)) == 1 and list(st.s) == [0.0] * 8
 
 
+def build_estimator_fuzz(folder, generated, sanitize=False):
+    """tests/c/fuzz_api_est.c against ``generated``'s estimator, -Werror (or sanitized)."""
+    import subprocess
+
+    flags = (["-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
+             if sanitize else ["-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror"])
+    exe = folder / ("fuzz_est_sanitized" if sanitize else "fuzz_est")
+    proc = subprocess.run(["gcc", "-std=c99", *flags, f"-I{generated}",
+                           str(ROOT / "tests" / "c" / "fuzz_api_est.c"),
+                           str(generated / "mk_estimator_f32.c"),
+                           str(generated / "mk_estimator_f64.c"), "-o", str(exe), "-lm"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return exe
+
+
+def run_estimator_fuzz(exe, calls, seed):
+    import subprocess
+
+    proc = subprocess.run([str(exe), f"seed={seed}", f"calls={calls}"], capture_output=True,
+                          text=True, timeout=600)
+    codes, violations = {}, None
+    for line in proc.stdout.splitlines():
+        words = line.split()
+        if words[0] == "calls":
+            codes[words[1]] = {int(c): int(n) for c, n in (w.split(":") for w in words[4:])}
+        elif words[0] == "violations":
+            violations = int(words[1])
+    return proc.returncode, violations, codes, proc.stderr
+
+
+@pytest.mark.parametrize("sanitize", [False, True], ids=["plain", "asan-ubsan"])
+def test_estimator_fuzz_finds_no_violation(tmp_path, sanitize):
+    """Adversarial calls of all eight mk_est_* functions (2e4 each, 1e4 under the
+    sanitizers): the contract holds on every call, and every documented code occurs."""
+    from mkrobot.runtime.compiled import DEFAULT_GENERATED
+
+    exe = build_estimator_fuzz(tmp_path, DEFAULT_GENERATED, sanitize)
+    code, violations, codes, stderr = run_estimator_fuzz(exe, 40_000 if sanitize else 80_000,
+                                                         seed=3)
+    assert code == 0 and violations == 0, stderr
+    assert "runtime error" not in stderr and "Sanitizer" not in stderr
+    assert len(codes) == 8
+    for name, seen in codes.items():
+        wanted = {0, 1, 5} | ({7} if "predict" not in name else set())
+        assert wanted <= set(seen), (name, seen)
+
+
+def test_estimator_fuzz_sees_a_broken_contract(tmp_path):
+    """The control: an estimator whose step no longer refuses counts_per_turn <= 0, or whose
+    readings no longer zero their outputs on an error, is caught."""
+    import shutil
+    from mkrobot.runtime.compiled import DEFAULT_GENERATED
+
+    for edit in (("} else if (!(config->counts_per_turn > 0.0)) {\n    code = MK_ERR_INVALID_CONFIG;",
+                  "} else if (0) {\n    code = MK_ERR_INVALID_CONFIG;"),
+                 ("  if (gyro != NULL) {\n    gyro[0] = 0.0;", "  if (gyro != NULL) {\n    gyro[0] = 1.0;")):
+        copy = tmp_path / f"g{len(list(tmp_path.iterdir()))}"
+        shutil.copytree(DEFAULT_GENERATED, copy)
+        path = copy / "mk_estimator_f64.c"
+        text = path.read_text()
+        assert edit[0] in text, edit[0]
+        path.write_text(text.replace(edit[0], edit[1]))
+        code, violations, _, _ = run_estimator_fuzz(build_estimator_fuzz(copy, copy), 8_000, 3)
+        assert code == 1 and violations > 0, edit
+
+
 # --- in the closed loop -----------------------------------------------------------------------
 
 def _run(model, trajectory, sensors=TYPICAL, **changes):

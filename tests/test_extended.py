@@ -206,16 +206,24 @@ def call_c(api, rows):
     """u, rate and next state from mk_ext_rate and mk_ext_step for every row, and the codes."""
     S, XC, REF, G, EPS, B, SET, TS = rows
     n = len(S)
-    out = {"u": np.zeros((n, 2)), "rate": np.zeros((n, 13)), "next": np.zeros((n, 13))}
+    out = {"u": np.zeros((n, 2)), "u_rate": np.zeros((n, 2)), "rate": np.zeros((n, 13)),
+           "next": np.zeros((n, 13))}
     codes = np.zeros((n, 2), dtype=int)
     for i in range(n):
         config = api.config(G[i], EPS[i], B[i], SET[i, 0], SET[i, 1], SET[i, 2])
-        codes[i, 0], u_rate, out["rate"][i] = api.rate(api.state(XC[i]), S[i], REF[i], config)
+        codes[i, 0], out["u_rate"][i], out["rate"][i] = api.rate(api.state(XC[i]), S[i],
+                                                                 REF[i], config)
         st = api.state(XC[i])
         codes[i, 1], out["u"][i] = api.step(ctypes.byref(st), S[i], REF[i], config, TS[i, 0])
         out["next"][i] = api.values(st)
-        assert codes[i, 0] or np.array_equal(u_rate, out["u"][i])
     return out, codes
+
+
+def as_called(args, sampled):
+    """``args`` with the settings' last entry, ``sampled``, as mk_ext_step (1) or
+    mk_ext_rate (0) passes it to the kernel."""
+    settings = np.c_[args[6], np.full(len(args[6]), float(sampled))]
+    return args[:6] + (settings,) + args[7:]
 
 
 def test_step_and_rate_match_the_reference_within_the_rounding_bound(api, reference, kernels,
@@ -236,14 +244,23 @@ def test_step_and_rate_match_the_reference_within_the_rounding_bound(api, refere
     assert np.all(codes[~refused] == 0), np.unique(codes)
     keep = ~refused
     args = tuple(a[keep] for a in rows)
-    want = interpret(reference["ext_control"], args, np.longdouble)
-    bound = rounding_bound(kernels["ext_control"], reference["ext_control"], args, api.precision)
     moving = ~still[keep]
-    for name, w, b in zip(("u", "rate", "next"), want, bound):
-        err = error(got[name][keep], w)
-        ratio = np.where(err > 0, err / np.where(b > 0, b, np.inf), 0.0)
-        ratio = ratio[moving] if name == "next" else ratio
-        assert ratio.max() <= 1.0, (name, ratio.max())
+    # mk_ext_step: u and the next state of the sampled law; mk_ext_rate: u and the rate of
+    # the continuous one (they differ where an observer is on and q is not the acting q)
+    for sampled, names in ((1, ("u", None, "next")), (0, ("u_rate", "rate", None))):
+        called = as_called(args, sampled)
+        want = interpret(reference["ext_control"], called, np.longdouble)
+        bound = rounding_bound(kernels["ext_control"], reference["ext_control"], called,
+                               api.precision)
+        for name, w, b in zip(names, want, bound):
+            if name is None:
+                continue
+            err = error(got[name][keep], w)
+            ratio = np.where(err > 0, err / np.where(b > 0, b, np.inf), 0.0)
+            ratio = ratio[moving] if name == "next" else ratio
+            assert ratio.max() <= 1.0, (name, ratio.max())
+    # the two differ somewhere: the sampled regulator's shift is exercised
+    assert np.any(got["u"][keep] != got["u_rate"][keep])
     # every gate state occurred: integrating or frozen, the estimate frozen or not
     integrating = np.abs(np.asarray(want[1], dtype=float)[:, 1:3]).sum(axis=1) > 0
     assert 100 < integrating.sum() < keep.sum() - 100
@@ -277,11 +294,11 @@ def test_the_accuracy_check_catches_a_wrong_constant(tmp_path, reference, kernel
     rows[5][:] = 50.0                       # every observer on
     got, codes = call_c(broken, rows)
     keep = codes[:, 1] == 0
-    args = tuple(a[keep] for a in rows)
+    args = as_called(tuple(a[keep] for a in rows), 1)
     want = interpret(reference["ext_control"], args, np.longdouble)
     bound = rounding_bound(kernels["ext_control"], reference["ext_control"], args, "f32")
     worst = max(np.where(b > 0, error(got[n][keep], w) / np.where(b > 0, b, 1), 0).max()
-                for n, w, b in zip(("u", "rate", "next"), want, bound))
+                for n, w, b in zip(("u", None, "next"), want, bound) if n is not None)
     assert worst > 10
 
 

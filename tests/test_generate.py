@@ -131,8 +131,9 @@ def test_update_replaces_only_the_manifests_files(old_folder):
     for rel in FOREIGN:
         assert after[rel] == before[rel], rel  # same bytes, inode and mtime
     changed = {n for n in NEW if NEW[n] != OLD[n]}
-    # the files that carry the parameters: the header, the four sources, the fused step
-    assert set(report.written) == changed and len(changed) == 6
+    # the files that carry the parameters: the header, the six sources (controller, extended
+    # law, estimator), the fused step
+    assert set(report.written) == changed and len(changed) == 8
     for name in set(NEW) - changed:
         assert after[name] == before[name], name  # unchanged files are not rewritten
 
@@ -287,6 +288,7 @@ def test_steps_cover_staging_journal_each_rename_and_manifest():
     assert STEPS[:2] == ["locked", "recovered"]
     assert [s for s in STEPS if s.startswith("replaced:")] == [
         "replaced:mk_controller.h", "replaced:mk_controller_f32.c", "replaced:mk_controller_f64.c",
+        "replaced:mk_estimator_f32.c", "replaced:mk_estimator_f64.c",
         "replaced:mk_extended_f32.c", "replaced:mk_extended_f64.c", "replaced:mk_fused_f64.c"]
     assert STEPS.index("checked") < STEPS.index("journal") < STEPS.index("replaced:mk_controller.h")
     assert STEPS[-2:] == ["manifest", "journal-removed"]

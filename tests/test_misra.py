@@ -130,7 +130,8 @@ def body_point_report():
     model = DerivedModel(load_robot(root / "examples" / "robots" / "paper.toml"))
     folder = generated_for(model, default_design(model).output)
     return misra.report(folder, callers=(root / "tests" / "c" / "fuzz_state.c",
-                                         root / "tests" / "c" / "fuzz_api_ext.c"))
+                                         root / "tests" / "c" / "fuzz_api_ext.c",
+                                         root / "tests" / "c" / "fuzz_api_est.c"))
 
 
 def test_body_point_has_no_mandatory_or_required_finding(body_point_report):

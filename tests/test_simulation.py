@@ -392,10 +392,13 @@ def test_c_metrics_equal_metrics_of_the_rows():
         r = simulate(options)
         rows = outcome_from_rows(r.failure_code, r.t, r.states, r.u, r.ref, options.metrics_after,
                                  r.sim_wall_s)
-        exact = dict(sim_wall_s=0, rms_error_after=0)   # a sum: C adds in order, numpy pairwise
+        # sums: C adds in order, numpy pairwise
+        exact = dict(sim_wall_s=0, rms_error_after=0, rms_torque=0)
         assert dataclasses.replace(rows, **exact) == dataclasses.replace(r.outcome, **exact)
-        if rows.rms_error_after is not None:
-            assert math.isclose(rows.rms_error_after, r.outcome.rms_error_after, rel_tol=1e-12)
+        for name in ("rms_error_after", "rms_torque"):
+            if getattr(rows, name) is not None:
+                assert math.isclose(getattr(rows, name), getattr(r.outcome, name),
+                                    rel_tol=1e-12), name
 
 
 def test_record_every_keeps_rows_and_metrics():

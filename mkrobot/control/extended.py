@@ -179,7 +179,10 @@ def extended_law(terms: ChainTerms, xc, ref, gains, bandwidth, settings, law: La
         d_rate.append(ca.if_else(on[i] * free, b * b * b * innovation[i], 0))
     rate = ca.vertcat(v[0], *z_rate, *p_rate, *a_rate, *d_rate, ca.DM.zeros(4), terms.own)
     limit = settings[0]
-    applied = ca.vertcat(*[ca.fmin(ca.fmax(u[i], -limit), limit) for i in range(2)])
+    # the clip by comparisons, not fmin/fmax: the same bits under every math flag
+    applied = ca.vertcat(*[ca.if_else(u[i] > limit, limit,
+                                      ca.if_else(u[i] < -limit, -limit, u[i]))
+                           for i in range(2)])
     return Evaluation(u, rate, jerk, held, innovation, free, applied)
 
 

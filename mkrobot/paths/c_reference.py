@@ -295,17 +295,17 @@ def with_reference(files: dict[str, str], path: PolynomialPath, model) -> dict[s
     out.update(generated_files(path, model))
     make = out["mk_controller.mk"]
     for p in ("f32", "f64"):
-        make = make.replace(f"$(MK_CONTROLLER_DIR)/mk_extended_{p}.c\n",
-                            f"$(MK_CONTROLLER_DIR)/mk_extended_{p}.c "
+        make = make.replace(f"$(MK_CONTROLLER_DIR)/mk_estimator_{p}.c\n",
+                            f"$(MK_CONTROLLER_DIR)/mk_estimator_{p}.c "
                             f"$(MK_CONTROLLER_DIR)/mk_reference_{p}.c\n")
-        make = make.replace(f"$(MK_CONTROLLER_BUILD)/mk_extended_{p}.o\n",
-                            f"$(MK_CONTROLLER_BUILD)/mk_extended_{p}.o "
+        make = make.replace(f"$(MK_CONTROLLER_BUILD)/mk_estimator_{p}.o\n",
+                            f"$(MK_CONTROLLER_BUILD)/mk_estimator_{p}.o "
                             f"$(MK_CONTROLLER_BUILD)/mk_reference_{p}.o\n")
     make = make.replace("$(MK_CONTROLLER_DIR)/mk_%.c $(MK_CONTROLLER_DIR)/mk_controller.h",
                         "$(MK_CONTROLLER_DIR)/mk_%.c $(MK_CONTROLLER_DIR)/mk_controller.h "
                         "$(MK_CONTROLLER_DIR)/mk_reference.h")
     cmake = out["CMakeLists.txt"].replace(
-        "mk_extended_f64.c)", "mk_extended_f64.c\n            mk_reference_f32.c "
+        "mk_estimator_f64.c)", "mk_estimator_f64.c\n            mk_reference_f32.c "
                                "mk_reference_f64.c)")
     if make == out["mk_controller.mk"] or cmake == out["CMakeLists.txt"]:
         raise AssertionError("the build fragments no longer have the shape this edit expects")

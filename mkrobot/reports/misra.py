@@ -50,7 +50,7 @@ ORDER = ("mandatory", "required", "advisory", "unclassified")
 #: The programs that call the API (the fuzz harnesses of the paper's laws and of the extended
 #: law): the whole program of the ``--enable=all`` run.
 CALLERS = tuple(Path(__file__).resolve().parents[2] / "tests" / "c" / name
-                for name in ("fuzz_api.c", "fuzz_api_ext.c"))
+                for name in ("fuzz_api.c", "fuzz_api_ext.c", "fuzz_api_est.c"))
 #: cppcheck messages about its own configuration, not about the code.
 CONFIGURATION = ("missingIncludeSystem", "missingInclude", "checkersReport")
 
