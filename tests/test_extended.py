@@ -4,6 +4,7 @@ disturbance rejection, the nominal model, the CLI and study keys, the firmware b
 import ctypes
 import dataclasses
 import json
+import math
 import re
 import shutil
 import subprocess
@@ -869,3 +870,33 @@ def test_a_delay_of_three_samples_with_every_law(law_name, mechanisms):
     if mechanisms:
         with pytest.raises(OptionError, match="predict_delay"):
             dataclasses.replace(o, predict_delay=False)
+
+
+def test_observer_bandwidth_is_bounded_by_the_dead_time():
+    """With a sample time, each bandwidth is at most 20 degrees / (3 tau) with the dead time
+    tau = (delay + 1/2) ts: on the rigid robot at 10 ms and a sample of delay the rule's
+    15.5 rad/s is lowered to that bound (the dead time's phase at 3 b is then 20 degrees);
+    at 1 ms it is the rule's; a bandwidth given is kept."""
+    from mkrobot.model.mechanics import DerivedModel, load_robot
+    from mkrobot.simulation.observer_sizing import observer_bandwidths
+    from mkrobot.simulation.options import Conditions, SimulationOptions
+    from mkrobot.simulation.simulate import resolved
+
+    root = Path(__file__).resolve().parent.parent
+    model = DerivedModel(load_robot(root / "examples" / "robots" / "paper.toml"))
+
+    def bands(ts, delay, **changes):
+        o = resolved(SimulationOptions("narrow_ellipse", "robust", eps=(0.01, 0.01),
+                                       sample_time=ts, observer=True,
+                                       conditions=Conditions(delay_samples=delay), **changes),
+                     model)
+        return o.observer_bandwidths, observer_bandwidths(o, model)
+
+    rule, got = bands(0.01, 1)
+    tau = 1.5 * 0.01
+    assert rule[0] > 10 and np.allclose(got, np.deg2rad(20.0) / (3 * tau))
+    assert math.isclose(3 * got[0] * tau, math.radians(20.0))
+    rule, got = bands(0.001, 1)
+    assert got == rule
+    _, got = bands(0.01, 1, observer_bandwidth=30.0)
+    assert got == (30.0, 30.0)

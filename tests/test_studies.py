@@ -664,3 +664,77 @@ def test_study_robot_refuses_what_the_robot_does_not_have(tmp_path, addition, fr
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and fragment in lines[0], proc.stderr
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+# ---- combined stresses and paired comparisons (issue "What a real robot measures") ----------
+
+@pytest.mark.parametrize("only_a,only_b", [(0, 0), (1, 0), (0, 7), (29, 0), (12, 9), (3, 40)])
+def test_mcnemar_p_is_the_exact_binomial_test(only_a, only_b):
+    """McNemar's exact p: the two-sided binomial test of the discordant pairs at 1/2
+    (scipy's binomtest, an independent implementation); 1 without discordant pairs."""
+    from scipy.stats import binomtest
+    from mkrobot.studies.pairs import mcnemar_p
+
+    n = only_a + only_b
+    want = 1.0 if n == 0 else binomtest(min(only_a, only_b), n, 0.5).pvalue
+    assert mcnemar_p(only_a, only_b) == pytest.approx(want, rel=1e-12)
+
+
+def _example_spec(name: str, **changes):
+    import tomllib
+
+    path = ROBOT_SPECS / "studies" / f"{name}.toml"
+    data = tomllib.loads(path.read_text())
+    for key, value in changes.items():
+        if isinstance(value, dict):
+            data[key] = {**data.get(key, {}), **value}
+        else:
+            data[key] = value
+    return spec_from_toml(data, path.parent)
+
+
+def _pairs_from_table(table, a, b):
+    """Runs only ``a`` survives and only ``b`` survives, from runs.parquet's columns."""
+    rows = {}
+    for case, run, survived in zip(table["point.case"], table["replicate"], table["survived"]):
+        rows.setdefault(run, {})[case] = survived
+    only_a = sum(1 for r in rows.values() if r[a] and not r[b])
+    only_b = sum(1 for r in rows.values() if r[b] and not r[a])
+    return only_a, only_b
+
+
+def test_real_robot_study_small(tmp_path):
+    """examples/studies/real_robot.toml with 10 runs per case (the 1000-run study is in
+    docs/robustness.md): the robust law alone and with the observer survive every run; the
+    summary's paired comparisons are those counted from runs.parquet here."""
+    from mkrobot.studies.run import run_study
+
+    spec = _example_spec("real_robot", runs=10)
+    report = run_study(spec, tmp_path / "study", 2, plots=False)
+    groups = {g["point"]["case"]: g for g in report.summary["groups"]}
+    for case in ("robust", "robust + observer"):
+        assert groups[case]["runs"] == 10 and groups[case]["survived"] == 10, groups[case]
+        assert groups[case]["rms_torque_median"] > 0
+    table = pq.read_table(tmp_path / "study" / "runs.parquet").to_pydict()
+    pairs = report.summary["pairs"]
+    assert len(pairs) == 3
+    for p in pairs:
+        a, b = p["a"]["case"], p["b"]["case"]
+        assert (p["only_a"], p["only_b"]) == _pairs_from_table(table, a, b)
+
+
+def test_stress_grid_cell_at_10_ms_observer_no_worse(tmp_path):
+    """The stress grid's hardest cell for the observer (typical sensors, 6 N m, 10 ms, a
+    sample of delay), 16 robots: the observer survives every run the robust law survives
+    (with a bandwidth not bounded by the dead time, 67 of 100 survived here)."""
+    from mkrobot.studies.run import run_study
+
+    spec = _example_spec("stress_grid", runs=16, grid={"sensor_noise_scale": [1.0],
+                                                       "torque_limit": [6.0],
+                                                       "sample_time": [0.01]})
+    report = run_study(spec, tmp_path / "study", 2, plots=False)
+    groups = {g["point"]["case"]: g for g in report.summary["groups"]}
+    assert groups["robust"]["survived"] == 16
+    assert groups["robust + observer"]["survived"] == 16, groups["robust + observer"]
+    (pair,) = report.summary["pairs"]
+    assert pair["only_a"] == pair["only_b"] == 0 and pair["p"] == 1.0

@@ -13,6 +13,12 @@ D* dw``, ``du = G[:, 2] dv2`` (the robust law's damped inverse, or ``D^-1``) at 
 motion at :data:`TRIM_SPEED`. The bandwidths are the rule's times the largest factor in
 (0, 1] whose torque noise (each wheel's standard deviation) stays within
 :data:`TORQUE_NOISE_SHARE` of ``U``; without a limit, a sample time or noise, the rule's.
+
+The sampling also bounds it: the loop's dead time ``tau = (delay_samples + 1/2) ts`` (the
+delay, and the zero-order hold's half sample) costs ``omega tau`` of phase at ``omega``; the
+observer's velocity loop crosses over near ``3 b`` (its first gain), so each bandwidth is at
+most ``DELAY_PHASE / (3 tau)``: the dead time takes at most :data:`DELAY_PHASE` (20 degrees,
+a third of the 60 degrees of phase margin a loop is commonly given) of the observer's margin.
 """
 from __future__ import annotations
 
@@ -26,6 +32,8 @@ from mkrobot.control import extended
 
 #: The share of the torque limit the observer's torque noise may take.
 TORQUE_NOISE_SHARE = 0.1
+#: The phase the loop's dead time may take at the observer's crossover [rad] (20 degrees).
+DELAY_PHASE = float(np.deg2rad(20.0))
 #: The straight motion at which the noise is mapped to the torque [m/s] (the paper's
 #: ellipses' top speed, pi/12 m/s, rounded).
 TRIM_SPEED = 0.25
@@ -35,9 +43,13 @@ def observer_bandwidths(options, model) -> tuple[float, float]:
     """The bandwidth of each axis [rad/s] for the run ``options`` (resolved) of ``model``'s
     controller (0 without the observer)."""
     rule = options.observer_bandwidths
+    if not options.observer or options.observer_bandwidth is not None:
+        return rule
+    if options.sample_time is not None:
+        rule = tuple(min(b, delay_bound(options.sample_time, options.conditions.delay_samples))
+                     for b in rule)
     limit = options.conditions.torque_limit
-    if (not options.observer or options.observer_bandwidth is not None
-            or options.sample_time is None or limit is None):
+    if options.sample_time is None or limit is None:
         return rule
     sigma = velocity_noise(options, model)
     if not np.any(sigma > 0):
@@ -59,6 +71,12 @@ def observer_bandwidths(options, model) -> tuple[float, float]:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if within(mid) else (lo, mid)
     return (lo * rule[0], lo * rule[1])
+
+
+def delay_bound(ts: float, delay_samples: int) -> float:
+    """The largest bandwidth [rad/s] whose crossover (``3 b``) loses at most
+    :data:`DELAY_PHASE` to the dead time ``(delay_samples + 1/2) ts`` [s]."""
+    return DELAY_PHASE / (3.0 * (delay_samples + 0.5) * ts)
 
 
 def demand_variance(bandwidth: float, ts: float, k3: float) -> float:
