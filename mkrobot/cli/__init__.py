@@ -11,15 +11,15 @@ import sys
 
 from mkrobot import __version__
 from mkrobot.cli import all as all_command
-from mkrobot.cli import (animate, bench, check, compare, derive, figures, generate, path, simulate,
-                        study)
+from mkrobot.cli import (animate, bench, check, compare, derive, figures, generate, identify, path,
+                         simulate, study)
 from mkrobot.cli.common import Parser, UsageError, progress
 from mkrobot.files import OutputError
 from mkrobot.params import ParamsError
 from mkrobot.progress import quiet, reporting
 
-COMMANDS = (check, compare, derive, generate, path, simulate, animate, study, figures, bench,
-            all_command)
+COMMANDS = (check, compare, derive, generate, path, simulate, identify, animate, study, figures,
+            bench, all_command)
 
 DESCRIPTION = ("Dynamic linearization of the MK robot (a two-wheeled cart whose body is a "
                "pendulum on the axle): the derivation checked, float-clean C generated, "

@@ -24,6 +24,11 @@ def add_parser(sub) -> None:
     p.add_argument("--csv", metavar="F", help="write the rows as CSV, a header and a units row "
                                               "first (- for standard output)")
     p.add_argument("--plot", metavar="F.png", help="write a figure (.png, .svg or .pdf)")
+    p.add_argument("--log", metavar="F.csv",
+                   help="write the run's experiment log for mkrobot identify: per sample the "
+                        "time, the applied torques, the measured state (with the run's noise "
+                        "and encoder counts) and the true state; a header and a units row "
+                        "first (docs/identification.md; needs --sample-time)")
     p.set_defaults(run=run)
 
 
@@ -302,6 +307,12 @@ def run(args) -> int:
     if json_out and csv_out and json_out.is_stdout and csv_out.is_stdout:
         raise UsageError("--json - and --csv -: only one output can go to standard output")
     plot_out = (output_file(args.plot, "--plot", suffixes=PLOT_FORMATS) if args.plot else None)
+    log_out = output_file(args.log, "--log", suffixes=("csv",)) if args.log else None
+    if log_out is not None and options.sample_time is None:
+        raise UsageError("--log: needs --sample-time (a log holds what a sampled controller "
+                         "measured and applied)")
+    if log_out is not None and options.record_every != 1:
+        raise UsageError("--log: needs every sample (--record-every 1)")
     if options.backend == "c":
         from mkrobot.runtime.compiled import require_cache
 
@@ -327,4 +338,8 @@ def run(args) -> int:
 
         plot_out.write(figure_bytes(scenario_figure(result, scenario_label(result)),
                                     plot_out.suffix))
+    if log_out:
+        from mkrobot.identification.record import log_of_run
+
+        log_out.write(log_of_run(result, "mkrobot simulate").csv())
     return 0 if result.completed else 1
