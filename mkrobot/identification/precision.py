@@ -57,7 +57,7 @@ def row_covariances(equations: WindowedEquations, standard: np.ndarray,
         A = (np.einsum("fj,jil->fijl", equations.wpsi, dQ[s:e])
              - np.einsum("fj,jil->fijl", equations.wdpsi, dP[s:e]))
         A = A.reshape(A.shape[0] * A.shape[1], -1)
-        out.append(A @ A.T)
+        out.append(np.einsum("ab,cb->ac", A, A))     # not BLAS: no threads to contend
     return np.array(out)
 
 
