@@ -3,7 +3,7 @@ examples the commands name.
 
 ``generated/`` lives at the top of the repository (firmware projects use it from there);
 the runtime of an installed package finds the paper's C at ``mkrobot/runtime/generated/``,
-and ``examples/robots``, ``examples/studies`` and ``examples/hand_derived`` at
+and ``examples/robots``, ``examples/studies``, ``examples/hand_derived`` and ``examples/identify`` at
 ``mkrobot/examples/`` (where ``examples/...`` on the command line resolves when the current
 folder has no such file). Everything else is declared in ``pyproject.toml``.
 """
@@ -16,7 +16,7 @@ from setuptools.command.build_py import build_py
 GENERATED = Path(__file__).resolve().parent / "generated"
 EXAMPLES = Path(__file__).resolve().parent / "examples"
 #: The example folders a package carries.
-SHIPPED_EXAMPLES = ("robots", "studies", "hand_derived")
+SHIPPED_EXAMPLES = ("robots", "studies", "hand_derived", "identify")
 
 
 class BuildPyWithGenerated(build_py):

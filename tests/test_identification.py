@@ -292,9 +292,13 @@ def test_the_loop_simulate_log_identify_generate_simulate(capsys, tmp_path, monk
     assert read_log("log.csv").duration == 60.0
     code, out, err = _main(capsys, "identify", "log.csv", "--robot", PAPER, "--out",
                            "identified.toml", "--json", "id.json", "--plot", "id.png",
-                           "--study-out", "study.toml")
+                           "--study-out", "study.toml", "--study-runs", "200")
     assert code == 0, err
     assert Path("id.png").stat().st_size > 10_000
+    code, _, err = _main(capsys, "study", "study.toml", "--out", "study")
+    assert code == 0, err
+    group, = json.loads(Path("study/summary.json").read_text())["groups"]
+    assert group["runs"] == 200 and group["survival"] >= 0.99
     code, _, err = _main(capsys, "generate", "--robot", "identified.toml", "--out", "gen")
     assert code == 0 and Path("gen/mk_controller.h").is_file(), err
     code, out, err = _main(capsys, "simulate", "--robot", "identified.toml", "--plant-params",

@@ -73,7 +73,7 @@ def test_wheel_ships_the_paper_c_and_the_loop(wheel):
                 or n.endswith((".so", ".o", ".pyc"))]
 
 
-SHIPPED_EXAMPLES = ("robots", "studies", "hand_derived")
+SHIPPED_EXAMPLES = ("robots", "studies", "hand_derived", "identify")
 
 
 def test_wheel_carries_the_examples_the_commands_name(wheel):
