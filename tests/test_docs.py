@@ -230,7 +230,8 @@ def test_library_example_runs_without_the_command_line(tmp_path):
 
 def test_guide_index_links_every_page():
     index = (GUIDE / "README.md").read_text()
-    for page in ("own-robot.md", "rigid-robot.md", "firmware.md", "hand-derived.md"):
+    for page in ("own-robot.md", "rigid-robot.md", "firmware.md", "hand-derived.md", "paths.md",
+                 "identify.md"):
         assert f"]({page})" in index
 
 
@@ -381,3 +382,13 @@ def test_guide_paths(tmp_path):
     assert (tmp_path / "run_path.png").stat().st_size > 10_000
     assert "mk_reference_f32" in (tmp_path / "my_generated" / "mk_reference.h").read_text()
     assert not (tmp_path / "hurry.toml").exists()
+
+
+@pytest.mark.slow
+def test_guide_identify(tmp_path):
+    """docs/guide/identify.md as written: a design, a log, its identification, a refusal,
+    the regenerated controller on the real robot, the study of the intervals."""
+    run_walkthrough(GUIDE / "identify.md", tmp_path)
+    assert (tmp_path / "identified.png").stat().st_size > 10_000
+    assert (tmp_path / "my_generated" / "mk_controller.h").is_file()
+    assert not (tmp_path / "short.toml").exists()

@@ -229,7 +229,7 @@ def run_from_args(args):
     if getattr(args, "path", None):
         values["trajectory"] = given["trajectory"] = _path_value(args.path)
     if getattr(args, "plant_params", None):
-        values["plant_params"] = given["plant_params"] = _plant_table(args.plant_params, model)
+        values["plant_params"] = given["plant_params"] = _plant_table(input_path(args.plant_params), model)
     if getattr(args, "plant_robot", None):
         if args.plant_params:
             raise UsageError("--plant-params and --plant-robot: one plant")
