@@ -167,13 +167,41 @@ def test_a_robot_off_by_30_percent_from_a_noise_free_log(noise_free):
 
 @pytest.mark.slow
 def test_a_robot_off_by_30_percent_with_realistic_sensors(rigid):
-    path = load_path(EXAMPLE / "experiment.toml")
-    sensors = {"noise_std": (1e-3, 1e-3, 1e-2), "encoder_counts": 2048, "noise_seed": 1}
-    ident = identify(_log(rigid, rigid.with_quantities(PLANT), path, conditions=sensors), rigid)
+    ident = _noisy_identification(rigid, 1)
     errors = _errors(ident)
     assert errors["k1"] < 0.15 and errors["k2"] < 0.15
     dominant = {k: e for k, e in errors.items() if k != "m_body*r_body^2"}
     assert max(dominant.values()) < 0.03, errors
+
+
+def test_the_constrained_fit_of_a_noise_free_log(rigid):
+    """A noise-free log's covariance is singular to rounding; the fit still converges, to
+    the described robot (its own plant)."""
+    options = SimulationOptions(trajectory="line", law="robust", t_end=60.0, sample_time=1e-3)
+    ident = identify(log_of_run(simulate(options, model=rigid)), rigid)
+    fit, described = ident.fit.value_map, rigid.quantity_values()
+    assert all(abs(fit[n] / described[n] - 1) < 1e-6 for n in ident.fit.determined), fit
+
+
+def _noisy_identification(rigid, seed: int):
+    path = load_path(EXAMPLE / "experiment.toml")
+    sensors = {"noise_std": (1e-3, 1e-3, 1e-2), "encoder_counts": 2048, "noise_seed": seed}
+    return identify(_log(rigid, rigid.with_quantities(PLANT), path, conditions=sensors), rigid)
+
+
+@pytest.mark.slow
+def test_intervals_cover_the_truth_over_repeated_noisy_logs(rigid):
+    """20 logs with independent noise: the fraction of 95 % intervals (7 per log) holding the
+    true base parameter. At a true rate of 0.95, 140 intervals fall below 0.90 with
+    probability about 0.4 % (if independent)."""
+    covered = []
+    for seed in range(20):
+        ident = _noisy_identification(rigid, seed)
+        low, high = ident.estimate.intervals.T
+        truth = ident.true_base(PLANT)
+        covered.append((low <= truth) & (truth <= high))
+    rate = float(np.mean(covered))
+    assert rate >= 0.90, (rate, np.mean(covered, axis=0))
 
 
 # --- the log format -----------------------------------------------------------------------------

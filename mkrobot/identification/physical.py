@@ -34,6 +34,10 @@ from mkrobot.identification.base import BaseParameters
 
 #: A quantity is determined when its pivot is above this fraction of the largest.
 DETERMINED_TOLERANCE = 1e-6
+#: Floor of each base parameter's standard error in the fit's metric, relative to its value:
+#: a noise-free log's covariance is singular to rounding (condition ~1e16), and its Cholesky
+#: factor would whiten by rounding noise.
+STDERR_FLOOR = 1e-9
 _POSITIVE = re.compile(r"^(R|d|l|lc|rc|mc|mo|mk|m_.+|r_.+|L_.+|s[xyz]_.+)$")
 _NON_NEGATIVE = re.compile(r"^(k1|k2|I_r|Ia_w|Id_w|I(xx|yy|zz)_.+)$")
 _TENSOR = ("Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz")
@@ -127,7 +131,8 @@ def physical_fit(base: BaseParameters, estimate_values: np.ndarray,
     nominal_map = reg.polynomials.value_map
     q0 = np.array([nominal_map[n] for n in names])
     scale = np.where(q0 != 0, np.abs(q0), 1.0)
-    whiten = np.linalg.inv(np.linalg.cholesky(covariance))
+    floor = (STDERR_FLOOR * np.maximum(np.abs(estimate_values), 1e-300)) ** 2
+    whiten = np.linalg.inv(np.linalg.cholesky(covariance + np.diag(floor)))
     z_all = ca.SX.sym("z", len(names))
     beta_all = ca.mtimes(ca.DM(base.matrix), reg.standard_expression(
         {n: z_all[i] * scale[i] for i, n in enumerate(names)}))
