@@ -257,6 +257,15 @@ def test_cli_refuses_a_short_or_unexciting_log_in_one_line(capsys, line_log, tmp
     assert code == 2 and err.count("\n") == 1
     assert "not exciting enough" in err and re.search(r"condition number is \d", err)
     assert not out.exists()
+    # a robot at rest for 60 s: nothing excited, refused at the default threshold
+    from mkrobot.identification.log import ExperimentLog
+
+    t = np.arange(60001) * 1e-3
+    rest = ExperimentLog(t, np.zeros((len(t), 2)), np.zeros((len(t), 8)))
+    (tmp_path / "rest.csv").write_text(rest.csv())
+    code, _, err = _main(capsys, "identify", tmp_path / "rest.csv", "--out", out)
+    assert code == 2 and err.count("\n") == 1
+    assert "not exciting enough: the base regressor's condition number is inf" in err
 
 
 def test_cli_writes_params_json_and_study(capsys, line_log, tmp_path):
