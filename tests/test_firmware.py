@@ -365,3 +365,28 @@ def test_qemu_follows_a_planned_path_with_the_generated_reference(tmp_path):
     assert "mk_reference_f32" in names
     count = int(re.search(r"instructions_per_control_step=(\d+)", out).group(1))
     assert count > 614
+
+
+@needs_arm
+@pytest.mark.slow
+def test_qemu_writes_a_log_that_identifies_its_robot(tmp_path):
+    """make qemu LOG=F.csv ROBOT=... REFERENCE=experiment.toml: the firmware's own log over
+    semihosting, in mkrobot identify's format; identified, it gives back the robot whose C
+    it runs (its own rigid plant, in float arithmetic) to float precision."""
+    robot = ROOT / "examples" / "robots" / "paper.toml"
+    log = tmp_path / "log.csv"
+    mkrobot = str(Path(sys.executable).with_name("mkrobot"))
+    build = tmp_path / "fw"
+    out = make("qemu", build, f"ROBOT={robot}", f"LOG={log}",
+               f"REFERENCE={ROOT / 'examples' / 'identify' / 'experiment.toml'}",
+               f"GENERATED={build / 'generated'}", f"MKROBOT={mkrobot}").stdout
+    assert parse(out)[2] == 61000
+    lines = log.read_text().splitlines()
+    assert lines[1] == "s,N m,N m,m,m,rad,rad,rad,m/s,m/s,m/s" and len(lines) == 2 + 61000
+    proc = subprocess.run([sys.executable, "-m", "mkrobot", "--quiet", "identify", str(log),
+                           "--robot", str(robot), "--out", str(tmp_path / "id.toml"),
+                           "--json", str(tmp_path / "id.json")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    for entry in json.loads((tmp_path / "id.json").read_text())["base_parameters"]:
+        assert abs(entry["value"] / entry["nominal"] - 1) < 1e-4, entry

@@ -18,10 +18,14 @@
 # parameters) instead of main.c's ellipse, from the header's start state for the path's
 # duration and 1 s more; built into build-path/ (build-robot-path/ with ROBOT). The counted
 # control step then includes the mk_reference_f32 call.
+# LOG=F.csv: the run also writes its experiment log F.csv over semihosting (mkrobot identify's
+# format, docs/identification.md); built into a folder ending in -log.
 MKROBOT ?= mkrobot
 ROBOT   ?=
 REFERENCE ?=
-ROBOT_SUFFIX := $(if $(ROBOT),-robot,)$(if $(REFERENCE),-path,)
+LOG     ?=
+LOG_FLAGS := $(if $(LOG),-DMK_LOG -DMK_LOG_FILE=\"$(abspath $(LOG))\",)
+ROBOT_SUFFIX := $(if $(ROBOT),-robot,)$(if $(REFERENCE),-path,)$(if $(LOG),-log,)
 ifneq ($(ROBOT)$(REFERENCE),)
 GENERATED ?= build$(ROBOT_SUFFIX)/generated
 $(GENERATED)/mk_controller.mk: $(ROBOT) $(REFERENCE)
@@ -88,7 +92,7 @@ $(BUILD)/reference.o: $(GENERATED)/mk_reference_f32.c $(GENERATED)/mk_controller
 	$(CC) $(CFLAGS) $(MK_CONTROLLER_OWN_CFLAGS) -ffunction-sections -fstack-usage -c $< -o $@
 
 $(BUILD)/firmware.o: main.c $(GENERATED)/mk_controller.h | $(BUILD)
-	$(CC) $(CFLAGS) $(LAW_FLAGS) $(REFERENCE_FLAGS) -c $< -o $@
+	$(CC) $(CFLAGS) $(LAW_FLAGS) $(REFERENCE_FLAGS) $(LOG_FLAGS) -c $< -o $@
 
 $(BUILD)/count.o: main.c $(GENERATED)/mk_controller.h | $(BUILD)
 	$(CC) $(CFLAGS) $(LAW_FLAGS) $(REFERENCE_FLAGS) -DMK_COUNT_STEPS=20 -c $< -o $@
@@ -136,7 +140,7 @@ qemu: $(BUILD)/firmware.elf $(BUILD)/instructions.txt
 	cat $(BUILD)/instructions.txt
 
 $(BUILD)/host_main: main.c $(MK_CONTROLLER_SRCS_F32) $(GENERATED)/mk_controller.h | $(BUILD)
-	gcc -std=c99 -O2 -Wall -Wextra -Werror $(LAW_FLAGS) $(REFERENCE_FLAGS) $(MK_CONTROLLER_CPPFLAGS) main.c \
+	gcc -std=c99 -O2 -Wall -Wextra -Werror $(LAW_FLAGS) $(REFERENCE_FLAGS) $(LOG_FLAGS) $(MK_CONTROLLER_CPPFLAGS) main.c \
 	  $(MK_CONTROLLER_SRCS_F32) -o $@ -lm
 
 host: $(BUILD)/host_main

@@ -25,6 +25,11 @@
  * the path's duration and 1 s more; it also prints peak_torque=<N m> peak_swing=<rad>, and
  * the counted step includes the reference call.
  *
+ * With -DMK_LOG (make LOG=F.csv: -DMK_LOG_FILE="F.csv") it also writes the run's experiment
+ * log over semihosting, in the CSV format of mkrobot identify (docs/identification.md): a
+ * header and a units row, then per sample t, the torque u applied until the next sample and
+ * the state the controller was given (here the plant's own, without sensor noise).
+ *
  * With -DMK_COUNT_STEPS=N it runs N steps only, each control call between the markers
  * mk_marker_begin and mk_marker_end, for counting instructions under QEMU.
  *
@@ -185,6 +190,29 @@ static void format_sci(float x, char *out)
   out[12] = '\0';
 }
 
+#if defined(MK_LOG) && !defined(MK_COUNT_STEPS)
+#define MK_LOGGING
+#ifndef MK_LOG_FILE
+#define MK_LOG_FILE "log.csv"
+#endif
+/* One row of the log: t = k Ts exactly (Ts = 1 ms), u, s, each float to 7 digits. */
+static void log_row(FILE *file, int k, const float u[2], const float s[8])
+{
+  char text[16];
+  int i;
+  fprintf(file, "%d.%03d", k / 1000, k % 1000);
+  for (i = 0; i < 2; ++i) {
+    format_sci(u[i], text);
+    fprintf(file, ",%s", text);
+  }
+  for (i = 0; i < 8; ++i) {
+    format_sci(s[i], text);
+    fprintf(file, ",%s", text);
+  }
+  fputc('\n', file);
+}
+#endif
+
 #if defined(MK_LAW_EXTENDED) && !defined(MK_CONTROLLER_STATE_SIZE)
 /* The paper's cubic s^3 + 20 s^2 + 20 s + 7 times (s + 0.5176), and the observer's triple
  * pole at 4 x 18.96 rad/s (mkrobot simulate --integral --observer; the defaults). */
@@ -235,6 +263,15 @@ int main(void)
 #if defined(__arm__) && !defined(MK_COUNT_STEPS)
   uint32_t *painted, stack = 0u, used;
   uintptr_t top;
+#endif
+#ifdef MK_LOGGING
+  FILE *log_file = fopen(MK_LOG_FILE, "w");
+  if (log_file == NULL) {
+    printf("cannot open the log %s\n", MK_LOG_FILE);
+    return 2;
+  }
+  fputs("t,u1,u2,x,y,phi1,phi2,alpha,eta1,eta2,eta3\n"
+        "s,N m,N m,m,m,rad,rad,rad,m/s,m/s,m/s\n", log_file);
 #endif
 #ifdef MK_FORCE_FAULT
   __builtin_trap(); /* undefined instruction: exercises the fault handler */
@@ -294,6 +331,9 @@ int main(void)
     magnitude = s[4] < 0.0f ? -s[4] : s[4];
     peak_swing = magnitude > peak_swing ? magnitude : peak_swing;
 #endif
+#ifdef MK_LOGGING
+    log_row(log_file, k, u, s);
+#endif
     if (plant_step(s, u, SAMPLE_TIME) != 0) {
       printf("plant step %d failed\n", k);
       return 2;
@@ -312,6 +352,12 @@ int main(void)
   if (error > max_error) {
     max_error = error;
   }
+#ifdef MK_LOGGING
+  if (fclose(log_file) != 0) {
+    printf("cannot write the log %s\n", MK_LOG_FILE);
+    return 2;
+  }
+#endif
   format_sci(error, final_text);
   format_sci(max_error, max_text);
   printf("final_error=%s max_error=%s steps=%d\n", final_text, max_text, STEPS);
