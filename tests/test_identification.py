@@ -284,6 +284,14 @@ def test_cli_writes_params_json_and_study(capsys, line_log, tmp_path):
     assert abs(params.mc - 7.0) < 1e-6 and abs(params.k1 - 0.05) < 1e-8
     spec = load_spec(study)
     assert spec.runs == 1000 and spec.draws.plant_uniform
+    # a parameter file's [controller] table is the controller's configuration: carried over
+    source = tmp_path / "mine.toml"
+    source.write_text('mc = 7.0\n\n[controller]\noutput = "axle"\n')
+    code, _, err = _main(capsys, "identify", line_log / "line.csv", "--params", source,
+                         "--out", out)
+    assert code == 0, err
+    assert tomllib.loads(out.read_text())["controller"] == {"output": "axle"}
+    assert abs(load_params(out).mc - 7.0) < 1e-6
 
 
 @pytest.mark.parametrize("argv, message", [

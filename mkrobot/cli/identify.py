@@ -194,19 +194,24 @@ def run_identify(args) -> int:
                f"{source or 'the paper parameters'};\n"
                f"base regressor condition number {ident.estimate.condition:.4g}; the "
                "quantities the log does not determine kept as described.")
+    from mkrobot.outputs.design import controller_table
+
     if args.robot:
         from mkrobot.model.mechanics.description import load_aliases
-        from mkrobot.outputs.design import controller_table
 
         robot_file = input_path(args.robot)
-        text = description_toml(description_with(model.robot, ident.fit.value_map), comment,
-                                load_aliases(robot_file))
-        table = controller_table(robot_file)
-        if table:
-            text += "\n".join(_controller_lines(table)) + "\n"
+        try:
+            robot = description_with(model.robot, ident.fit.value_map)
+        except ValueError as exc:
+            raise UsageError(f"{args.log}: the identified values are not a robot of "
+                             f"{args.robot}'s form ({exc})") from None
+        text = description_toml(robot, comment, load_aliases(robot_file))
     else:
         params = {**model.params.as_dict(), **ident.fit.value_map}
         text = params_toml(params, comment)
+    table = controller_table(input_path(source)) if source else {}
+    if table:       # the controller's configuration, as the source file gave it
+        text += "\n".join(_controller_lines(table)) + "\n"
     study_text = None
     if study_out is not None:
         controller = relative_path(target.path, Path(study_out.path).parent)

@@ -38,6 +38,8 @@ DETERMINED_TOLERANCE = 1e-6
 #: a noise-free log's covariance is singular to rounding (condition ~1e16), and its Cholesky
 #: factor would whiten by rounding noise.
 STDERR_FLOOR = 1e-9
+#: Lower bound of a positive quantity (mass, size), relative to its described value.
+POSITIVE_FLOOR = 1e-6
 _POSITIVE = re.compile(r"^(R|d|l|lc|rc|mc|mo|mk|m_.+|r_.+|L_.+|s[xyz]_.+)$")
 _NON_NEGATIVE = re.compile(r"^(k1|k2|I_r|Ia_w|Id_w|I(xx|yy|zz)_.+)$")
 _TENSOR = ("Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz")
@@ -150,6 +152,9 @@ def physical_fit(base: BaseParameters, estimate_values: np.ndarray,
     constraints = _tensor_constraints({n: symbols[n] for n in determined}, fixed)
     R = nominal_map["R"]
     lower = np.array([quantity_bounds(names[i], R)[0] for i in chosen]) / scale[chosen]
+    # a positive quantity (a mass, a size) stays above a floor: zero is not a body
+    lower = np.array([max(lo, POSITIVE_FLOOR) if _POSITIVE.match(names[i]) else lo
+                      for lo, i in zip(lower, chosen)])
     upper = np.array([quantity_bounds(names[i], R)[1] for i in chosen]) / scale[chosen]
     fit = ca.mtimes(ca.DM(whiten), beta - ca.DM(estimate_values)) - r
     nb, nc = len(estimate_values), len(constraints)
@@ -157,7 +162,8 @@ def physical_fit(base: BaseParameters, estimate_values: np.ndarray,
            "g": ca.vertcat(fit, *(e for _, e in constraints))}
     solver = ca.nlpsol("identify", "ipopt", nlp, {
         "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-        "ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-9, "ipopt.max_iter": 3000})
+        "ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-9, "ipopt.max_iter": 3000,
+        "ipopt.bound_relax_factor": 0.0})      # the bounds as given, not relaxed by 1e-8
     z0 = q0[chosen] / scale[chosen]
     start = np.concatenate([z0, whiten @ (base.nominal() - estimate_values)])
     solution = solver(x0=start, lbx=np.concatenate([lower, np.full(nb, -np.inf)]),
