@@ -23,11 +23,15 @@
 # and the IMU readings of the simulated plant (mk_est_readings_f32: the model's, outside the
 # count); built into build-sensors/ (build-robot-sensors/ with ROBOT). The counted step is
 # then the estimator's and the controller's together.
+# LOG=F.csv: the run also writes its experiment log F.csv over semihosting (mkrobot identify's
+# format, docs/identification.md); built into a folder ending in -log.
 MKROBOT ?= mkrobot
 ROBOT   ?=
 REFERENCE ?=
 SENSORS ?=
-ROBOT_SUFFIX := $(if $(ROBOT),-robot,)$(if $(REFERENCE),-path,)$(if $(SENSORS),-sensors,)
+LOG     ?=
+LOG_FLAGS := $(if $(LOG),-DMK_LOG -DMK_LOG_FILE=\"$(abspath $(LOG))\",)
+ROBOT_SUFFIX := $(if $(ROBOT),-robot,)$(if $(REFERENCE),-path,)$(if $(SENSORS),-sensors,)$(if $(LOG),-log,)
 ifneq ($(ROBOT)$(REFERENCE)$(SENSORS),)
 GENERATED ?= build$(ROBOT_SUFFIX)/generated
 $(GENERATED)/mk_controller.mk: $(ROBOT) $(REFERENCE) $(SENSORS)
@@ -102,7 +106,7 @@ $(BUILD)/estimator.o: $(GENERATED)/mk_estimator_f32.c $(GENERATED)/mk_controller
 	$(CC) $(CFLAGS) $(MK_CONTROLLER_OWN_CFLAGS) -ffunction-sections -fstack-usage -c $< -o $@
 
 $(BUILD)/firmware.o: main.c $(GENERATED)/mk_controller.h | $(BUILD)
-	$(CC) $(CFLAGS) $(LAW_FLAGS) $(REFERENCE_FLAGS) -c $< -o $@
+	$(CC) $(CFLAGS) $(LAW_FLAGS) $(REFERENCE_FLAGS) $(LOG_FLAGS) -c $< -o $@
 
 $(BUILD)/count.o: main.c $(GENERATED)/mk_controller.h | $(BUILD)
 	$(CC) $(CFLAGS) $(LAW_FLAGS) $(REFERENCE_FLAGS) -DMK_COUNT_STEPS=20 -c $< -o $@
@@ -150,7 +154,7 @@ qemu: $(BUILD)/firmware.elf $(BUILD)/instructions.txt
 	cat $(BUILD)/instructions.txt
 
 $(BUILD)/host_main: main.c $(MK_CONTROLLER_SRCS_F32) $(GENERATED)/mk_controller.h | $(BUILD)
-	gcc -std=c99 -O2 -Wall -Wextra -Werror $(LAW_FLAGS) $(REFERENCE_FLAGS) $(MK_CONTROLLER_CPPFLAGS) main.c \
+	gcc -std=c99 -O2 -Wall -Wextra -Werror $(LAW_FLAGS) $(REFERENCE_FLAGS) $(LOG_FLAGS) $(MK_CONTROLLER_CPPFLAGS) main.c \
 	  $(MK_CONTROLLER_SRCS_F32) -o $@ -lm
 
 host: $(BUILD)/host_main
