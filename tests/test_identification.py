@@ -350,3 +350,28 @@ def test_the_loop_simulate_log_identify_generate_simulate(capsys, tmp_path, monk
                            EXAMPLE / "plant.toml", "--path", EXAMPLE / "experiment.toml",
                            "--law", "robust", "--t-end", "60", "--sample-time", "0.001")
     assert code == 0 and "completed=True" in out, err
+
+
+def test_a_log_with_sensors_carries_the_estimate_and_the_raw_readings(rigid, tmp_path):
+    """With sensors the log's measured state is the estimator's (the state the controller
+    saw, as the C loop recorded it), the raw encoder counts and IMU readings ride beside it,
+    and the reader ignores them by name."""
+    from mkrobot.identification.log import RAW_COLUMNS
+    from mkrobot.sensors.description import load_sensors
+
+    sensors = load_sensors(ROOT / "examples" / "sensors" / "typical.toml")
+    path = load_path(EXAMPLE / "experiment.toml")
+    options = SimulationOptions(trajectory=path, law="robust", t_end=3.0, sample_time=1e-3,
+                                sensors=sensors, error_limit=1.0,
+                                initial_state=start_state(path, rigid))
+    result = simulate(options, model=rigid)
+    log = log_of_run(result)
+    assert np.array_equal(log.measured, result.seen) and np.array_equal(log.raw, result.raw)
+    assert not np.array_equal(log.measured, log.true)          # an estimate, not the truth
+    counts = log.raw[:, :2]
+    assert np.array_equal(counts, np.round(counts)) and np.any(counts != 0)
+    file = tmp_path / "log.csv"
+    file.write_text(log.csv())
+    back = read_log(file)
+    assert set(back.ignored) == {name for name, _ in RAW_COLUMNS}
+    assert np.allclose(back.measured, log.measured, rtol=1e-11, atol=1e-13)

@@ -34,6 +34,11 @@ REQUIRED = (("t", "s"), ("u1", "N m"), ("u2", "N m"),
             *zip(STATE_NAMES, STATE_UNITS))
 #: The optional true state of a simulated run.
 TRUE_COLUMNS = tuple((f"true_{n}", u) for n, u in zip(STATE_NAMES, STATE_UNITS))
+#: The raw sensors' columns of a run with sensors (``simulate --sensors``): the encoders'
+#: whole counts and the body IMU's readings (docs/sensors.md); the reader ignores them.
+RAW_COLUMNS = (("counts1", "count"), ("counts2", "count"), ("gyro_x", "rad/s"),
+               ("gyro_y", "rad/s"), ("gyro_z", "rad/s"), ("acc_x", "m/s^2"),
+               ("acc_y", "m/s^2"), ("acc_z", "m/s^2"))
 #: Significant digits written (round trip to 5e-13 relative).
 DIGITS = 12
 
@@ -54,6 +59,8 @@ class ExperimentLog:
     true : the true state ``(n, 8)`` of a simulation, or None.
     ignored : names of the columns the reader ignored.
     source : where it came from (a file name), for messages.
+    raw : the raw sensors ``(n, 8)`` (:data:`RAW_COLUMNS`) of a run with sensors, or None
+        (written, not read: identification uses the measured state).
     """
 
     t: np.ndarray
@@ -62,6 +69,7 @@ class ExperimentLog:
     true: np.ndarray | None = None
     ignored: tuple[str, ...] = ()
     source: str = "log"
+    raw: np.ndarray | None = None
 
     @property
     def duration(self) -> float:
@@ -76,10 +84,13 @@ class ExperimentLog:
 
     def csv(self) -> str:
         """The log as CSV text (the true state's columns when present)."""
-        columns = list(REQUIRED) + (list(TRUE_COLUMNS) if self.true is not None else [])
+        columns = (list(REQUIRED) + (list(TRUE_COLUMNS) if self.true is not None else [])
+                   + (list(RAW_COLUMNS) if self.raw is not None else []))
         parts = [self.t[:, None], self.u, self.measured]
         if self.true is not None:
             parts.append(self.true)
+        if self.raw is not None:
+            parts.append(self.raw)
         table = np.hstack(parts)
         out = io.StringIO()
         out.write(",".join(n for n, _ in columns) + "\n")

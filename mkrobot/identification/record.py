@@ -1,6 +1,7 @@
 """The experiment log of a simulated run: what its controller saw and what it applied.
 
-The C loop records the true state and the applied torque of every sample; what the
+With sensors (``--sensors``) the controller saw the state estimator's output, which the loop
+records (``seen``), and the log carries the raw readings beside it. Without them, the C loop records the true state and the applied torque of every sample; what the
 controller saw is the true state with the run's noise (its seeded stream, drawn in the
 loop's order: per sample, one deviate per state component whose group has noise) and the
 encoders' rounding (``simulation/conditions.py``, ``runtime/csrc/mk_sim.c``, ``measure``).
@@ -60,10 +61,17 @@ def log_of_run(result, source: str = "simulation") -> ExperimentLog:
                           "held from sample to sample")
     if options.record_every != 1:
         raise RecordError("a log needs every sample (--record-every 1)")
-    index = np.rint(result.t / options.sample_time).astype(np.int64)
-    measured = measured_states(result.states, index, options.conditions)
+    raw = None
+    if options.measured_by_sensors and result.seen is not None:
+        # with sensors the controller saw the estimator's state, and the raw readings are
+        # the loop's own (counts, gyro, accelerometer)
+        measured = np.asarray(result.seen, dtype=float)
+        raw = np.asarray(result.raw, dtype=float)
+    else:
+        index = np.rint(result.t / options.sample_time).astype(np.int64)
+        measured = measured_states(result.states, index, options.conditions)
     return ExperimentLog(np.asarray(result.t, dtype=float), np.asarray(result.u, dtype=float),
-                         measured, np.asarray(result.states, dtype=float), (), source)
+                         measured, np.asarray(result.states, dtype=float), (), source, raw)
 
 
 __all__ = ["RecordError", "log_of_run", "measured_states"]
