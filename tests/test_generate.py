@@ -424,8 +424,8 @@ def renames_of_update(tmp_path, params):
 def test_sigkill_at_each_rename_by_strace(tmp_path, new_params_file, third_params_file):
     calls = renames_of_update(tmp_path, new_params_file)
     assert all(re.search(r"\brename\(", line) for line in calls), calls  # what Python uses
-    # journal, the six changed files, the manifest
-    assert len(calls) == 8, calls
+    # journal, the eight changed files, the manifest
+    assert len(calls) == 10, calls
     for n in range(1, len(calls) + 1):
         folder = tmp_path / f"g{n}"
         generate(MKModel(), folder)

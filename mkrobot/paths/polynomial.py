@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Callable  # noqa: F401  (Trajectory's field annotations, read by pdoc here)
 
 import casadi as ca
 import numpy as np
