@@ -67,8 +67,9 @@ def examples_dir() -> Path:
     return root / "examples" if root is not None else SHIPPED_EXAMPLES
 #: The closed loop, the plant kernels (parameters as run-time inputs), the PRNG and the
 #: simulated sensors.
-SIMULATION_SOURCES = (SIMULATION_SOURCE, CSRC_DIR / "mk_plant.c", CSRC_DIR / "mk_random.c",
-                      CSRC_DIR / "mk_sensors.c")
+SIMULATION_SOURCES = (SIMULATION_SOURCE, CSRC_DIR / "mk_sim_controller.c",
+                      CSRC_DIR / "mk_sim_sensing.c", CSRC_DIR / "mk_plant.c",
+                      CSRC_DIR / "mk_random.c", CSRC_DIR / "mk_sensors.c")
 
 
 def cache_dir() -> Path:
