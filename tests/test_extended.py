@@ -876,7 +876,8 @@ def test_observer_bandwidth_is_bounded_by_the_dead_time():
     """With a sample time, each bandwidth is at most 20 degrees / (3 tau) with the dead time
     tau = (delay + 1/2) ts: on the rigid robot at 10 ms and a sample of delay the rule's
     15.5 rad/s is lowered to that bound (the dead time's phase at 3 b is then 20 degrees);
-    at 1 ms it is the rule's; a bandwidth given is kept."""
+    at 1 ms it is the rule's; with the predictor only the hold counts; a bandwidth given is
+    kept."""
     from mkrobot.model.mechanics import DerivedModel, load_robot
     from mkrobot.simulation.observer_sizing import observer_bandwidths
     from mkrobot.simulation.options import Conditions, SimulationOptions
@@ -898,5 +899,9 @@ def test_observer_bandwidth_is_bounded_by_the_dead_time():
     assert math.isclose(3 * got[0] * tau, math.radians(20.0))
     rule, got = bands(0.001, 1)
     assert got == rule
+    # with the predictor the delay is its: only the hold's half sample is dead time (a
+    # bound of 23.3 rad/s, above the rule's; three samples counted would give 3.3 rad/s)
+    rule, got = bands(0.01, 3, predict_delay=True)
+    assert got == rule and np.deg2rad(20.0) / (3 * 0.5 * 0.01) > rule[0]
     _, got = bands(0.01, 1, observer_bandwidth=30.0)
     assert got == (30.0, 30.0)

@@ -15,7 +15,8 @@ motion at :data:`TRIM_SPEED`. The bandwidths are the rule's times the largest fa
 :data:`TORQUE_NOISE_SHARE` of ``U``; without a limit, a sample time or noise, the rule's.
 
 The sampling also bounds it: the loop's dead time ``tau = (delay_samples + 1/2) ts`` (the
-delay, and the zero-order hold's half sample) costs ``omega tau`` of phase at ``omega``; the
+delay, and the zero-order hold's half sample; with ``predict_delay`` the predictor takes the
+delay, and ``tau = ts / 2``) costs ``omega tau`` of phase at ``omega``; the
 observer's velocity loop crosses over near ``3 b`` (its first gain), so each bandwidth is at
 most ``DELAY_PHASE / (3 tau)``: the dead time takes at most :data:`DELAY_PHASE` (20 degrees,
 a third of the 60 degrees of phase margin a loop is commonly given) of the observer's margin.
@@ -46,8 +47,8 @@ def observer_bandwidths(options, model) -> tuple[float, float]:
     if not options.observer or options.observer_bandwidth is not None:
         return rule
     if options.sample_time is not None:
-        rule = tuple(min(b, delay_bound(options.sample_time, options.conditions.delay_samples))
-                     for b in rule)
+        delay = 0 if options.predict_delay else options.conditions.delay_samples
+        rule = tuple(min(b, delay_bound(options.sample_time, delay)) for b in rule)
     limit = options.conditions.torque_limit
     if options.sample_time is None or limit is None:
         return rule
