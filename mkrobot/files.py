@@ -17,6 +17,7 @@ import os
 import stat
 import sys
 import tempfile
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -206,6 +207,20 @@ def output_dir(value: str, option: str, *, own_folder: bool = False) -> Path:
     probe_writable(path.parent, label)
     return path
 
+
+
+def read_toml(path: str | Path, error: type[Exception], label: str | None = None) -> dict:
+    """The TOML table in ``path``; unreadable, not UTF-8, malformed or nested too deeply:
+    ``error`` with one line naming ``label`` (default the path)."""
+    label = str(path) if label is None else label
+    try:
+        return tomllib.loads(Path(path).read_bytes().decode("utf-8"))
+    except OSError as exc:
+        raise error(f"{label}: cannot read ({exc.strerror})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise error(f"{label}: malformed TOML ({exc})") from None
+    except RecursionError:
+        raise error(f"{label}: malformed TOML (nested too deeply)") from None
 
 def write_atomic(path: str | Path, data: str | bytes) -> None:
     """Write ``data`` to ``path``.

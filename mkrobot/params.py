@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from mkrobot.files import read_toml
 
 
 class ParamsError(ValueError):
@@ -398,16 +399,7 @@ def load_params(path: str | Path) -> RobotParams:
         For a missing or malformed file, an unknown key, or a value that breaks its rule.
     """
     path = Path(path)
-    try:
-        text = path.read_bytes()
-    except OSError as exc:
-        raise ParamsError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        values = tomllib.loads(text.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ParamsError(f"{path}: malformed TOML ({exc})") from None
-    except RecursionError:
-        raise ParamsError(f"{path}: malformed TOML (nested too deeply)") from None
+    values = read_toml(path, ParamsError)
     try:
         return params_from_mapping(values)
     except ParamsError as exc:

@@ -15,9 +15,9 @@ The file is the piecewise-polynomial reference itself (docs/paths.md)::
 from __future__ import annotations
 
 import math
-import tomllib
 from pathlib import Path
 
+from mkrobot.files import read_toml
 from mkrobot.paths.polynomial import PathError, PolynomialPath, make_path
 
 FORMAT = "mkrobot-path/1"
@@ -143,15 +143,7 @@ def load_path(source: str | Path) -> PolynomialPath:
         One line naming the file: unreadable, malformed TOML, or a rule broken.
     """
     label = str(source)
-    try:
-        data = tomllib.loads(Path(source).read_bytes().decode("utf-8"))
-    except OSError as exc:
-        raise PathError(f"{label}: cannot read ({exc.strerror})") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise PathError(f"{label}: malformed TOML ({exc})") from None
-    except RecursionError:
-        raise PathError(f"{label}: malformed TOML (nested too deeply)") from None
-    return path_from_dict(data, label)
+    return path_from_dict(read_toml(source, PathError, label), label)
 
 
 __all__ = ["FORMAT", "MAX_SEGMENTS", "load_path", "path_from_dict", "path_to_dict",

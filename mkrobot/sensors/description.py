@@ -20,10 +20,10 @@ rate ``f`` has a white noise of standard deviation ``density sqrt(f / 2)`` per r
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mkrobot.files import read_toml
 from mkrobot.simulation.validate import OptionError, integer, non_negative, positive, real, vector
 
 
@@ -283,14 +283,7 @@ def load_sensors(path: str | Path) -> SensorDescription:
         the file and the key).
     """
     path = Path(path)
-    try:
-        values = tomllib.loads(path.read_bytes().decode("utf-8"))
-    except OSError as exc:
-        raise SensorError(f"{path}: cannot read ({exc.strerror})") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise SensorError(f"{path}: malformed TOML ({exc})") from None
-    except RecursionError:
-        raise SensorError(f"{path}: malformed TOML (nested too deeply)") from None
+    values = read_toml(path, SensorError)
     try:
         return sensors_from_mapping(values)
     except SensorError as exc:

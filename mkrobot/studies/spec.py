@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mkrobot.files import read_toml
 from mkrobot.model import STATE_NAMES
 from mkrobot.params import PARAM_KEYS, ParamsError, RobotParams, params_from_mapping
 from mkrobot.simulation.options import (MEMORY_LIMIT_BYTES, RUN_KEYS, SimulationOptions,
@@ -470,14 +471,7 @@ def load_spec(path: str | Path, robot: str | Path | None = None) -> StudySpec:
         unknown key, a negative spread, an empty grid, a wrong type or an invalid run.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_bytes().decode("utf-8"))
-    except OSError as exc:
-        raise SpecError(f"{path}: cannot read ({exc.strerror})") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise SpecError(f"{path}: malformed TOML ({exc})") from None
-    except RecursionError:
-        raise SpecError(f"{path}: malformed TOML (nested too deeply)") from None
+    data = read_toml(path, SpecError)
     try:
         return spec_from_toml(data, path.parent, robot)
     except SpecError as exc:
